@@ -1,0 +1,112 @@
+"""The typed in-process bus (DESIGN.md, property 5).
+
+`publish` never blocks: each subscriber owns a bounded queue that drops its oldest
+message when full and counts the drop. `latest(T)` gives the newest message of a type.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections import deque
+from dataclasses import dataclass
+from typing import Any, Generic, TypeVar
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True, slots=True)
+class BusStatistics:
+    published: int
+    dropped: int
+    subscribers: int
+
+
+class Subscription(Generic[T]):
+    """A subscriber's bounded queue. Use `get()` to wait, `drain()` to take everything."""
+
+    __slots__ = ("_queue", "_waiter", "dropped", "maxsize", "types")
+
+    def __init__(self, types: tuple[type, ...], maxsize: int) -> None:
+        self.types = types
+        self.maxsize = maxsize
+        self.dropped = 0
+        self._queue: deque[T] = deque()
+        self._waiter: asyncio.Future[None] | None = None
+
+    def _push(self, msg: T) -> None:
+        if len(self._queue) >= self.maxsize:
+            self._queue.popleft()
+            self.dropped += 1
+        self._queue.append(msg)
+        waiter = self._waiter
+        if waiter is not None and not waiter.done():
+            waiter.set_result(None)
+
+    def __len__(self) -> int:
+        return len(self._queue)
+
+    def get_nowait(self) -> T | None:
+        return self._queue.popleft() if self._queue else None
+
+    def drain(self) -> list[T]:
+        items = list(self._queue)
+        self._queue.clear()
+        return items
+
+    async def get(self) -> T:
+        while not self._queue:
+            self._waiter = asyncio.get_running_loop().create_future()
+            try:
+                await self._waiter
+            finally:
+                self._waiter = None
+        return self._queue.popleft()
+
+
+class Bus:
+    """Publish/subscribe by message type. One bus per daemon; no globals."""
+
+    def __init__(self) -> None:
+        self._by_type: dict[type, list[Subscription[Any]]] = {}
+        self._all: list[Subscription[Any]] = []
+        self._latest: dict[type, Any] = {}
+        self._published = 0
+
+    def publish(self, msg: object) -> None:
+        kind = type(msg)
+        self._latest[kind] = msg
+        self._published += 1
+        for sub in self._by_type.get(kind, ()):
+            sub._push(msg)
+        for sub in self._all:
+            sub._push(msg)
+
+    def subscribe(self, *types: type[T], maxsize: int = 64) -> Subscription[T]:
+        """Subscribe to the given message types, or to every message when none is given."""
+        sub: Subscription[T] = Subscription(tuple(types), maxsize)
+        if not types:
+            self._all.append(sub)
+        for kind in types:
+            self._by_type.setdefault(kind, []).append(sub)
+        return sub
+
+    def unsubscribe(self, sub: Subscription[Any]) -> None:
+        if sub in self._all:
+            self._all.remove(sub)
+        for subs in self._by_type.values():
+            if sub in subs:
+                subs.remove(sub)
+
+    def latest(self, kind: type[T]) -> T | None:
+        value: T | None = self._latest.get(kind)
+        return value
+
+    def statistics(self) -> BusStatistics:
+        subs = {id(s): s for s in self._all}
+        for lst in self._by_type.values():
+            subs.update({id(s): s for s in lst})
+        return BusStatistics(
+            published=self._published,
+            dropped=sum(s.dropped for s in subs.values()),
+            subscribers=len(subs),
+        )

@@ -1,0 +1,287 @@
+"""Configuration: TOML files validated once, at start, into frozen pydantic models.
+
+Every model refuses unknown keys. The defaults describe the reference SeaBot float
+(paper Tables 1 and 3, HARDWARE.md); ``config/default.toml`` spells them out and a test
+keeps the two equal. Conventions: SI units in every key, z positive downward, piston
+volume V_p relative to neutral buoyancy at the surface, positive = more buoyant.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from seabotd.errors import ConfigError
+
+CONFIG_VERSION = 1
+
+
+class Section(BaseModel):
+    """Base of every configuration section: frozen, unknown keys refused."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class FloatConfig(Section):
+    """Physical parameters of the float as the daemon believes them (paper Tables 1, 3)."""
+
+    mass_kg: float = Field(9.0, gt=0)
+    added_mass_kg: float = Field(9.0, ge=0)
+    water_density_kg_m3: float = Field(1025.0, gt=0)
+    gravity_m_s2: float = Field(9.81, gt=0)
+    cross_section_m2: float = Field(4.5e-2, gt=0)
+    drag_coefficient: float = Field(1.0, gt=0)
+    chi_m2: float = 2.15e-6
+    piston_volume_min_m3: float = -2.148e-5
+    piston_volume_max_m3: float = 1.503e-4
+    piston_rate_max_m3_s: float = Field(1.431e-6, gt=0)
+    piston_rate_mechanical_max_m3_s: float = Field(5.32e-6, gt=0)
+    piston_tick_volume_m3: float = Field(7.16e-8, gt=0)
+    piston_stroke_ticks: int = Field(2400, gt=0)
+    motor_power_w: float = Field(19.8, ge=0)
+    electronics_power_w: float = Field(2.5, ge=0)
+    battery_capacity_wh: float = Field(226.0, gt=0)
+    max_depth_m: float = Field(50.0, gt=0)
+
+    @model_validator(mode="after")
+    def _piston_range(self) -> FloatConfig:
+        if self.piston_volume_min_m3 >= self.piston_volume_max_m3:
+            raise ValueError("piston_volume_min_m3 must be below piston_volume_max_m3")
+        return self
+
+    @property
+    def virtual_mass_kg(self) -> float:
+        return self.mass_kg + self.added_mass_kg
+
+    @property
+    def a(self) -> float:
+        """A = rho g / m_v (paper eq. 7)."""
+        return self.water_density_kg_m3 * self.gravity_m_s2 / self.virtual_mass_kg
+
+    @property
+    def b(self) -> float:
+        """B = C_d S rho / (2 m_v) (paper eq. 7)."""
+        return (
+            self.drag_coefficient
+            * self.cross_section_m2
+            * self.water_density_kg_m3
+            / (2.0 * self.virtual_mass_kg)
+        )
+
+
+class MaterialConfig(Section):
+    """Mechanical properties of a hull material (paper Table 2)."""
+
+    young_modulus_pa: float = Field(gt=0)
+    elastic_limit_pa: float = Field(gt=0)
+    poisson_ratio: float = Field(gt=-1, lt=0.5)
+    density_kg_m3: float = Field(gt=0)
+
+
+def _pc() -> MaterialConfig:
+    return MaterialConfig(
+        young_modulus_pa=2.3e9, elastic_limit_pa=65e6, poisson_ratio=0.37, density_kg_m3=1200
+    )
+
+
+def _pom() -> MaterialConfig:
+    return MaterialConfig(
+        young_modulus_pa=2.8e9, elastic_limit_pa=67e6, poisson_ratio=0.35, density_kg_m3=1410
+    )
+
+
+class HullConfig(Section):
+    """Hull geometry and materials (paper section 3.1): a tube closed by two caps."""
+
+    tube: MaterialConfig = Field(default_factory=_pc)
+    caps: MaterialConfig = Field(default_factory=_pom)
+    tube_outer_diameter_m: float = Field(0.12, gt=0)
+    tube_thickness_m: float = Field(5e-3, gt=0)
+    tube_length_m: float = Field(0.6, gt=0)
+    cap_thickness_m: float = Field(0.02, gt=0)
+    internal_pressure_pa: float = Field(0.6e5, ge=0)
+    float_volume_m3: float = Field(8.8e-3, gt=0)
+    water_compressibility_pa_inv: float = Field(4.27e-10, ge=0)
+
+    @model_validator(mode="after")
+    def _wall(self) -> HullConfig:
+        if 2 * self.tube_thickness_m >= self.tube_outer_diameter_m:
+            raise ValueError("tube_thickness_m must be less than half the outer diameter")
+        return self
+
+
+class DesignConfig(Section):
+    """Inputs of the section 6 validation rules that are not float properties."""
+
+    velocity_disturbance_m_s: float = Field(5e-3, ge=0)
+    velocity_tolerance_m_s: float = Field(0.01, gt=0)
+    energy_delta_z_m: float = Field(50.0, gt=0)
+    energy_velocity_m_s: float = Field(0.05, gt=0)
+    target_depth_m: float = Field(0.0, ge=0)
+
+
+class PressureSensorConfig(Section):
+    """TE 89BSD external pressure sensor (HARDWARE.md)."""
+
+    address: int = Field(0x77, ge=0x03, le=0x77)
+    period_s: float = Field(0.2, gt=0)
+    reset_wait_s: float = Field(0.03, ge=0)
+    conversion_wait_s: float = Field(0.02, ge=0)
+    timeout_s: float = Field(0.5, gt=0)
+    full_scale_bar: float = Field(6.0, gt=0)
+    stuck_samples: int = Field(10, ge=2)
+
+
+class PistonConfig(Section):
+    """Piston board (HARDWARE.md): set point refresh keeps its 60 s firmware watchdog fed."""
+
+    address: int = Field(0x38, ge=0x03, le=0x77)
+    period_s: float = Field(0.2, gt=0)
+    refresh_s: float = Field(5.0, gt=0)
+    timeout_s: float = Field(0.5, gt=0)
+    reset_timeout_s: float = Field(300.0, gt=0)
+
+
+class EstimationConfig(Section):
+    """EKF of eq. 18 on (dz, z, V0, chi): priors, noises and the innovation gate."""
+
+    v0_prior_m3: float = 1.1e-4
+    chi_prior_m2: float = 1.0e-6
+    v0_sigma_m3: float = Field(4e-5, gt=0)
+    chi_sigma_m2: float = Field(2e-6, gt=0)
+    depth_noise_m: float = Field(2e-3, gt=0)
+    acceleration_noise_m_s2: float = Field(2e-5, gt=0)
+    v0_drift_m3_per_sqrt_s: float = Field(2e-9, ge=0)
+    chi_drift_m2_per_sqrt_s: float = Field(2e-10, ge=0)
+    gate_sigmas: float = Field(5.0, gt=0)
+    reacquire_samples: int = Field(5, ge=3)
+    reacquire_tolerance_m: float = Field(0.02, gt=0)
+    max_prediction_s: float = Field(10.0, gt=0)
+    surface_samples: int = Field(10, ge=1)
+
+
+class ControlConfig(Section):
+    """State feedback of eq. 17 on the vector field of eq. 13, and the sinking FSM."""
+
+    alpha_m: float = Field(1.0, gt=0)
+    pole_s: float = Field(-1.0, lt=0)
+    transition_depth_m: float = Field(0.3, gt=0)
+    limit_velocity_m_s: float = Field(0.04, gt=0)
+    sink_rate_m3_s: float = Field(1.431e-6, gt=0)
+    departure_depth_m: float = Field(0.01, gt=0)
+    integral_gain: float = Field(0.0, ge=0)
+    deadband_ticks: float = Field(0.6, ge=0)
+    surface_depth_m: float = Field(0.1, gt=0)
+
+
+class MissionLimits(Section):
+    """Bounds every mission is checked against before the float dives."""
+
+    max_depth_m: float = Field(50.0, gt=0)
+    max_limit_velocity_m_s: float = Field(0.3, gt=0)
+
+
+class RecorderConfig(Section):
+    """MCAP recorder."""
+
+    enabled: bool = True
+    flush_period_s: float = Field(2.0, gt=0)
+    queue_size: int = Field(100_000, ge=100)
+
+
+class FaultConfig(Section):
+    """One injected fault: on `device`, of `kind`, from `start_s` for `duration_s` (sim time)."""
+
+    device: Literal["pressure", "piston"]
+    kind: Literal["garbage", "stuck", "nack"]
+    start_s: float = Field(ge=0)
+    duration_s: float = Field(gt=0)
+
+
+class SimConfig(Section):
+    """The *true* simulated float, which the estimator does not know."""
+
+    piston_offset_m3: float = 1.503e-4
+    chi_m2: float = 2.0e-6
+    chi2_m: float = 2.0e-8
+    drag_coefficient: float = Field(1.0, gt=0)
+    water_density_kg_m3: float = Field(1025.0, gt=0)
+    waterline_area_m2: float = Field(5e-3, gt=0)
+    surface_damping_s_inv: float = Field(1.0, ge=0)
+    atmospheric_pressure_pa: float = Field(101325.0, gt=0)
+    water_temperature_c: float = 15.0
+    pressure_noise_pa: float = Field(10.0, ge=0)
+    piston_speed_ticks_s: float = Field(20.0, gt=0)
+    physics_step_s: float = Field(0.05, gt=0)
+    seed: int = 1
+    start_utc: str = "2019-10-10T15:06:00Z"
+    faults: tuple[FaultConfig, ...] = ()
+
+
+class Config(Section):
+    """The whole daemon configuration; each task receives only its own section."""
+
+    version: int = CONFIG_VERSION
+    float_id: str = Field("seabot1", pattern=r"^[A-Za-z0-9_-]+$")
+    float: FloatConfig = Field(default_factory=FloatConfig)  # type: ignore[valid-type]
+    hull: HullConfig = Field(default_factory=HullConfig)
+    design: DesignConfig = Field(default_factory=DesignConfig)
+    pressure_sensor: PressureSensorConfig = Field(default_factory=PressureSensorConfig)
+    piston: PistonConfig = Field(default_factory=PistonConfig)
+    estimation: EstimationConfig = Field(default_factory=EstimationConfig)
+    control: ControlConfig = Field(default_factory=ControlConfig)
+    mission: MissionLimits = Field(default_factory=MissionLimits)
+    recorder: RecorderConfig = Field(default_factory=RecorderConfig)
+    sim: SimConfig = Field(default_factory=SimConfig)
+
+    @model_validator(mode="after")
+    def _version(self) -> Config:
+        if self.version > CONFIG_VERSION:
+            raise ValueError(
+                f"version {self.version} is from a newer seabotd (this one reads {CONFIG_VERSION})"
+            )
+        if self.version < 1:
+            raise ValueError("version must be >= 1")
+        return self
+
+
+def format_validation_error(source: str, err: ValidationError) -> str:
+    """One line per problem: `file: key.path: reason`."""
+    lines = []
+    for e in err.errors():
+        loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
+        msg = e["msg"]
+        if e["type"] == "extra_forbidden":
+            msg = "unknown key"
+        lines.append(f"{source}: {loc}: {msg}")
+    return "; ".join(lines)
+
+
+def read_toml(path: Path, error: type[Exception]) -> dict[str, Any]:
+    """Read a TOML file, turning every failure into `error` with a one-line message."""
+    try:
+        text = path.read_bytes()
+    except FileNotFoundError:
+        raise error(f"{path}: no such file") from None
+    except OSError as exc:
+        raise error(f"{path}: cannot read: {exc.strerror}") from None
+    try:
+        return tomllib.loads(text.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise error(f"{path}: not UTF-8 text") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{path}: malformed TOML: {exc}") from None
+
+
+def load_config(path: Path | None = None) -> Config:
+    """Load and validate a config file; None gives the bundled reference float."""
+    if path is None:
+        return Config()
+    data = read_toml(path, ConfigError)
+    try:
+        return Config.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(str(path), exc)) from None

@@ -1,0 +1,137 @@
+"""Messages of the in-process bus: frozen, slotted dataclasses, SI units in field names.
+
+The topic of a message is its type; ``TOPIC`` names its channel on MCAP and Zenoh as
+``seabot/<float_id>/<TOPIC>``. ``time_s`` is the event loop's clock (monotonic, virtual
+in simulation); the recorder turns it into UTC.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+
+@dataclass(frozen=True, slots=True)
+class PressureSample:
+    """One 89BSD reading (pressure in Pa absolute). `valid` is False for a flagged sample."""
+
+    TOPIC: ClassVar[str] = "pressure_sample"
+    time_s: float
+    pressure_pa: float
+    temperature_c: float
+    valid: bool = True
+    over_range: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class PistonState:
+    """Piston board state. volume_m3 is V_m of the paper (eq. 18): positive = more buoyant."""
+
+    TOPIC: ClassVar[str] = "piston_state"
+    time_s: float
+    position_ticks: int
+    volume_m3: float
+    setpoint_ticks: int
+    switch_out: bool
+    switch_in: bool
+    mode: str
+    motor_on: bool
+
+
+@dataclass(frozen=True, slots=True)
+class PistonCommand:
+    """What control (or safety) wants from the piston: a set point in ticks."""
+
+    TOPIC: ClassVar[str] = "piston_command"
+    time_s: float
+    setpoint_ticks: int
+    volume_m3: float
+    rate_m3_s: float
+    mode: str
+
+
+@dataclass(frozen=True, slots=True)
+class DepthEstimate:
+    """EKF output (eq. 18): state (dz, z, V0, chi), its variances, and trust."""
+
+    TOPIC: ClassVar[str] = "depth_estimate"
+    time_s: float
+    depth_m: float
+    velocity_m_s: float
+    v0_m3: float
+    chi_m2: float
+    valid: bool
+    depth_var_m2: float
+    velocity_var_m2_s2: float
+    v0_var_m6: float
+    chi_var_m4: float
+    innovation_m: float
+    rejected: int
+
+
+@dataclass(frozen=True, slots=True)
+class DepthSetpoint:
+    """The mission's current target. waypoint is -1 before the first and while surfacing."""
+
+    TOPIC: ClassVar[str] = "depth_setpoint"
+    time_s: float
+    depth_m: float
+    limit_velocity_m_s: float
+    waypoint: int
+    phase: str
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyStatus:
+    """Safety verdict: `emergency` is latched once raised."""
+
+    TOPIC: ClassVar[str] = "safety_status"
+    time_s: float
+    emergency: bool
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class DeviceHealth:
+    """A device went down or came back (published on each change only)."""
+
+    TOPIC: ClassVar[str] = "device_health"
+    time_s: float
+    device: str
+    healthy: bool
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class SimTruth:
+    """Ground truth of the simulated float (simulation only)."""
+
+    TOPIC: ClassVar[str] = "sim/truth"
+    time_s: float
+    depth_m: float
+    velocity_m_s: float
+    piston_volume_m3: float
+    motor_time_s: float
+
+
+Message = (
+    PressureSample
+    | PistonState
+    | PistonCommand
+    | DepthEstimate
+    | DepthSetpoint
+    | SafetyStatus
+    | DeviceHealth
+    | SimTruth
+)
+
+ALL_MESSAGES: tuple[type, ...] = (
+    PressureSample,
+    PistonState,
+    PistonCommand,
+    DepthEstimate,
+    DepthSetpoint,
+    SafetyStatus,
+    DeviceHealth,
+    SimTruth,
+)

@@ -1,0 +1,1 @@
+"""Missions: the file format (`model`) and the pure state machine (`plan`)."""
