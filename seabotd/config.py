@@ -149,7 +149,7 @@ class EstimationConfig(Section):
     """EKF of eq. 18 on (dz, z, V0, chi): priors, noises and the innovation gate."""
 
     v0_prior_m3: float = 1.1e-4
-    chi_prior_m2: float = 1.0e-6
+    chi_prior_m2: float = 0.9e-6
     v0_sigma_m3: float = Field(4e-5, gt=0)
     chi_sigma_m2: float = Field(2e-6, gt=0)
     depth_noise_m: float = Field(2e-3, gt=0)
@@ -159,7 +159,8 @@ class EstimationConfig(Section):
     gate_sigmas: float = Field(5.0, gt=0)
     reacquire_samples: int = Field(5, ge=3)
     reacquire_tolerance_m: float = Field(0.02, gt=0)
-    max_prediction_s: float = Field(10.0, gt=0)
+    max_prediction_s: float = Field(20.0, gt=0)
+    surface_gate_m: float = Field(0.5, gt=0)
     surface_samples: int = Field(10, ge=1)
 
 
@@ -174,7 +175,9 @@ class ControlConfig(Section):
     departure_depth_m: float = Field(0.01, gt=0)
     integral_gain: float = Field(0.0, ge=0)
     deadband_ticks: float = Field(0.6, ge=0)
+    velocity_interval_fraction: float = Field(0.25, ge=0, lt=1)
     surface_depth_m: float = Field(0.1, gt=0)
+    surface_settle_s: float = Field(30.0, ge=0)
 
 
 class MissionLimits(Section):
@@ -202,7 +205,11 @@ class FaultConfig(Section):
 
 
 class SimConfig(Section):
-    """The *true* simulated float, which the estimator does not know."""
+    """The *true* simulated float, which the estimator does not know.
+
+    `start_utc` is the simulated UTC at start; by default one minute before a mission
+    scheduled at a fixed time, or the current time for a mission starting "now".
+    """
 
     piston_offset_m3: float = 1.503e-4
     chi_m2: float = 2.0e-6
@@ -217,7 +224,7 @@ class SimConfig(Section):
     piston_speed_ticks_s: float = Field(20.0, gt=0)
     physics_step_s: float = Field(0.05, gt=0)
     seed: int = 1
-    start_utc: str = "2019-10-10T15:06:00Z"
+    start_utc: str | None = None
     faults: tuple[FaultConfig, ...] = ()
 
 

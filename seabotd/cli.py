@@ -1,0 +1,233 @@
+"""The `seabotd` command line.
+
+    seabotd [--sim] [--config FILE] [--mission FILE] [--speed FACTOR|max] [--log-dir DIR]
+    seabotd design [--config FILE] [--json]
+    seabotd mission check MISSION.toml [--config FILE] [--json]
+
+Exit status: 0 done, 1 a failure while running, 2 bad input, 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import sys
+from collections.abc import Callable, Sequence
+from datetime import UTC, datetime
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from seabotd.clock import VirtualTimeLoop
+from seabotd.config import Config, load_config
+from seabotd.errors import SeabotError
+from seabotd.mission.model import Mission, check_limits, load_mission
+from seabotd.sim.report import format_summary
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+def bundled(name: str) -> Path:
+    """A file shipped with seabotd under config/ (default missions)."""
+    return Path(str(resources.files("seabotd") / "data" / name))
+
+
+def _speed(text: str) -> float | None:
+    if text == "max":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number or 'max'") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError("speed must be positive")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="seabotd",
+        description="SeaBot profiling float daemon. Subcommands: design, mission check.",
+    )
+    p.add_argument("--sim", action="store_true", help="run against the simulated float")
+    p.add_argument("--config", type=Path, help="float configuration (TOML); default: bundled")
+    p.add_argument(
+        "--mission", type=Path, help="mission file (TOML); default: the bundled demo mission"
+    )
+    p.add_argument(
+        "--speed",
+        type=_speed,
+        default=1.0,
+        metavar="FACTOR|max",
+        help="simulation speed: a factor of real time, or max (default 1)",
+    )
+    p.add_argument("--log-dir", type=Path, default=Path("runs"), help="MCAP directory (runs/)")
+    p.add_argument("--no-log", action="store_true", help="do not record MCAP")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    return p
+
+
+def _fail(message: str, code: int) -> int:
+    print(f"seabotd: error: {message}", file=sys.stderr)
+    return code
+
+
+def _log_path(log_dir: Path, float_id: str, when: datetime) -> Path:
+    log_dir.mkdir(parents=True, exist_ok=True)
+    stem = f"{float_id}-{when.strftime('%Y%m%dT%H%M%SZ')}"
+    path = log_dir / f"{stem}.mcap"
+    n = 1
+    while path.exists():
+        path = log_dir / f"{stem}-{n}.mcap"
+        n += 1
+    return path
+
+
+class _Progress:
+    """tqdm bar over mission time (lazy import: only long runs need it)."""
+
+    def __init__(self, total_s: float) -> None:
+        from tqdm import tqdm
+
+        self._bar = tqdm(
+            total=round(total_s), unit="s", desc="mission", file=sys.stderr, mininterval=0.5,
+            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} s mission time "
+            "[{elapsed}<{remaining}]",
+        )
+        self._done = 0
+
+    def __call__(self, elapsed_s: float) -> None:
+        step = round(elapsed_s) - self._done
+        if step > 0:
+            self._bar.update(step)
+            self._done += step
+
+    def close(self) -> None:
+        self._bar.close()
+
+
+def _first_seabot_error(exc: BaseException) -> SeabotError | None:
+    if isinstance(exc, SeabotError):
+        return exc
+    if isinstance(exc, BaseExceptionGroup):
+        for inner in exc.exceptions:
+            found = _first_seabot_error(inner)
+            if found is not None:
+                return found
+    return None
+
+
+def run(args: argparse.Namespace) -> int:
+    from seabotd.daemon import run_daemon, sim_epoch
+
+    try:
+        cfg: Config = load_config(args.config)
+        mission_path = args.mission or bundled("missions/default.toml")
+        mission: Mission = load_mission(mission_path)
+        check_limits(mission, cfg.mission, str(mission_path))
+        _check_envelope(mission, cfg, str(mission_path))
+    except SeabotError as exc:
+        return _fail(str(exc), EXIT_USAGE)
+    if not args.sim:
+        return _fail(
+            "hardware mode needs the float's I2C bus; on a laptop use --sim", EXIT_FAILED
+        ) if not Path("/dev/i2c-1").exists() else _run_hardware(cfg, mission, args)
+
+    when = sim_epoch(cfg, mission) if cfg.sim.start_utc or mission.start != "now" else datetime.now(UTC)
+    log_path = None if args.no_log else _log_path(args.log_dir, cfg.float_id, when)
+    progress = None
+    if args.speed is None and not args.no_progress:
+        progress = _Progress(mission.duration_s)
+    print(
+        f"seabotd: simulating {mission_path} ({mission.duration_s / 3600:.2f} h, "
+        f"{len(mission.waypoint)} waypoints) at "
+        f"{'max speed' if args.speed is None else f'{args.speed:g}x real time'}",
+        file=sys.stderr,
+    )
+    speed = args.speed
+
+    def factory() -> asyncio.AbstractEventLoop:
+        return VirtualTimeLoop(speed=speed)
+
+    code, result = _execute(factory, lambda: run_daemon(cfg, mission, log_path=log_path,
+                                                        progress=progress))
+    if progress is not None:
+        progress.close()
+    if log_path is not None and log_path.exists():
+        print(f"mcap: {log_path}")
+    if result is not None:
+        if result.summary is not None:
+            print(format_summary(result.summary))
+        print(
+            f"simulated {result.sim_time_s:.0f} s in {result.wall_time_s:.1f} s "
+            f"({result.sim_time_s / max(result.wall_time_s, 1e-9):.0f}x real time)"
+        )
+    return code
+
+
+def _check_envelope(mission: Mission, cfg: Config, source: str) -> None:
+    """The design rules of seabotd.design (issue 3), when available."""
+    try:
+        from seabotd.design.mission_check import check_mission
+    except ImportError:  # pragma: no cover - the design package ships with seabotd
+        return
+    result = check_mission(mission, cfg)
+    if not result.ok:
+        from seabotd.errors import MissionError
+
+        raise MissionError(f"{source}: " + "; ".join(result.violations))
+
+
+def _execute(
+    factory: Callable[[], asyncio.AbstractEventLoop] | None, main: Callable[[], Any]
+) -> tuple[int, Any]:
+    try:
+        with asyncio.Runner(loop_factory=factory) as runner:
+            return EXIT_OK, runner.run(main())
+    except KeyboardInterrupt:
+        print("seabotd: interrupted; piston sent out, log closed", file=sys.stderr)
+        return EXIT_INTERRUPTED, None
+    except BaseException as exc:
+        err = _first_seabot_error(exc)
+        if err is None:
+            raise
+        return _fail(str(err), EXIT_FAILED), None
+
+
+def _run_hardware(cfg: Config, mission: Mission, args: argparse.Namespace) -> int:
+    from seabotd.daemon import run_daemon
+    from seabotd.drivers.i2c import Smbus2Bus
+
+    try:
+        i2c = Smbus2Bus(1)
+    except SeabotError as exc:
+        return _fail(str(exc), EXIT_FAILED)
+    log_path = None if args.no_log else _log_path(args.log_dir, cfg.float_id, datetime.now(UTC))
+    code, _ = _execute(None, lambda: run_daemon(cfg, mission, i2c=i2c, log_path=log_path))
+    if log_path is not None and log_path.exists():
+        print(f"mcap: {log_path}")
+    return code
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["design"]:
+        from seabotd.design.cli import design_main
+
+        return design_main(argv[1:])
+    if argv[:2] == ["mission", "check"]:
+        from seabotd.design.cli import mission_check_main
+
+        return mission_check_main(argv[2:])
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.WARNING,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    return run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,131 @@
+"""The depth controller: sinking FSM, state feedback (eq. 17), piston limits.
+
+Modes:
+
+* ``surface``: piston fully out (tick 0); the float rests at the surface.
+* ``sink``: retract the piston at `sink_rate_m3_s` until the float leaves the surface.
+  At that moment it is close to neutral: V_p = -r t with t = (6 d / (A r))^(1/3) the
+  time a float taking on volume at rate r needs to sink by d (eq. 7 near z = 0), so
+  V0 = -V_m - r t is observed directly instead of trusting the prior. The piston then
+  goes back to just below neutral to sink slowly to the transition depth z_f.
+* ``control``: eq. 17 below z_f, on the economical choice of section 5.1, integrated
+  into a piston volume bounded by the piston's volume and rate limits.
+* ``hold``: the estimate cannot be trusted: keep the piston where it is.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+from seabotd.config import ControlConfig, FloatConfig
+from seabotd.control.law import beta_for, economical_rate
+
+Mode = Literal["surface", "sink", "descend", "control", "hold"]
+
+
+@dataclass(frozen=True, slots=True)
+class Command:
+    mode: Mode
+    setpoint_ticks: int
+    volume_m3: float
+    rate_m3_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class Departure:
+    """Where the float left the surface: an observation of V0."""
+
+    v0_m3: float
+    sigma_m3: float
+
+
+class DepthController:
+    def __init__(self, flt: FloatConfig, cfg: ControlConfig) -> None:
+        self.flt = flt
+        self.cfg = cfg
+        self.a = flt.a
+        self.b = flt.b
+        self.tick = flt.piston_tick_volume_m3
+        self.v_min = -flt.piston_stroke_ticks * self.tick
+        self.mode: Mode = "surface"
+        self.volume_m3 = 0.0  # commanded V_m
+        self.setpoint_ticks = 0
+        self._above = 0
+        self._rate = 0.0
+        # Interval of admissible limit velocities for the economical choice (5.1).
+        self._fractions = (1.0 - cfg.velocity_interval_fraction, 1.0)
+
+    def _set_volume(self, v_m: float) -> None:
+        v_m = min(0.0, max(self.v_min, v_m))
+        self.volume_m3 = v_m
+        desired = -v_m / self.tick
+        if abs(desired - self.setpoint_ticks) > self.cfg.deadband_ticks:
+            self.setpoint_ticks = round(desired)
+
+    def _command(self, rate: float) -> Command:
+        return Command(self.mode, self.setpoint_ticks, self.volume_m3, rate)
+
+    def surface(self) -> Command:
+        self.mode = "surface"
+        self.volume_m3 = 0.0
+        self.setpoint_ticks = 0
+        return self._command(0.0)
+
+    def step(
+        self,
+        dt: float,
+        dive: bool,
+        dz: float,
+        z: float,
+        v_m_measured: float,
+        v0: float,
+        chi: float,
+        valid: bool,
+        zbar: float,
+        limit_velocity: float,
+    ) -> tuple[Command, Departure | None]:
+        cfg = self.cfg
+        if not dive:
+            return self.surface(), None
+        departure = None
+        if self.mode == "surface":
+            self.mode = "sink"
+            self.volume_m3 = v_m_measured
+            self._above = 0
+        if self.mode == "sink":
+            self._above = self._above + 1 if z > cfg.departure_depth_m else 0
+            if self._above >= 2:
+                r = cfg.sink_rate_m3_s
+                t = (6.0 * max(z, 1e-4) / (self.a * r)) ** (1.0 / 3.0)
+                v0_obs = -v_m_measured - r * t
+                departure = Departure(v0_obs, sigma_m3=max(r * t * 0.25, 2 * self.tick))
+                v_sink = 0.5 * limit_velocity
+                self.mode = "descend"
+                self._set_volume(-v0_obs - self.b / self.a * v_sink * v_sink)
+                return self._command(0.0), departure
+            self._set_volume(self.volume_m3 - cfg.sink_rate_m3_s * dt)
+            return self._command(-cfg.sink_rate_m3_s), None
+        if self.mode == "descend":
+            if z < cfg.transition_depth_m:
+                return self._command(0.0), None
+            self.mode = "control"
+        if not valid:
+            self.mode = "hold"
+            return self._command(0.0), None
+        self.mode = "control"
+        # Keep the integrated command within reach of the real piston (no wind-up).
+        lag = 8 * self.tick
+        v_cmd = min(v_m_measured + lag, max(v_m_measured - lag, self.volume_m3))
+        beta = beta_for(limit_velocity)
+        betas = (beta * self._fractions[0], beta * self._fractions[1])
+        u = economical_rate(
+            dz, z, v_cmd + v0, chi, zbar, cfg.alpha_m, betas, cfg.pole_s, self.a, self.b
+        )
+        rate_max = self.flt.piston_rate_max_m3_s
+        u = min(rate_max, max(-rate_max, u))
+        if not math.isfinite(u):
+            u = 0.0
+        self._set_volume(v_cmd + u * dt)
+        return self._command(u), departure

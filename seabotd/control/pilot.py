@@ -1,0 +1,104 @@
+"""The depth pilot: estimation and control for one pressure reading, as pure code.
+
+The daemon's 5 Hz task and the benchmark's bare loop both drive this one object, so
+what is measured is what flies. No I/O, no clock: time comes in as an argument.
+"""
+
+from __future__ import annotations
+
+import math
+
+from seabotd.config import ControlConfig, EstimationConfig, FloatConfig
+from seabotd.control.controller import Command, DepthController
+from seabotd.estimation.depth import SurfaceReference, depth_m
+from seabotd.estimation.ekf import DepthEkf
+from seabotd.messages import DepthEstimate, PistonCommand
+from seabotd.mission.plan import Target
+
+
+class DepthPilot:
+    def __init__(self, flt: FloatConfig, est: EstimationConfig, ctl: ControlConfig) -> None:
+        self.flt = flt
+        self.ctl = ctl
+        self.rho_g = flt.water_density_kg_m3 * flt.gravity_m_s2
+        self.ekf = DepthEkf(flt.a, flt.b, est)
+        self.controller = DepthController(flt, ctl)
+        self.surface_ref = SurfaceReference(est.surface_samples)
+        self._last_t: float | None = None
+        self._was_surface = True
+        self._surface_since = -math.inf  # the float is assumed at rest at the surface at start
+
+    def step(
+        self, time_s: float, pressure_pa: float | None, v_m: float, target: Target
+    ) -> tuple[DepthEstimate, PistonCommand]:
+        """One step: `pressure_pa` is None when no trustworthy reading arrived."""
+        dt = 0.0 if self._last_t is None else max(0.0, time_s - self._last_t)
+        self._last_t = time_s
+        ekf = self.ekf
+        ctl = self.controller
+        dive = target.phase == "dive"
+        at_surface = ctl.mode in ("surface", "sink")
+        z_meas = math.nan
+        if ctl.mode == "surface" and not self._was_surface:
+            self._surface_since = time_s
+            self.surface_ref.restart()
+        self._was_surface = ctl.mode == "surface"
+        if pressure_pa is not None:
+            # The surface pressure is read only once the float has come to rest there.
+            if (
+                at_surface
+                and time_s - self._surface_since >= self.ctl.surface_settle_s
+                and depth_m(pressure_pa, self.surface_ref.pressure_pa, self.rho_g)
+                < self.ctl.surface_depth_m
+            ):
+                self.surface_ref.add(pressure_pa)
+            z_meas = depth_m(pressure_pa, self.surface_ref.pressure_pa, self.rho_g)
+        if at_surface:
+            if pressure_pa is not None:
+                ekf.hold(time_s, max(0.0, z_meas))
+        else:
+            ekf.predict(v_m, dt)
+            if pressure_pa is not None:
+                ekf.update(time_s, z_meas)
+        dz, z, v0, chi = (float(v) for v in ekf.x)
+        cmd, departure = ctl.step(
+            dt,
+            dive,
+            dz,
+            z,
+            v_m,
+            v0,
+            chi,
+            ekf.valid,
+            target.depth_m,
+            target.limit_velocity_m_s,
+        )
+        if departure is not None:
+            ekf.observe_v0(departure.v0_m3, departure.sigma_m3)
+            ekf.hold(time_s, z)
+        p = ekf.p
+        estimate = DepthEstimate(
+            time_s=time_s,
+            depth_m=z,
+            velocity_m_s=dz,
+            v0_m3=float(ekf.x[2]),
+            chi_m2=float(ekf.x[3]),
+            valid=ekf.valid,
+            depth_var_m2=float(p[1, 1]),
+            velocity_var_m2_s2=float(p[0, 0]),
+            v0_var_m6=float(p[2, 2]),
+            chi_var_m4=float(p[3, 3]),
+            innovation_m=ekf.last_innovation,
+            rejected=ekf.rejected,
+        )
+        return estimate, _to_message(time_s, cmd)
+
+
+def _to_message(time_s: float, cmd: Command) -> PistonCommand:
+    return PistonCommand(
+        time_s=time_s,
+        setpoint_ticks=cmd.setpoint_ticks,
+        volume_m3=cmd.volume_m3,
+        rate_m3_s=cmd.rate_m3_s,
+        mode=cmd.mode,
+    )

@@ -1,0 +1,61 @@
+"""The 5 Hz depth-control task: one EKF + control step per pressure reading."""
+
+from __future__ import annotations
+
+import asyncio
+
+from seabotd.bus import Bus
+from seabotd.config import Config
+from seabotd.control.pilot import DepthPilot
+from seabotd.messages import (
+    DepthSetpoint,
+    PistonCommand,
+    PistonState,
+    PressureSample,
+    SafetyStatus,
+)
+from seabotd.mission.plan import Target
+
+_WAITING = Target("waiting", -1, 0.0, 0.0)
+
+
+def target_of(sp: DepthSetpoint | None) -> Target:
+    if sp is None:
+        return _WAITING
+    return Target(sp.phase, sp.waypoint, sp.depth_m, sp.limit_velocity_m_s)  # type: ignore[arg-type]
+
+
+async def run_depth_control(bus: Bus, cfg: Config) -> None:
+    """Feed each pressure reading to the pilot; publish its estimate and piston command.
+
+    Without a reading for 2.5 periods the EKF predicts alone. Safety outranks the
+    mission: after an emergency the command is the piston fully out.
+    """
+    loop = asyncio.get_running_loop()
+    pilot = DepthPilot(cfg.float, cfg.estimation, cfg.control)
+    samples = bus.subscribe(PressureSample, maxsize=16)
+    wait_s = 2.5 * cfg.pressure_sensor.period_s
+    surfacing = Target("surfacing", -1, 0.0, cfg.control.limit_velocity_m_s)
+    try:
+        while True:
+            try:
+                async with asyncio.timeout(wait_s):
+                    sample = await samples.get()
+                time_s = sample.time_s
+                pressure = sample.pressure_pa if sample.valid else None
+            except TimeoutError:
+                time_s, pressure = loop.time(), None
+            piston = bus.latest(PistonState)
+            v_m = piston.volume_m3 if piston is not None else 0.0
+            safety = bus.latest(SafetyStatus)
+            if safety is not None and safety.emergency:
+                target = surfacing
+            else:
+                target = target_of(bus.latest(DepthSetpoint))
+            estimate, command = pilot.step(time_s, pressure, v_m, target)
+            if safety is not None and safety.emergency:
+                command = PistonCommand(time_s, 0, 0.0, 0.0, "emergency")
+            bus.publish(estimate)
+            bus.publish(command)
+    finally:
+        bus.unsubscribe(samples)

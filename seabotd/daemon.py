@@ -1,0 +1,145 @@
+"""The daemon: every task of the float in one `asyncio.TaskGroup`.
+
+Hardware or simulation differ only in the I2C bus handed to the drivers (smbus2, or
+the emulated bus of `seabotd.sim.world`) and in the UTC clock.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import datetime, timedelta
+from pathlib import Path
+
+from seabotd.bus import Bus
+from seabotd.clock import SimulatedUtcClock, SystemUtcClock, UtcClock, parse_utc
+from seabotd.config import Config
+from seabotd.control.task import run_depth_control
+from seabotd.drivers.bsd89 import run_pressure_sensor
+from seabotd.drivers.i2c import I2CBus
+from seabotd.drivers.piston import run_piston
+from seabotd.messages import DepthEstimate, SimTruth
+from seabotd.mission.model import Mission
+from seabotd.mission.plan import MissionPlan
+from seabotd.mission.runner import run_mission
+from seabotd.recorder import McapRecorder, run_recorder
+from seabotd.safety.rules import SafetyLimits
+from seabotd.safety.watchdog import run_safety
+from seabotd.sim.report import MissionReport, MissionSummary
+
+
+@dataclass(frozen=True, slots=True)
+class RunResult:
+    mcap_path: Path | None
+    summary: MissionSummary | None
+    sim_time_s: float
+    wall_time_s: float
+
+
+class _MissionOver(Exception):
+    """Raised inside the task group to stop every task once the mission is over."""
+
+
+def sim_epoch(cfg: Config, mission: Mission) -> datetime:
+    if cfg.sim.start_utc is not None:
+        return parse_utc(cfg.sim.start_utc)
+    if isinstance(mission.start, datetime):
+        return mission.start - timedelta(seconds=60)
+    return SystemUtcClock(time.monotonic).now()
+
+
+async def _feed_report(bus: Bus, report: MissionReport, cfg: Config) -> None:
+    """Feed the truth and the estimates to the per-stop report, once a second."""
+    sub = bus.subscribe(SimTruth, DepthEstimate, maxsize=1_000_000)
+    sim = cfg.sim
+
+    def drain() -> None:
+        for msg in sub.drain():
+            if isinstance(msg, SimTruth):
+                report.add_truth(msg.time_s, msg.depth_m, msg.piston_volume_m3, msg.motor_time_s)
+            elif isinstance(msg, DepthEstimate):
+                z = max(msg.depth_m, 0.0)
+                true_eq = sim.chi_m2 * z + sim.chi2_m * z * z - sim.piston_offset_m3
+                est_eq = msg.chi_m2 * z - msg.v0_m3
+                report.add_estimate(
+                    msg.time_s,
+                    (msg.depth_m, msg.velocity_m_s, msg.v0_m3, msg.chi_m2),
+                    est_eq - true_eq,
+                )
+
+    try:
+        while True:
+            await asyncio.sleep(1.0)
+            drain()
+    finally:
+        drain()
+        bus.unsubscribe(sub)
+
+
+async def run_daemon(
+    cfg: Config,
+    mission: Mission,
+    *,
+    i2c: I2CBus | None = None,
+    log_path: Path | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> RunResult:
+    """Run `mission` to its end. Simulation when `i2c` is None (on the running loop's
+    clock, virtual when it is a `VirtualTimeLoop`), hardware otherwise."""
+    loop = asyncio.get_running_loop()
+    wall0 = time.perf_counter()
+    t0 = loop.time()
+    bus = Bus()
+    world = None
+    utc: UtcClock
+    if i2c is None:
+        from seabotd.sim.world import SimWorld
+
+        world = SimWorld(cfg, loop.time, bus.publish, cfg.pressure_sensor.period_s)
+        i2c = world.i2c
+        utc = SimulatedUtcClock(loop.time, sim_epoch(cfg, mission), loop.time())
+    else:
+        utc = SystemUtcClock(loop.time)
+    start = utc.now() if mission.start == "now" else mission.start
+    assert isinstance(start, datetime)
+    plan = MissionPlan(mission, cfg.control.limit_velocity_m_s, cfg.control.transition_depth_m)
+    start_loop = loop.time() + (start - utc.now()).total_seconds()
+    report = MissionReport(plan, cfg.float, start_s=start_loop) if world is not None else None
+    recorder = None
+    if log_path is not None and cfg.recorder.enabled:
+        recorder = McapRecorder(log_path, cfg.float_id, utc.utc_ns, durable=world is None)
+    limits = SafetyLimits(
+        max_depth_m=cfg.mission.max_depth_m + 2.0,
+        max_estimate_outage_s=3 * cfg.estimation.max_prediction_s,
+    )
+
+    async def mission_task() -> None:
+        await run_mission(bus, plan, start, utc, cfg.control.surface_depth_m, progress)
+        raise _MissionOver
+
+    try:
+        async with asyncio.TaskGroup() as tg:
+            if recorder is not None:
+                tg.create_task(run_recorder(bus, recorder, cfg.recorder), name="recorder")
+            if world is not None:
+                assert report is not None
+                tg.create_task(_feed_report(bus, report, cfg), name="report")
+            tg.create_task(run_pressure_sensor(bus, i2c, cfg.pressure_sensor), name="pressure")
+            tg.create_task(run_piston(bus, i2c, cfg.piston, cfg.float.piston_tick_volume_m3),
+                           name="piston")
+            tg.create_task(run_depth_control(bus, cfg), name="depth_control")
+            tg.create_task(run_safety(bus, limits), name="safety")
+            tg.create_task(mission_task(), name="mission")
+    except* _MissionOver:
+        pass
+    finally:
+        if recorder is not None and not recorder.closed:
+            recorder.close()
+    return RunResult(
+        mcap_path=log_path if recorder is not None else None,
+        summary=report.summary() if report is not None else None,
+        sim_time_s=loop.time() - t0,
+        wall_time_s=time.perf_counter() - wall0,
+    )

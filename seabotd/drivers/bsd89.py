@@ -1,0 +1,352 @@
+"""TE 89BSD external pressure sensor (0-6 bar absolute): codec, backend driver, frontend task.
+
+The pure part (PROM layout, compensation formula and its exact inverses, stuck detection)
+does no I/O. `Bsd89` turns transfers on an `I2CBus` into readings; `run_pressure_sensor`
+owns the schedule, health and plausibility, and publishes `PressureSample`.
+
+Protocol (HARDWARE.md): reset 0x1E; PROM words at 0xA2..0xAE; convert D1 (pressure) 0x48
+and D2 (temperature) 0x58 at OSR 4096; ADC read 0x00 gives 3 bytes MSB first, or 0 when
+read before the conversion ended.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import astuple, dataclass
+
+from seabotd.bus import Bus
+from seabotd.config import PressureSensorConfig
+from seabotd.drivers.i2c import HealthReporter, I2CBus, Ticker
+from seabotd.errors import DeviceError, DeviceTimeout, ProtocolError
+from seabotd.messages import PressureSample
+
+CMD_RESET = 0x1E
+CMD_CONVERT_D1 = 0x48
+CMD_CONVERT_D2 = 0x58
+CMD_ADC_READ = 0x00
+PROM_FIRST = 0xA2
+PROM_WORDS = 7
+PROM_ADDRESSES = tuple(PROM_FIRST + 2 * i for i in range(PROM_WORDS))
+ADC_MAX = (1 << 24) - 1
+PA_PER_BAR = 1e5
+INIT_RETRY_S = 1.0
+
+_FIELD_BITS = (14, 14, 10, 10, 10, 10, 10, 10, 10, 10)
+_PROM_BITS = 16 * PROM_WORDS
+_X_SCALE = float(1 << 24)
+_log = logging.getLogger("seabotd.pressure")
+
+
+# ---------------------------------------------------------------- pure codec
+
+
+@dataclass(frozen=True, slots=True)
+class Bsd89Calibration:
+    """The ten signed PROM coefficients, named as in the datasheet."""
+
+    C0: int
+    C1: int
+    C2: int
+    C3: int
+    C4: int
+    C5: int
+    C6: int
+    A0: int
+    A1: int
+    A2: int
+
+
+REFERENCE_CALIBRATION = Bsd89Calibration(
+    C0=-1200, C1=7800, C2=20, C3=12, C4=-6, C5=4, C6=-2, A0=-60, A1=40, A2=-5
+)
+"""A plausible sensor, for the emulator and tests (no real part's values are published).
+
+C1 = 7800 makes the denominator C1 2^11 about 0.95 * 2^24, so D1 spans about 2.1e6..15.0e6
+counts over 0..6 bar (0.047 Pa per count); C0 = -1200 shifts zero pressure up by 614400
+counts, leaving headroom to report over-range up to about 6.85 bar before D1 saturates.
+C2 gives a 6e-4 quadratic term; C3..C6 a few percent of temperature drift of offset and
+span. T = -20 + 80 x - 10 x^2 degC: -5..40 degC is x = 0.19..0.84, inside the D2 range.
+"""
+
+
+def decode_prom(words: Sequence[int]) -> Bsd89Calibration:
+    """The 7 PROM words (0xA2..0xAE, each big-endian on the wire) as coefficients.
+
+    Fields are packed MSB first across the 112 bits: C0 and C1 14 bits each, then C2..C6
+    and A0..A2 10 bits each, all two's complement; the last 4 bits are unused.
+    """
+    if len(words) != PROM_WORDS:
+        raise ValueError(f"89BSD PROM has {PROM_WORDS} words, got {len(words)}")
+    bits = 0
+    for word in words:
+        if not 0 <= word <= 0xFFFF:
+            raise ValueError(f"PROM word {word} is not 16-bit")
+        bits = (bits << 16) | word
+    values = []
+    shift = _PROM_BITS
+    for width in _FIELD_BITS:
+        shift -= width
+        raw = (bits >> shift) & ((1 << width) - 1)
+        if raw >> (width - 1):
+            raw -= 1 << width
+        values.append(raw)
+    return Bsd89Calibration(*values)
+
+
+def encode_prom(cal: Bsd89Calibration) -> list[int]:
+    """Inverse of `decode_prom` (unused bits zero). Raises ValueError if a field overflows."""
+    bits = 0
+    for name, value, width in zip(
+        ("C0", "C1", "C2", "C3", "C4", "C5", "C6", "A0", "A1", "A2"),
+        astuple(cal),
+        _FIELD_BITS,
+        strict=True,
+    ):
+        half = 1 << (width - 1)
+        if not -half <= value < half:
+            raise ValueError(f"{name} = {value} does not fit {width} signed bits")
+        bits = (bits << width) | (value & ((1 << width) - 1))
+    bits <<= _PROM_BITS - sum(_FIELD_BITS)
+    return [(bits >> (16 * (PROM_WORDS - 1 - i))) & 0xFFFF for i in range(PROM_WORDS)]
+
+
+def convert(
+    d1: int, d2: int, cal: Bsd89Calibration, full_scale_bar: float = 6.0
+) -> tuple[float, float]:
+    """(pressure_bar, temperature_c) from raw D1, D2: the datasheet formula, unclipped.
+
+    x = D2/2^24; T = A0/3 + 2 A1 x + 2 A2 x^2;
+    y = (D1 + C0 2^9 + C3 2^15 x + C4 2^15 x^2) / (C1 2^11 + C5 2^16 x + C6 2^16 x^2);
+    p = (1 - C2 2^9/2^24) y + (C2 2^9/2^24) y^2; P = (p - 0.1) / 0.8 * full scale.
+    """
+    x = d2 / _X_SCALE
+    xx = x * x
+    temperature_c = cal.A0 / 3.0 + 2.0 * cal.A1 * x + 2.0 * cal.A2 * xx
+    top = d1 + cal.C0 * 512 + cal.C3 * 32768 * x + cal.C4 * 32768 * xx
+    bottom = cal.C1 * 2048 + cal.C5 * 65536 * x + cal.C6 * 65536 * xx
+    y = top / bottom
+    k = cal.C2 * 512 / _X_SCALE
+    p = (1.0 - k) * y + k * y * y
+    return (p - 0.1) / 0.8 * full_scale_bar, temperature_c
+
+
+def _quadratic_root(a: float, b: float, c: float) -> float:
+    """The root of a x^2 + b x + c = 0 that tends to -c/b as a -> 0 (stable form).
+
+    With no real root, the extremum -b/(2a) is the closest the polynomial gets.
+    """
+    if a == 0.0:
+        return -c / b if b != 0.0 else 0.0
+    disc = b * b - 4.0 * a * c
+    if disc < 0.0:
+        return -b / (2.0 * a)
+    q = b + math.copysign(math.sqrt(disc), b)
+    return -2.0 * c / q if q != 0.0 else 0.0
+
+
+def _clamp_adc(value: float) -> int:
+    if value <= 0.0:
+        return 0
+    if value >= ADC_MAX:
+        return ADC_MAX
+    return round(value)
+
+
+def d2_for_temperature(t_c: float, cal: Bsd89Calibration) -> int:
+    """The D2 that `convert` maps to `t_c` (nearest count, clamped to 24 bits)."""
+    x = _quadratic_root(2.0 * cal.A2, 2.0 * cal.A1, cal.A0 / 3.0 - t_c)
+    return _clamp_adc(x * _X_SCALE)
+
+
+def d1_for_pressure(
+    p_bar: float, d2: int, cal: Bsd89Calibration, full_scale_bar: float = 6.0
+) -> int:
+    """The D1 that `convert` maps to `p_bar` at this D2 (nearest count, clamped to 24 bits).
+
+    Beyond the ADC range D1 saturates at 0 or 2^24 - 1, as the chip's does.
+    """
+    p = 0.1 + 0.8 * p_bar / full_scale_bar
+    k = cal.C2 * 512 / _X_SCALE
+    y = _quadratic_root(k, 1.0 - k, -p)
+    x = d2 / _X_SCALE
+    xx = x * x
+    bottom = cal.C1 * 2048 + cal.C5 * 65536 * x + cal.C6 * 65536 * xx
+    d1 = y * bottom - cal.C0 * 512 - cal.C3 * 32768 * x - cal.C4 * 32768 * xx
+    return _clamp_adc(d1)
+
+
+class StuckDetector:
+    """Flags a raw value repeated `limit` times in a row.
+
+    Real noise makes two identical 24-bit pressure counts rare and ten impossible, so a
+    repeated D1 means a frozen sensor or bus, not a still float.
+    """
+
+    __slots__ = ("_count", "_last", "_limit")
+
+    def __init__(self, limit: int) -> None:
+        if limit < 2:
+            raise ValueError("limit must be at least 2")
+        self._limit = limit
+        self._last: int | None = None
+        self._count = 0
+
+    def update(self, value: int) -> bool:
+        """Feed one raw value; True while it has been repeated `limit` times or more."""
+        if value == self._last:
+            self._count += 1
+        else:
+            self._last = value
+            self._count = 1
+        return self._count >= self._limit
+
+
+# ---------------------------------------------------------------- backend
+
+
+@dataclass(frozen=True, slots=True)
+class Bsd89Reading:
+    """One compensated reading. `over_range` is set above full scale, never dropped."""
+
+    pressure_pa: float
+    temperature_c: float
+    d1: int
+    d2: int
+    over_range: bool
+
+
+class Bsd89:
+    """The chip on an `I2CBus`: `init()` once, then `sample()`. Every transfer is timed out."""
+
+    def __init__(self, i2c: I2CBus, cfg: PressureSensorConfig) -> None:
+        self._i2c = i2c
+        self._cfg = cfg
+        self._address = cfg.address
+        self._calibration: Bsd89Calibration | None = None
+
+    @property
+    def calibration(self) -> Bsd89Calibration | None:
+        """The PROM coefficients, None before `init()`."""
+        return self._calibration
+
+    async def init(self) -> Bsd89Calibration:
+        """Reset, then read and check the PROM."""
+        await self._write(CMD_RESET)
+        await asyncio.sleep(self._cfg.reset_wait_s)
+        words = []
+        for register in PROM_ADDRESSES:
+            raw = await self._read(register, 2)
+            words.append((raw[0] << 8) | raw[1])
+        if all(w == 0 for w in words) or all(w == 0xFFFF for w in words):
+            raise ProtocolError(
+                f"89BSD at 0x{self._address:02x}: PROM reads all 0x{words[0]:04x} (no sensor?)"
+            )
+        cal = decode_prom(words)
+        if cal.C1 <= 0:
+            raise ProtocolError(f"89BSD at 0x{self._address:02x}: PROM C1 = {cal.C1} <= 0")
+        self._calibration = cal
+        return cal
+
+    async def sample(self) -> Bsd89Reading:
+        """Convert D1 then D2 and compensate. Raises DeviceError (never returns junk zeros)."""
+        cal = self._calibration
+        if cal is None:
+            raise RuntimeError("Bsd89.sample() before init()")
+        d1 = await self._conversion(CMD_CONVERT_D1)
+        d2 = await self._conversion(CMD_CONVERT_D2)
+        full_scale = self._cfg.full_scale_bar
+        p_bar, t_c = convert(d1, d2, cal, full_scale)
+        return Bsd89Reading(
+            pressure_pa=p_bar * PA_PER_BAR,
+            temperature_c=t_c,
+            d1=d1,
+            d2=d2,
+            over_range=p_bar > full_scale or d1 >= ADC_MAX,
+        )
+
+    async def _conversion(self, command: int) -> int:
+        await self._write(command)
+        await asyncio.sleep(self._cfg.conversion_wait_s)
+        raw = await self._read(CMD_ADC_READ, 3)
+        value = (raw[0] << 16) | (raw[1] << 8) | raw[2]
+        if value == 0:
+            raise ProtocolError(
+                f"89BSD at 0x{self._address:02x}: ADC read 0 after 0x{command:02x} "
+                "(conversion not finished)"
+            )
+        return value
+
+    async def _write(self, register: int) -> None:
+        try:
+            async with asyncio.timeout(self._cfg.timeout_s):
+                await self._i2c.write(self._address, register)
+        except TimeoutError:
+            raise DeviceTimeout(
+                f"89BSD at 0x{self._address:02x}: command 0x{register:02x} timed out"
+            ) from None
+
+    async def _read(self, register: int, length: int) -> bytes:
+        try:
+            async with asyncio.timeout(self._cfg.timeout_s):
+                data = await self._i2c.read(self._address, register, length)
+        except TimeoutError:
+            raise DeviceTimeout(
+                f"89BSD at 0x{self._address:02x}: read 0x{register:02x} timed out"
+            ) from None
+        if len(data) != length:
+            raise ProtocolError(
+                f"89BSD at 0x{self._address:02x}: read 0x{register:02x} gave {len(data)} "
+                f"bytes, expected {length}"
+            )
+        return data
+
+
+# ---------------------------------------------------------------- frontend
+
+
+async def run_pressure_sensor(bus: Bus, i2c: I2CBus, cfg: PressureSensorConfig) -> None:
+    """Sample every `cfg.period_s` forever and publish `PressureSample`.
+
+    Availability is published as `DeviceHealth(device="pressure")` on change only; while
+    the sensor fails nothing is published. A D1 repeated `cfg.stuck_samples` times makes
+    the samples invalid and the sensor unhealthy until it changes. `time_s` is the loop
+    time at the start of the D1 conversion.
+    """
+    loop = asyncio.get_running_loop()
+    sensor = Bsd89(i2c, cfg)
+    health = HealthReporter(bus, "pressure", _log)
+    while True:
+        try:
+            await sensor.init()
+            break
+        except DeviceError as exc:
+            health.down(loop.time(), f"init: {exc}")
+        await asyncio.sleep(INIT_RETRY_S)
+
+    stuck = StuckDetector(cfg.stuck_samples)
+    ticker = Ticker(cfg.period_s, loop)
+    while True:
+        time_s = loop.time()
+        try:
+            reading = await sensor.sample()
+        except DeviceError as exc:
+            health.down(time_s, str(exc))
+        else:
+            valid = not stuck.update(reading.d1)
+            if valid:
+                health.up(time_s)
+            else:
+                health.down(time_s, f"stuck: D1 = {reading.d1} for {cfg.stuck_samples} samples")
+            bus.publish(
+                PressureSample(
+                    time_s=time_s,
+                    pressure_pa=reading.pressure_pa,
+                    temperature_c=reading.temperature_c,
+                    valid=valid,
+                    over_range=reading.over_range,
+                )
+            )
+        await ticker.wait_next()

@@ -1,0 +1,140 @@
+"""The I2C seam between drivers and the world, and what every I2C device frontend shares.
+
+`I2CBus` is the whole contract a driver sees: a write of a register (command) byte plus
+data, and a register write followed by a block read (smbus2 `read_i2c_block_data`
+semantics). `Smbus2Bus` is the Linux backend; `seabotd.sim.i2c.EmulatedI2CBus` is the
+simulated one. Both raise `DeviceIOError` on NACK or bus error; drivers put every
+transfer under `asyncio.timeout()` and turn its expiry into `DeviceTimeout`.
+
+`HealthReporter` and `Ticker` are the frontend side (ArduPilot AP_Baro style): availability
+published on each change only, and a drift-free period on the loop clock.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+from typing import Any, Protocol
+
+from seabotd.bus import Bus
+from seabotd.errors import DeviceIOError
+from seabotd.messages import DeviceHealth
+
+
+class I2CBus(Protocol):
+    """Transfers to 7-bit addresses. Raises `DeviceIOError` on NACK or bus error."""
+
+    async def write(self, address: int, register: int, data: bytes = b"") -> None:
+        """Write the register (command) byte, then `data`; `write(a, 0x1E)` is a bare command."""
+        ...
+
+    async def read(self, address: int, register: int, length: int) -> bytes:
+        """Write the register byte, then read exactly `length` bytes (repeated start)."""
+        ...
+
+
+class Smbus2Bus:
+    """Linux i2c-dev backend over smbus2, imported here so the simulator runs without it.
+
+    Transfers are made directly on the event loop's thread: at 100 kHz a transfer of a few
+    bytes takes well under a millisecond, and the kernel adapter's own timeout bounds a
+    stuck bus, which a thread hop would not improve.
+    """
+
+    def __init__(self, bus: int | str = 1) -> None:
+        import smbus2
+
+        try:
+            self._smbus: Any = smbus2.SMBus(bus)
+        except OSError as exc:
+            raise DeviceIOError(f"cannot open I2C bus {bus!r}: {exc.strerror or exc}") from exc
+        self._name = bus
+
+    async def write(self, address: int, register: int, data: bytes = b"") -> None:
+        try:
+            if data:
+                self._smbus.write_i2c_block_data(address, register, list(data))
+            else:
+                self._smbus.write_byte(address, register)
+        except OSError as exc:
+            raise DeviceIOError(
+                f"I2C {self._name} 0x{address:02x}: write 0x{register:02x} failed: "
+                f"{exc.strerror or exc}"
+            ) from exc
+
+    async def read(self, address: int, register: int, length: int) -> bytes:
+        try:
+            return bytes(self._smbus.read_i2c_block_data(address, register, length))
+        except OSError as exc:
+            raise DeviceIOError(
+                f"I2C {self._name} 0x{address:02x}: read 0x{register:02x} failed: "
+                f"{exc.strerror or exc}"
+            ) from exc
+
+    def close(self) -> None:
+        self._smbus.close()
+
+
+class HealthReporter:
+    """Availability of one device (Home Assistant style): published and logged on change only.
+
+    The state starts unknown, so the first outcome is published too: `healthy=True` when
+    the device first answers, `healthy=False` if it never did.
+    """
+
+    __slots__ = ("_bus", "_device", "_healthy", "_log")
+
+    def __init__(self, bus: Bus, device: str, log: logging.Logger) -> None:
+        self._bus = bus
+        self._device = device
+        self._log = log
+        self._healthy: bool | None = None
+
+    @property
+    def healthy(self) -> bool | None:
+        """None until the first outcome."""
+        return self._healthy
+
+    def up(self, time_s: float) -> None:
+        if self._healthy is True:
+            return
+        came_back = self._healthy is False
+        self._healthy = True
+        self._bus.publish(DeviceHealth(time_s, self._device, True, "ok"))
+        self._log.info("%s %s", self._device, "back" if came_back else "available")
+
+    def down(self, time_s: float, reason: str) -> None:
+        if self._healthy is False:
+            return
+        self._healthy = False
+        self._bus.publish(DeviceHealth(time_s, self._device, False, reason))
+        self._log.warning("%s unavailable: %s", self._device, reason)
+
+
+class Ticker:
+    """A drift-free period on the loop clock: slot k is at start + k * period.
+
+    When a cycle overruns, the missed slots are skipped rather than run back to back, so a
+    slow bus never makes a burst of samples.
+    """
+
+    __slots__ = ("_loop", "_next", "_period")
+
+    def __init__(self, period_s: float, loop: asyncio.AbstractEventLoop | None = None) -> None:
+        if period_s <= 0:
+            raise ValueError("period_s must be positive")
+        self._loop = loop if loop is not None else asyncio.get_running_loop()
+        self._period = period_s
+        self._next = self._loop.time()
+
+    async def wait_next(self) -> float:
+        """Sleep until the next slot; return its scheduled time."""
+        period = self._period
+        self._next += period
+        delay = self._next - self._loop.time()
+        if delay < 0:
+            self._next += math.ceil(-delay / period) * period
+            delay = self._next - self._loop.time()
+        await asyncio.sleep(delay)
+        return self._next

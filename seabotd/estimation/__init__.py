@@ -1,0 +1,1 @@
+"""Estimation: depth from pressure and the EKF of paper eq. 18."""

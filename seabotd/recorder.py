@@ -1,0 +1,457 @@
+"""The MCAP recorder: every bus message, JSON-encoded, one channel per message type.
+
+Channels are named ``seabot/<float_id>/<TOPIC>`` (the same key expressions the Zenoh
+publisher uses), carry ``json`` messages and a ``jsonschema`` schema derived from the
+message dataclass. ``log_time`` and ``publish_time`` are nanoseconds of UTC (simulated
+UTC in simulation), mapped from the message's loop-clock ``time_s`` by the injected
+``utc_ns`` function. Non-finite floats are written as ``null``.
+
+`run_recorder` wakes once per ``flush_period_s``: it drains its subscription, writes,
+ends the current chunk and fsyncs, so a crash loses at most one flush period (plus
+whatever the bus queue held). `read_messages` reads a finished file through its index
+and an unfinished one (crash, power cut) by scanning it up to the first torn record.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import copy
+import dataclasses
+import functools
+import importlib.util
+import json
+import logging
+import math
+import os
+import time
+import types
+import typing
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass
+from importlib.metadata import PackageNotFoundError, version
+from operator import attrgetter
+from pathlib import Path
+from typing import IO, Any, Protocol
+
+from mcap.exceptions import McapError
+from mcap.reader import SeekingReader
+from mcap.records import Channel, Chunk, Message, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
+
+from seabotd.bus import Bus, Subscription
+from seabotd.config import RecorderConfig
+
+__all__ = [
+    "CHUNK_SIZE_BYTES",
+    "McapRecorder",
+    "RecorderStatistics",
+    "encode",
+    "json_schema",
+    "read_messages",
+    "run_recorder",
+    "topic_name",
+]
+
+logger = logging.getLogger("seabotd.recorder")
+
+CHUNK_SIZE_BYTES = 256 * 1024
+"""Upper bound of an MCAP chunk; `flush()` ends chunks long before on a float at 5 Hz."""
+
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+_JSON_TYPES: dict[type, str] = {bool: "boolean", int: "integer", float: "number", str: "string"}
+# One encoder object: json.dumps with non-default arguments builds a new one per call.
+_STRICT = json.JSONEncoder(separators=(",", ":"), ensure_ascii=False, allow_nan=False)
+_LENIENT = json.JSONEncoder(separators=(",", ":"), ensure_ascii=False)
+
+try:
+    _SEABOTD_VERSION = version("seabotd")
+except PackageNotFoundError:  # running from a source tree that was never installed
+    _SEABOTD_VERSION = "0+unknown"
+
+
+class Recordable(Protocol):
+    """What the recorder needs of a message: a bus message dataclass (seabotd.messages)."""
+
+    @property
+    def time_s(self) -> float: ...
+
+
+def topic_name(float_id: str, message_type: type) -> str:
+    """The channel / key expression of a message type: ``seabot/<float_id>/<TOPIC>``."""
+    topic = getattr(message_type, "TOPIC", None)
+    if not isinstance(topic, str):
+        raise TypeError(f"{message_type.__name__} has no TOPIC: not a bus message")
+    return f"seabot/{float_id}/{topic}"
+
+
+@functools.cache
+def _field_names(message_type: type) -> tuple[str, ...]:
+    if not dataclasses.is_dataclass(message_type):
+        raise TypeError(f"{message_type.__name__} is not a message dataclass")
+    return tuple(f.name for f in dataclasses.fields(message_type))
+
+
+@functools.cache
+def _getter(message_type: type) -> Callable[[Any], tuple[Any, ...]]:
+    names = _field_names(message_type)
+    get = attrgetter(*names)
+    if len(names) == 1:
+        return lambda msg: (get(msg),)
+    return get
+
+
+def _property_schema(owner: type, name: str, annotation: Any) -> dict[str, Any]:
+    nullable = False
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(annotation) if a is not type(None)]
+        nullable = len(args) < len(typing.get_args(annotation))
+        if len(args) != 1:
+            raise TypeError(f"{owner.__name__}.{name}: union {annotation} has no JSON type")
+        annotation = args[0]
+    json_type = _JSON_TYPES.get(annotation)
+    if json_type is None:
+        raise TypeError(f"{owner.__name__}.{name}: type {annotation!r} has no JSON type")
+    prop: dict[str, Any] = {"type": json_type}
+    # A plain "type" (not ["number", "null"]) keeps the schema readable by Foxglove, whose
+    # JSON Schema parser takes one type per field; null is documented instead.
+    if json_type == "number":
+        prop["description"] = "null when the value is not finite (NaN or infinite)"
+    if nullable:
+        prop["description"] = "null when unknown"
+    return prop
+
+
+@functools.cache
+def _schema(message_type: type) -> dict[str, Any]:
+    hints = typing.get_type_hints(message_type)
+    properties: dict[str, Any] = {}
+    for f in dataclasses.fields(message_type):
+        prop = _property_schema(message_type, f.name, hints[f.name])
+        if f.default is not dataclasses.MISSING:
+            prop["default"] = f.default
+        properties[f.name] = prop
+    schema: dict[str, Any] = {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "type": "object",
+        "title": message_type.__name__,
+        "properties": properties,
+        # Every field is written, defaulted or not.
+        "required": list(_field_names(message_type)),
+        "additionalProperties": False,
+    }
+    doc = message_type.__doc__
+    if doc and not doc.startswith(f"{message_type.__name__}("):  # dataclass's generated doc
+        schema["description"] = " ".join(doc.split())
+    return schema
+
+
+def json_schema(message_type: type) -> dict[str, Any]:
+    """The JSON Schema (draft 2020-12) of a message dataclass; derived once, then cached.
+
+    bool -> boolean, int -> integer, float -> number, str -> string; ``T | None`` is
+    written as T with null allowed by convention. Every field is required. Raises
+    TypeError for a field type that has no JSON counterpart.
+    """
+    return copy.deepcopy(_schema(message_type))
+
+
+@functools.cache
+def _schema_bytes(message_type: type) -> bytes:
+    return json.dumps(_schema(message_type), separators=(",", ":")).encode()
+
+
+def _finite_or_none(value: object) -> object:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def encode(msg: object) -> bytes:
+    """Compact JSON of a message's fields; NaN and infinities become null."""
+    kind: type = type(msg)
+    fields = dict(zip(_field_names(kind), _getter(kind)(msg), strict=True))
+    try:
+        return _STRICT.encode(fields).encode()
+    except ValueError:  # allow_nan=False refused a non-finite float: rare, take the slow path
+        return _LENIENT.encode({k: _finite_or_none(v) for k, v in fields.items()}).encode()
+
+
+@dataclass(frozen=True, slots=True)
+class RecorderStatistics:
+    """Counters of a recorder. `bytes` counts JSON payloads; `file_bytes` what reached the
+    file (the chunk in progress is not there until the next flush)."""
+
+    messages: int
+    bytes: int
+    file_bytes: int
+    flushes: int
+    per_topic: Mapping[str, int]
+
+
+class _Channel:
+    __slots__ = ("count", "id", "sequence", "topic")
+
+    def __init__(self, channel_id: int, topic: str) -> None:
+        self.id = channel_id
+        self.topic = topic
+        self.sequence = 0
+        self.count = 0
+
+
+def _compression() -> CompressionType:
+    """zstd if the mcap writer can use it, else lz4, else none (any reader reads all three)."""
+    if importlib.util.find_spec("zstandard") is not None:
+        return CompressionType.ZSTD
+    if importlib.util.find_spec("lz4") is not None:
+        return CompressionType.LZ4
+    return CompressionType.NONE
+
+
+class McapRecorder:
+    """Writes bus messages to one MCAP file.
+
+    ``utc_ns`` maps a loop-clock time (``msg.time_s``) to nanoseconds of UTC, e.g.
+    ``UtcClock.utc_ns``. With ``durable`` (the default) `flush` fsyncs the file; a
+    simulation that does not care about power cuts may turn it off.
+    Synchronous: `write` and `flush` do blocking file I/O and are meant to be called
+    in batches, once per flush period (see `run_recorder`).
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        float_id: str,
+        utc_ns: Callable[[float], int],
+        profile: str = "",
+        *,
+        durable: bool = True,
+    ) -> None:
+        if not hasattr(Writer, "flush"):
+            raise RuntimeError(
+                "the installed mcap has no Writer.flush(); the recorder needs it "
+                "to end chunks on demand (mcap 1.6 has it)"
+            )
+        self.path = Path(path)
+        self.float_id = float_id
+        self.durable = durable
+        self._utc_ns = utc_ns
+        self._channels: dict[type, _Channel] = {}
+        self._messages = 0
+        self._bytes = 0
+        self._flushes = 0
+        self._closed = False
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 (closed by close())
+        try:
+            self.compression = _compression()
+            self._writer = Writer(
+                self._file, chunk_size=CHUNK_SIZE_BYTES, compression=self.compression
+            )
+            self._writer.start(
+                profile=profile, library=f"seabotd/{_SEABOTD_VERSION} {LIBRARY_IDENTIFIER}"
+            )
+            self._writer.add_metadata(
+                "seabotd",
+                {"float_id": float_id, "time": "log_time and publish_time are ns of UTC"},
+            )
+        except BaseException:
+            self._file.close()
+            raise
+
+    def _register(self, kind: type) -> _Channel:
+        _field_names(kind)  # refuses a non-dataclass before anything is written
+        schema_id = self._writer.register_schema(
+            name=f"{kind.__module__}.{kind.__qualname__}",
+            encoding="jsonschema",
+            data=_schema_bytes(kind),
+        )
+        topic = topic_name(self.float_id, kind)
+        channel_id = self._writer.register_channel(
+            topic=topic, message_encoding="json", schema_id=schema_id
+        )
+        channel = _Channel(channel_id, topic)
+        self._channels[kind] = channel
+        return channel
+
+    def write(self, msg: Recordable) -> None:
+        """Append one message (into the chunk in progress: durable after `flush`)."""
+        if self._closed:
+            raise ValueError(f"recorder {self.path} is closed")
+        channel = self._channels.get(type(msg))
+        if channel is None:
+            channel = self._register(type(msg))
+        data = encode(msg)
+        t_ns = self._utc_ns(msg.time_s)
+        self._writer.add_message(channel.id, t_ns, data, t_ns, channel.sequence)
+        channel.sequence = (channel.sequence + 1) & 0xFFFF_FFFF  # MCAP sequence is uint32
+        channel.count += 1
+        self._messages += 1
+        self._bytes += len(data)
+
+    def flush(self) -> None:
+        """Make everything written so far durable: end the chunk, flush, fsync."""
+        if self._closed:
+            return
+        # Ends the chunk in progress and flushes the file object (mcap has it untyped).
+        self._writer.flush()  # type: ignore[no-untyped-call]
+        if self.durable:
+            os.fsync(self._file.fileno())
+        self._flushes += 1
+
+    def close(self) -> None:
+        """Finish the file (summary, footer, trailing magic) and close it. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._writer.finish()  # type: ignore[no-untyped-call]
+            self._file.flush()
+            if self.durable:
+                os.fsync(self._file.fileno())
+        finally:
+            self._file.close()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def __enter__(self) -> McapRecorder:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    def statistics(self) -> RecorderStatistics:
+        return RecorderStatistics(
+            messages=self._messages,
+            bytes=self._bytes,
+            file_bytes=self.path.stat().st_size if self._closed else self._file.tell(),
+            flushes=self._flushes,
+            per_topic={c.topic: c.count for c in self._channels.values()},
+        )
+
+
+def _write_all(recorder: McapRecorder, sub: Subscription[Any], warned: bool) -> bool:
+    write = recorder.write
+    for msg in sub.drain():
+        write(msg)
+    if sub.dropped and not warned:
+        logger.warning(
+            "recorder queue overflowed (queue_size=%d): %d messages dropped so far; "
+            "raise [recorder] queue_size or shorten flush_period_s",
+            sub.maxsize,
+            sub.dropped,
+        )
+        return True
+    return warned
+
+
+async def run_recorder(
+    bus: Bus,
+    recorder: McapRecorder,
+    cfg: RecorderConfig,
+    wall_clock: Callable[[], float] = time.monotonic,
+) -> None:
+    """Record every bus message until cancelled, then finish the file.
+
+    Wakes once per ``cfg.flush_period_s`` of loop time (never per message) and drains
+    the subscription into the file. The file is flushed (chunk ended, fsynced) once
+    ``cfg.flush_period_s`` of *wall-clock* time has passed since the last flush: a
+    crash or power cut loses at most that much real time of records, and a simulation
+    at 1000x real time does not pay a chunk every two simulated seconds. On the float
+    the two clocks agree. On cancellation or error the remaining messages are written
+    and the file is closed. Whether to run at all (``cfg.enabled``) is the caller's
+    decision.
+    """
+    sub: Subscription[Any] = bus.subscribe(maxsize=cfg.queue_size)
+    warned = False
+    last_flush = wall_clock()
+    try:
+        while True:
+            await asyncio.sleep(cfg.flush_period_s)
+            warned = _write_all(recorder, sub, warned)
+            now = wall_clock()
+            if now - last_flush >= cfg.flush_period_s * (1.0 - 1e-9):
+                recorder.flush()
+                last_flush = now
+    finally:
+        bus.unsubscribe(sub)
+        try:
+            _write_all(recorder, sub, warned)
+        finally:
+            recorder.close()
+            if sub.dropped:
+                logger.info("recorder closed %s; %d messages dropped", recorder.path, sub.dropped)
+
+
+def _has_footer(f: IO[bytes]) -> bool:
+    size = f.seek(0, os.SEEK_END)
+    if size < 2 * len(_MCAP_MAGIC):
+        return False
+    f.seek(-len(_MCAP_MAGIC), os.SEEK_END)
+    tail = f.read(len(_MCAP_MAGIC))
+    f.seek(0)
+    return tail == _MCAP_MAGIC
+
+
+def _scan(f: IO[bytes], path: Path) -> list[tuple[str, int, bytes]]:
+    """Messages of a file with no footer, in file order, up to the first torn record."""
+    schemas: set[int] = set()
+    channels: dict[int, str] = {}
+    found: list[tuple[str, int, bytes]] = []
+
+    def take(record: object) -> None:
+        if isinstance(record, Schema):
+            schemas.add(record.id)
+        elif isinstance(record, Channel):
+            channels[record.id] = record.topic
+        elif isinstance(record, Message):
+            found.append((channels[record.channel_id], record.log_time, record.data))
+
+    try:
+        for record in StreamReader(f, emit_chunks=True).records:
+            if isinstance(record, Chunk):
+                # Decode the whole chunk before taking any of it: a torn chunk is all lost.
+                for inner in breakup_chunk(record, validate_crc=True):
+                    take(inner)
+            else:
+                take(record)
+    except Exception as exc:
+        # The file ends in a record cut short (crash mid-write, or simply not finished):
+        # depending on where it was cut that fails in the framing, the decompressor or the
+        # CRC check. Whichever, the readable part of the file ends there.
+        logger.warning(
+            "%s is unfinished (%s: %s); recovered %d messages",
+            path,
+            type(exc).__name__,
+            exc or "end of file",
+            len(found),
+        )
+    return found
+
+
+def read_messages(path: Path) -> Iterator[tuple[str, int, dict[str, Any]]]:
+    """Yield (topic, log_time_ns, fields) of every message of an MCAP log, in log-time order.
+
+    A finished file is read through its index; one whose writer never finished (crash,
+    power cut, still being written) is scanned, and yields every flushed chunk.
+    """
+    with open(path, "rb") as f:
+        records: Iterator[tuple[str, int, bytes]] | None = None
+        if _has_footer(f):
+            reader = SeekingReader(f)
+            try:
+                reader.get_summary()
+            except (McapError, ValueError):
+                logger.warning("%s: unreadable footer or summary; scanning the file", path)
+                f.seek(0)
+            else:
+                records = (
+                    (channel.topic, message.log_time, message.data)
+                    for _, channel, message in reader.iter_messages(log_time_order=True)
+                )
+        if records is None:
+            records = iter(sorted(_scan(f, path), key=lambda m: m[1]))  # stable: file order
+        for topic, log_time, data in records:
+            yield topic, log_time, json.loads(data)

@@ -1,0 +1,1 @@
+"""Safety: pure rules (`rules`) and the watchdog task that applies them (`watchdog`)."""

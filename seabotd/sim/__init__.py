@@ -1,0 +1,1 @@
+"""The simulated float: physics and byte-exact device emulators behind the drivers' seams."""

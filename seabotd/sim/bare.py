@@ -1,0 +1,86 @@
+"""The bare loop: the same physics, EKF and control math, without asyncio, drivers or
+logging. The benchmark's yardstick for the cost of the whole daemon, and a quick way to
+evaluate a tuning.
+"""
+
+from __future__ import annotations
+
+import random
+from dataclasses import dataclass
+
+from seabotd.config import Config
+from seabotd.control.pilot import DepthPilot
+from seabotd.mission.model import Mission
+from seabotd.mission.plan import MissionPlan
+from seabotd.sim.physics import FloatPhysics
+from seabotd.sim.report import MissionReport, MissionSummary
+
+
+@dataclass(frozen=True, slots=True)
+class BareResult:
+    summary: MissionSummary
+    sim_time_s: float
+    steps: int
+
+
+def run_bare(cfg: Config, mission: Mission, trace: list[tuple[float, ...]] | None = None) -> BareResult:
+    flt, sim = cfg.float, cfg.sim
+    period = cfg.pressure_sensor.period_s
+    sub = max(1, round(period / sim.physics_step_s))
+    h = period / sub
+    tick = flt.piston_tick_volume_m3
+    stroke = flt.piston_stroke_ticks
+    speed = sim.piston_speed_ticks_s
+    physics = FloatPhysics(flt, sim)
+    physics.z = physics.surface_rest_depth(sim.piston_offset_m3)
+    rng = random.Random(sim.seed)
+    plan = MissionPlan(mission, cfg.control.limit_velocity_m_s, cfg.control.transition_depth_m)
+    pilot = DepthPilot(flt, cfg.estimation, cfg.control)
+    report = MissionReport(plan, flt, start_s=0.0)
+    faults = [f for f in sim.faults if f.device == "pressure"]
+    pos = 0.0
+    setpoint = 0
+    motor_time = 0.0
+    t = 0.0
+    steps = 0
+    surfaced_s = 0.0
+    horizon = plan.duration_s + 3600.0
+    while t < horizon:
+        for _ in range(sub):
+            delta = setpoint - pos
+            if delta:
+                move = min(abs(delta), speed * h)
+                pos += move if delta > 0 else -move
+                pos = min(max(pos, 0.0), stroke)
+                motor_time += move / speed
+            physics.step(h, sim.piston_offset_m3 - pos * tick)
+        t += period
+        steps += 1
+        pressure: float | None = (
+            sim.atmospheric_pressure_pa + physics.gauge_pressure_pa() + rng.gauss(0.0, sim.pressure_noise_pa)
+        )
+        for f in faults:
+            if f.start_s <= t < f.start_s + f.duration_s:
+                if f.kind == "garbage":
+                    pressure = rng.uniform(0.0, 7e5)
+                elif f.kind == "nack":
+                    pressure = None
+        v_m = -round(pos) * tick
+        target = plan.target(t)
+        est, cmd = pilot.step(t, pressure, v_m, target)
+        setpoint = cmd.setpoint_ticks
+        report.add_truth(t, physics.z, sim.piston_offset_m3 - pos * tick, motor_time)
+        true_eq = physics.equilibrium_volume(max(physics.z, 0.0)) - sim.piston_offset_m3
+        report.add_estimate(
+            t,
+            (est.depth_m, est.velocity_m_s, est.v0_m3, est.chi_m2),
+            pilot.ekf.equilibrium_volume(max(physics.z, 0.0)) - true_eq,
+        )
+        if trace is not None:
+            trace.append((t, physics.z, physics.dz, est.depth_m, est.velocity_m_s, est.v0_m3,
+                          est.chi_m2, pos, setpoint, target.depth_m, float(est.valid)))
+        if target.phase == "surfacing":
+            surfaced_s = surfaced_s + period if physics.z < cfg.control.surface_depth_m else 0.0
+            if surfaced_s >= 10.0:
+                break
+    return BareResult(report.summary(), t, steps)

@@ -1,0 +1,224 @@
+"""Byte-exact emulator of the piston board (firmware 0x08), moved by the physics sub-steps.
+
+The physical piston position `position_exact` is in ticks from the "out" end stop, which
+is what buoyancy depends on. The board's count is relative to where it was at power-up
+(the PIC starts counting at 0 wherever the piston is) until a reset runs the piston out
+to the end stop and zeroes it. The emulator follows the firmware's I2C handling: a write
+is a register byte and values for consecutive registers, a bare register byte is ignored
+(and does not feed the watchdog), and unknown registers read as 0.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from seabotd.drivers.piston import (
+    FIRMWARE_VERSION,
+    REG_DEAD_BAND,
+    REG_EMERGENCY,
+    REG_LED,
+    REG_MAX_SPEED,
+    REG_MOTOR,
+    REG_RAMP,
+    REG_RESET,
+    REG_RESET_SPEED,
+    REG_SETPOINT,
+    REG_STATE,
+    REG_TORQUE,
+    REG_TORQUE_RELEASE_DELAY,
+    REG_VERSION,
+    REG_ZERO_SHIFT_TIMEOUT,
+    PistonBoardState,
+    PistonMode,
+    encode_state,
+)
+from seabotd.sim.faults import FaultSchedule
+from seabotd.sim.i2c import I2CDevice, NackError, sized_reply
+
+_SETTINGS = frozenset(
+    (
+        REG_TORQUE,
+        REG_LED,
+        REG_DEAD_BAND,
+        REG_ZERO_SHIFT_TIMEOUT,
+        REG_MAX_SPEED,
+        REG_RESET_SPEED,
+        REG_RAMP,
+        REG_TORQUE_RELEASE_DELAY,
+    )
+)
+_SWITCH_MARGIN_TICKS = 0.5
+
+
+class PistonBoardEmulator(I2CDevice):
+    """The piston board on an `EmulatedI2CBus`; call `advance(dt)` from the physics.
+
+    After power-up the board regulates at its count, unreferenced. 0x01 enters reset: drive
+    out at speed to the out switch, zero the count, regulate to set point 0. 0xB0 drives
+    out until the next reset. With no write for more than `watchdog_s` the board drives
+    out in emergency mode too, and the next set point write returns it to regulation.
+    The "nack" fault NACKs every transfer.
+    """
+
+    __slots__ = (
+        "_faults",
+        "_mode",
+        "_motor_on",
+        "_moving",
+        "_now",
+        "_offset",
+        "_setpoint",
+        "_since_write_s",
+        "_speed",
+        "_stroke",
+        "_watchdog_emergency",
+        "_watchdog_s",
+        "motor_time_s",
+        "position_exact",
+        "settings",
+    )
+
+    def __init__(
+        self,
+        now: Callable[[], float],
+        faults: FaultSchedule,
+        speed_ticks_s: float,
+        stroke_ticks: int = 2400,
+        watchdog_s: float = 60.0,
+        start_ticks: float | None = None,
+    ) -> None:
+        if speed_ticks_s <= 0:
+            raise ValueError("speed_ticks_s must be positive")
+        if stroke_ticks <= 0:
+            raise ValueError("stroke_ticks must be positive")
+        self._now = now
+        self._faults = faults
+        self._speed = float(speed_ticks_s)
+        self._stroke = float(stroke_ticks)
+        self._watchdog_s = watchdog_s
+        start = min(max(0.0 if start_ticks is None else float(start_ticks), 0.0), self._stroke)
+        self.position_exact = start
+        self.motor_time_s = 0.0
+        self.settings: dict[int, int] = {}
+        self._offset = start
+        self._mode: PistonMode = "regulation"
+        self._setpoint = 0
+        self._motor_on = True
+        self._moving = False
+        self._since_write_s = 0.0
+        self._watchdog_emergency = False
+
+    # ------------------------------------------------------------ observation
+
+    @property
+    def mode(self) -> PistonMode:
+        return self._mode
+
+    @property
+    def setpoint_ticks(self) -> int:
+        return self._setpoint
+
+    @property
+    def motor_on(self) -> bool:
+        return self._motor_on
+
+    @property
+    def referenced(self) -> bool:
+        """True once a reset zeroed the count at the out switch."""
+        return self._offset == 0.0
+
+    def state(self) -> PistonBoardState:
+        """What the 0x00 block reports now."""
+        pos = self.position_exact
+        moving = self._moving
+        return PistonBoardState(
+            position_ticks=round(pos - self._offset),
+            switch_out=pos <= _SWITCH_MARGIN_TICKS,
+            switch_in=pos >= self._stroke - _SWITCH_MARGIN_TICKS,
+            mode=self._mode,
+            motor_on=self._motor_on,
+            enabled=moving,
+            setpoint_ticks=self._setpoint,
+            speed=min(255, round(self._speed)) if moving else 0,
+        )
+
+    # ------------------------------------------------------------ physics
+
+    def advance(self, dt: float) -> None:
+        """Let `dt` seconds pass: watchdog, then motion at speed toward the target."""
+        if dt <= 0.0:
+            return
+        self._since_write_s += dt
+        mode = self._mode
+        if self._since_write_s > self._watchdog_s:
+            # Like the firmware's, the watchdog restarts when it fires; it only matters
+            # while regulating (a reset or an emergency already drives out).
+            self._since_write_s = 0.0
+            if mode == "regulation":
+                mode = self._mode = "emergency"
+                self._watchdog_emergency = True
+        pos = self.position_exact
+        if mode == "regulation":
+            target = min(max(self._setpoint + self._offset, 0.0), self._stroke)
+        else:
+            target = 0.0
+        moving = False
+        if self._motor_on and pos != target:
+            speed = self._speed
+            gap = target - pos
+            step = speed * dt
+            if abs(gap) <= step:
+                pos = target
+                self.motor_time_s += abs(gap) / speed
+            else:
+                pos += step if gap > 0.0 else -step
+                self.motor_time_s += dt
+            self.position_exact = pos
+            moving = True
+        self._moving = moving
+        if mode == "reset" and pos <= 0.0:
+            self._offset = 0.0
+            self._setpoint = 0
+            self._mode = "regulation"
+
+    # ------------------------------------------------------------ I2C
+
+    def write(self, register: int, data: bytes) -> None:
+        if self._faults and self._faults.active(self._now()) == "nack":
+            raise NackError("piston board: injected NACK")
+        if not data:
+            return
+        n = len(data)
+        i = 0
+        while i < n:
+            reg = register + i
+            value = data[i]
+            if reg == REG_SETPOINT:
+                if i + 1 < n:
+                    self._setpoint = value | (data[i + 1] << 8)
+                    i += 1
+                    if self._watchdog_emergency:
+                        self._watchdog_emergency = False
+                        self._mode = "regulation"
+            elif reg == REG_RESET:
+                self._mode = "reset"
+                self._watchdog_emergency = False
+            elif reg == REG_MOTOR:
+                self._motor_on = value != 0
+            elif reg == REG_EMERGENCY:
+                self._mode = "emergency"
+                self._watchdog_emergency = False
+            elif reg in _SETTINGS:
+                self.settings[reg] = value
+            i += 1
+        self._since_write_s = 0.0
+
+    def read(self, register: int, length: int) -> bytes:
+        if self._faults and self._faults.active(self._now()) == "nack":
+            raise NackError("piston board: injected NACK")
+        if register == REG_STATE:
+            return sized_reply(encode_state(self.state()), length)
+        if register == REG_VERSION:
+            # 0xC1 is the firmware's "initialising" flag, 0 once it runs.
+            return sized_reply(bytes((FIRMWARE_VERSION, 0)), length)
+        return bytes(length)

@@ -1,0 +1,128 @@
+"""The I2C seam's shared frontend parts, and the smbus2 backend over a fake SMBus."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from typing import Any
+
+import pytest
+
+from seabotd.bus import Bus
+from seabotd.clock import VirtualTimeLoop
+from seabotd.drivers.i2c import HealthReporter, Smbus2Bus, Ticker
+from seabotd.errors import DeviceIOError
+from seabotd.messages import DeviceHealth
+
+
+def test_health_is_published_and_logged_on_change_only(caplog: pytest.LogCaptureFixture) -> None:
+    bus = Bus()
+    sub = bus.subscribe(DeviceHealth)
+    health = HealthReporter(bus, "pressure", logging.getLogger("seabotd.test"))
+    assert health.healthy is None
+    with caplog.at_level(logging.INFO, logger="seabotd.test"):
+        health.up(1.0)
+        health.up(1.2)
+        health.down(2.0, "NACK")
+        health.down(2.2, "NACK again")
+        health.down(2.4, "timeout")
+        health.up(3.0)
+        health.up(3.2)
+    got = [(m.time_s, m.device, m.healthy, m.reason) for m in sub.drain()]
+    assert got == [
+        (1.0, "pressure", True, "ok"),
+        (2.0, "pressure", False, "NACK"),
+        (3.0, "pressure", True, "ok"),
+    ]
+    assert [(r.levelname, r.getMessage()) for r in caplog.records] == [
+        ("INFO", "pressure available"),
+        ("WARNING", "pressure unavailable: NACK"),
+        ("INFO", "pressure back"),
+    ]
+
+
+def test_first_outcome_down_is_published() -> None:
+    bus = Bus()
+    health = HealthReporter(bus, "piston", logging.getLogger("seabotd.test"))
+    health.down(0.0, "absent")
+    assert bus.latest(DeviceHealth) == DeviceHealth(0.0, "piston", False, "absent")
+
+
+def test_ticker_is_drift_free_and_skips_missed_slots() -> None:
+    async def main() -> list[float]:
+        loop = asyncio.get_running_loop()
+        ticker = Ticker(0.2, loop)
+        times = []
+        for i in range(12):
+            await asyncio.sleep(0.05 if i != 5 else 0.45)  # work; one cycle overruns
+            times.append(await ticker.wait_next())
+            assert loop.time() == pytest.approx(times[-1])
+        return times
+
+    with asyncio.Runner(loop_factory=VirtualTimeLoop) as runner:
+        times = runner.run(main())
+    expected = [0.2 * k for k in (1, 2, 3, 4, 5, 8, 9, 10, 11, 12, 13, 14)]
+    assert times == pytest.approx(expected, abs=1e-9)
+
+
+def test_ticker_refuses_a_zero_period() -> None:
+    loop = asyncio.new_event_loop()
+    try:
+        with pytest.raises(ValueError):
+            Ticker(0.0, loop)
+    finally:
+        loop.close()
+
+
+class FakeSMBus:
+    instances: list[FakeSMBus] = []  # noqa: RUF012
+
+    def __init__(self, bus: Any) -> None:
+        self.bus = bus
+        self.calls: list[tuple[Any, ...]] = []
+        self.fail = False
+        FakeSMBus.instances.append(self)
+
+    def _maybe_fail(self) -> None:
+        if self.fail:
+            raise OSError(121, "Remote I/O error")
+
+    def write_byte(self, address: int, value: int) -> None:
+        self._maybe_fail()
+        self.calls.append(("write_byte", address, value))
+
+    def write_i2c_block_data(self, address: int, register: int, data: list[int]) -> None:
+        self._maybe_fail()
+        self.calls.append(("write_block", address, register, data))
+
+    def read_i2c_block_data(self, address: int, register: int, length: int) -> list[int]:
+        self._maybe_fail()
+        self.calls.append(("read_block", address, register, length))
+        return list(range(length))
+
+    def close(self) -> None:
+        self.calls.append(("close",))
+
+
+async def test_smbus2_backend_maps_calls_and_errors(monkeypatch: pytest.MonkeyPatch) -> None:
+    import smbus2
+
+    monkeypatch.setattr(smbus2, "SMBus", FakeSMBus)
+    bus = Smbus2Bus(1)
+    fake = FakeSMBus.instances[-1]
+    assert fake.bus == 1
+    await bus.write(0x77, 0x1E)
+    await bus.write(0x38, 0x10, b"\x58\x09")
+    assert await bus.read(0x77, 0x00, 3) == b"\x00\x01\x02"
+    assert fake.calls == [
+        ("write_byte", 0x77, 0x1E),
+        ("write_block", 0x38, 0x10, [0x58, 0x09]),
+        ("read_block", 0x77, 0x00, 3),
+    ]
+    fake.fail = True
+    with pytest.raises(DeviceIOError, match="0x77"):
+        await bus.write(0x77, 0x48)
+    with pytest.raises(DeviceIOError, match="0x38"):
+        await bus.read(0x38, 0x00, 6)
+    bus.close()
+    assert fake.calls[-1] == ("close",)

@@ -1,0 +1,318 @@
+"""The 89BSD driver and frontend against the byte-exact emulator, with injected faults."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import random
+import statistics
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import pytest
+
+from seabotd.bus import Bus
+from seabotd.clock import VirtualTimeLoop
+from seabotd.config import FaultConfig, PressureSensorConfig
+from seabotd.drivers.bsd89 import (
+    ADC_MAX,
+    REFERENCE_CALIBRATION,
+    Bsd89,
+    d1_for_pressure,
+    d2_for_temperature,
+    encode_prom,
+    run_pressure_sensor,
+)
+from seabotd.errors import DeviceIOError, ProtocolError
+from seabotd.messages import DeviceHealth, PressureSample
+from seabotd.sim.bsd89 import Bsd89Emulator
+from seabotd.sim.faults import FaultSchedule
+from seabotd.sim.i2c import EmulatedI2CBus, NackError
+
+TRUE_PA = 2.5e5
+TRUE_C = 12.5
+ADDRESS = 0x77
+
+
+def constant(pa: float = TRUE_PA, t_c: float = TRUE_C) -> Callable[[], tuple[float, float]]:
+    return lambda: (pa, t_c)
+
+
+def make(
+    now: Callable[[], float],
+    source: Callable[[], tuple[float, float]] | None = None,
+    faults: Sequence[FaultConfig] = (),
+    noise_pa: float = 0.0,
+) -> tuple[Bsd89Emulator, EmulatedI2CBus]:
+    emu = Bsd89Emulator(
+        source or constant(),
+        now,
+        FaultSchedule(faults, "pressure"),
+        random.Random(3),
+        noise_pa,
+    )
+    return emu, EmulatedI2CBus({ADDRESS: emu})
+
+
+def fault(kind: str, start_s: float, duration_s: float) -> FaultConfig:
+    return FaultConfig.model_validate(
+        {"device": "pressure", "kind": kind, "start_s": start_s, "duration_s": duration_s}
+    )
+
+
+# ---------------------------------------------------------------- emulator bytes
+
+
+def test_emulator_answers_byte_for_byte() -> None:
+    clock = [0.0]
+    emu, _ = make(lambda: clock[0])
+    words = encode_prom(REFERENCE_CALIBRATION)
+    for i, word in enumerate(words):
+        assert emu.read(0xA2 + 2 * i, 2) == word.to_bytes(2, "big")
+    assert emu.read(0x00, 3) == bytes(3)  # no conversion yet
+    emu.write(0x48, b"")
+    clock[0] = 0.005
+    assert emu.read(0x00, 3) == bytes(3)  # too early
+    clock[0] = 0.0092
+    d2 = d2_for_temperature(TRUE_C, REFERENCE_CALIBRATION)
+    d1 = d1_for_pressure(TRUE_PA / 1e5, d2, REFERENCE_CALIBRATION)
+    assert emu.read(0x00, 3) == d1.to_bytes(3, "big")
+    assert emu.read(0x00, 3) == d1.to_bytes(3, "big")  # the result stays
+    emu.write(0x58, b"")
+    clock[0] = 0.02
+    assert emu.read(0x00, 3) == d2.to_bytes(3, "big")
+    emu.write(0x1E, b"")
+    assert emu.read(0x00, 3) == bytes(3)
+    emu.write(0x00, b"")  # an ADC read command without the read phase is fine
+    for register in (0x40, 0xA0, 0xB0):
+        with pytest.raises(NackError):
+            emu.write(register, b"")
+    for register in (0x01, 0xA1, 0xB0):
+        with pytest.raises(NackError):
+            emu.read(register, 2)
+
+
+def test_emulator_noise_is_gaussian_at_the_conversion_start() -> None:
+    clock = [0.0]
+    emu, _ = make(lambda: clock[0], noise_pa=10.0)
+    d2 = d2_for_temperature(TRUE_C, REFERENCE_CALIBRATION)
+    base = d1_for_pressure(TRUE_PA / 1e5, d2, REFERENCE_CALIBRATION)
+    deltas = []
+    for _ in range(2000):
+        emu.write(0x48, b"")
+        clock[0] += 0.01
+        deltas.append(int.from_bytes(emu.read(0x00, 3), "big") - base)
+    pa_per_count = 6e5 / 0.8 / (0.95 * 2**24)
+    assert abs(statistics.fmean(deltas)) * pa_per_count < 1.0
+    assert 9.0 < statistics.stdev(deltas) * pa_per_count < 11.0
+
+
+# ---------------------------------------------------------------- driver
+
+
+async def test_init_and_sample_give_the_source() -> None:
+    emu, i2c = make(asyncio.get_running_loop().time)
+    sensor = Bsd89(i2c, PressureSensorConfig())
+    assert await sensor.init() == REFERENCE_CALIBRATION
+    reading = await sensor.sample()
+    assert reading.pressure_pa == pytest.approx(TRUE_PA, abs=0.1)
+    assert reading.temperature_c == pytest.approx(TRUE_C, abs=1e-3)
+    assert reading.d2 == d2_for_temperature(TRUE_C, REFERENCE_CALIBRATION)
+    assert reading.d1 == d1_for_pressure(TRUE_PA / 1e5, reading.d2, REFERENCE_CALIBRATION)
+    assert not reading.over_range
+    # reset, 7 PROM reads, then 2 x (convert, read)
+    assert i2c.statistics().transfers == 12
+    assert emu.conversions == 2
+
+
+async def test_adc_read_too_early_is_a_protocol_error() -> None:
+    clock = [0.0]
+    _, i2c = make(lambda: clock[0])
+    sensor = Bsd89(i2c, PressureSensorConfig(conversion_wait_s=0.0))
+    await sensor.init()
+    with pytest.raises(ProtocolError, match="ADC read 0"):
+        await sensor.sample()  # the emulator's clock has not moved: 0 s < 9.1 ms
+
+
+def test_conversion_time_boundary() -> None:
+    async def main(wait_s: float) -> float:
+        _, i2c = make(asyncio.get_running_loop().time)
+        sensor = Bsd89(i2c, PressureSensorConfig(conversion_wait_s=wait_s))
+        await sensor.init()
+        return (await sensor.sample()).pressure_pa
+
+    with asyncio.Runner(loop_factory=VirtualTimeLoop) as runner:
+        assert runner.run(main(0.0092)) == pytest.approx(TRUE_PA, abs=0.1)
+        with pytest.raises(ProtocolError):
+            runner.run(main(0.009))
+
+
+async def test_sample_before_init_is_a_programming_error() -> None:
+    _, i2c = make(asyncio.get_running_loop().time)
+    with pytest.raises(RuntimeError):
+        await Bsd89(i2c, PressureSensorConfig()).sample()
+
+
+class BlankProm:
+    def __init__(self, word: int) -> None:
+        self.word = word
+
+    def write(self, register: int, data: bytes) -> None:
+        pass
+
+    def read(self, register: int, length: int) -> bytes:
+        return self.word.to_bytes(2, "big")[:length]
+
+
+@pytest.mark.parametrize("word", [0x0000, 0xFFFF])
+async def test_init_refuses_a_blank_prom(word: int) -> None:
+    sensor = Bsd89(EmulatedI2CBus({ADDRESS: BlankProm(word)}), PressureSensorConfig())
+    with pytest.raises(ProtocolError, match="PROM"):
+        await sensor.init()
+
+
+async def test_nack_fault_is_a_device_io_error() -> None:
+    _, i2c = make(lambda: 1.0, faults=[fault("nack", 0.0, 2.0)])
+    with pytest.raises(DeviceIOError):
+        await Bsd89(i2c, PressureSensorConfig()).init()
+
+
+def test_over_range_is_flagged_not_dropped() -> None:
+    async def main() -> list[tuple[float, bool, int]]:
+        loop = asyncio.get_running_loop()
+        out = []
+        for bar in (5.9, 6.5, 7.5):
+            _, i2c = make(loop.time, source=constant(bar * 1e5))
+            sensor = Bsd89(i2c, PressureSensorConfig())
+            await sensor.init()
+            r = await sensor.sample()
+            out.append((r.pressure_pa, r.over_range, r.d1))
+        return out
+
+    with asyncio.Runner(loop_factory=VirtualTimeLoop) as runner:
+        (p59, o59, _), (p65, o65, _), (p75, o75, d75) = runner.run(main())
+    assert (p59, o59) == (pytest.approx(5.9e5, abs=1.0), False)
+    assert (p65, o65) == (pytest.approx(6.5e5, abs=1.0), True)
+    assert o75 and d75 == ADC_MAX  # saturated: reported at the ADC limit, about 6.86 bar
+    assert 6.8e5 < p75 < 6.9e5
+
+
+# ---------------------------------------------------------------- frontend
+
+
+@dataclass
+class Run:
+    samples: list[PressureSample]
+    health: list[DeviceHealth]
+
+
+def run_frontend(
+    duration_s: float,
+    faults: Sequence[FaultConfig] = (),
+    noise_pa: float = 10.0,
+    cfg: PressureSensorConfig | None = None,
+    source: Callable[[], tuple[float, float]] | None = None,
+) -> Run:
+    cfg = cfg or PressureSensorConfig()
+
+    async def main() -> Run:
+        loop = asyncio.get_running_loop()
+        bus = Bus()
+        sub = bus.subscribe(PressureSample, DeviceHealth, maxsize=1_000_000)
+        _, i2c = make(loop.time, source=source, faults=faults, noise_pa=noise_pa)
+        async with asyncio.TaskGroup() as tg:
+            task = tg.create_task(run_pressure_sensor(bus, i2c, cfg))
+            await asyncio.sleep(duration_s)
+            task.cancel()
+        msgs = sub.drain()
+        return Run(
+            samples=[m for m in msgs if isinstance(m, PressureSample)],
+            health=[m for m in msgs if isinstance(m, DeviceHealth)],
+        )
+
+    with asyncio.Runner(loop_factory=VirtualTimeLoop) as runner:
+        return runner.run(main())
+
+
+def test_frontend_samples_on_a_drift_free_schedule() -> None:
+    run = run_frontend(40.0)
+    assert len(run.samples) == 200
+    t0 = run.samples[0].time_s
+    assert t0 == pytest.approx(0.03)  # after the reset wait
+    for k, s in enumerate(run.samples):
+        assert s.time_s == pytest.approx(t0 + 0.2 * k, abs=1e-6)
+        assert s.valid and not s.over_range
+    pressures = [s.pressure_pa for s in run.samples]
+    assert statistics.fmean(pressures) == pytest.approx(TRUE_PA, abs=3.0)
+    assert 7.0 < statistics.stdev(pressures) < 13.0
+    assert all(s.temperature_c == pytest.approx(TRUE_C, abs=1e-3) for s in run.samples)
+    assert [(h.healthy, h.time_s) for h in run.health] == [(True, pytest.approx(t0))]
+
+
+def test_frontend_publishes_over_range_samples() -> None:
+    run = run_frontend(2.0, source=constant(6.5e5))
+    assert len(run.samples) == 10
+    assert all(s.over_range and s.valid for s in run.samples)
+    assert all(s.pressure_pa == pytest.approx(6.5e5, abs=50.0) for s in run.samples)
+
+
+def test_nack_fault_reports_down_once_and_up_once(caplog: pytest.LogCaptureFixture) -> None:
+    with caplog.at_level(logging.INFO, logger="seabotd.pressure"):
+        run = run_frontend(5.0, faults=[fault("nack", 2.0, 1.0)])
+    assert [h.healthy for h in run.health] == [True, False, True]
+    assert all(h.device == "pressure" for h in run.health)
+    down, up = run.health[1], run.health[2]
+    assert 2.0 <= down.time_s < 2.2 and "NACK" in down.reason.upper()
+    assert 3.0 <= up.time_s < 3.2
+    times = [s.time_s for s in run.samples]
+    assert not [t for t in times if 1.99 < t < 3.0]
+    assert len([t for t in times if t < 2.0]) == 10
+    assert len([t for t in times if t >= 3.0]) == 10
+    warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1
+    assert [r.getMessage() for r in caplog.records if r.levelno == logging.INFO] == [
+        "pressure available",
+        "pressure back",
+    ]
+
+
+def test_init_is_retried_every_second() -> None:
+    run = run_frontend(4.0, faults=[fault("nack", 0.0, 2.5)])
+    assert [(h.healthy, h.time_s) for h in run.health] == [
+        (False, pytest.approx(0.0)),
+        (True, pytest.approx(3.03)),
+    ]
+    assert run.health[0].reason.startswith("init")
+    assert run.samples[0].time_s == pytest.approx(3.03)
+
+
+def test_garbage_gives_wildly_wrong_values() -> None:
+    run = run_frontend(6.0, faults=[fault("garbage", 2.0, 2.0)])
+    inside = [s for s in run.samples if 2.0 <= s.time_s < 4.0]
+    outside = [s for s in run.samples if s.time_s < 1.98 or s.time_s >= 4.0]
+    assert len(inside) == 10
+    wrong = [s for s in inside if abs(s.pressure_pa - TRUE_PA) > 10_000.0]
+    assert len(wrong) >= 8
+    assert all(abs(s.pressure_pa - TRUE_PA) < 60.0 for s in outside)
+
+
+def test_stuck_is_detected_after_stuck_samples() -> None:
+    cfg = PressureSensorConfig(stuck_samples=10)
+    run = run_frontend(12.0, faults=[fault("stuck", 2.0, 8.0)], cfg=cfg)
+    # The fault freezes the last D1 before it (sample at 1.83), so the 10th identical D1
+    # is the sample at 1.83 + 9 * 0.2.
+    first_invalid = 1.83 + 9 * 0.2
+    for s in run.samples:
+        expected_valid = not (first_invalid - 0.01 < s.time_s < 10.0)
+        assert s.valid == expected_valid, s
+    frozen = {s.pressure_pa for s in run.samples if 1.8 < s.time_s < 10.0}
+    assert len(frozen) == 1
+    assert [h.healthy for h in run.health] == [True, False, True]
+    assert run.health[1].time_s == pytest.approx(first_invalid)
+    assert run.health[1].reason.startswith("stuck")
+    assert run.health[2].time_s == pytest.approx(10.03)
+
+
+def test_without_noise_a_constant_pressure_looks_stuck() -> None:
+    run = run_frontend(3.0, noise_pa=0.0, cfg=PressureSensorConfig(stuck_samples=4))
+    assert [s.valid for s in run.samples[:6]] == [True, True, True, False, False, False]

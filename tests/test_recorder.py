@@ -1,0 +1,350 @@
+"""MCAP recorder: schemas, encoding, round trip, crash recovery, the recording task."""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import itertools
+import json
+import logging
+import math
+import shutil
+import typing
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import pytest
+from mcap.reader import make_reader
+
+from seabotd.bus import Bus
+from seabotd.clock import SimulatedUtcClock, VirtualTimeLoop
+from seabotd.config import RecorderConfig
+from seabotd.messages import (
+    ALL_MESSAGES,
+    DepthEstimate,
+    DepthSetpoint,
+    DeviceHealth,
+    PistonCommand,
+    PistonState,
+    PressureSample,
+    SafetyStatus,
+    SimTruth,
+)
+from seabotd.recorder import (
+    McapRecorder,
+    encode,
+    json_schema,
+    read_messages,
+    run_recorder,
+    topic_name,
+)
+
+EPOCH = datetime(2019, 10, 10, 15, 6, tzinfo=UTC)
+EPOCH_NS = 1570719960 * 1_000_000_000
+FLOAT_ID = "seabot-7"
+
+
+def utc_ns(time_s: float) -> int:
+    return SimulatedUtcClock(lambda: 0.0, EPOCH).utc_ns(time_s)
+
+
+def samples(t: float = 12.4) -> list[Any]:
+    """One plausible instance of every message type, at loop time t."""
+    return [
+        PressureSample(t, 151_325.5, 14.8),
+        PistonState(t, 1200, 6.3e-5, 1210, False, False, "regulation", True),
+        PistonCommand(t, 1210, 6.2e-5, 1.0e-7, "regulation"),
+        DepthEstimate(t, 5.02, 0.039, 1.5e-4, 2.1e-6, True, 1e-4, 1e-6, 1e-12, 1e-14, 0.003, 0),
+        DepthSetpoint(t, 5.0, 0.04, 1, "dive"),
+        SafetyStatus(t, False, ""),
+        DeviceHealth(t, "pressure", True, "back"),
+        SimTruth(t, 5.0, 0.04, 7.9e-5, 12.5),
+    ]
+
+
+def as_dict(msg: Any) -> dict[str, Any]:
+    return {f.name: getattr(msg, f.name) for f in dataclasses.fields(msg)}
+
+
+def test_samples_cover_every_message_type() -> None:
+    assert {type(m) for m in samples()} == set(ALL_MESSAGES)
+
+
+@pytest.mark.parametrize("kind", ALL_MESSAGES, ids=lambda k: k.__name__)
+def test_schema_lists_every_field_with_its_json_type(kind: type) -> None:
+    schema = json_schema(kind)
+    names = [f.name for f in dataclasses.fields(kind)]
+    assert schema["type"] == "object"
+    assert schema["title"] == kind.__name__
+    assert schema["required"] == names
+    assert list(schema["properties"]) == names
+    assert "TOPIC" not in schema["properties"]
+    expected = {float: "number", int: "integer", bool: "boolean", str: "string"}
+    hints = typing.get_type_hints(kind)
+    for name in names:
+        assert schema["properties"][name]["type"] == expected[hints[name]]
+
+
+@pytest.mark.parametrize("msg", samples(), ids=lambda m: type(m).__name__)
+def test_schema_is_valid_and_accepts_the_encoded_message(msg: Any) -> None:
+    jsonschema = pytest.importorskip("jsonschema")
+    schema = json_schema(type(msg))
+    jsonschema.Draft202012Validator.check_schema(schema)
+    jsonschema.validate(json.loads(encode(msg)), schema, cls=jsonschema.Draft202012Validator)
+    wrong = dict(as_dict(msg), time_s="late")
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate(wrong, schema, cls=jsonschema.Draft202012Validator)
+
+
+def test_schema_records_defaults_and_is_a_copy() -> None:
+    schema = json_schema(PressureSample)
+    assert schema["properties"]["valid"]["default"] is True
+    assert schema["properties"]["over_range"]["default"] is False
+    schema["required"].clear()
+    assert json_schema(PressureSample)["required"]
+
+
+def test_schema_refuses_a_type_json_cannot_express() -> None:
+    @dataclasses.dataclass(frozen=True, slots=True)
+    class Odd:
+        time_s: float
+        values: tuple[float, ...]
+
+    with pytest.raises(TypeError, match=r"Odd\.values"):
+        json_schema(Odd)
+
+
+def test_encode_is_compact_json_of_the_fields() -> None:
+    msg = DepthSetpoint(1.5, 5.0, 0.04, -1, "surfacing")
+    data = encode(msg)
+    assert data == (
+        b'{"time_s":1.5,"depth_m":5.0,"limit_velocity_m_s":0.04,"waypoint":-1,"phase":"surfacing"}'
+    )
+
+
+def test_non_finite_floats_become_null() -> None:
+    msg = DepthEstimate(1.0, math.nan, math.inf, -math.inf, 2e-6, False, 1, 1, 1, 1, 0.0, 3)
+    data = encode(msg)
+    decoded = json.loads(data)  # strict JSON: no NaN/Infinity tokens
+    assert b"NaN" not in data and b"Infinity" not in data
+    assert decoded["depth_m"] is None
+    assert decoded["velocity_m_s"] is None
+    assert decoded["v0_m3"] is None
+    assert decoded["chi_m2"] == 2e-6
+    assert decoded["rejected"] == 3
+
+
+def test_topics_are_namespaced_by_float_id() -> None:
+    assert topic_name(FLOAT_ID, DepthEstimate) == "seabot/seabot-7/depth_estimate"
+    assert topic_name(FLOAT_ID, SimTruth) == "seabot/seabot-7/sim/truth"
+
+
+def test_round_trip_of_every_message_type(tmp_path: Path) -> None:
+    path = tmp_path / "log.mcap"
+    written = samples(10.0) + samples(10.2) + samples(10.4)
+    with McapRecorder(path, FLOAT_ID, utc_ns, profile="seabot") as rec:
+        for msg in written:
+            rec.write(msg)
+        stats = rec.statistics()
+    assert stats.messages == len(written)
+    assert stats.bytes == sum(len(encode(m)) for m in written)
+    assert stats.per_topic == {topic_name(FLOAT_ID, type(m)): 3 for m in samples()}
+
+    got = list(read_messages(path))
+    assert [(t, ns) for t, ns, _ in got] == [
+        (topic_name(FLOAT_ID, type(m)), utc_ns(m.time_s)) for m in written
+    ]
+    assert [d for _, _, d in got] == [as_dict(m) for m in written]
+    assert got[0][1] == EPOCH_NS + 10_000_000_000
+
+
+def test_file_is_a_complete_mcap(tmp_path: Path) -> None:
+    path = tmp_path / "log.mcap"
+    with McapRecorder(path, FLOAT_ID, utc_ns, profile="seabot") as rec:
+        for msg in samples(3.0) + samples(3.2):
+            rec.write(msg)
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_header().profile == "seabot"
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        assert summary.statistics.message_count == 16
+        assert len(summary.channels) == len(ALL_MESSAGES)
+        for schema in summary.schemas.values():
+            assert schema.encoding == "jsonschema"
+            assert json.loads(schema.data)["required"]
+        for channel in summary.channels.values():
+            assert channel.message_encoding == "json"
+            assert channel.topic.startswith(f"seabot/{FLOAT_ID}/")
+        sequences: dict[int, list[int]] = {}
+        for _, channel, message in reader.iter_messages(log_time_order=False):
+            assert message.publish_time == message.log_time
+            sequences.setdefault(channel.id, []).append(message.sequence)
+        assert all(s == [0, 1] for s in sequences.values())
+        assert next(iter(reader.iter_metadata())).metadata["float_id"] == FLOAT_ID
+
+
+def test_read_messages_is_in_log_time_order(tmp_path: Path) -> None:
+    path = tmp_path / "log.mcap"
+    with McapRecorder(path, FLOAT_ID, utc_ns) as rec:
+        rec.write(PressureSample(5.0, 1e5, 15.0))
+        rec.flush()  # second chunk holds an earlier message
+        rec.write(PressureSample(4.0, 1e5, 15.0))
+    times = [ns for _, ns, _ in read_messages(path)]
+    assert times == [utc_ns(4.0), utc_ns(5.0)]
+
+
+def test_unfinished_file_yields_what_was_flushed(tmp_path: Path) -> None:
+    path = tmp_path / "crash.mcap"
+    rec = McapRecorder(path, FLOAT_ID, utc_ns)
+    flushed = samples(1.0) + samples(1.2)
+    for msg in flushed:
+        rec.write(msg)
+    rec.flush()
+    for msg in samples(1.4):  # in the chunk in progress: lost in a crash
+        rec.write(msg)
+    # The writer is never finished: no summary, no footer, as after a crash.
+    got = list(read_messages(path))
+    assert [d for _, _, d in got] == [as_dict(m) for m in flushed]
+    rec.flush()
+    assert len(list(read_messages(path))) == 3 * len(ALL_MESSAGES)
+    rec.close()
+
+
+def test_torn_file_yields_the_complete_chunks(tmp_path: Path, caplog: Any) -> None:
+    path = tmp_path / "torn.mcap"
+    rec = McapRecorder(path, FLOAT_ID, utc_ns)
+    for i in range(3):
+        for msg in samples(float(i)):
+            rec.write(msg)
+        rec.flush()
+    size_two_chunks = rec.statistics().file_bytes
+    for msg in samples(3.0):
+        rec.write(msg)
+    rec.flush()
+    torn = tmp_path / "cut.mcap"
+    shutil.copy(path, torn)
+    rec.close()
+    # Cut inside the last chunk: power lost while it was being written.
+    with open(torn, "r+b") as f:
+        f.truncate(size_two_chunks + 40)
+    with caplog.at_level(logging.WARNING, logger="seabotd.recorder"):
+        got = list(read_messages(torn))
+    assert len(got) == 3 * len(ALL_MESSAGES)
+    assert max(ns for _, ns, _ in got) == utc_ns(2.0)
+    assert "unfinished" in caplog.text
+
+
+def test_write_after_close_is_refused(tmp_path: Path) -> None:
+    rec = McapRecorder(tmp_path / "a.mcap", FLOAT_ID, utc_ns)
+    rec.close()
+    rec.close()
+    with pytest.raises(ValueError, match="closed"):
+        rec.write(SafetyStatus(0.0, False, ""))
+
+
+def test_a_non_message_is_refused(tmp_path: Path) -> None:
+    with McapRecorder(tmp_path / "a.mcap", FLOAT_ID, utc_ns) as rec, pytest.raises(TypeError):
+        rec.write(object())  # type: ignore[arg-type]
+
+
+async def test_run_recorder_flushes_periodically_and_closes_on_cancel(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    bus = Bus()
+    rec = McapRecorder(path, FLOAT_ID, utc_ns, durable=False)
+    cfg = RecorderConfig(flush_period_s=0.02, queue_size=100)
+    task = asyncio.create_task(run_recorder(bus, rec, cfg))
+    await asyncio.sleep(0)  # let it subscribe
+    first = samples(1.0)
+    for msg in first:
+        bus.publish(msg)
+    await asyncio.sleep(0.1)
+    assert not rec.closed
+    assert [d for _, _, d in read_messages(path)] == [as_dict(m) for m in first]
+    last = samples(2.0)
+    for msg in last:
+        bus.publish(msg)
+    task.cancel()
+    with pytest.raises(asyncio.CancelledError):
+        await task
+    assert rec.closed
+    assert bus.statistics().subscribers == 0
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None
+    assert summary.statistics.message_count == 2 * len(ALL_MESSAGES)
+    assert [d for _, _, d in read_messages(path)] == [as_dict(m) for m in first + last]
+
+
+class CountingRecorder(McapRecorder):
+    flush_count = 0
+
+    def flush(self) -> None:
+        self.flush_count += 1
+        super().flush()
+
+
+def _run_virtual(path: Path, wall_clock: Any) -> CountingRecorder:
+    loop = VirtualTimeLoop()
+    clock = SimulatedUtcClock(loop.time, EPOCH)
+    rec = CountingRecorder(path, FLOAT_ID, clock.utc_ns, durable=False)
+    cfg = RecorderConfig(flush_period_s=2.0, queue_size=1000)
+
+    async def main() -> None:
+        bus = Bus()
+        async with asyncio.TaskGroup() as tg:
+            task = tg.create_task(
+                run_recorder(bus, rec, cfg, wall_clock=wall_clock or loop.time)
+            )
+            for _ in range(500):  # 100 s at 5 Hz
+                await asyncio.sleep(0.2)
+                bus.publish(PressureSample(loop.time(), 2e5, 15.0))
+            task.cancel()
+
+    try:
+        loop.run_until_complete(main())
+    finally:
+        loop.close()
+    return rec
+
+
+def test_run_recorder_wakes_once_per_flush_period_on_virtual_time(tmp_path: Path) -> None:
+    path = tmp_path / "virtual.mcap"
+    rec = _run_virtual(path, None)  # wall clock = loop clock, as on the float
+    assert 49 <= rec.flush_count <= 50
+    got = list(read_messages(path))
+    assert len(got) == 500
+    assert got[-1][1] == EPOCH_NS + 100_000_000_000
+    assert all(b[1] - a[1] == 200_000_000 for a, b in itertools.pairwise(got))
+
+
+def test_run_recorder_flushes_on_wall_clock_time_not_simulated_time(tmp_path: Path) -> None:
+    path = tmp_path / "fast.mcap"
+    wall = iter(float(i) * 0.3 for i in range(10_000))  # 0.3 s of real time per wake-up
+    rec = _run_virtual(path, lambda: next(wall))
+    # 50 wake-ups over 100 simulated seconds but only 15 s of wall time: 7 flushes.
+    assert 6 <= rec.flush_count <= 8
+    assert len(list(read_messages(path))) == 500
+
+
+async def test_run_recorder_warns_once_about_drops(tmp_path: Path, caplog: Any) -> None:
+    path = tmp_path / "drops.mcap"
+    bus = Bus()
+    rec = McapRecorder(path, FLOAT_ID, utc_ns, durable=False)
+    cfg = RecorderConfig(flush_period_s=0.01, queue_size=100)
+    task = asyncio.create_task(run_recorder(bus, rec, cfg))
+    await asyncio.sleep(0)
+    with caplog.at_level(logging.WARNING, logger="seabotd.recorder"):
+        for burst in range(2):
+            for i in range(150):
+                bus.publish(PressureSample(burst * 100 + i * 0.1, 1e5, 15.0))
+            await asyncio.sleep(0.05)
+        task.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await task
+    warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1 and "dropped" in warnings[0].getMessage()
+    got = list(read_messages(path))
+    assert len(got) == 200  # the newest 100 of each burst
+    assert got[0][2]["time_s"] == pytest.approx(5.0)
