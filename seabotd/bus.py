@@ -21,6 +21,11 @@ class BusStatistics:
     subscribers: int
 
 
+def _expire(waiter: asyncio.Future[None]) -> None:
+    if not waiter.done():
+        waiter.set_result(None)
+
+
 class Subscription(Generic[T]):
     """A subscriber's bounded queue. Use `get()` to wait, `drain()` to take everything."""
 
@@ -53,13 +58,29 @@ class Subscription(Generic[T]):
         self._queue.clear()
         return items
 
+    async def wait_message(self, timeout_s: float | None = None) -> bool:
+        """Wait until a message is queued, without taking it; False after `timeout_s`.
+
+        The timeout is one timer on the waiter (cheaper than `asyncio.timeout`, which
+        this 5 Hz path would otherwise pay twice per cycle).
+        """
+        if self._queue:
+            return True
+        loop = asyncio.get_running_loop()
+        waiter: asyncio.Future[None] = loop.create_future()
+        self._waiter = waiter
+        timer = None if timeout_s is None else loop.call_later(timeout_s, _expire, waiter)
+        try:
+            await waiter
+        finally:
+            self._waiter = None
+            if timer is not None:
+                timer.cancel()
+        return bool(self._queue)
+
     async def get(self) -> T:
-        while not self._queue:
-            self._waiter = asyncio.get_running_loop().create_future()
-            try:
-                await self._waiter
-            finally:
-                self._waiter = None
+        while not await self.wait_message():
+            pass
         return self._queue.popleft()
 
 

@@ -92,7 +92,11 @@ class _Progress:
         from tqdm import tqdm
 
         self._bar = tqdm(
-            total=round(total_s), unit="s", desc="mission", file=sys.stderr, mininterval=0.5,
+            total=round(total_s),
+            unit="s",
+            desc="mission",
+            file=sys.stderr,
+            mininterval=0.5,
             bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} s mission time "
             "[{elapsed}<{remaining}]",
         )
@@ -131,11 +135,17 @@ def run(args: argparse.Namespace) -> int:
     except SeabotError as exc:
         return _fail(str(exc), EXIT_USAGE)
     if not args.sim:
-        return _fail(
-            "hardware mode needs the float's I2C bus; on a laptop use --sim", EXIT_FAILED
-        ) if not Path("/dev/i2c-1").exists() else _run_hardware(cfg, mission, args)
+        return (
+            _fail("hardware mode needs the float's I2C bus; on a laptop use --sim", EXIT_FAILED)
+            if not Path("/dev/i2c-1").exists()
+            else _run_hardware(cfg, mission, args)
+        )
 
-    when = sim_epoch(cfg, mission) if cfg.sim.start_utc or mission.start != "now" else datetime.now(UTC)
+    when = (
+        sim_epoch(cfg, mission)
+        if cfg.sim.start_utc or mission.start != "now"
+        else datetime.now(UTC)
+    )
     log_path = None if args.no_log else _log_path(args.log_dir, cfg.float_id, when)
     progress = None
     if args.speed is None and not args.no_progress:
@@ -151,8 +161,9 @@ def run(args: argparse.Namespace) -> int:
     def factory() -> asyncio.AbstractEventLoop:
         return VirtualTimeLoop(speed=speed)
 
-    code, result = _execute(factory, lambda: run_daemon(cfg, mission, log_path=log_path,
-                                                        progress=progress))
+    code, result = _execute(
+        factory, lambda: run_daemon(cfg, mission, log_path=log_path, progress=progress)
+    )
     if progress is not None:
         progress.close()
     if log_path is not None and log_path.exists():

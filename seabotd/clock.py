@@ -48,8 +48,12 @@ class _VirtualSelector(selectors.BaseSelector):
             if timeout is None:
                 # Nothing scheduled: only another thread can wake us.
                 return self._real.select(None)
+            if timeout <= 0:
+                # Callbacks are ready: they run first. Real events are polled below,
+                # before the clock moves, so none waits longer than a busy stretch.
+                return []
             events = self._real.select(0)
-            if not events and timeout > 0:
+            if not events:
                 loop._advance(timeout)
             return events
         return self._real.select(None if timeout is None else timeout / loop.speed)
@@ -59,7 +63,8 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
     """An asyncio loop on virtual time: `speed=None` runs as fast as possible."""
 
     def __init__(self, speed: float | None = None, start: float = 0.0) -> None:
-        if speed is not None and speed <= 0:
+        if speed is not None and not speed > 0:
+            self._closed = True  # let the half-built loop be collected quietly
             raise ValueError("speed must be positive")
         self.speed = speed
         self._virtual = start
@@ -104,7 +109,9 @@ class SimulatedUtcClock:
             raise ValueError("epoch must be timezone-aware")
         self._loop_time = loop_time
         self._epoch = epoch.astimezone(UTC)
-        self._epoch_ns = int(self._epoch.timestamp()) * 1_000_000_000 + self._epoch.microsecond * 1000
+        self._epoch_ns = (
+            int(self._epoch.timestamp()) * 1_000_000_000 + self._epoch.microsecond * 1000
+        )
         self._loop_epoch = loop_epoch_s
 
     def now(self) -> datetime:
@@ -116,6 +123,8 @@ class SimulatedUtcClock:
 
 def parse_utc(text: str) -> datetime:
     """Parse an RFC 3339 UTC time such as 2019-10-10T15:06:00Z."""
+    if not isinstance(text, str):
+        raise ValueError(f"{text!r} is not a time")
     value = datetime.fromisoformat(text.replace("Z", "+00:00").replace("z", "+00:00"))
     if value.tzinfo is None:
         raise ValueError(f"{text!r} has no time zone (write it in UTC, ending in Z)")

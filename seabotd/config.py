@@ -12,7 +12,14 @@ import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from seabotd.errors import ConfigError
 
@@ -227,13 +234,25 @@ class SimConfig(Section):
     start_utc: str | None = None
     faults: tuple[FaultConfig, ...] = ()
 
+    @field_validator("start_utc")
+    @classmethod
+    def _utc(cls, value: str | None) -> str | None:
+        if value is not None:
+            from seabotd.clock import parse_utc
+
+            try:
+                parse_utc(value)
+            except ValueError as exc:
+                raise ValueError(f"not an RFC 3339 UTC time: {exc}") from None
+        return value
+
 
 class Config(Section):
     """The whole daemon configuration; each task receives only its own section."""
 
     version: int = CONFIG_VERSION
     float_id: str = Field("seabot1", pattern=r"^[A-Za-z0-9_-]+$")
-    float: FloatConfig = Field(default_factory=FloatConfig)  # type: ignore[valid-type]
+    float: FloatConfig = Field(default_factory=FloatConfig)
     hull: HullConfig = Field(default_factory=HullConfig)
     design: DesignConfig = Field(default_factory=DesignConfig)
     pressure_sensor: PressureSensorConfig = Field(default_factory=PressureSensorConfig)

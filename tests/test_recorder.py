@@ -294,9 +294,7 @@ def _run_virtual(path: Path, wall_clock: Any) -> CountingRecorder:
     async def main() -> None:
         bus = Bus()
         async with asyncio.TaskGroup() as tg:
-            task = tg.create_task(
-                run_recorder(bus, rec, cfg, wall_clock=wall_clock or loop.time)
-            )
+            task = tg.create_task(run_recorder(bus, rec, cfg, wall_clock=wall_clock or loop.time))
             for _ in range(500):  # 100 s at 5 Hz
                 await asyncio.sleep(0.2)
                 bus.publish(PressureSample(loop.time(), 2e5, 15.0))

@@ -60,7 +60,7 @@ class DepthPilot:
             ekf.predict(v_m, dt)
             if pressure_pa is not None:
                 ekf.update(time_s, z_meas)
-        dz, z, v0, chi = (float(v) for v in ekf.x)
+        dz, z, v0, chi = ekf.x
         cmd, departure = ctl.step(
             dt,
             dive,
@@ -76,18 +76,19 @@ class DepthPilot:
         if departure is not None:
             ekf.observe_v0(departure.v0_m3, departure.sigma_m3)
             ekf.hold(time_s, z)
+        dz, z, v0, chi = ekf.x
         p = ekf.p
         estimate = DepthEstimate(
             time_s=time_s,
             depth_m=z,
             velocity_m_s=dz,
-            v0_m3=float(ekf.x[2]),
-            chi_m2=float(ekf.x[3]),
+            v0_m3=v0,
+            chi_m2=chi,
             valid=ekf.valid,
-            depth_var_m2=float(p[1, 1]),
-            velocity_var_m2_s2=float(p[0, 0]),
-            v0_var_m6=float(p[2, 2]),
-            chi_var_m4=float(p[3, 3]),
+            depth_var_m2=p[1][1],
+            velocity_var_m2_s2=p[0][0],
+            v0_var_m6=p[2][2],
+            chi_var_m4=p[3][3],
             innovation_m=ekf.last_innovation,
             rejected=ekf.rejected,
         )

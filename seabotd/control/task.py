@@ -38,12 +38,11 @@ async def run_depth_control(bus: Bus, cfg: Config) -> None:
     surfacing = Target("surfacing", -1, 0.0, cfg.control.limit_velocity_m_s)
     try:
         while True:
-            try:
-                async with asyncio.timeout(wait_s):
-                    sample = await samples.get()
+            sample = samples.get_nowait() if await samples.wait_message(wait_s) else None
+            if sample is not None:
                 time_s = sample.time_s
                 pressure = sample.pressure_pa if sample.valid else None
-            except TimeoutError:
+            else:
                 time_s, pressure = loop.time(), None
             piston = bus.latest(PistonState)
             v_m = piston.volume_m3 if piston is not None else 0.0

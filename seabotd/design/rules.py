@@ -10,8 +10,9 @@ e = (zbar - z) / alpha and D = 1 + e^2 of the vector field (eqs. 13-14), s the p
 the state feedback (eq. 17).
 
 The vector-field bound is a guaranteed enclosure computed with `mpmath.iv` (interval
-arithmetic with outward rounding) over a paving of the depth range that is bisected
-until the enclosure is within a relative tolerance of the true range.
+arithmetic with outward rounding) by branch and bound over a paving of the depth range
+(and of the velocity disturbance), refined until the enclosure is within a relative
+tolerance of the true range (docs/design.md).
 """
 
 from __future__ import annotations
@@ -174,12 +175,14 @@ class _Grad:
         self.d = d
 
     @staticmethod
-    def _lift(x: Any, n: int) -> _Grad:
-        return x if isinstance(x, _Grad) else _Grad(x, (0,) * n)
+    def _lift(x: object, n: int) -> _Grad:
+        if isinstance(x, _Grad):
+            return x
+        return _Grad(x, (0,) * n)
 
     def __add__(self, o: Any) -> _Grad:
-        o = _Grad._lift(o, len(self.d))
-        return _Grad(self.v + o.v, tuple(p + q for p, q in zip(self.d, o.d, strict=True)))
+        g = _Grad._lift(o, len(self.d))
+        return _Grad(self.v + g.v, tuple(p + q for p, q in zip(self.d, g.d, strict=True)))
 
     __radd__ = __add__
 
@@ -190,21 +193,21 @@ class _Grad:
         return self + -_Grad._lift(o, len(self.d))
 
     def __rsub__(self, o: Any) -> _Grad:
-        return -self + o
+        return -self + _Grad._lift(o, len(self.d))
 
     def __mul__(self, o: Any) -> _Grad:
-        o = _Grad._lift(o, len(self.d))
+        g = _Grad._lift(o, len(self.d))
         return _Grad(
-            self.v * o.v,
-            tuple(p * o.v + self.v * q for p, q in zip(self.d, o.d, strict=True)),
+            self.v * g.v,
+            tuple(p * g.v + self.v * q for p, q in zip(self.d, g.d, strict=True)),
         )
 
     __rmul__ = __mul__
 
     def __truediv__(self, o: Any) -> _Grad:
-        o = _Grad._lift(o, len(self.d))
-        r = self.v / o.v
-        return _Grad(r, tuple((p - r * q) / o.v for p, q in zip(self.d, o.d, strict=True)))
+        g = _Grad._lift(o, len(self.d))
+        r = self.v / g.v
+        return _Grad(r, tuple((p - r * q) / g.v for p, q in zip(self.d, g.d, strict=True)))
 
     def __rtruediv__(self, o: Any) -> _Grad:
         return _Grad._lift(o, len(self.d)) / self
@@ -675,6 +678,16 @@ class Check:
         return {"name": self.name, "ok": self.ok, "detail": self.detail}
 
 
+@dataclass(frozen=True)
+class Note:
+    """A computed figure that is not a pass/fail rule (readable report only)."""
+
+    name: str
+    detail: str
+    equation: str
+    inputs: tuple[tuple[str, str], ...] = ()
+
+
 def _json_float(x: float) -> float | None:
     """JSON has no infinity: an unbounded value is null."""
     return x if math.isfinite(x) else None
@@ -699,6 +712,7 @@ class DesignReport:
     energy: Energy
     hull: Hull
     checks: tuple[Check, ...]
+    notes: tuple[Note, ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -789,10 +803,12 @@ def design_report(cfg: Config, *, cap_radius_m: float | None = None) -> DesignRe
 
     stroke = v_hi - v_lo
     noise = control.with_velocity_noise
-    noise_note = (
-        "within the piston rate"
-        if control.noise_within_piston_rate
-        else "beyond the piston rate: the feedback saturates until the disturbance passes"
+    field_inputs = (
+        *model,
+        ("alpha", _g(ctl.alpha_m, "m")),
+        ("beta", _g(VectorField.beta_for(limit_v), "m/s")),
+        ("zbar", _g(des.target_depth_m, "m")),
+        ("z", f"[0, {_g(fl.max_depth_m)}] m"),
     )
     checks = (
         Check(
@@ -828,18 +844,9 @@ def design_report(cfg: Config, *, cap_radius_m: float | None = None) -> DesignRe
             "control_rate",
             control.within_piston_rate,
             f"on the vector field u in [{control.nominal.lo:.4g}, {control.nominal.hi:.4g}] "
-            f"m3/s against +-{rate:.4g} m3/s; with +-{_g(des.velocity_disturbance_m_s)} m/s "
-            f"velocity noise u in [{noise.lo:.4g}, {noise.hi:.4g}] m3/s, {noise_note}",
-            "section 6, vector field following (eqs. 13, 14, 17), interval enclosure",
-            (
-                *model,
-                ("alpha", _g(ctl.alpha_m, "m")),
-                ("beta", _g(VectorField.beta_for(limit_v), "m/s")),
-                ("zbar", _g(des.target_depth_m, "m")),
-                ("s", _g(ctl.pole_s, "1/s")),
-                ("z", f"[0, {_g(fl.max_depth_m)}] m"),
-                ("w", f"+-{_g(des.velocity_disturbance_m_s)} m/s"),
-            ),
+            f"m3/s, piston rate +-{rate:.4g} m3/s",
+            "section 6, vector field following (eqs. 13, 14, 17): interval enclosure",
+            field_inputs,
         ),
         Check(
             "piston_increment",
@@ -885,17 +892,49 @@ def design_report(cfg: Config, *, cap_radius_m: float | None = None) -> DesignRe
             "hull_caps",
             hull.caps_ok,
             f"caps {_g(hull.cap_thickness_m * 1e3, 'mm')} thick, need more than "
-            f"{_g(hull.cap_min_thickness_m * 1e3, 'mm')}; theoretical K_f "
-            f"{_g(hull.compressibility_pa_inv, '1/Pa')}, chi "
-            f"{_g(hull.chi_theory_m2, 'm2')} (configured {_g(chi, 'm2')}): passively "
-            f"{'stable' if hull.passively_stable else 'unstable'}",
-            "section 3.1.1: e_caps > r_caps sqrt(2/3 P / sigma_e); eqs. 8-10 for K_f",
+            f"{_g(hull.cap_min_thickness_m * 1e3, 'mm')} at {_g(hull.pressure_pa, 'Pa')}",
+            "section 3.1.1: e_caps > r_caps sqrt(2/3 P / sigma_e)",
             (
                 ("P", _g(hull.pressure_pa, "Pa")),
                 ("r_caps", _g(hull.cap_radius_m, "m")),
                 ("sigma_e", _g(cfg.hull.caps.elastic_limit_pa, "Pa")),
-                ("P_I", _g(cfg.hull.internal_pressure_pa, "Pa")),
+            ),
+        ),
+    )
+    notes = (
+        Note(
+            "control_rate_with_velocity_noise",
+            f"with w in +-{_g(des.velocity_disturbance_m_s, 'm/s')} added to the velocity, "
+            f"u in [{noise.lo:.4g}, {noise.hi:.4g}] m3/s: "
+            + (
+                "within the piston rate"
+                if control.noise_within_piston_rate
+                else "beyond the piston rate, so the feedback saturates until the "
+                "disturbance passes"
+            ),
+            "section 6, eq. 17 with y = w: interval enclosure",
+            (
+                *field_inputs,
+                ("s", _g(ctl.pole_s, "1/s")),
+                ("w", f"+-{_g(des.velocity_disturbance_m_s)} m/s"),
+            ),
+        ),
+        Note(
+            "hull_compressibility",
+            f"K_f {_g(hull.compressibility_pa_inv, '1/Pa')}, chi_theory "
+            f"{_g(hull.chi_theory_m2, 'm2')} (configured chi {_g(chi, 'm2')}): passively "
+            f"{'stable' if hull.passively_stable else 'unstable'}",
+            "section 3.1.2, eqs. 8-10; chi = m_f (K_f - K_w) g (eq. 6)",
+            (
+                ("E", _g(cfg.hull.tube.young_modulus_pa, "Pa")),
+                ("nu", _g(cfg.hull.tube.poisson_ratio)),
+                ("b", _g(cfg.hull.tube_outer_diameter_m / 2.0, "m")),
+                ("e", _g(cfg.hull.tube_thickness_m, "m")),
                 ("L", _g(cfg.hull.tube_length_m, "m")),
+                ("V_f", _g(cfg.hull.float_volume_m3, "m3")),
+                ("P_E", _g(hull.pressure_pa, "Pa")),
+                ("P_I", _g(cfg.hull.internal_pressure_pa, "Pa")),
+                ("K_w", _g(cfg.hull.water_compressibility_pa_inv, "1/Pa")),
             ),
         ),
     )
@@ -910,4 +949,5 @@ def design_report(cfg: Config, *, cap_radius_m: float | None = None) -> DesignRe
         energy=energy,
         hull=hull,
         checks=checks,
+        notes=notes,
     )

@@ -219,7 +219,11 @@ class Bsd89Reading:
 
 
 class Bsd89:
-    """The chip on an `I2CBus`: `init()` once, then `sample()`. Every transfer is timed out."""
+    """The chip on an `I2CBus`: `init()` once, then `sample()`.
+
+    Each operation (`init`, `sample`) runs under one `asyncio.timeout`: one timer per
+    sample instead of one per transfer keeps the 5 Hz loop cheap on virtual time.
+    """
 
     def __init__(self, i2c: I2CBus, cfg: PressureSensorConfig) -> None:
         self._i2c = i2c
@@ -234,6 +238,13 @@ class Bsd89:
 
     async def init(self) -> Bsd89Calibration:
         """Reset, then read and check the PROM."""
+        try:
+            async with asyncio.timeout(self._cfg.timeout_s + self._cfg.reset_wait_s):
+                return await self._init()
+        except TimeoutError:
+            raise DeviceTimeout(f"89BSD at 0x{self._address:02x}: init timed out") from None
+
+    async def _init(self) -> Bsd89Calibration:
         await self._write(CMD_RESET)
         await asyncio.sleep(self._cfg.reset_wait_s)
         words = []
@@ -255,8 +266,12 @@ class Bsd89:
         cal = self._calibration
         if cal is None:
             raise RuntimeError("Bsd89.sample() before init()")
-        d1 = await self._conversion(CMD_CONVERT_D1)
-        d2 = await self._conversion(CMD_CONVERT_D2)
+        try:
+            async with asyncio.timeout(self._cfg.timeout_s):
+                d1 = await self._conversion(CMD_CONVERT_D1)
+                d2 = await self._conversion(CMD_CONVERT_D2)
+        except TimeoutError:
+            raise DeviceTimeout(f"89BSD at 0x{self._address:02x}: sample timed out") from None
         full_scale = self._cfg.full_scale_bar
         p_bar, t_c = convert(d1, d2, cal, full_scale)
         return Bsd89Reading(
@@ -280,22 +295,10 @@ class Bsd89:
         return value
 
     async def _write(self, register: int) -> None:
-        try:
-            async with asyncio.timeout(self._cfg.timeout_s):
-                await self._i2c.write(self._address, register)
-        except TimeoutError:
-            raise DeviceTimeout(
-                f"89BSD at 0x{self._address:02x}: command 0x{register:02x} timed out"
-            ) from None
+        await self._i2c.write(self._address, register)
 
     async def _read(self, register: int, length: int) -> bytes:
-        try:
-            async with asyncio.timeout(self._cfg.timeout_s):
-                data = await self._i2c.read(self._address, register, length)
-        except TimeoutError:
-            raise DeviceTimeout(
-                f"89BSD at 0x{self._address:02x}: read 0x{register:02x} timed out"
-            ) from None
+        data = await self._i2c.read(self._address, register, length)
         if len(data) != length:
             raise ProtocolError(
                 f"89BSD at 0x{self._address:02x}: read 0x{register:02x} gave {len(data)} "

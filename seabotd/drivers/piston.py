@@ -14,9 +14,9 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-from seabotd.bus import Bus
+from seabotd.bus import Bus, Subscription
 from seabotd.config import PistonConfig
-from seabotd.drivers.i2c import HealthReporter, I2CBus, Ticker
+from seabotd.drivers.i2c import HealthReporter, I2CBus
 from seabotd.errors import DeviceError, DeviceTimeout, ProtocolError
 from seabotd.messages import PistonCommand, PistonState
 
@@ -127,7 +127,12 @@ def encode_state(state: PistonBoardState) -> bytes:
 
 
 class PistonBoard:
-    """The board on an `I2CBus`. Every transfer is under `asyncio.timeout(cfg.timeout_s)`."""
+    """The board on an `I2CBus`.
+
+    `exchange` (the 5 Hz set point write and state read) runs under one
+    `asyncio.timeout(cfg.timeout_s)`; the one-off calls of the start sequence are bounded
+    by its overall deadline (`cfg.reset_timeout_s`).
+    """
 
     def __init__(self, i2c: I2CBus, cfg: PistonConfig) -> None:
         self._i2c = i2c
@@ -156,23 +161,23 @@ class PistonBoard:
     async def read_state(self) -> PistonBoardState:
         return decode_state(await self._read(REG_STATE, STATE_LENGTH))
 
-    async def _write(self, register: int, data: bytes) -> None:
+    async def exchange(self, setpoint: int | None) -> PistonBoardState:
+        """Write `setpoint` (unless None), then read the state, under one timeout."""
         try:
             async with asyncio.timeout(self._timeout_s):
-                await self._i2c.write(self._address, register, data)
+                if setpoint is not None:
+                    await self.set_setpoint(setpoint)
+                return await self.read_state()
         except TimeoutError:
             raise DeviceTimeout(
-                f"piston board at 0x{self._address:02x}: write 0x{register:02x} timed out"
+                f"piston board at 0x{self._address:02x}: no answer within {self._timeout_s} s"
             ) from None
 
+    async def _write(self, register: int, data: bytes) -> None:
+        await self._i2c.write(self._address, register, data)
+
     async def _read(self, register: int, length: int) -> bytes:
-        try:
-            async with asyncio.timeout(self._timeout_s):
-                data = await self._i2c.read(self._address, register, length)
-        except TimeoutError:
-            raise DeviceTimeout(
-                f"piston board at 0x{self._address:02x}: read 0x{register:02x} timed out"
-            ) from None
+        data = await self._i2c.read(self._address, register, length)
         if len(data) != length:
             raise ProtocolError(
                 f"piston board at 0x{self._address:02x}: read 0x{register:02x} gave "
@@ -182,6 +187,13 @@ class PistonBoard:
 
 
 # ---------------------------------------------------------------- frontend
+
+
+def _clamp_setpoint(wanted: int) -> int:
+    setpoint = min(max(wanted, 0), SETPOINT_MAX)
+    if setpoint != wanted:
+        _log.warning("piston: set point %d clamped to %d", wanted, setpoint)
+    return setpoint
 
 
 def _referenced(state: PistonBoardState) -> bool:
@@ -245,6 +257,12 @@ async def _safe_state(board: PistonBoard) -> None:
         _log.warning("piston: could not command the safe set point 0: %s", exc)
 
 
+async def _wait_command(commands: Subscription[PistonCommand], period_s: float) -> None:
+    """Wake on the next command (control runs at 5 Hz), or after 1.5 periods without one
+    (so that a command arriving on time is never raced by the timeout)."""
+    await commands.wait_message(1.5 * period_s)
+
+
 async def run_piston(bus: Bus, i2c: I2CBus, cfg: PistonConfig, tick_volume_m3: float) -> None:
     """Drive the piston from the newest `PistonCommand` and publish `PistonState` forever.
 
@@ -258,26 +276,25 @@ async def run_piston(bus: Bus, i2c: I2CBus, cfg: PistonConfig, tick_volume_m3: f
     commands = bus.subscribe(PistonCommand, maxsize=8)
     try:
         await _start(board, health, cfg)
+        # Commands sent during the reset are not lost: the newest one is on the bus.
         latest = bus.latest(PistonCommand)
-        setpoint = 0 if latest is None else min(max(latest.setpoint_ticks, 0), SETPOINT_MAX)
+        wanted = 0 if latest is None else latest.setpoint_ticks
+        setpoint = _clamp_setpoint(wanted)
         written: int | None = None
         written_at = -math.inf
-        ticker = Ticker(cfg.period_s, loop)
         while True:
             pending = commands.drain()
-            if pending:
+            if pending and pending[-1].setpoint_ticks != wanted:
                 wanted = pending[-1].setpoint_ticks
-                setpoint = min(max(wanted, 0), SETPOINT_MAX)
-                if setpoint != wanted:
-                    _log.warning("piston: set point %d clamped to %d", wanted, setpoint)
+                setpoint = _clamp_setpoint(wanted)
             now = loop.time()
             try:
-                if setpoint != written or now - written_at >= cfg.refresh_s:
-                    await board.set_setpoint(setpoint)
+                write = setpoint != written or now - written_at >= cfg.refresh_s
+                time_s = loop.time()
+                state = await board.exchange(setpoint if write else None)
+                if write:
                     written = setpoint
                     written_at = now
-                time_s = loop.time()
-                state = await board.read_state()
             except DeviceError as exc:
                 health.down(now, str(exc))
             else:
@@ -294,7 +311,7 @@ async def run_piston(bus: Bus, i2c: I2CBus, cfg: PistonConfig, tick_volume_m3: f
                         motor_on=state.motor_on,
                     )
                 )
-            await ticker.wait_next()
+            await _wait_command(commands, cfg.period_s)
     finally:
         bus.unsubscribe(commands)
         await _safe_state(board)

@@ -16,42 +16,43 @@ discretised by Euler (the paper's scheme). Beyond the paper:
   non-finite, so the covariance stays symmetric positive definite;
 * `valid` is False before the first reading, while only predicting for longer than
   `max_prediction_s`, and after a reset.
+
+The algebra is written out on Python floats: the matrices are 4x4 with a known
+structure, and at 5 Hz (300 000 steps in a 17 h simulation) numpy's per-call overhead
+would dominate.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-
-import numpy as np
-from numpy.typing import NDArray
 
 from seabotd.config import EstimationConfig
 
-Vector = NDArray[np.float64]
-Matrix = NDArray[np.float64]
-
-_H = np.array([0.0, 1.0, 0.0, 0.0])
+Matrix = list[list[float]]
 
 
-def transition(x: Vector, v_m: float, dt: float, a: float, b: float) -> Vector:
+def transition(x: Sequence[float], v_m: float, dt: float, a: float, b: float) -> list[float]:
     """f(x, u): one Euler step of eq. 18."""
     dz, z, v0, chi = x
     ddz = -a * (v_m + v0 - chi * z) - b * abs(dz) * dz
-    return np.array([dz + dt * ddz, z + dt * dz, v0, chi])
+    return [dz + dt * ddz, z + dt * dz, v0, chi]
 
 
-def jacobian(x: Vector, v_m: float, dt: float, a: float, b: float) -> Matrix:
+def jacobian(x: Sequence[float], v_m: float, dt: float, a: float, b: float) -> Matrix:
     """A_k = I + dt * df_c/dx (paper section 4.2)."""
     dz, z, _v0, chi = x
-    return np.array(
-        [
-            [1.0 - dt * 2.0 * b * abs(dz), dt * a * chi, -dt * a, dt * a * z],
-            [dt, 1.0, 0.0, 0.0],
-            [0.0, 0.0, 1.0, 0.0],
-            [0.0, 0.0, 0.0, 1.0],
-        ]
-    )
+    return [
+        [1.0 - dt * 2.0 * b * abs(dz), dt * a * chi, -dt * a, dt * a * z],
+        [dt, 1.0, 0.0, 0.0],
+        [0.0, 0.0, 1.0, 0.0],
+        [0.0, 0.0, 0.0, 1.0],
+    ]
+
+
+def _diag(values: Sequence[float]) -> Matrix:
+    return [[values[i] if i == j else 0.0 for j in range(4)] for i in range(4)]
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,7 +64,10 @@ class EkfStatistics:
 
 
 class DepthEkf:
-    """EKF of eq. 18. Call `predict` every step, then `update` with a depth reading."""
+    """EKF of eq. 18. Call `predict` every step, then `update` with a depth reading.
+
+    `x` is (dz, z, V0, chi); `p` its covariance (lists of floats).
+    """
 
     def __init__(self, a: float, b: float, cfg: EstimationConfig) -> None:
         self.a = a
@@ -79,21 +83,38 @@ class DepthEkf:
         self.consecutive_rejects = 0
         self.last_innovation = 0.0
         self._since_update_s = math.inf
-        self.x = np.zeros(4)
-        self.p = np.zeros((4, 4))
+        self.x: list[float] = [0.0] * 4
+        self.p: Matrix = _diag([0.0] * 4)
+        self._q_dt = math.nan
+        self._q: Matrix = _diag([0.0] * 4)
         self._reset_prior(z=0.0)
 
     # -- state -------------------------------------------------------------------
     def _reset_prior(self, z: float) -> None:
         c = self.cfg
-        self.x = np.array([0.0, z, c.v0_prior_m3, c.chi_prior_m2])
-        self.p = np.diag([1e-4, self._r, c.v0_sigma_m3**2, c.chi_sigma_m2**2])
+        self.x = [0.0, z, c.v0_prior_m3, c.chi_prior_m2]
+        self.p = _diag([1e-4, self._r, c.v0_sigma_m3**2, c.chi_sigma_m2**2])
         self._since_update_s = math.inf
         self._candidates.clear()
 
     @property
     def valid(self) -> bool:
         return self._since_update_s <= self.cfg.max_prediction_s
+
+    def _pin(self, dz: float, z: float, var_dz: float) -> None:
+        """Set (dz, z) with fresh variances, uncorrelated with (V0, chi)."""
+        self.x[0] = dz
+        self.x[1] = z
+        p = self.p
+        for i in (0, 1):
+            for j in range(4):
+                p[i][j] = 0.0
+                p[j][i] = 0.0
+        p[0][0] = var_dz
+        p[1][1] = self._r
+        self._since_update_s = 0.0
+        self._candidates.clear()
+        self.consecutive_rejects = 0
 
     def hold(self, time_s: float, z: float) -> bool:
         """At the surface, where eq. 18 does not hold: pin (z, dz) to a reading, keep V0, chi.
@@ -109,47 +130,67 @@ class DepthEkf:
                 self._try_reacquire()
             if self._candidates:
                 return False
-        self.x[0] = 0.0
-        self.x[1] = z
-        self.p[0:2, :] = 0.0
-        self.p[:, 0:2] = 0.0
-        self.p[0, 0] = 1e-6
-        self.p[1, 1] = self._r
-        self._since_update_s = 0.0
-        self._candidates.clear()
-        self.consecutive_rejects = 0
+        self._pin(0.0, z, 1e-6)
         return True
 
     def observe_v0(self, v0_m3: float, sigma_m3: float) -> None:
         """Fuse a direct observation of V0 (e.g. where the float left the surface)."""
-        h = np.array([0.0, 0.0, 1.0, 0.0])
-        self._fuse(h, v0_m3 - self.x[2], sigma_m3**2)
+        self._fuse(2, v0_m3 - self.x[2], sigma_m3**2)
 
     def equilibrium_volume(self, z: float) -> float:
         """V_m that the estimate says holds the float still at depth z (eq. 7, dz = 0)."""
-        return float(self.x[3] * z - self.x[2])
+        return self.x[3] * z - self.x[2]
 
     # -- filter ------------------------------------------------------------------
     def predict(self, v_m: float, dt: float) -> None:
-        f = jacobian(self.x, v_m, dt, self.a, self.b)
+        """x = f(x, u); P = A P A^T + Gamma_alpha, with A = jacobian() written out:
+        rows 2 and 3 of A are the identity and row 1 is (dt, 1, 0, 0)."""
+        f0 = jacobian(self.x, v_m, dt, self.a, self.b)[0]
         self.x = transition(self.x, v_m, dt, self.a, self.b)
-        c = self.cfg
-        qa = c.acceleration_noise_m_s2**2
-        q = np.zeros((4, 4))
-        q[0, 0] = qa * dt
-        q[0, 1] = q[1, 0] = qa * dt * dt / 2.0
-        q[1, 1] = qa * dt**3 / 3.0
-        q[2, 2] = c.v0_drift_m3_per_sqrt_s**2 * dt
-        q[3, 3] = c.chi_drift_m2_per_sqrt_s**2 * dt
-        self.p = f @ self.p @ f.T + q
+        if dt != self._q_dt:
+            self._q = self._process_noise(dt)
+            self._q_dt = dt
+        p = self.p
+        # M = A P (row 0: f0 . P; row 1: dt P0 + P1; rows 2, 3 unchanged)
+        m0 = [
+            f0[0] * p[0][j] + f0[1] * p[1][j] + f0[2] * p[2][j] + f0[3] * p[3][j] for j in range(4)
+        ]
+        m1 = [dt * p[0][j] + p[1][j] for j in range(4)]
+        rows = (m0, m1, p[2], p[3])
+        # P' = M A^T: column 0 is M f0, column 1 is dt M0 + M1, columns 2, 3 unchanged.
+        q = self._q
+        self.p = [
+            [
+                r[0] * f0[0] + r[1] * f0[1] + r[2] * f0[2] + r[3] * f0[3] + q[i][0],
+                dt * r[0] + r[1] + q[i][1],
+                r[2] + q[i][2],
+                r[3] + q[i][3],
+            ]
+            for i, r in enumerate(rows)
+        ]
         self._since_update_s += dt
         self._check()
+
+    def _process_noise(self, dt: float) -> Matrix:
+        """Gamma_alpha: white acceleration noise on (dz, z), random walks on V0 and chi."""
+        c = self.cfg
+        qa = c.acceleration_noise_m_s2**2
+        q = _diag(
+            [
+                qa * dt,
+                qa * dt**3 / 3.0,
+                c.v0_drift_m3_per_sqrt_s**2 * dt,
+                c.chi_drift_m2_per_sqrt_s**2 * dt,
+            ]
+        )
+        q[0][1] = q[1][0] = qa * dt * dt / 2.0
+        return q
 
     def update(self, time_s: float, z_meas: float) -> bool:
         """Correct with a depth reading; returns False when the gate rejected it."""
         innovation = z_meas - self.x[1]
-        s = self.p[1, 1] + self._r
-        self.last_innovation = float(innovation)
+        s = self.p[1][1] + self._r
+        self.last_innovation = innovation
         if innovation * innovation > self._gate2 * s:
             self.rejected += 1
             self.consecutive_rejects += 1
@@ -159,53 +200,56 @@ class DepthEkf:
             return False
         self._candidates.clear()
         self.consecutive_rejects = 0
-        self._fuse(_H, innovation, self._r)
+        self._fuse(1, innovation, self._r)
         self.accepted += 1
         self._since_update_s = 0.0
         return True
 
-    def _fuse(self, h: Vector, innovation: float, r: float) -> None:
-        ph = self.p @ h
-        s = float(h @ ph) + r
-        k = ph / s
-        self.x = self.x + k * innovation
-        ikh = np.eye(4) - np.outer(k, h)
-        self.p = ikh @ self.p @ ikh.T + np.outer(k, k) * r
+    def _fuse(self, i: int, innovation: float, r: float) -> None:
+        """Scalar update on state component i (H = e_i).
+
+        With the optimal gain K = P H^T / S, the Joseph form (I-KH) P (I-KH)^T + K R K^T
+        reduces exactly to P - P H^T H P / S; `_check` then restores symmetry and
+        refuses a covariance that lost its positive diagonal.
+        """
+        ph = [row[i] for row in self.p]
+        s = ph[i] + r
+        g = innovation / s
+        self.x = [xk + pk * g for xk, pk in zip(self.x, ph, strict=True)]
+        self.p = [
+            [pij - ph_i * phj / s for pij, phj in zip(row, ph, strict=True)]
+            for row, ph_i in zip(self.p, ph, strict=True)
+        ]
         self._check()
 
     def _try_reacquire(self) -> None:
         pts = self._candidates[-self.cfg.reacquire_samples :]
-        t = np.array([p[0] for p in pts])
-        z = np.array([p[1] for p in pts])
-        tc = t - t.mean()
-        denom = float(tc @ tc)
+        n = len(pts)
+        t_mean = sum(p[0] for p in pts) / n
+        z_mean = sum(p[1] for p in pts) / n
+        denom = sum((p[0] - t_mean) ** 2 for p in pts)
         if denom <= 0.0:
             return
-        slope = float(tc @ (z - z.mean())) / denom
-        fit = z.mean() + slope * tc
-        spread = float(np.max(np.abs(z - fit)))
+        slope = sum((p[0] - t_mean) * (p[1] - z_mean) for p in pts) / denom
+        spread = max(abs(p[1] - (z_mean + slope * (p[0] - t_mean))) for p in pts)
         # Readings that agree too well (no noise at all) come from a stuck sensor.
         if spread > self.cfg.reacquire_tolerance_m or spread == 0.0 or abs(slope) > 1.0:
             del self._candidates[0]
             return
-        self.x[0] = slope
-        self.x[1] = fit[-1]
-        self.p[0:2, :] = 0.0
-        self.p[:, 0:2] = 0.0
-        self.p[0, 0] = max(self._r / denom, 1e-8)
-        self.p[1, 1] = self._r
+        self._pin(slope, z_mean + slope * (pts[-1][0] - t_mean), max(self._r / denom, 1e-8))
         self.reacquired += 1
-        self._candidates.clear()
-        self.consecutive_rejects = 0
-        self._since_update_s = 0.0
 
     def _check(self) -> None:
-        self.p = 0.5 * (self.p + self.p.T)
+        p = self.p
+        for i in range(4):
+            for j in range(i + 1, 4):
+                p[i][j] = p[j][i] = 0.5 * (p[i][j] + p[j][i])
         # One sum is non-finite as soon as any element is.
-        if not math.isfinite(float(self.x.sum()) + float(self.p.sum())):
+        total = sum(self.x) + sum(map(sum, p))
+        if not math.isfinite(total) or min(p[0][0], p[1][1], p[2][2], p[3][3]) <= 0.0:
             self.resets += 1
             z = self.x[1] if math.isfinite(self.x[1]) else 0.0
-            self._reset_prior(z=float(z))
+            self._reset_prior(z=z)
 
     def statistics(self) -> EkfStatistics:
         return EkfStatistics(self.accepted, self.rejected, self.reacquired, self.resets)

@@ -40,6 +40,13 @@ class Mission(Section):
     start: Literal["now"] | datetime = "now"
     waypoint: tuple[Waypoint, ...] = Field(min_length=1)
 
+    @field_validator("version", mode="before")
+    @classmethod
+    def _version(cls, value: object) -> object:
+        if isinstance(value, bool):
+            raise ValueError("version must be the integer 1")
+        return value
+
     @field_validator("start", mode="before")
     @classmethod
     def _start(cls, value: object) -> object:
@@ -51,6 +58,8 @@ class Mission(Section):
         if isinstance(value, datetime):
             if value.tzinfo is None:
                 raise ValueError("start has no time zone (write it in UTC, ending in Z)")
+        elif value != "now":
+            raise ValueError("start must be 'now' or an RFC 3339 UTC time")
         return value
 
     @property

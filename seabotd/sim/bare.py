@@ -23,7 +23,9 @@ class BareResult:
     steps: int
 
 
-def run_bare(cfg: Config, mission: Mission, trace: list[tuple[float, ...]] | None = None) -> BareResult:
+def run_bare(
+    cfg: Config, mission: Mission, trace: list[tuple[float, ...]] | None = None
+) -> BareResult:
     flt, sim = cfg.float, cfg.sim
     period = cfg.pressure_sensor.period_s
     sub = max(1, round(period / sim.physics_step_s))
@@ -57,7 +59,9 @@ def run_bare(cfg: Config, mission: Mission, trace: list[tuple[float, ...]] | Non
         t += period
         steps += 1
         pressure: float | None = (
-            sim.atmospheric_pressure_pa + physics.gauge_pressure_pa() + rng.gauss(0.0, sim.pressure_noise_pa)
+            sim.atmospheric_pressure_pa
+            + physics.gauge_pressure_pa()
+            + rng.gauss(0.0, sim.pressure_noise_pa)
         )
         for f in faults:
             if f.start_s <= t < f.start_s + f.duration_s:
@@ -77,8 +81,21 @@ def run_bare(cfg: Config, mission: Mission, trace: list[tuple[float, ...]] | Non
             pilot.ekf.equilibrium_volume(max(physics.z, 0.0)) - true_eq,
         )
         if trace is not None:
-            trace.append((t, physics.z, physics.dz, est.depth_m, est.velocity_m_s, est.v0_m3,
-                          est.chi_m2, pos, setpoint, target.depth_m, float(est.valid)))
+            trace.append(
+                (
+                    t,
+                    physics.z,
+                    physics.dz,
+                    est.depth_m,
+                    est.velocity_m_s,
+                    est.v0_m3,
+                    est.chi_m2,
+                    pos,
+                    setpoint,
+                    target.depth_m,
+                    float(est.valid),
+                )
+            )
         if target.phase == "surfacing":
             surfaced_s = surfaced_s + period if physics.z < cfg.control.surface_depth_m else 0.0
             if surfaced_s >= 10.0:

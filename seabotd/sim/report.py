@@ -95,7 +95,9 @@ class MissionReport:
                 return stop
         return None
 
-    def add_truth(self, t: float, depth_m: float, piston_volume_m3: float, motor_time_s: float) -> None:
+    def add_truth(
+        self, t: float, depth_m: float, piston_volume_m3: float, motor_time_s: float
+    ) -> None:
         step = 0.0 if self._last_volume is None else abs(piston_volume_m3 - self._last_volume)
         self._last_volume = piston_volume_m3
         self._travel += step
@@ -113,7 +115,9 @@ class MissionReport:
             stop.max_err_m = max(stop.max_err_m, abs(err))
             stop.travel_half_m3 += step
 
-    def add_estimate(self, t: float, values: tuple[float, ...], equilibrium_error_m3: float) -> None:
+    def add_estimate(
+        self, t: float, values: tuple[float, ...], equilibrium_error_m3: float
+    ) -> None:
         """Track finiteness, and the equilibrium-volume error over each stop's second half."""
         for v in values:
             if not math.isfinite(v):

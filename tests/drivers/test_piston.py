@@ -192,9 +192,9 @@ class HangingBus:
         raise AssertionError("unreachable")
 
 
-async def test_every_transfer_is_timed_out() -> None:
+async def test_the_5hz_exchange_is_timed_out() -> None:
     board = PistonBoard(HangingBus(), PistonConfig(timeout_s=0.01))
     with pytest.raises(DeviceTimeout):
-        await board.set_setpoint(5)
+        await board.exchange(5)
     with pytest.raises(DeviceTimeout):
-        await board.read_state()
+        await board.exchange(None)

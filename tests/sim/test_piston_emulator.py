@@ -397,3 +397,24 @@ def test_start_retries_while_the_board_nacks() -> None:
     assert run.health[0].reason.startswith("start")
     assert run.health[1].time_s == pytest.approx(4.0)
     assert run.states[0].time_s > 4.0
+
+
+def test_out_of_range_commands_are_clamped_and_logged_once(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    async def script(bus: Bus, run: Run) -> None:
+        for _ in range(10):
+            bus.publish(command(70_000))
+            await asyncio.sleep(0.2)
+        assert run.emu.setpoint_ticks == 65_535
+        bus.publish(command(-5))
+        await asyncio.sleep(0.4)
+        assert run.emu.setpoint_ticks == 0
+
+    with caplog.at_level(logging.WARNING, logger="seabotd.piston"):
+        run_frontend(script)
+    clamped = [r.getMessage() for r in caplog.records if "clamped" in r.getMessage()]
+    assert clamped == [
+        "piston: set point 70000 clamped to 65535",
+        "piston: set point -5 clamped to 0",
+    ]

@@ -1,0 +1,93 @@
+"""Benchmark: the 17 h Guerledan lake mission (paper 5.2) at --speed max, recording on.
+
+Prints, all measured in this one run:
+- the daemon's speed-up over real time (target >= 1000x on a 2-core machine),
+- its peak RSS,
+- the ratio of its wall time to a bare loop of the same physics + EKF + control math
+  (`seabotd.sim.bare`, no asyncio, drivers or logging; target <= 5),
+- the per-stop bounds met by the daemon's run.
+
+    python bench/guerledan.py [--mission FILE] [--config FILE] [--garbage-at S]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from seabotd.clock import VirtualTimeLoop
+from seabotd.config import Config, FaultConfig, load_config
+from seabotd.daemon import run_daemon
+from seabotd.mission.model import load_mission
+from seabotd.sim.bare import run_bare
+from seabotd.sim.report import MissionSummary, format_summary
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def bounds(summary: MissionSummary) -> str:
+    stops = [s for s in summary.stops if not s.surface]
+    return (
+        f"worst over {len(stops)} stops: overshoot {max(s.overshoot_m for s in stops) * 100:.2f} cm"
+        f" (<= 1), RMS {max(s.rms_error_m for s in stops) * 1000:.2f} mm (<= 5),"
+        f" max {max(s.max_error_m for s in stops) * 100:.2f} cm (<= 2),"
+        f" piston moving {max(s.piston_moving_fraction for s in stops) * 100:.2f} % (<= 5),"
+        f" equilibrium volume error {max(s.equilibrium_error_m3 for s in stops):.2e} m3"
+        f" (<= 1e-6), estimates finite: {summary.all_finite}"
+    )
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--mission", type=Path, default=ROOT / "config/missions/guerledan.toml")
+    p.add_argument("--config", type=Path)
+    p.add_argument("--garbage-at", type=float, help="inject 10 s of garbage pressure at S")
+    p.add_argument("--table", action="store_true", help="print the per-stop table")
+    args = p.parse_args()
+    cfg: Config = load_config(args.config)
+    if args.garbage_at is not None:
+        fault = FaultConfig(
+            device="pressure", kind="garbage", start_s=args.garbage_at, duration_s=10.0
+        )
+        cfg = cfg.model_copy(update={"sim": cfg.sim.model_copy(update={"faults": (fault,)})})
+    mission = load_mission(args.mission)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        log = Path(tmp) / "bench.mcap"
+        with asyncio.Runner(loop_factory=VirtualTimeLoop) as runner:
+            t0 = time.perf_counter()
+            result = runner.run(run_daemon(cfg, mission, log_path=log))
+            daemon_s = time.perf_counter() - t0
+        mcap_mb = log.stat().st_size / 1e6
+    rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+    t0 = time.perf_counter()
+    bare = run_bare(cfg, mission)
+    bare_s = time.perf_counter() - t0
+
+    assert result.summary is not None
+    if args.table:
+        print(format_summary(result.summary))
+    print(f"mission: {args.mission.name}, {result.sim_time_s / 3600:.2f} h simulated")
+    print(
+        f"daemon (recording on): {daemon_s:.1f} s wall -> {result.sim_time_s / daemon_s:.0f}x "
+        f"real time; MCAP {mcap_mb:.1f} MB"
+    )
+    print(f"peak RSS: {rss_mb:.0f} MB")
+    print(
+        f"bare loop (physics + EKF + control): {bare_s:.1f} s wall -> "
+        f"{bare.sim_time_s / bare_s:.0f}x real time"
+    )
+    ratio = (daemon_s / result.sim_time_s) / (bare_s / bare.sim_time_s)
+    print(f"daemon / bare loop cost ratio (per simulated second): {ratio:.2f}")
+    print("daemon " + bounds(result.summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,132 @@
+"""Command lines: `seabotd design` and `seabotd mission check`.
+
+Exit status: 0 when every rule passes (the mission fits), 1 when one fails (it does
+not), 2 when a file cannot be read or is malformed, with `seabotd: error: <message>` on
+stderr and no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import TextIO
+
+from seabotd.config import Config, load_config
+from seabotd.design.mission_check import MissionCheck, check_mission
+from seabotd.design.rules import DesignReport, design_report
+from seabotd.errors import SeabotError
+from seabotd.mission.model import load_mission
+
+EXIT_OK = 0
+EXIT_FAILS = 1
+EXIT_ERROR = 2
+
+
+def _parse(parser: argparse.ArgumentParser, argv: list[str]) -> argparse.Namespace | int:
+    """Parse, turning argparse's exits (--help, usage errors) into a status."""
+    try:
+        return parser.parse_args(argv)
+    except SystemExit as exc:
+        return exc.code if isinstance(exc.code, int) else EXIT_ERROR
+
+
+def _config_source(path: Path | None) -> str:
+    return "the built-in reference float" if path is None else str(path)
+
+
+def format_design_report(report: DesignReport, cfg: Config, source: str) -> str:
+    """The readable report: per rule its verdict, equation, inputs and value."""
+    lines = [f"seabotd design: float {cfg.float_id} ({source})", ""]
+    for check in report.checks:
+        lines.append(f"{'PASS' if check.ok else 'FAIL'}  {check.name}  [{check.equation}]")
+        if check.inputs:
+            lines.append("      inputs: " + ", ".join(f"{k} = {v}" for k, v in check.inputs))
+        lines.append(f"      value:  {check.detail}")
+    for note in report.notes:
+        lines.append(f"INFO  {note.name}  [{note.equation}]")
+        if note.inputs:
+            lines.append("      inputs: " + ", ".join(f"{k} = {v}" for k, v in note.inputs))
+        lines.append(f"      value:  {note.detail}")
+    failed = [c.name for c in report.checks if not c.ok]
+    lines.append("")
+    if failed:
+        lines.append(f"{len(failed)} of {len(report.checks)} rules fail: {', '.join(failed)}")
+    else:
+        lines.append(f"all {len(report.checks)} rules pass")
+    return "\n".join(lines)
+
+
+def format_mission_check(check: MissionCheck, mission_path: Path, source: str) -> str:
+    duration = check.predicted_duration_s
+    lines = [
+        f"seabotd mission check: {mission_path} (float: {source})",
+        (
+            f"predicted duration: {duration:.0f} s ({duration / 3600:.2f} h)"
+            if math.isfinite(duration)
+            else "predicted duration: unbounded (the float cannot surface)"
+        ),
+        f"predicted energy: {check.predicted_energy_wh:.3f} Wh (piston "
+        f"{check.piston_energy_wh:.3f} Wh, electronics {check.electronics_energy_wh:.3f} Wh) "
+        f"of {check.battery_capacity_wh:g} Wh",
+    ]
+    lines.extend(check.violations)
+    n = len(check.violations)
+    lines.append("the mission fits" if check.ok else f"the mission does not fit: {n} violations")
+    return "\n".join(lines)
+
+
+def _error(message: object, err: TextIO) -> int:
+    print(f"seabotd: error: {message}", file=err)
+    return EXIT_ERROR
+
+
+def design_main(argv: list[str]) -> int:
+    """`seabotd design [--config FILE] [--json]`."""
+    parser = argparse.ArgumentParser(
+        prog="seabotd design",
+        description="Check the float against the design rules of the SeaBot paper "
+        "(sections 3.1 and 6).",
+    )
+    parser.add_argument("--config", type=Path, metavar="FILE", help="float configuration")
+    parser.add_argument("--json", action="store_true", help="print a JSON object")
+    args = _parse(parser, argv)
+    if isinstance(args, int):
+        return args
+    try:
+        cfg = load_config(args.config)
+    except SeabotError as exc:
+        return _error(exc, sys.stderr)
+    report = design_report(cfg)
+    if args.json:
+        print(json.dumps(report.to_json(), indent=2))
+    else:
+        print(format_design_report(report, cfg, _config_source(args.config)))
+    return EXIT_OK if report.ok else EXIT_FAILS
+
+
+def mission_check_main(argv: list[str]) -> int:
+    """`seabotd mission check MISSION.toml [--config FILE] [--json]`."""
+    parser = argparse.ArgumentParser(
+        prog="seabotd mission check",
+        description="Check a mission against the float's envelope and battery.",
+    )
+    parser.add_argument("mission", type=Path, metavar="MISSION.toml", help="mission file")
+    parser.add_argument("--config", type=Path, metavar="FILE", help="float configuration")
+    parser.add_argument("--json", action="store_true", help="print a JSON object")
+    args = _parse(parser, argv)
+    if isinstance(args, int):
+        return args
+    try:
+        cfg = load_config(args.config)
+        mission = load_mission(args.mission)
+    except SeabotError as exc:
+        return _error(exc, sys.stderr)
+    check = check_mission(mission, cfg)
+    if args.json:
+        print(json.dumps(check.to_json(), indent=2))
+    else:
+        print(format_mission_check(check, args.mission, _config_source(args.config)))
+    return EXIT_OK if check.ok else EXIT_FAILS

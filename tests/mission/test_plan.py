@@ -1,0 +1,133 @@
+"""The mission plan: the active target as a pure function of elapsed mission time."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from seabotd.mission.model import Mission, load_mission, parse_mission
+from seabotd.mission.plan import MissionPlan, Target
+
+REPO = Path(__file__).resolve().parents[2]
+MISSIONS = REPO / "config" / "missions"
+
+DEFAULT_V = 0.04
+Z_F = 0.3
+
+
+def mission(*stops: tuple[float, float, float | None]) -> Mission:
+    waypoints = []
+    for depth, duration, velocity in stops:
+        wp: dict[str, object] = {"depth_m": depth, "duration_s": duration}
+        if velocity is not None:
+            wp["limit_velocity_m_s"] = velocity
+        waypoints.append(wp)
+    return parse_mission({"version": 1, "waypoint": waypoints})
+
+
+@pytest.fixture
+def plan() -> MissionPlan:
+    # 10 m for 100 s, a surface stop (0.2 m < z_f) for 50 s, 5 m for 200 s at 0.02 m/s.
+    return MissionPlan(
+        mission((10.0, 100.0, None), (0.2, 50.0, 0.1), (5.0, 200.0, 0.02)), 0.04, Z_F
+    )
+
+
+def test_duration_and_waypoint_starts(plan: MissionPlan) -> None:
+    assert plan.duration_s == 350.0
+    assert plan.mission.duration_s == 350.0
+    assert [plan.waypoint_start_s(i) for i in range(3)] == [0.0, 100.0, 150.0]
+
+
+def test_waiting_before_the_start(plan: MissionPlan) -> None:
+    assert plan.target(-3600.0) == Target("waiting", -1, 0.0, DEFAULT_V)
+    assert plan.target(-1e-6) == Target("waiting", -1, 0.0, DEFAULT_V)
+
+
+def test_first_waypoint_window(plan: MissionPlan) -> None:
+    assert plan.target(0.0) == Target("dive", 0, 10.0, DEFAULT_V)
+    assert plan.target(50.0) == Target("dive", 0, 10.0, DEFAULT_V)
+    assert plan.target(99.999) == Target("dive", 0, 10.0, DEFAULT_V)
+
+
+def test_shallow_waypoint_is_a_surface_stop(plan: MissionPlan) -> None:
+    assert plan.target(100.0) == Target("surface", 1, 0.2, 0.1)
+    assert plan.target(149.999) == Target("surface", 1, 0.2, 0.1)
+
+
+def test_waypoint_velocity_overrides_the_default(plan: MissionPlan) -> None:
+    assert plan.target(150.0) == Target("dive", 2, 5.0, 0.02)
+    assert plan.target(349.999) == Target("dive", 2, 5.0, 0.02)
+
+
+def test_surfacing_after_the_end(plan: MissionPlan) -> None:
+    assert plan.target(350.0) == Target("surfacing", -1, 0.0, DEFAULT_V)
+    assert plan.target(1e9) == Target("surfacing", -1, 0.0, DEFAULT_V)
+
+
+def test_waypoint_at_exactly_z_f_is_a_dive() -> None:
+    plan = MissionPlan(mission((Z_F, 10.0, None), (Z_F - 1e-9, 10.0, None)), DEFAULT_V, Z_F)
+    assert plan.target(0.0).phase == "dive"
+    assert plan.target(10.0).phase == "surface"
+
+
+def test_z_f_is_taken_from_the_plan() -> None:
+    m = mission((1.0, 10.0, None))
+    assert MissionPlan(m, DEFAULT_V, 0.3).target(0.0).phase == "dive"
+    assert MissionPlan(m, DEFAULT_V, 1.5).target(0.0).phase == "surface"
+
+
+def test_default_velocity_is_taken_from_the_plan() -> None:
+    m = mission((5.0, 10.0, None))
+    assert MissionPlan(m, 0.07, Z_F).target(5.0).limit_velocity_m_s == 0.07
+    assert MissionPlan(m, 0.07, Z_F).target(-5.0).limit_velocity_m_s == 0.07
+    assert MissionPlan(m, 0.07, Z_F).target(50.0).limit_velocity_m_s == 0.07
+
+
+def test_next_boundary(plan: MissionPlan) -> None:
+    assert plan.next_boundary_s(-10.0) == 0.0
+    assert plan.next_boundary_s(0.0) == 100.0
+    assert plan.next_boundary_s(99.0) == 100.0
+    assert plan.next_boundary_s(100.0) == 150.0
+    assert plan.next_boundary_s(150.0) == 350.0
+    assert plan.next_boundary_s(349.9) == 350.0
+    assert plan.next_boundary_s(350.0) == math.inf
+    assert plan.next_boundary_s(1e6) == math.inf
+
+
+def test_target_is_constant_between_boundaries(plan: MissionPlan) -> None:
+    t = -5.0
+    while math.isfinite(t):
+        nxt = plan.next_boundary_s(t)
+        assert nxt > t
+        if math.isfinite(nxt):
+            assert plan.target(t) == plan.target(nxt - 1e-6)
+            assert plan.target(nxt) != plan.target(t)
+        t = nxt
+
+
+def test_guerledan_plan() -> None:
+    plan = MissionPlan(load_mission(MISSIONS / "guerledan.toml"), DEFAULT_V, Z_F)
+    assert plan.duration_s == 61200.0
+    cycle_s = 6 * 1200 + 450
+    # Second cycle, third stop: 25 m.
+    assert plan.target(cycle_s + 2 * 1200 + 1.0) == Target("dive", 9, 25.0, DEFAULT_V)
+    # End of each cycle: 7.5 min at the surface.
+    for k in range(8):
+        start = k * cycle_s + 6 * 1200
+        assert plan.target(start) == Target("surface", 7 * k + 6, 0.0, DEFAULT_V)
+        assert plan.next_boundary_s(start) == (k + 1) * cycle_s
+    assert plan.target(61200.0).phase == "surfacing"
+
+
+def test_basin_plan() -> None:
+    m = load_mission(MISSIONS / "basin.toml")
+    plan = MissionPlan(m, 0.1, Z_F)
+    starts = [plan.waypoint_start_s(i) for i in range(5)]
+    targets = [plan.target(s) for s in starts]
+    assert [t.depth_m for t in targets] == [1.0, 5.0, 10.0, 15.0, 18.0]
+    assert {t.phase for t in targets} == {"dive"}
+    assert {t.limit_velocity_m_s for t in targets} == {0.04}
+    assert plan.target(plan.duration_s).phase == "surfacing"

@@ -1,0 +1,334 @@
+"""Virtual time: a loop whose clock jumps (or runs scaled), and the UTC clocks."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import gc
+import sys
+import threading
+import time
+from collections.abc import Callable, Coroutine
+from datetime import UTC, datetime, timedelta, timezone
+from typing import Any
+
+import pytest
+
+from seabotd.clock import SimulatedUtcClock, SystemUtcClock, VirtualTimeLoop, parse_utc
+
+EPOCH = datetime(2019, 10, 10, 15, 6, 0, tzinfo=UTC)
+EPOCH_NS = 1_570_719_960 * 1_000_000_000
+
+
+def run_virtual(
+    main: Callable[[], Coroutine[Any, Any, Any]],
+    factory: Callable[[], asyncio.AbstractEventLoop] = VirtualTimeLoop,
+) -> Any:
+    with asyncio.Runner(loop_factory=factory) as runner:
+        return runner.run(main())
+
+
+# -- the loop at maximum speed ---------------------------------------------------------
+
+
+def test_default_loop_runs_at_maximum_speed() -> None:
+    loop = VirtualTimeLoop()
+    try:
+        assert loop.speed is None
+        assert loop.time() == 0.0
+        time.sleep(0.01)
+        assert loop.time() == 0.0  # the clock does not follow wall time
+    finally:
+        loop.close()
+
+
+def test_start_sets_the_initial_clock() -> None:
+    loop = VirtualTimeLoop(start=1000.0)
+    try:
+        assert loop.time() == 1000.0
+    finally:
+        loop.close()
+
+
+@pytest.mark.parametrize("speed", [0.0, -1.0])
+def test_speed_must_be_positive(speed: float) -> None:
+    with pytest.raises(ValueError, match="speed"):
+        VirtualTimeLoop(speed=speed)
+
+
+def test_refused_speed_leaves_no_half_built_loop() -> None:
+    """A refused loop must not raise from its finaliser ("Exception ignored in __del__")."""
+    seen: list[BaseException | None] = []
+    previous = sys.unraisablehook
+    sys.unraisablehook = lambda unraisable: seen.append(unraisable.exc_value)
+    try:
+        with contextlib.suppress(ValueError):
+            VirtualTimeLoop(speed=0.0)
+        gc.collect()
+    finally:
+        sys.unraisablehook = previous
+    assert seen == []
+
+
+def test_many_sleeps_advance_virtual_time_quickly() -> None:
+    async def main() -> tuple[float, float]:
+        loop = asyncio.get_running_loop()
+        assert isinstance(loop, VirtualTimeLoop)
+        t0 = loop.time()
+        for _ in range(1000):
+            await asyncio.sleep(0.2)
+        return t0, loop.time()
+
+    wall0 = time.perf_counter()
+    t0, t1 = run_virtual(main)
+    wall = time.perf_counter() - wall0
+    assert t1 - t0 == pytest.approx(200.0, abs=1e-6)
+    assert wall < 0.9
+
+
+def test_a_long_sleep_is_a_single_jump() -> None:
+    async def main() -> float:
+        await asyncio.sleep(17 * 3600.0)
+        return asyncio.get_running_loop().time()
+
+    wall0 = time.perf_counter()
+    assert run_virtual(main) == pytest.approx(61200.0, abs=1e-6)
+    assert time.perf_counter() - wall0 < 0.5
+
+
+def test_timeout_fires_at_the_right_virtual_time() -> None:
+    async def main() -> tuple[float, float]:
+        loop = asyncio.get_running_loop()
+        t0 = loop.time()
+        with pytest.raises(TimeoutError):
+            async with asyncio.timeout(5.0):
+                await asyncio.sleep(100.0)
+        return t0, loop.time()
+
+    t0, t1 = run_virtual(main)
+    assert t1 - t0 == pytest.approx(5.0, abs=1e-6)
+
+
+def test_timeout_does_not_fire_early() -> None:
+    async def main() -> float:
+        loop = asyncio.get_running_loop()
+        async with asyncio.timeout(5.0):
+            await asyncio.sleep(4.9)
+        return loop.time()
+
+    assert run_virtual(main) == pytest.approx(4.9, abs=1e-6)
+
+
+def test_wait_for_times_out_in_virtual_time() -> None:
+    async def main() -> float:
+        loop = asyncio.get_running_loop()
+        never: asyncio.Future[None] = loop.create_future()
+        with pytest.raises(TimeoutError):
+            await asyncio.wait_for(never, timeout=30.0)
+        return loop.time()
+
+    assert run_virtual(main) == pytest.approx(30.0, abs=1e-6)
+
+
+def test_sleeping_tasks_interleave_in_timestamp_order() -> None:
+    log: list[tuple[str, float]] = []
+
+    async def ticker(name: str, period: float, count: int) -> None:
+        loop = asyncio.get_running_loop()
+        for _ in range(count):
+            await asyncio.sleep(period)
+            log.append((name, round(loop.time(), 6)))
+
+    async def main() -> None:
+        await asyncio.gather(ticker("a", 0.3, 5), ticker("b", 0.7, 2))
+
+    run_virtual(main)
+    assert log == [
+        ("a", 0.3),
+        ("a", 0.6),
+        ("b", 0.7),
+        ("a", 0.9),
+        ("a", 1.2),
+        ("b", 1.4),
+        ("a", 1.5),
+    ]
+
+
+def test_call_later_runs_at_its_virtual_time() -> None:
+    async def main() -> list[float]:
+        loop = asyncio.get_running_loop()
+        fired: list[float] = []
+        done = loop.create_future()
+        loop.call_later(3.0, lambda: fired.append(loop.time()))
+        loop.call_later(7.5, lambda: (fired.append(loop.time()), done.set_result(None)))
+        await done
+        return fired
+
+    fired = run_virtual(main)
+    assert fired == [pytest.approx(3.0, abs=1e-6), pytest.approx(7.5, abs=1e-6)]
+
+
+def test_call_soon_threadsafe_wakes_an_idle_loop() -> None:
+    """Nothing scheduled: the loop must block on the real selector, not spin or hang."""
+    result: dict[str, Any] = {}
+
+    async def main() -> None:
+        loop = asyncio.get_running_loop()
+        fut: asyncio.Future[int] = loop.create_future()
+        t0 = loop.time()
+        timer = threading.Timer(0.05, lambda: loop.call_soon_threadsafe(fut.set_result, 42))
+        timer.start()
+        try:
+            result["value"] = await fut
+        finally:
+            timer.cancel()
+        result["advance"] = loop.time() - t0
+
+    def target() -> None:
+        try:
+            run_virtual(main)
+        except BaseException as exc:  # reported by the main thread
+            result["error"] = exc
+
+    thread = threading.Thread(target=target, daemon=True)
+    thread.start()
+    thread.join(timeout=5.0)
+    assert not thread.is_alive(), "the virtual loop was not woken by call_soon_threadsafe"
+    assert "error" not in result, result.get("error")
+    assert result["value"] == 42
+    assert result["advance"] == 0.0
+
+
+def test_to_thread_result_arrives_on_an_idle_loop() -> None:
+    async def main() -> int:
+        return await asyncio.to_thread(lambda: (time.sleep(0.02), 7)[1])
+
+    box: dict[str, Any] = {}
+    thread = threading.Thread(target=lambda: box.setdefault("v", run_virtual(main)), daemon=True)
+    thread.start()
+    thread.join(timeout=5.0)
+    assert not thread.is_alive()
+    assert box["v"] == 7
+
+
+# -- the loop at a finite speed ----------------------------------------------------------
+
+
+def test_finite_speed_scales_wall_time() -> None:
+    async def main() -> tuple[float, float]:
+        loop = asyncio.get_running_loop()
+        t0 = loop.time()
+        await asyncio.sleep(1.0)
+        return t0, loop.time()
+
+    wall0 = time.perf_counter()
+    t0, t1 = run_virtual(main, lambda: VirtualTimeLoop(speed=50.0))
+    wall = time.perf_counter() - wall0
+    assert 0.005 < wall < 0.5  # nominally 1 s / 50 = 20 ms
+    assert t1 - t0 >= 1.0 - 1e-6
+    assert t1 - t0 < 1.0 + 0.5 * 50.0
+
+
+def test_finite_speed_clock_follows_wall_time() -> None:
+    loop = VirtualTimeLoop(speed=100.0, start=10.0)
+    try:
+        first = loop.time()
+        time.sleep(0.05)
+        second = loop.time()
+    finally:
+        loop.close()
+    assert first >= 10.0
+    assert 0.05 * 100.0 * 0.9 <= second - first < 0.5 * 100.0
+
+
+# -- UTC ----------------------------------------------------------------------------------
+
+
+class FakeLoopTime:
+    def __init__(self, t: float = 0.0) -> None:
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_simulated_clock_maps_loop_time_to_utc() -> None:
+    loop_time = FakeLoopTime()
+    clock = SimulatedUtcClock(loop_time, EPOCH)
+    assert clock.now() == EPOCH
+    assert clock.now().tzinfo is not None
+    loop_time.t = 61200.0
+    assert clock.now() == datetime(2019, 10, 11, 8, 6, 0, tzinfo=UTC)
+    loop_time.t = 0.25
+    assert clock.now() == EPOCH + timedelta(milliseconds=250)
+
+
+def test_simulated_clock_honours_the_loop_epoch() -> None:
+    loop_time = FakeLoopTime(100.0)
+    clock = SimulatedUtcClock(loop_time, EPOCH, loop_epoch_s=100.0)
+    assert clock.now() == EPOCH
+    loop_time.t = 160.0
+    assert clock.now() == EPOCH + timedelta(minutes=1)
+    assert clock.utc_ns(100.0) == EPOCH_NS
+    assert clock.utc_ns(40.0) == EPOCH_NS - 60 * 1_000_000_000
+
+
+def test_simulated_utc_ns_is_exact() -> None:
+    clock = SimulatedUtcClock(FakeLoopTime(), EPOCH)
+    assert clock.utc_ns(0.0) == EPOCH_NS
+    assert clock.utc_ns(1e-9) == EPOCH_NS + 1
+    assert clock.utc_ns(0.2) == EPOCH_NS + 200_000_000
+    assert clock.utc_ns(12.25) == EPOCH_NS + 12_250_000_000
+    assert clock.utc_ns(61200.1) == EPOCH_NS + 61_200_100_000_000
+    assert isinstance(clock.utc_ns(0.2), int)
+
+
+def test_simulated_utc_ns_keeps_the_epoch_microseconds() -> None:
+    epoch = EPOCH.replace(microsecond=123_456)
+    clock = SimulatedUtcClock(FakeLoopTime(), epoch)
+    assert clock.utc_ns(0.0) == EPOCH_NS + 123_456_000
+    assert clock.utc_ns(0.5) == EPOCH_NS + 623_456_000
+
+
+def test_simulated_clock_converts_an_offset_epoch_to_utc() -> None:
+    paris = timezone(timedelta(hours=2))
+    clock = SimulatedUtcClock(FakeLoopTime(), datetime(2019, 10, 10, 17, 6, tzinfo=paris))
+    assert clock.now() == EPOCH
+    assert clock.now().utcoffset() == timedelta(0)
+    assert clock.utc_ns(0.0) == EPOCH_NS
+
+
+def test_simulated_clock_refuses_a_naive_epoch() -> None:
+    with pytest.raises(ValueError, match="timezone"):
+        SimulatedUtcClock(FakeLoopTime(), datetime(2019, 10, 10, 15, 6))
+
+
+def test_system_clock_is_close_to_the_system_time() -> None:
+    loop_time = FakeLoopTime(500.0)
+    clock = SystemUtcClock(loop_time)
+    assert abs((clock.now() - datetime.now(UTC)).total_seconds()) < 1.0
+    assert abs(clock.utc_ns(500.0) - time.time_ns()) < 1_000_000_000
+    # A reading stamped 10 s of loop time ago maps to 10 s before now.
+    assert abs(clock.utc_ns(490.0) - (time.time_ns() - 10_000_000_000)) < 1_000_000_000
+
+
+def test_parse_utc_accepts_rfc3339_z() -> None:
+    value = parse_utc("2019-10-10T15:06:00Z")
+    assert value == EPOCH
+    assert value.utcoffset() == timedelta(0)
+
+
+def test_parse_utc_converts_offsets_to_utc() -> None:
+    value = parse_utc("2019-10-10T17:06:00+02:00")
+    assert value == EPOCH
+    assert value.tzinfo == UTC
+
+
+def test_parse_utc_refuses_a_naive_time() -> None:
+    with pytest.raises(ValueError, match="time zone"):
+        parse_utc("2019-10-10T15:06:00")
+
+
+def test_parse_utc_refuses_garbage() -> None:
+    with pytest.raises(ValueError):
+        parse_utc("yesterday")
