@@ -4,7 +4,8 @@
     seabotd design [--config FILE] [--json]
     seabotd mission check MISSION.toml [--config FILE] [--json]
 
-Exit status: 0 done, 1 a failure while running, 2 bad input, 130 interrupted.
+Exit status: 0 done, 1 a failure while running, 2 bad input, 130 interrupted (Ctrl-C),
+143 terminated (SIGTERM). Both stops are clean: piston sent out, MCAP file closed.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
+import signal
 import sys
 from collections.abc import Callable, Sequence
 from datetime import UTC, datetime
@@ -25,7 +27,7 @@ from seabotd.errors import SeabotError
 from seabotd.mission.model import Mission, check_limits, load_mission
 from seabotd.sim.report import format_summary
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 130, 143
 
 
 def bundled(name: str) -> Path:
@@ -191,15 +193,34 @@ def _check_envelope(mission: Mission, cfg: Config, source: str) -> None:
         raise MissionError(f"{source}: " + "; ".join(result.violations))
 
 
+async def _stoppable(main: Callable[[], Any], stopped: list[int]) -> Any:
+    """Run `main`, cancelling it cleanly on SIGTERM (how systemd stops the service)."""
+    loop = asyncio.get_running_loop()
+    task = asyncio.current_task()
+    assert task is not None
+
+    def stop() -> None:
+        stopped.append(signal.SIGTERM)
+        task.cancel()
+
+    loop.add_signal_handler(signal.SIGTERM, stop)
+    try:
+        return await main()
+    finally:
+        loop.remove_signal_handler(signal.SIGTERM)
+
+
 def _execute(
     factory: Callable[[], asyncio.AbstractEventLoop] | None, main: Callable[[], Any]
 ) -> tuple[int, Any]:
+    stopped: list[int] = []
     try:
         with asyncio.Runner(loop_factory=factory) as runner:
-            return EXIT_OK, runner.run(main())
-    except KeyboardInterrupt:
-        print("seabotd: interrupted; piston sent out, log closed", file=sys.stderr)
-        return EXIT_INTERRUPTED, None
+            return EXIT_OK, runner.run(_stoppable(main, stopped))
+    except (KeyboardInterrupt, asyncio.CancelledError):
+        how = "terminated" if stopped else "interrupted"
+        print(f"seabotd: {how}; piston sent out, log closed", file=sys.stderr)
+        return (EXIT_TERMINATED if stopped else EXIT_INTERRUPTED), None
     except BaseException as exc:
         err = _first_seabot_error(exc)
         if err is None:

@@ -123,9 +123,10 @@ class DepthController:
         u = economical_rate(
             dz, z, v_cmd + v0, chi, zbar, cfg.alpha_m, betas, cfg.pole_s, self.a, self.b
         )
+        if not math.isfinite(u):
+            self.mode = "hold"
+            return self._command(0.0), departure
         rate_max = self.flt.piston_rate_max_m3_s
         u = min(rate_max, max(-rate_max, u))
-        if not math.isfinite(u):
-            u = 0.0
         self._set_volume(v_cmd + u * dt)
         return self._command(u), departure

@@ -74,12 +74,14 @@ def economical_rate(
     """Section 5.1: over an interval of admissible betas, the u of smallest |u|.
 
     u is continuous in beta, so when its sign changes across the interval zero is
-    admissible: the piston may stay still.
+    admissible: the piston may stay still. NaN when the state is not finite.
     """
     best = math.inf
     sign = 0.0
     for beta in betas:
         u = control_rate(dz, z, v_p, chi, zbar, alpha, beta, s, a, b)
+        if not math.isfinite(u):
+            return math.nan
         if sign and u * sign < 0.0:
             return 0.0
         sign = 1.0 if u > 0 else -1.0 if u < 0 else 0.0

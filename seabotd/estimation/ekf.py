@@ -83,6 +83,7 @@ class DepthEkf:
         self.consecutive_rejects = 0
         self.last_innovation = 0.0
         self._since_update_s = math.inf
+        self._last_z = 0.0  # the last depth a reading confirmed: where a reset restarts
         self.x: list[float] = [0.0] * 4
         self.p: Matrix = _diag([0.0] * 4)
         self._q_dt = math.nan
@@ -113,6 +114,7 @@ class DepthEkf:
         p[0][0] = var_dz
         p[1][1] = self._r
         self._since_update_s = 0.0
+        self._last_z = z
         self._candidates.clear()
         self.consecutive_rejects = 0
 
@@ -122,6 +124,9 @@ class DepthEkf:
         A reading more than `surface_gate_m` from the held depth is rejected unless
         `reacquire_samples` rejected readings agree with each other.
         """
+        if not math.isfinite(z):
+            self.rejected += 1
+            return False
         if abs(z - self.x[1]) > self.cfg.surface_gate_m and math.isfinite(self._since_update_s):
             self.rejected += 1
             self.consecutive_rejects += 1
@@ -178,7 +183,7 @@ class DepthEkf:
         q = _diag(
             [
                 qa * dt,
-                qa * dt**3 / 3.0,
+                qa * dt * dt * dt / 3.0,
                 c.v0_drift_m3_per_sqrt_s**2 * dt,
                 c.chi_drift_m2_per_sqrt_s**2 * dt,
             ]
@@ -188,6 +193,9 @@ class DepthEkf:
 
     def update(self, time_s: float, z_meas: float) -> bool:
         """Correct with a depth reading; returns False when the gate rejected it."""
+        if not math.isfinite(z_meas):
+            self.rejected += 1
+            return False
         innovation = z_meas - self.x[1]
         s = self.p[1][1] + self._r
         self.last_innovation = innovation
@@ -200,9 +208,13 @@ class DepthEkf:
             return False
         self._candidates.clear()
         self.consecutive_rejects = 0
+        resets = self.resets
         self._fuse(1, innovation, self._r)
+        if self.resets != resets:
+            return False
         self.accepted += 1
         self._since_update_s = 0.0
+        self._last_z = self.x[1]
         return True
 
     def _fuse(self, i: int, innovation: float, r: float) -> None:
@@ -233,7 +245,8 @@ class DepthEkf:
         slope = sum((p[0] - t_mean) * (p[1] - z_mean) for p in pts) / denom
         spread = max(abs(p[1] - (z_mean + slope * (p[0] - t_mean))) for p in pts)
         # Readings that agree too well (no noise at all) come from a stuck sensor.
-        if spread > self.cfg.reacquire_tolerance_m or spread == 0.0 or abs(slope) > 1.0:
+        stuck = spread < 1e-9 or all(p[1] == pts[0][1] for p in pts)
+        if spread > self.cfg.reacquire_tolerance_m or stuck or abs(slope) > 1.0:
             del self._candidates[0]
             return
         self._pin(slope, z_mean + slope * (pts[-1][0] - t_mean), max(self._r / denom, 1e-8))
@@ -248,8 +261,7 @@ class DepthEkf:
         total = sum(self.x) + sum(map(sum, p))
         if not math.isfinite(total) or min(p[0][0], p[1][1], p[2][2], p[3][3]) <= 0.0:
             self.resets += 1
-            z = self.x[1] if math.isfinite(self.x[1]) else 0.0
-            self._reset_prior(z=z)
+            self._reset_prior(z=self._last_z)
 
     def statistics(self) -> EkfStatistics:
         return EkfStatistics(self.accepted, self.rejected, self.reacquired, self.resets)

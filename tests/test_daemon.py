@@ -1,0 +1,143 @@
+"""The whole daemon on virtual time: real drivers, emulated devices, MCAP recording."""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+
+import pytest
+
+from seabotd.clock import VirtualTimeLoop
+from seabotd.config import Config, FaultConfig
+from seabotd.daemon import RunResult, run_daemon
+from seabotd.mission.model import Mission, parse_mission
+from seabotd.recorder import read_messages
+
+SHORT = parse_mission(
+    {
+        "version": 1,
+        "start": "now",
+        "waypoint": [
+            {"depth_m": 1.0, "duration_s": 600, "limit_velocity_m_s": 0.04},
+            {"depth_m": 3.0, "duration_s": 500},
+        ],
+    }
+)
+
+
+def run(cfg: Config, mission: Mission, log: Path | None = None) -> RunResult:
+    with asyncio.Runner(loop_factory=VirtualTimeLoop) as runner:
+        return runner.run(run_daemon(cfg, mission, log_path=log))
+
+
+def with_sim(cfg: Config, **sim: object) -> Config:
+    return cfg.model_copy(update={"sim": cfg.sim.model_copy(update=sim)})
+
+
+def assert_bounds(result: RunResult) -> None:
+    assert result.summary is not None
+    stops = [s for s in result.summary.stops if not s.surface]
+    assert stops
+    for s in stops:
+        assert s.overshoot_m <= 0.01, s
+        assert s.rms_error_m <= 0.005, s
+        assert s.max_error_m <= 0.02, s
+        assert s.piston_moving_fraction <= 0.05, s
+        assert s.equilibrium_error_m3 <= 1e-6, s
+    assert result.summary.all_finite
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[RunResult, Path]:
+    log = tmp_path_factory.mktemp("run") / "short.mcap"
+    return run(Config(), SHORT, log), log
+
+
+def test_short_mission_meets_the_bounds_from_a_cold_start(
+    short_run: tuple[RunResult, Path],
+) -> None:
+    result, _ = short_run
+    assert_bounds(result)
+    # The mission ends by itself once the float is back at the surface.
+    assert SHORT.duration_s < result.sim_time_s < SHORT.duration_s + 600
+    assert result.summary is not None and result.summary.energy_wh > 0
+
+
+def test_everything_is_recorded(short_run: tuple[RunResult, Path]) -> None:
+    result, log = short_run
+    assert result.mcap_path == log
+    counts: dict[str, int] = {}
+    last: dict[str, dict[str, object]] = {}
+    times = []
+    for topic, t_ns, msg in read_messages(log):
+        counts[topic] = counts.get(topic, 0) + 1
+        last[topic] = msg
+        times.append(t_ns)
+    prefix = "seabot/seabot1/"
+    for topic in (
+        "depth_estimate",
+        "depth_setpoint",
+        "piston_state",
+        "piston_command",
+        "pressure_sample",
+        "sim/truth",
+        "safety_status",
+    ):
+        assert counts.get(prefix + topic, 0) > 0, topic
+    # 5 Hz estimates and truth over the whole run.
+    assert counts[prefix + "depth_estimate"] == pytest.approx(result.sim_time_s * 5, rel=0.02)
+    assert counts[prefix + "sim/truth"] == pytest.approx(result.sim_time_s * 5, rel=0.02)
+    assert set(last[prefix + "depth_estimate"]) >= {
+        "depth_m",
+        "velocity_m_s",
+        "v0_m3",
+        "chi_m2",
+        "valid",
+        "depth_var_m2",
+    }
+    assert set(last[prefix + "depth_setpoint"]) >= {"depth_m", "limit_velocity_m_s", "waypoint"}
+    assert set(last[prefix + "piston_state"]) >= {
+        "position_ticks",
+        "volume_m3",
+        "switch_out",
+        "switch_in",
+    }
+    assert set(last[prefix + "sim/truth"]) >= {"depth_m", "velocity_m_s", "piston_volume_m3"}
+    # log_time is UTC in ns, spanning the simulated run.
+    span_s = (max(times) - min(times)) / 1e9
+    assert span_s == pytest.approx(result.sim_time_s, abs=2.0)
+    # The run ended at the surface with the piston out.
+    assert last[prefix + "sim/truth"]["depth_m"] < 0.1  # type: ignore[operator]
+
+
+def test_garbage_burst_is_rejected_and_later_stops_hold() -> None:
+    fault = FaultConfig(device="pressure", kind="garbage", start_s=800.0, duration_s=10.0)
+    result = run(with_sim(Config(), faults=(fault,)), SHORT)
+    assert_bounds(result)
+
+
+def test_pressure_sensor_silence_is_survived() -> None:
+    fault = FaultConfig(device="pressure", kind="nack", start_s=800.0, duration_s=5.0)
+    result = run(with_sim(Config(), faults=(fault,)), SHORT)
+    assert_bounds(result)
+
+
+def test_without_mismatch_v0_and_chi_converge_by_the_third_stop(tmp_path: Path) -> None:
+    cfg = with_sim(Config(), chi2_m=0.0)
+    mission = parse_mission(
+        {
+            "version": 1,
+            "waypoint": [
+                {"depth_m": d, "duration_s": 900, "limit_velocity_m_s": 0.04}
+                for d in (1.0, 5.0, 10.0)
+            ],
+        }
+    )
+    log = tmp_path / "conv.mcap"
+    run(cfg, mission, log)
+    estimates = [(t, m) for topic, t, m in read_messages(log) if topic.endswith("/depth_estimate")]
+    t0 = estimates[0][0]
+    end_third = [m for t, m in estimates if (t - t0) / 1e9 <= 2700.0][-1]
+    piston_range = cfg.float.piston_volume_max_m3 - cfg.float.piston_volume_min_m3
+    assert abs(end_third["v0_m3"] - cfg.sim.piston_offset_m3) <= 0.02 * piston_range
+    assert abs(end_third["chi_m2"] - cfg.sim.chi_m2) <= 0.10 * cfg.sim.chi_m2
