@@ -3,11 +3,14 @@
 Prints, all measured in this one run:
 - the daemon's speed-up over real time (target >= 1000x on a 2-core machine),
 - its peak RSS,
-- the ratio of its wall time to a bare loop of the same physics + EKF + control math
-  (`seabotd.sim.bare`, no asyncio, drivers or logging; target <= 5),
+- the ratio of its CPU time to a bare loop of the same physics + EKF + control math
+  (`seabotd.sim.bare`, no asyncio, drivers or logging; target <= 5), per simulated
+  second; CPU time (not wall time) and the median of `--bare-runs` bare runs, because
+  a shared machine's load swings single wall-clock timings by 20 %,
 - the per-stop bounds met by the daemon's run.
 
     python bench/guerledan.py [--mission FILE] [--config FILE] [--garbage-at S]
+                              [--bare-runs N] [--table]
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import resource
+import statistics
 import sys
 import tempfile
 import time
@@ -48,6 +52,7 @@ def main() -> int:
     p.add_argument("--config", type=Path)
     p.add_argument("--garbage-at", type=float, help="inject 10 s of garbage pressure at S")
     p.add_argument("--table", action="store_true", help="print the per-stop table")
+    p.add_argument("--bare-runs", type=int, default=3, help="bare-loop repeats (median)")
     args = p.parse_args()
     cfg: Config = load_config(args.config)
     if args.garbage_at is not None:
@@ -60,31 +65,36 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "bench.mcap"
         with asyncio.Runner(loop_factory=VirtualTimeLoop) as runner:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             result = runner.run(run_daemon(cfg, mission, log_path=log))
             daemon_s = time.perf_counter() - t0
+            daemon_cpu = time.process_time() - c0
         mcap_mb = log.stat().st_size / 1e6
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
-    t0 = time.perf_counter()
-    bare = run_bare(cfg, mission)
-    bare_s = time.perf_counter() - t0
+    bare_cpu = []
+    for _ in range(max(1, args.bare_runs)):
+        t0, c0 = time.perf_counter(), time.process_time()
+        bare = run_bare(cfg, mission)
+        bare_s = time.perf_counter() - t0
+        bare_cpu.append(time.process_time() - c0)
+    bare_cpu_median = statistics.median(bare_cpu)
 
     assert result.summary is not None
     if args.table:
         print(format_summary(result.summary))
     print(f"mission: {args.mission.name}, {result.sim_time_s / 3600:.2f} h simulated")
     print(
-        f"daemon (recording on): {daemon_s:.1f} s wall -> {result.sim_time_s / daemon_s:.0f}x "
-        f"real time; MCAP {mcap_mb:.1f} MB"
+        f"daemon (recording on): {daemon_s:.1f} s wall ({daemon_cpu:.1f} s CPU) -> "
+        f"{result.sim_time_s / daemon_s:.0f}x real time; MCAP {mcap_mb:.1f} MB"
     )
     print(f"peak RSS: {rss_mb:.0f} MB")
     print(
-        f"bare loop (physics + EKF + control): {bare_s:.1f} s wall -> "
-        f"{bare.sim_time_s / bare_s:.0f}x real time"
+        f"bare loop (physics + EKF + control): CPU {', '.join(f'{c:.1f}' for c in bare_cpu)} s"
+        f" (median {bare_cpu_median:.1f} s) -> {bare.sim_time_s / bare_s:.0f}x real time"
     )
-    ratio = (daemon_s / result.sim_time_s) / (bare_s / bare.sim_time_s)
-    print(f"daemon / bare loop cost ratio (per simulated second): {ratio:.2f}")
+    ratio = (daemon_cpu / result.sim_time_s) / (bare_cpu_median / bare.sim_time_s)
+    print(f"daemon / bare loop CPU cost ratio (per simulated second): {ratio:.2f}")
     print("daemon " + bounds(result.summary))
     return 0
 

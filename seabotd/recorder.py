@@ -25,7 +25,7 @@ import os
 import time
 import types
 import typing
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, version
 from operator import attrgetter
@@ -269,18 +269,31 @@ class McapRecorder:
 
     def write(self, msg: Recordable) -> None:
         """Append one message (into the chunk in progress: durable after `flush`)."""
+        self.write_many((msg,))
+
+    def write_many(self, msgs: Iterable[Recordable]) -> None:
+        """Append messages in order; the recorder's hot path (a batch per flush period)."""
         if self._closed:
             raise ValueError(f"recorder {self.path} is closed")
-        channel = self._channels.get(type(msg))
-        if channel is None:
-            channel = self._register(type(msg))
-        data = encode(msg)
-        t_ns = self._utc_ns(msg.time_s)
-        self._writer.add_message(channel.id, t_ns, data, t_ns, channel.sequence)
-        channel.sequence = (channel.sequence + 1) & 0xFFFF_FFFF  # MCAP sequence is uint32
-        channel.count += 1
-        self._messages += 1
-        self._bytes += len(data)
+        channels = self._channels
+        add = self._writer.add_message
+        utc_ns = self._utc_ns
+        dumps = orjson.dumps  # the message type was checked when its channel was registered
+        count = 0
+        size = 0
+        for msg in msgs:
+            channel = channels.get(type(msg))
+            if channel is None:
+                channel = self._register(type(msg))
+            data = dumps(msg)
+            t_ns = utc_ns(msg.time_s)
+            add(channel.id, t_ns, data, t_ns, channel.sequence)
+            channel.sequence = (channel.sequence + 1) & 0xFFFF_FFFF  # MCAP sequence is uint32
+            channel.count += 1
+            count += 1
+            size += len(data)
+        self._messages += count
+        self._bytes += size
 
     def flush(self) -> None:
         """Make everything written so far durable: end the chunk, flush, fsync."""
@@ -326,9 +339,7 @@ class McapRecorder:
 
 
 def _write_all(recorder: McapRecorder, sub: Subscription[Any], warned: bool) -> bool:
-    write = recorder.write
-    for msg in sub.drain():
-        write(msg)
+    recorder.write_many(sub.drain())
     if sub.dropped and not warned:
         logger.warning(
             "recorder queue overflowed (queue_size=%d): %d messages dropped so far; "

@@ -1,6 +1,11 @@
 """The bare loop: the same physics, EKF and control math, without asyncio, drivers or
 logging. The benchmark's yardstick for the cost of the whole daemon, and a quick way to
 evaluate a tuning.
+
+"The same physics" is the daemon's: `FloatPhysics` for the float and the piston board
+emulator's motor model (`PistonBoardEmulator.advance`, set point written to its
+register each step), in the same sub-steps; the pressure is the true pressure plus
+the sensor's noise, without the 89BSD's conversions.
 """
 
 from __future__ import annotations
@@ -10,9 +15,12 @@ from dataclasses import dataclass
 
 from seabotd.config import Config
 from seabotd.control.pilot import DepthPilot
+from seabotd.drivers.piston import REG_SETPOINT
 from seabotd.mission.model import Mission
 from seabotd.mission.plan import MissionPlan
+from seabotd.sim.faults import FaultSchedule
 from seabotd.sim.physics import FloatPhysics
+from seabotd.sim.piston import PistonBoardEmulator
 from seabotd.sim.report import MissionReport, MissionSummary
 
 
@@ -31,8 +39,7 @@ def run_bare(
     sub = max(1, round(period / sim.physics_step_s))
     h = period / sub
     tick = flt.piston_tick_volume_m3
-    stroke = flt.piston_stroke_ticks
-    speed = sim.piston_speed_ticks_s
+    offset = sim.piston_offset_m3
     physics = FloatPhysics(flt, sim)
     physics.z = physics.surface_rest_depth(sim.piston_offset_m3)
     rng = random.Random(sim.seed)
@@ -40,22 +47,20 @@ def run_bare(
     pilot = DepthPilot(flt, cfg.estimation, cfg.control)
     report = MissionReport(plan, flt, start_s=0.0)
     faults = [f for f in sim.faults if f.device == "pressure"]
-    pos = 0.0
-    setpoint = 0
-    motor_time = 0.0
     t = 0.0
+    piston = PistonBoardEmulator(
+        lambda: t,
+        FaultSchedule.none(),
+        speed_ticks_s=sim.piston_speed_ticks_s,
+        stroke_ticks=flt.piston_stroke_ticks,
+    )
     steps = 0
     surfaced_s = 0.0
     horizon = plan.duration_s + 3600.0
     while t < horizon:
         for _ in range(sub):
-            delta = setpoint - pos
-            if delta:
-                move = min(abs(delta), speed * h)
-                pos += move if delta > 0 else -move
-                pos = min(max(pos, 0.0), stroke)
-                motor_time += move / speed
-            physics.step(h, sim.piston_offset_m3 - pos * tick)
+            piston.advance(h)
+            physics.step(h, offset - piston.position_exact * tick)
         t += period
         steps += 1
         pressure: float | None = (
@@ -69,11 +74,11 @@ def run_bare(
                     pressure = rng.uniform(0.0, 7e5)
                 elif f.kind == "nack":
                     pressure = None
-        v_m = -round(pos) * tick
+        v_m = -round(piston.position_exact) * tick
         target = plan.target(t)
         est, cmd = pilot.step(t, pressure, v_m, target)
-        setpoint = cmd.setpoint_ticks
-        report.add_truth(t, physics.z, sim.piston_offset_m3 - pos * tick, motor_time)
+        piston.write(REG_SETPOINT, cmd.setpoint_ticks.to_bytes(2, "little"))
+        report.add_truth(t, physics.z, offset - piston.position_exact * tick, piston.motor_time_s)
         true_eq = physics.equilibrium_volume(max(physics.z, 0.0)) - sim.piston_offset_m3
         report.add_estimate(
             t,
@@ -90,8 +95,8 @@ def run_bare(
                     est.velocity_m_s,
                     est.v0_m3,
                     est.chi_m2,
-                    pos,
-                    setpoint,
+                    piston.position_exact,
+                    cmd.setpoint_ticks,
                     target.depth_m,
                     float(est.valid),
                 )

@@ -70,6 +70,7 @@ class MissionReport:
     _motor_time: float = 0.0
     _all_finite: bool = True
     _max_abs: float = 0.0
+    _cursor: int = 0
 
     def __post_init__(self) -> None:
         prev = 0.0
@@ -90,9 +91,16 @@ class MissionReport:
             prev = wp.depth_m
 
     def _stop_at(self, t: float) -> _Stop | None:
-        for stop in self._stops:
-            if stop.start_s <= t < stop.end_s:
-                return stop
+        # Samples come in time order: start the search at the last stop found.
+        stops = self._stops
+        i = self._cursor
+        if i < len(stops) and t < stops[i].start_s:
+            i = 0
+        while i < len(stops) and t >= stops[i].end_s:
+            i += 1
+        self._cursor = min(i, len(stops) - 1)
+        if i < len(stops) and stops[i].start_s <= t:
+            return stops[i]
         return None
 
     def add_truth(
