@@ -24,7 +24,8 @@ from typing import Any
 from seabotd.clock import VirtualTimeLoop
 from seabotd.config import Config, load_config
 from seabotd.errors import SeabotError
-from seabotd.mission.model import Mission, check_limits, load_mission
+from seabotd.mission.accept import accept_mission
+from seabotd.mission.model import Mission, load_mission
 from seabotd.sim.report import format_summary
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 130, 143
@@ -132,8 +133,7 @@ def run(args: argparse.Namespace) -> int:
         cfg: Config = load_config(args.config)
         mission_path = args.mission or bundled("missions/default.toml")
         mission: Mission = load_mission(mission_path)
-        check_limits(mission, cfg.mission, str(mission_path))
-        _check_envelope(mission, cfg, str(mission_path))
+        accept_mission(mission, cfg, str(mission_path))
     except SeabotError as exc:
         return _fail(str(exc), EXIT_USAGE)
     if not args.sim:
@@ -178,19 +178,6 @@ def run(args: argparse.Namespace) -> int:
             f"({result.sim_time_s / max(result.wall_time_s, 1e-9):.0f}x real time)"
         )
     return code
-
-
-def _check_envelope(mission: Mission, cfg: Config, source: str) -> None:
-    """The design rules of seabotd.design (issue 3), when available."""
-    try:
-        from seabotd.design.mission_check import check_mission
-    except ImportError:  # pragma: no cover - the design package ships with seabotd
-        return
-    result = check_mission(mission, cfg)
-    if not result.ok:
-        from seabotd.errors import MissionError
-
-        raise MissionError(f"{source}: " + "; ".join(result.violations))
 
 
 async def _stoppable(main: Callable[[], Any], stopped: list[int]) -> Any:

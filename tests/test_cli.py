@@ -139,3 +139,14 @@ def test_subcommands_are_wired(capsys: pytest.CaptureFixture[str]) -> None:
     code, out, _ = run_cli(["mission", "check", "config/missions/basin.toml"], capsys)
     assert code == 0
     assert "fits" in out
+
+
+def test_a_mission_outside_the_float_envelope_is_refused_before_diving(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # 0.2 m/s down is within [mission] max_limit_velocity_m_s but beyond the float's
+    # terminal descent velocity near the surface (eq. 19: about 0.1 m/s).
+    mission = write(tmp_path, "m.toml", GOOD + "limit_velocity_m_s = 0.2\n")
+    code, _, err = run_cli(["--sim", "--speed", "max", "--mission", str(mission)], capsys)
+    assert code == 2
+    assert_one_line_error(err, "waypoint 0")

@@ -25,6 +25,7 @@ from typing import Any
 from mpmath import iv
 
 from seabotd.config import Config
+from seabotd.control import law
 
 Bounds = tuple[float, float]
 """A closed interval [lo, hi] of floats."""
@@ -364,10 +365,7 @@ class VectorField:
     target_depth_m: float
     pole_s: float = -1.0
 
-    @staticmethod
-    def beta_for(limit_velocity_m_s: float) -> float:
-        """beta such that the field's largest speed beta pi / 2 is the limit (section 4.1)."""
-        return limit_velocity_m_s * 2.0 / math.pi
+    beta_for = staticmethod(law.beta_for)
 
     @property
     def gamma(self) -> float:
