@@ -181,6 +181,7 @@ class ControlConfig(Section):
     sink_rate_m3_s: float = Field(1.431e-6, gt=0)
     departure_depth_m: float = Field(0.01, gt=0)
     integral_gain: float = Field(0.0, ge=0)
+    integral_limit_m: float = Field(0.2, gt=0)
     deadband_ticks: float = Field(0.6, ge=0)
     velocity_interval_fraction: float = Field(0.25, ge=0, lt=1)
     surface_depth_m: float = Field(0.1, gt=0)

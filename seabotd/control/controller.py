@@ -11,6 +11,13 @@ Modes:
 * ``control``: eq. 17 below z_f, on the economical choice of section 5.1, integrated
   into a piston volume bounded by the piston's volume and rate limits.
 * ``hold``: the estimate cannot be trusted: keep the piston where it is.
+
+Optional integral effect (`integral_gain` k_i > 0, paper section 5.1 suggests it for the
+biases seen in the basin): within alpha of the target, the depth error is integrated
+into an offset of the vector field's target, zbar' = zbar + k_i * integral(zbar - z) dt,
+bounded to +-`integral_limit_m` and reset at each new target. It removes a steady bias
+left by a model the estimator cannot correct (off by default: with V0 and chi
+estimated online the stops show none).
 """
 
 from __future__ import annotations
@@ -53,7 +60,8 @@ class DepthController:
         self.volume_m3 = 0.0  # commanded V_m
         self.setpoint_ticks = 0
         self._above = 0
-        self._rate = 0.0
+        self._integral_m = 0.0
+        self._integral_target = math.nan
         # Interval of admissible limit velocities for the economical choice (5.1).
         self._fractions = (1.0 - cfg.velocity_interval_fraction, 1.0)
 
@@ -66,6 +74,21 @@ class DepthController:
 
     def _command(self, rate: float) -> Command:
         return Command(self.mode, self.setpoint_ticks, self.volume_m3, rate)
+
+    def _integral_effect(self, dt: float, z: float, zbar: float) -> float:
+        """The target shifted by the integral effect (unchanged when k_i = 0)."""
+        cfg = self.cfg
+        if cfg.integral_gain <= 0.0:
+            return zbar
+        if zbar != self._integral_target:
+            self._integral_target = zbar
+            self._integral_m = 0.0
+        error = zbar - z
+        if abs(error) < cfg.alpha_m:
+            limit = cfg.integral_limit_m
+            self._integral_m += cfg.integral_gain * error * dt
+            self._integral_m = min(limit, max(-limit, self._integral_m))
+        return zbar + self._integral_m
 
     def surface(self) -> Command:
         self.mode = "surface"
@@ -115,6 +138,7 @@ class DepthController:
             self.mode = "hold"
             return self._command(0.0), None
         self.mode = "control"
+        zbar = self._integral_effect(dt, z, zbar)
         # Keep the integrated command within reach of the real piston (no wind-up).
         lag = 8 * self.tick
         v_cmd = min(v_m_measured + lag, max(v_m_measured - lag, self.volume_m3))

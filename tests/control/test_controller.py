@@ -371,3 +371,40 @@ def test_bare_cold_start_departure_observes_v0(
     before = [row for row in trace if row[0] < t]
     assert before[-1][8] > before[-20][8]
     assert first[8] < before[-1][8]
+
+
+def _frozen_model_run(integral_gain: float) -> float:
+    """Mean true depth error over the last 300 s of a 5 m stop, with the estimator's
+    V0 and chi frozen slightly wrong (a model it cannot correct): a steady bias."""
+    cfg = Config()
+    est = cfg.estimation.model_copy(
+        update={
+            "v0_prior_m3": cfg.sim.piston_offset_m3 + 3e-7,
+            "v0_sigma_m3": 1e-12,
+            "v0_drift_m3_per_sqrt_s": 0.0,
+            "chi_prior_m2": 2.2e-6,
+            "chi_sigma_m2": 1e-14,
+            "chi_drift_m2_per_sqrt_s": 0.0,
+        }
+    )
+    ctl = cfg.control.model_copy(update={"integral_gain": integral_gain})
+    cfg = cfg.model_copy(update={"estimation": est, "control": ctl})
+    mission = parse_mission({"version": 1, "waypoint": [{"depth_m": 5.0, "duration_s": 1200}]})
+    trace: list[tuple[float, ...]] = []
+    run_bare(cfg, mission, trace)
+    late = [row[1] - 5.0 for row in trace if 900.0 <= row[0] <= 1200.0]
+    return sum(late) / len(late)
+
+
+def test_integral_effect_removes_a_steady_bias() -> None:
+    assert abs(_frozen_model_run(0.0)) > 0.05
+    assert abs(_frozen_model_run(0.01)) < 0.01
+
+
+def test_integral_effect_is_bounded_and_reset_at_a_new_target() -> None:
+    cfg = ControlConfig(integral_gain=1.0, integral_limit_m=0.05)
+    ctl = DepthController(FloatConfig(), cfg)
+    for _ in range(100):
+        shifted = ctl._integral_effect(0.2, 4.5, 5.0)
+    assert shifted == pytest.approx(5.05)
+    assert ctl._integral_effect(0.2, 9.9, 10.0) == pytest.approx(10.0 + 0.2 * 0.1)
