@@ -137,27 +137,24 @@ def run(args: argparse.Namespace) -> int:
     except SeabotError as exc:
         return _fail(str(exc), EXIT_USAGE)
     if not args.sim:
-        return (
-            _fail("hardware mode needs the float's I2C bus; on a laptop use --sim", EXIT_FAILED)
-            if not Path("/dev/i2c-1").exists()
-            else _run_hardware(cfg, mission, args)
-        )
+        if not Path("/dev/i2c-1").exists():
+            return _fail(
+                "hardware mode needs the float's I2C bus; on a laptop use --sim", EXIT_FAILED
+            )
+        return _run_hardware(cfg, mission, args)
 
-    when = (
-        sim_epoch(cfg, mission)
-        if cfg.sim.start_utc or mission.start != "now"
-        else datetime.now(UTC)
-    )
-    log_path = None if args.no_log else _log_path(args.log_dir, cfg.float_id, when)
-    progress = None
-    if args.speed is None and not args.no_progress:
-        progress = _Progress(mission.duration_s)
+    log_path = None
+    if not args.no_log:
+        log_path = _log_path(args.log_dir, cfg.float_id, sim_epoch(cfg, mission))
     print(
         f"seabotd: simulating {mission_path} ({mission.duration_s / 3600:.2f} h, "
         f"{len(mission.waypoint)} waypoints) at "
         f"{'max speed' if args.speed is None else f'{args.speed:g}x real time'}",
         file=sys.stderr,
     )
+    progress = None
+    if args.speed is None and not args.no_progress:
+        progress = _Progress(mission.duration_s)
     speed = args.speed
 
     def factory() -> asyncio.AbstractEventLoop:
