@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import asyncio
-
 from seabotd.bus import Bus
 from seabotd.config import Config
 from seabotd.control.pilot import DepthPilot
@@ -28,22 +26,17 @@ def target_of(sp: DepthSetpoint | None) -> Target:
 async def run_depth_control(bus: Bus, cfg: Config) -> None:
     """Feed each pressure reading to the pilot; publish its estimate and piston command.
 
-    Without a reading for 2.5 periods the EKF predicts alone. Safety outranks the
-    mission: after an emergency the command is the piston fully out.
+    The pressure task publishes a sample every period, an invalid one when the sensor
+    did not answer, on which the EKF predicts alone. Safety outranks the mission:
+    after an emergency the command is the piston fully out.
     """
-    loop = asyncio.get_running_loop()
     pilot = DepthPilot(cfg.float, cfg.estimation, cfg.control)
     samples = bus.subscribe(PressureSample, maxsize=16)
-    wait_s = 2.5 * cfg.pressure_sensor.period_s
     surfacing = Target("surfacing", -1, 0.0, cfg.control.limit_velocity_m_s)
     try:
         while True:
-            sample = samples.get_nowait() if await samples.wait_message(wait_s) else None
-            if sample is not None:
-                time_s = sample.time_s
-                pressure = sample.pressure_pa if sample.valid else None
-            else:
-                time_s, pressure = loop.time(), None
+            sample = await samples.get()
+            pressure = sample.pressure_pa if sample.valid else None
             piston = bus.latest(PistonState)
             v_m = piston.volume_m3 if piston is not None else 0.0
             safety = bus.latest(SafetyStatus)
@@ -51,9 +44,9 @@ async def run_depth_control(bus: Bus, cfg: Config) -> None:
                 target = surfacing
             else:
                 target = target_of(bus.latest(DepthSetpoint))
-            estimate, command = pilot.step(time_s, pressure, v_m, target)
+            estimate, command = pilot.step(sample.time_s, pressure, v_m, target)
             if safety is not None and safety.emergency:
-                command = PistonCommand(time_s, 0, 0.0, 0.0, "emergency")
+                command = PistonCommand(sample.time_s, 0, 0.0, 0.0, "emergency")
             bus.publish(estimate)
             bus.publish(command)
     finally:

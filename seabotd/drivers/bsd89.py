@@ -314,8 +314,9 @@ async def run_pressure_sensor(bus: Bus, i2c: I2CBus, cfg: PressureSensorConfig) 
     """Sample every `cfg.period_s` forever and publish `PressureSample`.
 
     Availability is published as `DeviceHealth(device="pressure")` on change only; while
-    the sensor fails nothing is published. A D1 repeated `cfg.stuck_samples` times makes
-    the samples invalid and the sensor unhealthy until it changes. `time_s` is the loop
+    the sensor fails each period publishes an invalid sample (NaN pressure) instead. A
+    D1 repeated `cfg.stuck_samples` times makes the samples invalid and the sensor
+    unhealthy until it changes. `time_s` is the loop
     time at the start of the D1 conversion.
     """
     loop = asyncio.get_running_loop()
@@ -337,6 +338,8 @@ async def run_pressure_sensor(bus: Bus, i2c: I2CBus, cfg: PressureSensorConfig) 
             reading = await sensor.sample()
         except DeviceError as exc:
             health.down(time_s, str(exc))
+            # An explicit "no reading" keeps the estimator's 5 Hz rhythm (it predicts).
+            bus.publish(PressureSample(time_s, math.nan, math.nan, valid=False))
         else:
             valid = not stuck.update(reading.d1)
             if valid:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import random
 import statistics
 from collections.abc import Callable, Sequence
@@ -264,10 +265,12 @@ def test_nack_fault_reports_down_once_and_up_once(caplog: pytest.LogCaptureFixtu
     down, up = run.health[1], run.health[2]
     assert 2.0 <= down.time_s < 2.2 and "NACK" in down.reason.upper()
     assert 3.0 <= up.time_s < 3.2
-    times = [s.time_s for s in run.samples]
-    assert not [t for t in times if 1.99 < t < 3.0]
-    assert len([t for t in times if t < 2.0]) == 10
-    assert len([t for t in times if t >= 3.0]) == 10
+    during = [s for s in run.samples if 1.99 < s.time_s < 3.0]
+    assert len(during) == 5  # one explicit "no reading" per period
+    assert all(not s.valid and math.isnan(s.pressure_pa) for s in during)
+    valid_times = [s.time_s for s in run.samples if s.valid]
+    assert len([t for t in valid_times if t < 2.0]) == 10
+    assert len([t for t in valid_times if t >= 3.0]) == 10
     warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
     assert len(warnings) == 1
     assert [r.getMessage() for r in caplog.records if r.levelno == logging.INFO] == [
