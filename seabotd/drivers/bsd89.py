@@ -19,7 +19,7 @@ from dataclasses import astuple, dataclass
 
 from seabotd.bus import Bus
 from seabotd.config import PressureSensorConfig
-from seabotd.drivers.i2c import HealthReporter, I2CBus, Ticker
+from seabotd.drivers.i2c import HealthReporter, I2CBus, Ticker, read_exact
 from seabotd.errors import DeviceError, DeviceTimeout, ProtocolError
 from seabotd.messages import PressureSample
 
@@ -298,13 +298,7 @@ class Bsd89:
         await self._i2c.write(self._address, register)
 
     async def _read(self, register: int, length: int) -> bytes:
-        data = await self._i2c.read(self._address, register, length)
-        if len(data) != length:
-            raise ProtocolError(
-                f"89BSD at 0x{self._address:02x}: read 0x{register:02x} gave {len(data)} "
-                f"bytes, expected {length}"
-            )
-        return data
+        return await read_exact(self._i2c, self._address, register, length, "89BSD")
 
 
 # ---------------------------------------------------------------- frontend

@@ -18,7 +18,7 @@ import math
 from typing import Any, Protocol
 
 from seabotd.bus import Bus
-from seabotd.errors import DeviceIOError
+from seabotd.errors import DeviceIOError, ProtocolError
 from seabotd.messages import DeviceHealth
 
 
@@ -32,6 +32,17 @@ class I2CBus(Protocol):
     async def read(self, address: int, register: int, length: int) -> bytes:
         """Write the register byte, then read exactly `length` bytes (repeated start)."""
         ...
+
+
+async def read_exact(i2c: I2CBus, address: int, register: int, length: int, name: str) -> bytes:
+    """Read `length` bytes at `register`; a short or long answer is a ProtocolError."""
+    data = await i2c.read(address, register, length)
+    if len(data) != length:
+        raise ProtocolError(
+            f"{name} at 0x{address:02x}: read 0x{register:02x} gave {len(data)} bytes, "
+            f"expected {length}"
+        )
+    return data
 
 
 class Smbus2Bus:

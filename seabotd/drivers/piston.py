@@ -16,7 +16,7 @@ from typing import Literal
 
 from seabotd.bus import Bus, Subscription
 from seabotd.config import PistonConfig
-from seabotd.drivers.i2c import HealthReporter, I2CBus
+from seabotd.drivers.i2c import HealthReporter, I2CBus, read_exact
 from seabotd.errors import DeviceError, DeviceTimeout, ProtocolError
 from seabotd.messages import PistonCommand, PistonState
 
@@ -177,13 +177,7 @@ class PistonBoard:
         await self._i2c.write(self._address, register, data)
 
     async def _read(self, register: int, length: int) -> bytes:
-        data = await self._i2c.read(self._address, register, length)
-        if len(data) != length:
-            raise ProtocolError(
-                f"piston board at 0x{self._address:02x}: read 0x{register:02x} gave "
-                f"{len(data)} bytes, expected {length}"
-            )
-        return data
+        return await read_exact(self._i2c, self._address, register, length, "piston board")
 
 
 # ---------------------------------------------------------------- frontend

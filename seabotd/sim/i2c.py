@@ -67,37 +67,34 @@ class EmulatedI2CBus:
         self._reads = 0
         self._nacks = 0
 
-    async def write(self, address: int, register: int, data: bytes = b"") -> None:
-        self._writes += 1
+    def _device(self, address: int) -> I2CDevice:
         if self._before is not None:
             self._before()
         device = self._devices.get(address)
         if device is None:
             self._nacks += 1
             raise DeviceIOError(f"I2C 0x{address:02x}: no device (NACK)")
+        return device
+
+    def _nack(self, address: int, what: str, register: int, exc: NackError) -> DeviceIOError:
+        self._nacks += 1
+        return DeviceIOError(f"I2C 0x{address:02x}: {what} 0x{register:02x} failed: {exc.strerror}")
+
+    async def write(self, address: int, register: int, data: bytes = b"") -> None:
+        self._writes += 1
+        device = self._device(address)
         try:
             device.write(register, data)
         except NackError as exc:
-            self._nacks += 1
-            raise DeviceIOError(
-                f"I2C 0x{address:02x}: write 0x{register:02x} failed: {exc.strerror}"
-            ) from exc
+            raise self._nack(address, "write", register, exc) from exc
 
     async def read(self, address: int, register: int, length: int) -> bytes:
         self._reads += 1
-        if self._before is not None:
-            self._before()
-        device = self._devices.get(address)
-        if device is None:
-            self._nacks += 1
-            raise DeviceIOError(f"I2C 0x{address:02x}: no device (NACK)")
+        device = self._device(address)
         try:
             data = device.read(register, length)
         except NackError as exc:
-            self._nacks += 1
-            raise DeviceIOError(
-                f"I2C 0x{address:02x}: read 0x{register:02x} failed: {exc.strerror}"
-            ) from exc
+            raise self._nack(address, "read", register, exc) from exc
         if len(data) != length:
             raise AssertionError(
                 f"emulator at 0x{address:02x} answered {len(data)} bytes, {length} were read"
