@@ -141,3 +141,23 @@ def test_without_mismatch_v0_and_chi_converge_by_the_third_stop(tmp_path: Path) 
     piston_range = cfg.float.piston_volume_max_m3 - cfg.float.piston_volume_min_m3
     assert abs(end_third["v0_m3"] - cfg.sim.piston_offset_m3) <= 0.02 * piston_range
     assert abs(end_third["chi_m2"] - cfg.sim.chi_m2) <= 0.10 * cfg.sim.chi_m2
+
+
+def test_a_long_sensor_outage_surfaces_the_float(tmp_path: Path) -> None:
+    fault = FaultConfig(device="pressure", kind="nack", start_s=700.0, duration_s=300.0)
+    log = tmp_path / "outage.mcap"
+    run(with_sim(Config(), faults=(fault,)), SHORT, log)
+    t0 = None
+    emergency_at = None
+    depth_at_900 = None
+    for topic, t_ns, msg in read_messages(log):
+        t0 = t_ns if t0 is None else t0
+        t = (t_ns - t0) / 1e9
+        if topic.endswith("/safety_status") and msg["emergency"] and emergency_at is None:
+            emergency_at = t
+        if topic.endswith("/sim/truth") and depth_at_900 is None and t >= 900.0:
+            depth_at_900 = msg["depth_m"]
+    # The estimate stays valid for 20 s of prediction alone; 60 s after that, safety acts.
+    assert emergency_at is not None and 775.0 <= emergency_at <= 790.0
+    # The mission still wanted 3 m; safety brought the float up.
+    assert depth_at_900 is not None and depth_at_900 < 0.3

@@ -1,0 +1,65 @@
+"""Safety rules (pure) and the watchdog task that latches an emergency."""
+
+from __future__ import annotations
+
+import asyncio
+
+from seabotd.bus import Bus
+from seabotd.clock import VirtualTimeLoop
+from seabotd.messages import DepthEstimate, SafetyStatus
+from seabotd.safety.rules import SafetyInputs, SafetyLimits, evaluate
+from seabotd.safety.watchdog import run_safety
+
+LIMITS = SafetyLimits(max_depth_m=52.0, max_estimate_outage_s=60.0)
+
+
+def test_no_reason_inside_the_limits() -> None:
+    assert evaluate(SafetyInputs(depth_m=30.0, estimate_outage_s=5.0), LIMITS) is None
+    assert evaluate(SafetyInputs(depth_m=None, estimate_outage_s=59.9), LIMITS) is None
+
+
+def test_depth_beyond_the_limit() -> None:
+    reason = evaluate(SafetyInputs(depth_m=52.5, estimate_outage_s=0.0), LIMITS)
+    assert reason is not None and "52.50 m" in reason
+
+
+def test_estimate_outage() -> None:
+    reason = evaluate(SafetyInputs(depth_m=None, estimate_outage_s=61.0), LIMITS)
+    assert reason is not None and "61 s" in reason
+
+
+def test_depth_outranks_outage() -> None:
+    reason = evaluate(SafetyInputs(depth_m=60.0, estimate_outage_s=100.0), LIMITS)
+    assert reason is not None and reason.startswith("depth")
+
+
+def _estimate(t: float, depth: float, valid: bool) -> DepthEstimate:
+    return DepthEstimate(t, depth, 0.0, 1e-4, 2e-6, valid, 1e-6, 1e-8, 1e-12, 1e-14, 0.0, 0)
+
+
+def test_watchdog_latches_an_emergency() -> None:
+    async def scenario() -> list[SafetyStatus]:
+        loop = asyncio.get_running_loop()
+        bus = Bus()
+        statuses = bus.subscribe(SafetyStatus, maxsize=1000)
+        async with asyncio.TaskGroup() as tg:
+            task = tg.create_task(run_safety(bus, LIMITS))
+            for _ in range(20):  # 20 s of good estimates
+                bus.publish(_estimate(loop.time(), 10.0, True))
+                await asyncio.sleep(1.0)
+            for _ in range(70):  # then 70 s without a trustworthy one
+                bus.publish(_estimate(loop.time(), 10.0, False))
+                await asyncio.sleep(1.0)
+            for _ in range(10):  # good again: the emergency stays latched
+                bus.publish(_estimate(loop.time(), 10.0, True))
+                await asyncio.sleep(1.0)
+            task.cancel()
+        return statuses.drain()
+
+    with asyncio.Runner(loop_factory=VirtualTimeLoop) as runner:
+        got = runner.run(scenario())
+    first = next(i for i, s in enumerate(got) if s.emergency)
+    assert 78 <= got[first].time_s <= 82  # 20 s good + 60 s outage
+    assert all(not s.emergency for s in got[:first])
+    assert all(s.emergency for s in got[first:])
+    assert "no trustworthy depth estimate" in got[-1].reason
