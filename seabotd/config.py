@@ -109,6 +109,7 @@ class HullConfig(Section):
     tube_thickness_m: float = Field(5e-3, gt=0)
     tube_length_m: float = Field(0.6, gt=0)
     cap_thickness_m: float = Field(0.02, gt=0)
+    cap_radius_m: float | None = Field(None, gt=0)  # None: the tube's outer radius
     internal_pressure_pa: float = Field(0.6e5, ge=0)
     float_volume_m3: float = Field(8.8e-3, gt=0)
     water_compressibility_pa_inv: float = Field(4.27e-10, ge=0)

@@ -626,12 +626,14 @@ def hull_rules(cfg: Config, *, cap_radius_m: float | None = None) -> Hull:
     """Section 3.1 for the configured hull, at the pressure of the practical max depth.
 
     P = rho g z_max (gauge, as the paper's P(z) = rho g z) for the thickness rules and
-    as P_E of eqs. 8-10. `cap_radius_m` defaults to the tube's outer radius (HullConfig
-    has no cap radius yet).
+    as P_E of eqs. 8-10. `cap_radius_m` (argument, else `[hull] cap_radius_m`) defaults
+    to the tube's outer radius.
     """
     fl, hull = cfg.float, cfg.hull
     pressure = fl.water_density_kg_m3 * fl.gravity_m_s2 * fl.max_depth_m
     radius = hull.tube_outer_diameter_m / 2.0
+    if cap_radius_m is None:
+        cap_radius_m = cfg.hull.cap_radius_m
     caps_r = radius if cap_radius_m is None else cap_radius_m
     k_f = float_compressibility(
         hull.tube.young_modulus_pa,

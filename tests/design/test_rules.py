@@ -340,3 +340,15 @@ def test_a_deep_practical_limit_fails_max_depth_and_reports_ascent_impossible() 
 def test_stable_float_max_depth_uses_the_lower_piston_end() -> None:
     assert max_depth(-1e-6, -2e-5, 1.5e-4) == pytest.approx(20.0)
     assert max_depth(0.0, -2e-5, 1.5e-4) == math.inf
+
+
+def test_cap_radius_from_the_config_reproduces_the_papers_8_mm() -> None:
+    from seabotd.config import Config, HullConfig
+    from seabotd.design import design_report
+
+    cfg = Config(hull=HullConfig(cap_radius_m=0.12))
+    caps = design_report(cfg).to_json()["hull"]["cap_min_thickness_m"]
+    assert caps == pytest.approx(8.49e-3, rel=1e-3)
+    assert design_report(Config()).to_json()["hull"]["cap_min_thickness_m"] == pytest.approx(
+        4.24e-3, rel=1e-3
+    )
