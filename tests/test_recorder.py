@@ -14,6 +14,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+import jsonschema
 import pytest
 from mcap.reader import make_reader
 
@@ -88,7 +89,6 @@ def test_schema_lists_every_field_with_its_json_type(kind: type) -> None:
 
 @pytest.mark.parametrize("msg", samples(), ids=lambda m: type(m).__name__)
 def test_schema_is_valid_and_accepts_the_encoded_message(msg: Any) -> None:
-    jsonschema = pytest.importorskip("jsonschema")
     schema = json_schema(type(msg))
     jsonschema.Draft202012Validator.check_schema(schema)
     jsonschema.validate(json.loads(encode(msg)), schema, cls=jsonschema.Draft202012Validator)
