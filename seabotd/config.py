@@ -141,6 +141,7 @@ class PressureSensorConfig(Section):
     timeout_s: float = Field(0.5, gt=0)
     full_scale_bar: float = Field(6.0, gt=0)
     stuck_samples: int = Field(10, ge=2)
+    temperature_every: int = Field(5, ge=1)
 
 
 class PistonConfig(Section):

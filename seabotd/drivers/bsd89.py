@@ -218,6 +218,10 @@ class Bsd89Reading:
     over_range: bool
 
 
+TEMPERATURE_RANGE_C = (-10.0, 60.0)
+MAX_TEMPERATURE_STEP_C = 2.0
+
+
 class Bsd89:
     """The chip on an `I2CBus`: `init()` once, then `sample()`.
 
@@ -230,6 +234,8 @@ class Bsd89:
         self._cfg = cfg
         self._address = cfg.address
         self._calibration: Bsd89Calibration | None = None
+        self._d2: int | None = None
+        self._since_d2 = 0
 
     @property
     def calibration(self) -> Bsd89Calibration | None:
@@ -262,16 +268,28 @@ class Bsd89:
         return cal
 
     async def sample(self) -> Bsd89Reading:
-        """Convert D1 then D2 and compensate. Raises DeviceError (never returns junk zeros)."""
+        """Convert D1 (and D2 every `temperature_every` samples) and compensate.
+
+        Water temperature changes slowly, so, as ArduPilot's drivers for this sensor
+        family do, the temperature conversion is refreshed every few pressure samples
+        instead of every one. A D2 implying an implausible temperature, or a jump of
+        more than 2 degC, is ignored and the previous one kept. Raises DeviceError
+        (never returns junk zeros).
+        """
         cal = self._calibration
         if cal is None:
             raise RuntimeError("Bsd89.sample() before init()")
         try:
             async with asyncio.timeout(self._cfg.timeout_s):
                 d1 = await self._conversion(CMD_CONVERT_D1)
-                d2 = await self._conversion(CMD_CONVERT_D2)
+                if self._d2 is None or self._since_d2 >= self._cfg.temperature_every - 1:
+                    self._accept_d2(await self._conversion(CMD_CONVERT_D2), cal)
+                else:
+                    self._since_d2 += 1
         except TimeoutError:
             raise DeviceTimeout(f"89BSD at 0x{self._address:02x}: sample timed out") from None
+        d2 = self._d2
+        assert d2 is not None
         full_scale = self._cfg.full_scale_bar
         p_bar, t_c = convert(d1, d2, cal, full_scale)
         return Bsd89Reading(
@@ -281,6 +299,24 @@ class Bsd89:
             d2=d2,
             over_range=p_bar > full_scale or d1 >= ADC_MAX,
         )
+
+    def _accept_d2(self, d2: int, cal: Bsd89Calibration) -> None:
+        self._since_d2 = 0
+        t_new = convert(0, d2, cal)[1]
+        if self._d2 is None:
+            if TEMPERATURE_RANGE_C[0] <= t_new <= TEMPERATURE_RANGE_C[1]:
+                self._d2 = d2
+            else:
+                raise ProtocolError(
+                    f"89BSD at 0x{self._address:02x}: temperature {t_new:.1f} degC is implausible"
+                )
+            return
+        t_old = convert(0, self._d2, cal)[1]
+        if (
+            TEMPERATURE_RANGE_C[0] <= t_new <= TEMPERATURE_RANGE_C[1]
+            and abs(t_new - t_old) <= MAX_TEMPERATURE_STEP_C
+        ):
+            self._d2 = d2
 
     async def _conversion(self, command: int) -> int:
         await self._write(command)

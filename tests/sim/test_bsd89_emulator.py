@@ -319,3 +319,32 @@ def test_stuck_is_detected_after_stuck_samples() -> None:
 def test_without_noise_a_constant_pressure_looks_stuck() -> None:
     run = run_frontend(3.0, noise_pa=0.0, cfg=PressureSensorConfig(stuck_samples=4))
     assert [s.valid for s in run.samples[:6]] == [True, True, True, False, False, False]
+
+
+async def test_temperature_is_refreshed_every_few_samples() -> None:
+    emu, i2c = make(asyncio.get_running_loop().time)
+    sensor = Bsd89(i2c, PressureSensorConfig(conversion_wait_s=0.01, temperature_every=5))
+    await sensor.init()
+    for _ in range(10):
+        reading = await sensor.sample()
+        assert reading.pressure_pa == pytest.approx(TRUE_PA, abs=0.1)
+        assert reading.temperature_c == pytest.approx(TRUE_C, abs=1e-3)
+    # 10 pressure conversions, 2 temperature conversions (samples 1 and 6).
+    assert emu.conversions == 12
+
+
+async def test_a_garbage_temperature_is_ignored() -> None:
+    loop = asyncio.get_running_loop()
+    t0 = loop.time()
+    shift = [0.0]
+    emu, i2c = make(lambda: loop.time() - t0 + shift[0], faults=[fault("garbage", 10.0, 5.0)])
+    sensor = Bsd89(i2c, PressureSensorConfig(conversion_wait_s=0.01, temperature_every=2))
+    await sensor.init()
+    good = await sensor.sample()  # D1 and D2
+    await sensor.sample()  # D1 only
+    shift[0] = 11.0  # inside the burst: D1 and D2 random, the D2 refused
+    await sensor.sample()
+    shift[0] = 20.0  # after the burst (D1 only, on the kept D2) the pressure is right
+    after = await sensor.sample()
+    assert after.pressure_pa == pytest.approx(TRUE_PA, abs=0.1)
+    assert after.temperature_c == pytest.approx(good.temperature_c, abs=1e-3)
