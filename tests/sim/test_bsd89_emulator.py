@@ -337,7 +337,7 @@ async def test_a_garbage_temperature_is_ignored() -> None:
     loop = asyncio.get_running_loop()
     t0 = loop.time()
     shift = [0.0]
-    emu, i2c = make(lambda: loop.time() - t0 + shift[0], faults=[fault("garbage", 10.0, 5.0)])
+    _, i2c = make(lambda: loop.time() - t0 + shift[0], faults=[fault("garbage", 10.0, 5.0)])
     sensor = Bsd89(i2c, PressureSensorConfig(conversion_wait_s=0.01, temperature_every=2))
     await sensor.init()
     good = await sensor.sample()  # D1 and D2
