@@ -83,6 +83,11 @@ def _error(message: object, err: TextIO) -> int:
     return EXIT_ERROR
 
 
+def _common_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", type=Path, metavar="FILE", help="float configuration")
+    parser.add_argument("--json", action="store_true", help="print a JSON object")
+
+
 def design_main(argv: list[str]) -> int:
     """`seabotd design [--config FILE] [--json]`."""
     parser = argparse.ArgumentParser(
@@ -90,8 +95,7 @@ def design_main(argv: list[str]) -> int:
         description="Check the float against the design rules of the SeaBot paper "
         "(sections 3.1 and 6).",
     )
-    parser.add_argument("--config", type=Path, metavar="FILE", help="float configuration")
-    parser.add_argument("--json", action="store_true", help="print a JSON object")
+    _common_options(parser)
     args = _parse(parser, argv)
     if isinstance(args, int):
         return args
@@ -114,8 +118,7 @@ def mission_check_main(argv: list[str]) -> int:
         description="Check a mission against the float's envelope and battery.",
     )
     parser.add_argument("mission", type=Path, metavar="MISSION.toml", help="mission file")
-    parser.add_argument("--config", type=Path, metavar="FILE", help="float configuration")
-    parser.add_argument("--json", action="store_true", help="print a JSON object")
+    _common_options(parser)
     args = _parse(parser, argv)
     if isinstance(args, int):
         return args

@@ -34,6 +34,15 @@ class MissionPlan:
         self._z_f = z_f_m
 
     @property
+    def transition_depth_m(self) -> float:
+        """z_f: waypoints shallower than this are surface stops."""
+        return self._z_f
+
+    @property
+    def default_limit_velocity_m_s(self) -> float:
+        return self._default_v
+
+    @property
     def duration_s(self) -> float:
         return self._ends[-1]
 

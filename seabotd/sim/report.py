@@ -74,7 +74,7 @@ class MissionReport:
 
     def __post_init__(self) -> None:
         prev = 0.0
-        z_f = self.plan._z_f
+        z_f = self.plan.transition_depth_m
         for i, wp in enumerate(self.plan.mission.waypoint):
             start = self.start_s + self.plan.waypoint_start_s(i)
             self._stops.append(
@@ -171,7 +171,7 @@ def eq20_travel_bound(plan: MissionPlan, flt: FloatConfig) -> float:
     prev = 0.0
     for wp in plan.mission.waypoint:
         if wp.depth_m != prev:
-            v = wp.limit_velocity_m_s or plan._default_v
+            v = wp.limit_velocity_m_s or plan.default_limit_velocity_m_s
             total += 2.0 * flt.b / flt.a * v * v + abs(flt.chi_m2 * (wp.depth_m - prev))
         prev = wp.depth_m
     return total
