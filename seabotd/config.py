@@ -142,6 +142,11 @@ class PressureSensorConfig(Section):
     full_scale_bar: float = Field(6.0, gt=0)
     stuck_samples: int = Field(10, ge=2)
     temperature_every: int = Field(5, ge=1)
+    min_pressure_pa: float = Field(85_000.0, gt=0)
+    max_rate_pa_s: float = Field(10_000.0, gt=0)
+    jump_noise_pa: float = Field(300.0, ge=0)
+    confirm_samples: int = Field(5, ge=2)
+    confirm_gap_s: float = Field(1.0, gt=0)
 
 
 class PistonConfig(Section):
@@ -152,6 +157,8 @@ class PistonConfig(Section):
     refresh_s: float = Field(5.0, gt=0)
     timeout_s: float = Field(0.5, gt=0)
     reset_timeout_s: float = Field(300.0, gt=0)
+    firmware_watchdog_s: float = Field(60.0, gt=0)
+    jam_timeout_s: float = Field(3.0, gt=0)
 
 
 class EstimationConfig(Section):
@@ -195,6 +202,17 @@ class MissionLimits(Section):
 
     max_depth_m: float = Field(50.0, gt=0)
     max_limit_velocity_m_s: float = Field(0.3, gt=0)
+    max_surface_wait_s: float = Field(600.0, gt=0)
+
+
+class SafetyConfig(Section):
+    """The safety supervisor: when the float gives up and surfaces (docs/safety.md)."""
+
+    depth_margin_m: float = Field(2.0, gt=0)
+    max_estimate_outage_s: float = Field(30.0, gt=0)
+    max_piston_outage_s: float = Field(10.0, gt=0)
+    ascent_time_factor: float = Field(2.0, ge=1)
+    surfaced_s: float = Field(60.0, gt=0)
 
 
 class RecorderConfig(Section):
@@ -206,12 +224,19 @@ class RecorderConfig(Section):
 
 
 class FaultConfig(Section):
-    """One injected fault: on `device`, of `kind`, from `start_s` for `duration_s` (sim time)."""
+    """One injected fault: on `device`, of `kind`, from `start_s` for `duration_s` (sim time;
+    omitted: for good)."""
 
     device: Literal["pressure", "piston"]
-    kind: Literal["garbage", "stuck", "nack"]
+    kind: Literal["garbage", "stuck", "nack", "jam"]
     start_s: float = Field(ge=0)
-    duration_s: float = Field(gt=0)
+    duration_s: float | None = Field(None, gt=0)
+
+    @model_validator(mode="after")
+    def _kind_of_device(self) -> FaultConfig:
+        if self.kind == "jam" and self.device != "piston":
+            raise ValueError("kind 'jam' (a motor that does not move) is a piston fault")
+        return self
 
 
 class SimConfig(Section):
@@ -263,6 +288,7 @@ class Config(Section):
     estimation: EstimationConfig = Field(default_factory=EstimationConfig)
     control: ControlConfig = Field(default_factory=ControlConfig)
     mission: MissionLimits = Field(default_factory=MissionLimits)
+    safety: SafetyConfig = Field(default_factory=SafetyConfig)
     recorder: RecorderConfig = Field(default_factory=RecorderConfig)
     sim: SimConfig = Field(default_factory=SimConfig)
 

@@ -46,7 +46,7 @@ def run_bare(
     plan = MissionPlan(mission, cfg.control.limit_velocity_m_s, cfg.control.transition_depth_m)
     pilot = DepthPilot(flt, cfg.estimation, cfg.control)
     report = MissionReport(plan, flt, start_s=0.0)
-    faults = [f for f in sim.faults if f.device == "pressure"]
+    faults = FaultSchedule(sim.faults, "pressure")
     t = 0.0
     piston = PistonBoardEmulator(
         lambda: t,
@@ -68,12 +68,11 @@ def run_bare(
             + physics.gauge_pressure_pa()
             + rng.gauss(0.0, sim.pressure_noise_pa)
         )
-        for f in faults:
-            if f.start_s <= t < f.start_s + f.duration_s:
-                if f.kind == "garbage":
-                    pressure = rng.uniform(0.0, 7e5)
-                elif f.kind == "nack":
-                    pressure = None
+        fault = faults.active(t)
+        if fault == "garbage":
+            pressure = rng.uniform(0.0, 7e5)
+        elif fault == "nack":
+            pressure = None
         v_m = -round(piston.position_exact) * tick
         target = plan.target(t)
         est, cmd = pilot.step(t, pressure, v_m, target)

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Literal
 
 from seabotd.config import FaultConfig
 
-FaultKind = Literal["garbage", "stuck", "nack"]
+FaultKind = Literal["garbage", "stuck", "nack", "jam"]
 
 
 class FaultSchedule:
@@ -23,7 +24,11 @@ class FaultSchedule:
         self._windows: tuple[tuple[float, float, FaultKind], ...] = tuple(
             sorted(
                 (
-                    (f.start_s, f.start_s + f.duration_s, f.kind)
+                    (
+                        f.start_s,
+                        math.inf if f.duration_s is None else f.start_s + f.duration_s,
+                        f.kind,
+                    )
                     for f in faults
                     if f.device == device
                 ),
