@@ -36,6 +36,8 @@ class RunResult:
     summary: MissionSummary | None
     sim_time_s: float
     wall_time_s: float
+    failure: str | None = None
+    """Why the mission did not run as planned (an emergency, a device, a rule): exit 1."""
 
 
 class _MissionOver(Exception):
