@@ -1,6 +1,8 @@
 """Configuration: TOML files validated once, at start, into frozen pydantic models.
 
-Every model refuses unknown keys. The defaults describe the reference SeaBot float
+Every model refuses unknown keys, wrong types (strictly: only an integer converts, to a
+float), infinities and NaN, and values beyond sane bounds (docs/configuration.md); a
+file over 1 MiB is refused unread. The defaults describe the reference SeaBot float
 (paper Tables 1 and 3, HARDWARE.md); ``config/default.toml`` spells them out and a test
 keeps the two equal. Conventions: SI units in every key, z positive downward, piston
 volume V_p relative to neutral buoyancy at the surface, positive = more buoyant.
@@ -8,7 +10,10 @@ volume V_p relative to neutral buoyancy at the surface, positive = more buoyant.
 
 from __future__ import annotations
 
+import functools
 import tomllib
+import types
+import typing
 from pathlib import Path
 from typing import Any, Literal
 
@@ -17,6 +22,7 @@ from pydantic import (
     ConfigDict,
     Field,
     ValidationError,
+    ValidationInfo,
     field_validator,
     model_validator,
 )
@@ -25,33 +31,70 @@ from seabotd.errors import ConfigError
 
 CONFIG_VERSION = 1
 
+MAX_FILE_BYTES = 1024 * 1024
+"""A config or mission file larger than this (1 MiB) is refused unread."""
+
+
+@functools.cache
+def _tuple_fields(model: type[BaseModel]) -> frozenset[str]:
+    """Names of the fields of `model` annotated as a tuple (or an optional one)."""
+    names = set()
+    for name, info in model.model_fields.items():
+        annotation = info.annotation
+        options = (
+            typing.get_args(annotation)
+            if typing.get_origin(annotation) in (typing.Union, types.UnionType)
+            else (annotation,)
+        )
+        if any(typing.get_origin(a) is tuple for a in options):
+            names.add(name)
+    return frozenset(names)
+
 
 class Section(BaseModel):
-    """Base of every configuration section: frozen, unknown keys refused."""
+    """Base of every configuration section: frozen, unknown keys refused, strict types.
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    Strict: a wrong type is refused, never converted (``depth_m = true`` is not 1 m,
+    ``mass_kg = "9"`` is not 9 kg); an integer is still a valid float, a table a valid
+    sub-section and, below, an array a valid tuple. Infinities and NaN are refused.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid", strict=True, allow_inf_nan=False)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _arrays_are_tuples(cls, data: Any) -> Any:
+        # TOML (and JSON) have arrays, not tuples; strict mode takes only a tuple.
+        if isinstance(data, dict):
+            fields = _tuple_fields(cls)
+            if any(isinstance(data.get(name), list) for name in fields):
+                data = {
+                    k: tuple(v) if k in fields and isinstance(v, list) else v
+                    for k, v in data.items()
+                }
+        return data
 
 
 class FloatConfig(Section):
     """Physical parameters of the float as the daemon believes them (paper Tables 1, 3)."""
 
-    mass_kg: float = Field(9.0, gt=0)
-    added_mass_kg: float = Field(9.0, ge=0)
-    water_density_kg_m3: float = Field(1025.0, gt=0)
-    gravity_m_s2: float = Field(9.81, gt=0)
-    cross_section_m2: float = Field(4.5e-2, gt=0)
-    drag_coefficient: float = Field(1.0, gt=0)
-    chi_m2: float = 2.15e-6
-    piston_volume_min_m3: float = -2.148e-5
-    piston_volume_max_m3: float = 1.503e-4
-    piston_rate_max_m3_s: float = Field(1.431e-6, gt=0)
-    piston_rate_mechanical_max_m3_s: float = Field(5.32e-6, gt=0)
-    piston_tick_volume_m3: float = Field(7.16e-8, gt=0)
-    piston_stroke_ticks: int = Field(2400, gt=0)
-    motor_power_w: float = Field(19.8, ge=0)
-    electronics_power_w: float = Field(2.5, ge=0)
-    battery_capacity_wh: float = Field(226.0, gt=0)
-    max_depth_m: float = Field(50.0, gt=0)
+    mass_kg: float = Field(9.0, gt=0, le=1000)
+    added_mass_kg: float = Field(9.0, ge=0, le=1000)
+    water_density_kg_m3: float = Field(1025.0, ge=900, le=1300)
+    gravity_m_s2: float = Field(9.81, ge=9.7, le=9.9)
+    cross_section_m2: float = Field(4.5e-2, gt=0, le=10)
+    drag_coefficient: float = Field(1.0, gt=0, le=10)
+    chi_m2: float = Field(2.15e-6, ge=-1e-3, le=1e-3)
+    piston_volume_min_m3: float = Field(-2.148e-5, ge=-0.1, le=0.1)
+    piston_volume_max_m3: float = Field(1.503e-4, ge=-0.1, le=0.1)
+    piston_rate_max_m3_s: float = Field(1.431e-6, gt=0, le=1e-3)
+    piston_rate_mechanical_max_m3_s: float = Field(5.32e-6, gt=0, le=1e-3)
+    piston_tick_volume_m3: float = Field(7.16e-8, gt=0, le=1e-3)
+    piston_stroke_ticks: int = Field(2400, gt=0, le=10_000_000)
+    motor_power_w: float = Field(19.8, ge=0, le=10_000)
+    electronics_power_w: float = Field(2.5, ge=0, le=10_000)
+    battery_capacity_wh: float = Field(226.0, gt=0, le=1e6)
+    max_depth_m: float = Field(50.0, gt=0, le=11_000)
 
     @model_validator(mode="after")
     def _piston_range(self) -> FloatConfig:
@@ -82,10 +125,10 @@ class FloatConfig(Section):
 class MaterialConfig(Section):
     """Mechanical properties of a hull material (paper Table 2)."""
 
-    young_modulus_pa: float = Field(gt=0)
-    elastic_limit_pa: float = Field(gt=0)
+    young_modulus_pa: float = Field(ge=1e6, le=1e12)
+    elastic_limit_pa: float = Field(ge=1e5, le=1e10)
     poisson_ratio: float = Field(gt=-1, lt=0.5)
-    density_kg_m3: float = Field(gt=0)
+    density_kg_m3: float = Field(ge=100, le=25_000)
 
 
 def _pc() -> MaterialConfig:
@@ -105,14 +148,23 @@ class HullConfig(Section):
 
     tube: MaterialConfig = Field(default_factory=_pc)
     caps: MaterialConfig = Field(default_factory=_pom)
-    tube_outer_diameter_m: float = Field(0.12, gt=0)
-    tube_thickness_m: float = Field(5e-3, gt=0)
-    tube_length_m: float = Field(0.6, gt=0)
-    cap_thickness_m: float = Field(0.02, gt=0)
-    cap_radius_m: float | None = Field(None, gt=0)  # None: the tube's outer radius
-    internal_pressure_pa: float = Field(0.6e5, ge=0)
-    float_volume_m3: float = Field(8.8e-3, gt=0)
-    water_compressibility_pa_inv: float = Field(4.27e-10, ge=0)
+    tube_outer_diameter_m: float = Field(0.12, gt=0, le=10)
+    tube_thickness_m: float = Field(5e-3, ge=1e-4, le=1)
+    tube_length_m: float = Field(0.6, gt=0, le=100)
+    cap_thickness_m: float = Field(0.02, ge=1e-4, le=1)
+    cap_radius_m: float | None = Field(None, gt=0, le=10)  # None: the tube's outer radius
+    internal_pressure_pa: float = Field(0.6e5, ge=0, le=1e6)
+    float_volume_m3: float = Field(8.8e-3, gt=0, le=10)
+    water_compressibility_pa_inv: float = Field(4.27e-10, ge=0, le=1e-8)
+
+    @field_validator("tube", "caps", mode="before")
+    @classmethod
+    def _material_defaults(cls, value: object, info: ValidationInfo) -> object:
+        # A partial [hull.tube] or [hull.caps] keeps the default material's other keys.
+        if isinstance(value, dict):
+            default = _pc() if info.field_name == "tube" else _pom()
+            return {**default.model_dump(), **value}
+        return value
 
     @model_validator(mode="after")
     def _wall(self) -> HullConfig:
@@ -124,26 +176,26 @@ class HullConfig(Section):
 class DesignConfig(Section):
     """Inputs of the section 6 validation rules that are not float properties."""
 
-    velocity_disturbance_m_s: float = Field(5e-3, ge=0)
-    velocity_tolerance_m_s: float = Field(0.01, gt=0)
-    energy_delta_z_m: float = Field(50.0, gt=0)
-    energy_velocity_m_s: float = Field(0.05, gt=0)
-    target_depth_m: float = Field(0.0, ge=0)
+    velocity_disturbance_m_s: float = Field(5e-3, ge=0, le=1)
+    velocity_tolerance_m_s: float = Field(0.01, gt=0, le=1)
+    energy_delta_z_m: float = Field(50.0, gt=0, le=11_000)
+    energy_velocity_m_s: float = Field(0.05, gt=0, le=1)
+    target_depth_m: float = Field(0.0, ge=0, le=11_000)
 
 
 class PressureSensorConfig(Section):
     """TE 89BSD external pressure sensor (HARDWARE.md)."""
 
     address: int = Field(0x77, ge=0x03, le=0x77)
-    period_s: float = Field(0.2, gt=0)
-    reset_wait_s: float = Field(0.03, ge=0)
-    conversion_wait_s: float = Field(0.02, ge=0)
-    timeout_s: float = Field(0.5, gt=0)
-    full_scale_bar: float = Field(6.0, gt=0)
-    stuck_samples: int = Field(10, ge=2)
-    temperature_every: int = Field(5, ge=1)
+    period_s: float = Field(0.2, ge=0.01, le=10)
+    reset_wait_s: float = Field(0.03, ge=0, le=1)
+    conversion_wait_s: float = Field(0.02, ge=0, le=1)
+    timeout_s: float = Field(0.5, ge=0.001, le=60)
+    full_scale_bar: float = Field(6.0, ge=1, le=100)
+    stuck_samples: int = Field(10, ge=2, le=1000)
+    temperature_every: int = Field(5, ge=1, le=1000)
     min_pressure_pa: float = Field(85_000.0, gt=0)
-    max_rate_pa_s: float = Field(10_000.0, gt=0)
+    max_rate_pa_s: float = Field(5_000.0, gt=0)
     jump_noise_pa: float = Field(300.0, ge=0)
     confirm_samples: int = Field(5, ge=2)
     confirm_gap_s: float = Field(1.0, gt=0)
@@ -153,10 +205,10 @@ class PistonConfig(Section):
     """Piston board (HARDWARE.md): set point refresh keeps its 60 s firmware watchdog fed."""
 
     address: int = Field(0x38, ge=0x03, le=0x77)
-    period_s: float = Field(0.2, gt=0)
-    refresh_s: float = Field(5.0, gt=0)
-    timeout_s: float = Field(0.5, gt=0)
-    reset_timeout_s: float = Field(300.0, gt=0)
+    period_s: float = Field(0.2, ge=0.01, le=10)
+    refresh_s: float = Field(5.0, ge=0.05, le=3600)
+    timeout_s: float = Field(0.5, ge=0.001, le=60)
+    reset_timeout_s: float = Field(300.0, gt=0, le=3600)
     firmware_watchdog_s: float = Field(60.0, gt=0)
     jam_timeout_s: float = Field(3.0, gt=0)
 
@@ -175,7 +227,7 @@ class EstimationConfig(Section):
     gate_sigmas: float = Field(5.0, gt=0)
     reacquire_samples: int = Field(5, ge=3)
     reacquire_tolerance_m: float = Field(0.02, gt=0)
-    max_prediction_s: float = Field(20.0, gt=0)
+    max_prediction_s: float = Field(20.0, gt=0, le=3600)
     surface_gate_m: float = Field(0.5, gt=0)
     surface_samples: int = Field(10, ge=1)
 
@@ -183,32 +235,33 @@ class EstimationConfig(Section):
 class ControlConfig(Section):
     """State feedback of eq. 17 on the vector field of eq. 13, and the sinking FSM."""
 
-    alpha_m: float = Field(1.0, gt=0)
-    pole_s: float = Field(-1.0, lt=0)
+    alpha_m: float = Field(1.0, gt=0, le=1000)
+    pole_s: float = Field(-1.0, ge=-100, lt=0)
     transition_depth_m: float = Field(0.3, gt=0)
-    limit_velocity_m_s: float = Field(0.04, gt=0)
-    sink_rate_m3_s: float = Field(1.431e-6, gt=0)
+    limit_velocity_m_s: float = Field(0.04, gt=0, le=1)
+    sink_rate_m3_s: float = Field(1.431e-6, gt=0, le=1e-3)
     departure_depth_m: float = Field(0.01, gt=0)
     integral_gain: float = Field(0.0, ge=0)
     integral_limit_m: float = Field(0.2, gt=0)
     deadband_ticks: float = Field(0.6, ge=0)
     velocity_interval_fraction: float = Field(0.25, ge=0, lt=1)
     surface_depth_m: float = Field(0.1, gt=0)
-    surface_settle_s: float = Field(30.0, ge=0)
+    surface_settle_s: float = Field(30.0, ge=0, le=3600)
+    pressure_stale_s: float = Field(1.0, gt=0)
 
 
 class MissionLimits(Section):
     """Bounds every mission is checked against before the float dives."""
 
-    max_depth_m: float = Field(50.0, gt=0)
-    max_limit_velocity_m_s: float = Field(0.3, gt=0)
+    max_depth_m: float = Field(50.0, gt=0, le=11_000)
+    max_limit_velocity_m_s: float = Field(0.3, gt=0, le=1)
     max_surface_wait_s: float = Field(600.0, gt=0)
 
 
 class SafetyConfig(Section):
     """The safety supervisor: when the float gives up and surfaces (docs/safety.md)."""
 
-    depth_margin_m: float = Field(2.0, gt=0)
+    depth_margin_m: float = Field(1.0, gt=0)
     max_estimate_outage_s: float = Field(30.0, gt=0)
     max_piston_outage_s: float = Field(10.0, gt=0)
     ascent_time_factor: float = Field(2.0, ge=1)
@@ -219,8 +272,8 @@ class RecorderConfig(Section):
     """MCAP recorder."""
 
     enabled: bool = True
-    flush_period_s: float = Field(2.0, gt=0)
-    queue_size: int = Field(100_000, ge=100)
+    flush_period_s: float = Field(2.0, ge=0.05, le=3600)
+    queue_size: int = Field(100_000, ge=100, le=10_000_000)
 
 
 class FaultConfig(Section):
@@ -246,18 +299,18 @@ class SimConfig(Section):
     scheduled at a fixed time, or the current time for a mission starting "now".
     """
 
-    piston_offset_m3: float = 1.503e-4
-    chi_m2: float = 2.0e-6
-    chi2_m: float = 2.0e-8
-    drag_coefficient: float = Field(1.0, gt=0)
-    water_density_kg_m3: float = Field(1025.0, gt=0)
-    waterline_area_m2: float = Field(5e-3, gt=0)
-    surface_damping_s_inv: float = Field(1.0, ge=0)
-    atmospheric_pressure_pa: float = Field(101325.0, gt=0)
-    water_temperature_c: float = 15.0
-    pressure_noise_pa: float = Field(10.0, ge=0)
-    piston_speed_ticks_s: float = Field(20.0, gt=0)
-    physics_step_s: float = Field(0.05, gt=0)
+    piston_offset_m3: float = Field(1.503e-4, ge=-0.1, le=0.1)
+    chi_m2: float = Field(2.0e-6, ge=-1e-3, le=1e-3)
+    chi2_m: float = Field(2.0e-8, ge=-1e-3, le=1e-3)
+    drag_coefficient: float = Field(1.0, gt=0, le=10)
+    water_density_kg_m3: float = Field(1025.0, ge=900, le=1300)
+    waterline_area_m2: float = Field(5e-3, gt=0, le=10)
+    surface_damping_s_inv: float = Field(1.0, ge=0, le=100)
+    atmospheric_pressure_pa: float = Field(101325.0, ge=50_000, le=150_000)
+    water_temperature_c: float = Field(15.0, ge=-20, le=85)
+    pressure_noise_pa: float = Field(10.0, ge=0, le=10_000)
+    piston_speed_ticks_s: float = Field(20.0, gt=0, le=10_000)
+    physics_step_s: float = Field(0.05, gt=0, le=0.1)
     seed: int = 1
     start_utc: str | None = None
     faults: tuple[FaultConfig, ...] = ()
@@ -279,7 +332,7 @@ class Config(Section):
     """The whole daemon configuration; each task receives only its own section."""
 
     version: int = CONFIG_VERSION
-    float_id: str = Field("seabot1", pattern=r"^[A-Za-z0-9_-]+$")
+    float_id: str = Field("seabot1", max_length=64, pattern=r"^[A-Za-z0-9_-]+$")
     float: FloatConfig = Field(default_factory=FloatConfig)
     hull: HullConfig = Field(default_factory=HullConfig)
     design: DesignConfig = Field(default_factory=DesignConfig)
@@ -316,13 +369,20 @@ def format_validation_error(source: str, err: ValidationError) -> str:
 
 
 def read_toml(path: Path, error: type[Exception]) -> dict[str, Any]:
-    """Read a TOML file, turning every failure into `error` with a one-line message."""
+    """Read a TOML file, turning every failure into `error` with a one-line message.
+
+    At most `MAX_FILE_BYTES` are accepted: a larger file, or an endless one such as
+    /dev/zero, is refused after reading one byte more than that.
+    """
     try:
-        text = path.read_bytes()
+        with path.open("rb") as f:
+            text = f.read(MAX_FILE_BYTES + 1)
     except FileNotFoundError:
         raise error(f"{path}: no such file") from None
     except OSError as exc:
-        raise error(f"{path}: cannot read: {exc.strerror}") from None
+        raise error(f"{path}: cannot read: {exc.strerror or exc}") from None
+    if len(text) > MAX_FILE_BYTES:
+        raise error(f"{path}: larger than {MAX_FILE_BYTES // 1024} KiB: not a TOML file to read")
     try:
         return tomllib.loads(text.decode("utf-8"))
     except UnicodeDecodeError:

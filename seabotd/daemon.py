@@ -7,6 +7,7 @@ the emulated bus of `seabotd.sim.world`) and in the UTC clock.
 from __future__ import annotations
 
 import asyncio
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -17,6 +18,7 @@ from seabotd.bus import Bus
 from seabotd.clock import SimulatedUtcClock, SystemUtcClock, UtcClock, parse_utc
 from seabotd.config import Config
 from seabotd.control.task import run_depth_control
+from seabotd.design.rules import ascent_time_s
 from seabotd.drivers.bsd89 import run_pressure_sensor
 from seabotd.drivers.i2c import I2CBus
 from seabotd.drivers.piston import run_piston
@@ -25,7 +27,7 @@ from seabotd.mission.model import Mission
 from seabotd.mission.plan import MissionPlan
 from seabotd.mission.runner import run_mission
 from seabotd.recorder import McapRecorder, run_recorder
-from seabotd.safety.rules import SafetyLimits
+from seabotd.safety.rules import SafetyLimits, SurfacingMonitor
 from seabotd.safety.watchdog import run_safety
 from seabotd.sim.report import MissionReport, MissionSummary
 
@@ -40,6 +42,10 @@ class RunResult:
     """Why the mission did not run as planned (an emergency, a device, a rule): exit 1."""
 
 
+MAX_ASCENT_S = 3600.0
+"""Ascent time assumed when eq. 19 says the float cannot rise from its depth limit."""
+
+
 class _MissionOver(Exception):
     """Raised inside the task group to stop every task once the mission is over."""
 
@@ -50,6 +56,33 @@ def sim_epoch(cfg: Config, mission: Mission) -> datetime:
     if isinstance(mission.start, datetime):
         return mission.start - timedelta(seconds=60)
     return SystemUtcClock(time.monotonic).now()
+
+
+def safety_rules(cfg: Config, mission: Mission) -> tuple[SafetyLimits, SurfacingMonitor]:
+    """The safety limits of this mission, and how its surfacing is confirmed.
+
+    The depth limit is the mission's deepest stop plus `[safety] depth_margin_m`. The
+    ascent time is eq. 19's, from that limit plus one more margin (the deepest the float
+    may be when the sensor lied), with the piston fully out, times
+    `ascent_time_factor`; without a readable piston the board's firmware watchdog and a
+    full stroke come first.
+    """
+    sf, flt = cfg.safety, cfg.float
+    deepest = max(w.depth_m for w in mission.waypoint)
+    max_depth = min(deepest, cfg.mission.max_depth_m) + sf.depth_margin_m
+    ascent = ascent_time_s(
+        flt.a, flt.b, flt.chi_m2, flt.piston_volume_max_m3, max_depth + sf.depth_margin_m
+    )
+    ascent_s = sf.ascent_time_factor * ascent if math.isfinite(ascent) else MAX_ASCENT_S
+    stroke_s = flt.piston_stroke_ticks * flt.piston_tick_volume_m3 / flt.piston_rate_max_m3_s
+    limits = SafetyLimits(
+        max_depth_m=max_depth,
+        max_estimate_outage_s=sf.max_estimate_outage_s,
+        max_piston_outage_s=sf.max_piston_outage_s,
+        max_surface_wait_s=cfg.mission.max_surface_wait_s,
+    )
+    blind_s = cfg.piston.firmware_watchdog_s + stroke_s + ascent_s
+    return limits, SurfacingMonitor(ascent_s, blind_s)
 
 
 async def _feed_report(bus: Bus, report: MissionReport, cfg: Config) -> None:
@@ -87,13 +120,14 @@ async def run_daemon(
     i2c: I2CBus | None = None,
     log_path: Path | None = None,
     progress: Callable[[float], None] | None = None,
+    bus: Bus | None = None,
 ) -> RunResult:
     """Run `mission` to its end. Simulation when `i2c` is None (on the running loop's
     clock, virtual when it is a `VirtualTimeLoop`), hardware otherwise."""
     loop = asyncio.get_running_loop()
     wall0 = time.perf_counter()
     t0 = loop.time()
-    bus = Bus()
+    bus = Bus() if bus is None else bus
     world = None
     utc: UtcClock
     if i2c is None:
@@ -112,13 +146,21 @@ async def run_daemon(
     recorder = None
     if log_path is not None and cfg.recorder.enabled:
         recorder = McapRecorder(log_path, cfg.float_id, utc.utc_ns, durable=world is None)
-    limits = SafetyLimits(
-        max_depth_m=cfg.mission.max_depth_m + 2.0,
-        max_estimate_outage_s=3 * cfg.estimation.max_prediction_s,
-    )
+    limits, surfacing = safety_rules(cfg, mission)
+    outcome: list[str | None] = []
 
     async def mission_task() -> None:
-        await run_mission(bus, plan, start, utc, cfg.control.surface_depth_m, progress)
+        outcome.append(
+            await run_mission(
+                bus,
+                plan,
+                start,
+                utc,
+                cfg.control.surface_depth_m,
+                progress,
+                emergency_surfaced_s=cfg.safety.surfaced_s,
+            )
+        )
         raise _MissionOver
 
     try:
@@ -133,7 +175,7 @@ async def run_daemon(
                 run_piston(bus, i2c, cfg.piston, cfg.float.piston_tick_volume_m3), name="piston"
             )
             tg.create_task(run_depth_control(bus, cfg), name="depth_control")
-            tg.create_task(run_safety(bus, limits), name="safety")
+            tg.create_task(run_safety(bus, limits, surfacing), name="safety")
             tg.create_task(mission_task(), name="mission")
     except* _MissionOver:
         pass
@@ -145,4 +187,5 @@ async def run_daemon(
         summary=report.summary() if report is not None else None,
         sim_time_s=loop.time() - t0,
         wall_time_s=time.perf_counter() - wall0,
+        failure=outcome[0] if outcome else None,
     )

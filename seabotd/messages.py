@@ -13,7 +13,11 @@ from typing import ClassVar
 
 @dataclass(frozen=True, slots=True)
 class PressureSample:
-    """One 89BSD reading (pressure in Pa absolute). `valid` is False for a flagged sample."""
+    """One 89BSD reading (pressure in Pa absolute).
+
+    `valid` is False for a reading that must not be trusted (no answer, stuck, out of
+    range, an impossible jump, or not yet confirmed after a gap); `reason` says why.
+    """
 
     TOPIC: ClassVar[str] = "pressure_sample"
     time_s: float
@@ -21,6 +25,7 @@ class PressureSample:
     temperature_c: float
     valid: bool = True
     over_range: bool = False
+    reason: str = ""
 
 
 @dataclass(frozen=True, slots=True)
@@ -83,12 +88,18 @@ class DepthSetpoint:
 
 @dataclass(frozen=True, slots=True)
 class SafetyStatus:
-    """Safety verdict: `emergency` is latched once raised."""
+    """Safety verdict: `emergency` is latched once raised.
+
+    `surfaced` says the float is known to be at the surface by physics (the piston out
+    long enough to rise from the deepest it may be), `confirmed_by` how it is known.
+    """
 
     TOPIC: ClassVar[str] = "safety_status"
     time_s: float
     emergency: bool
     reason: str
+    surfaced: bool = False
+    confirmed_by: str = ""
 
 
 @dataclass(frozen=True, slots=True)

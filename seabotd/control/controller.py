@@ -11,6 +11,9 @@ Modes:
 * ``control``: eq. 17 below z_f, on the economical choice of section 5.1, integrated
   into a piston volume bounded by the piston's volume and rate limits.
 * ``hold``: the estimate cannot be trusted: keep the piston where it is.
+* ``wait``: a dive is asked for but the pressure stream cannot be trusted (or the
+  surface pressure is unknown): piston fully out, the float stays at the surface and
+  sinks once the readings are trustworthy again. Never sink blind.
 
 Optional integral effect (`integral_gain` k_i > 0, paper section 5.1 suggests it for the
 biases seen in the basin): within alpha of the target, the depth error is integrated
@@ -29,7 +32,7 @@ from typing import Literal
 from seabotd.config import ControlConfig, FloatConfig
 from seabotd.control.law import beta_for, economical_rate
 
-Mode = Literal["surface", "sink", "descend", "control", "hold"]
+Mode = Literal["surface", "wait", "sink", "descend", "control", "hold"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -90,8 +93,8 @@ class DepthController:
             self._integral_m = min(limit, max(-limit, self._integral_m))
         return zbar + self._integral_m
 
-    def surface(self) -> Command:
-        self.mode = "surface"
+    def surface(self, mode: Mode = "surface") -> Command:
+        self.mode = mode
         self.volume_m3 = 0.0
         self.setpoint_ticks = 0
         return self._command(0.0)
@@ -113,7 +116,7 @@ class DepthController:
         if not dive:
             return self.surface(), None
         departure = None
-        if self.mode == "surface":
+        if self.mode in ("surface", "wait"):
             self.mode = "sink"
             self.volume_m3 = v_m_measured
             self._above = 0

@@ -25,8 +25,8 @@ class DepthPilot:
         self.controller = DepthController(flt, ctl)
         self.surface_ref = SurfaceReference(est.surface_samples)
         self._last_t: float | None = None
-        self._was_surface = True
         self._surface_since = -math.inf  # the float is assumed at rest at the surface at start
+        self._last_reading_s = -math.inf
 
     def step(
         self, time_s: float, pressure_pa: float | None, v_m: float, target: Target
@@ -37,42 +37,58 @@ class DepthPilot:
         ekf = self.ekf
         ctl = self.controller
         dive = target.phase == "dive"
-        at_surface = ctl.mode in ("surface", "sink")
+        at_surface = ctl.mode in ("surface", "wait", "sink")
         z_meas = math.nan
-        if ctl.mode == "surface" and not self._was_surface:
-            self._surface_since = time_s
-            self.surface_ref.restart()
-        self._was_surface = ctl.mode == "surface"
+        resting = ctl.mode in ("surface", "wait")
+        if not resting:
+            self._surface_since = math.nan
         if pressure_pa is not None:
-            # The surface pressure is read only once the float has come to rest there.
+            self._last_reading_s = time_s
+            z_rel = depth_m(pressure_pa, self.surface_ref.pressure_pa, self.rho_g)
+            # The settling clock starts when the float reaches the surface, not when it
+            # is told to go there: the surface pressure is read only once it rests there.
+            if resting and math.isnan(self._surface_since) and z_rel < self.ctl.surface_depth_m:
+                self._surface_since = time_s
+                self.surface_ref.restart()
             if (
                 at_surface
                 and time_s - self._surface_since >= self.ctl.surface_settle_s
-                and depth_m(pressure_pa, self.surface_ref.pressure_pa, self.rho_g)
-                < self.ctl.surface_depth_m
+                and z_rel < self.ctl.surface_depth_m
             ):
                 self.surface_ref.add(pressure_pa)
             z_meas = depth_m(pressure_pa, self.surface_ref.pressure_pa, self.rho_g)
+        blind = False
         if at_surface:
             if pressure_pa is not None:
                 ekf.hold(time_s, max(0.0, z_meas))
+            else:
+                ekf.coast(dt)
+            # Never sink blind: without a fresh trustworthy reading and a measured surface
+            # pressure the float waits at the surface with the piston out.
+            blind = dive and (
+                time_s - self._last_reading_s > self.ctl.pressure_stale_s
+                or not self.surface_ref.measured
+            )
         else:
             ekf.predict(v_m, dt)
             if pressure_pa is not None:
                 ekf.update(time_s, z_meas)
         dz, z, v0, chi = ekf.x
-        cmd, departure = ctl.step(
-            dt,
-            dive,
-            dz,
-            z,
-            v_m,
-            v0,
-            chi,
-            ekf.valid,
-            target.depth_m,
-            target.limit_velocity_m_s,
-        )
+        if at_surface and blind:
+            cmd, departure = ctl.surface("wait"), None
+        else:
+            cmd, departure = ctl.step(
+                dt,
+                dive,
+                dz,
+                z,
+                v_m,
+                v0,
+                chi,
+                ekf.valid,
+                target.depth_m,
+                target.limit_velocity_m_s,
+            )
         if departure is not None:
             ekf.observe_v0(departure.v0_m3, departure.sigma_m3)
             ekf.hold(time_s, z)

@@ -20,6 +20,7 @@ from dataclasses import astuple, dataclass
 from seabotd.bus import Bus
 from seabotd.config import PressureSensorConfig
 from seabotd.drivers.i2c import HealthReporter, I2CBus, Ticker, read_exact
+from seabotd.drivers.plausibility import PlausibilityLimits, PressurePlausibility
 from seabotd.errors import DeviceError, DeviceTimeout, ProtocolError
 from seabotd.messages import PressureSample
 
@@ -340,14 +341,26 @@ class Bsd89:
 # ---------------------------------------------------------------- frontend
 
 
+def plausibility_limits(cfg: PressureSensorConfig) -> PlausibilityLimits:
+    return PlausibilityLimits(
+        min_pa=cfg.min_pressure_pa,
+        max_pa=cfg.full_scale_bar * PA_PER_BAR,
+        max_rate_pa_s=cfg.max_rate_pa_s,
+        jump_noise_pa=cfg.jump_noise_pa,
+        confirm_samples=cfg.confirm_samples,
+        confirm_gap_s=cfg.confirm_gap_s,
+    )
+
+
 async def run_pressure_sensor(bus: Bus, i2c: I2CBus, cfg: PressureSensorConfig) -> None:
     """Sample every `cfg.period_s` forever and publish `PressureSample`.
 
     Availability is published as `DeviceHealth(device="pressure")` on change only; while
     the sensor fails each period publishes an invalid sample (NaN pressure) instead. A
     D1 repeated `cfg.stuck_samples` times makes the samples invalid and the sensor
-    unhealthy until it changes. `time_s` is the loop
-    time at the start of the D1 conversion.
+    unhealthy until it changes. A reading that is not physically plausible
+    (`plausibility.PressurePlausibility`) is published with `valid=False` and its
+    reason, never as truth. `time_s` is the loop time at the start of the D1 conversion.
     """
     loop = asyncio.get_running_loop()
     sensor = Bsd89(i2c, cfg)
@@ -358,9 +371,11 @@ async def run_pressure_sensor(bus: Bus, i2c: I2CBus, cfg: PressureSensorConfig) 
             break
         except DeviceError as exc:
             health.down(loop.time(), f"init: {exc}")
+            bus.publish(PressureSample(loop.time(), math.nan, math.nan, False, reason="init"))
         await asyncio.sleep(INIT_RETRY_S)
 
     stuck = StuckDetector(cfg.stuck_samples)
+    plausible = PressurePlausibility(plausibility_limits(cfg))
     ticker = Ticker(cfg.period_s, loop)
     while True:
         time_s = loop.time()
@@ -368,21 +383,26 @@ async def run_pressure_sensor(bus: Bus, i2c: I2CBus, cfg: PressureSensorConfig) 
             reading = await sensor.sample()
         except DeviceError as exc:
             health.down(time_s, str(exc))
+            plausible.miss()
             # An explicit "no reading" keeps the estimator's 5 Hz rhythm (it predicts).
-            bus.publish(PressureSample(time_s, math.nan, math.nan, valid=False))
+            bus.publish(
+                PressureSample(time_s, math.nan, math.nan, valid=False, reason="no answer")
+            )
         else:
-            valid = not stuck.update(reading.d1)
-            if valid:
-                health.up(time_s)
+            reason = plausible.check(time_s, reading.pressure_pa)
+            if stuck.update(reading.d1):
+                reason = f"stuck: D1 = {reading.d1} for {cfg.stuck_samples} samples"
+                health.down(time_s, reason)
             else:
-                health.down(time_s, f"stuck: D1 = {reading.d1} for {cfg.stuck_samples} samples")
+                health.up(time_s)
             bus.publish(
                 PressureSample(
                     time_s=time_s,
                     pressure_pa=reading.pressure_pa,
                     temperature_c=reading.temperature_c,
-                    valid=valid,
+                    valid=not reason,
                     over_range=reading.over_range,
+                    reason=reason,
                 )
             )
         await ticker.wait_next()

@@ -138,6 +138,10 @@ class DepthEkf:
         self._pin(0.0, z, 1e-6)
         return True
 
+    def coast(self, dt: float) -> None:
+        """Time passes at the surface without a reading: the held depth ages out of `valid`."""
+        self._since_update_s += dt
+
     def observe_v0(self, v0_m3: float, sigma_m3: float) -> None:
         """Fuse a direct observation of V0 (e.g. where the float left the surface)."""
         self._fuse(2, v0_m3 - self.x[2], sigma_m3**2)

@@ -8,11 +8,22 @@ from datetime import datetime
 
 from seabotd.bus import Bus
 from seabotd.clock import UtcClock
-from seabotd.messages import DepthEstimate, DepthSetpoint
+from seabotd.messages import DepthEstimate, DepthSetpoint, SafetyStatus
 from seabotd.mission.plan import MissionPlan, Target
 
 PERIOD_S = 1.0
 SURFACED_S = 10.0
+REACHED_M = 0.1
+"""A stop is reached once a valid estimate comes within this of its depth."""
+
+
+def _missed(plan: MissionPlan, reached: set[int]) -> str | None:
+    missed = [
+        f"{i} ({w.depth_m:g} m)"
+        for i, w in enumerate(plan.mission.waypoint)
+        if w.depth_m >= plan.transition_depth_m and i not in reached
+    ]
+    return f"stops never reached: {', '.join(missed)}" if missed else None
 
 
 def setpoint_message(time_s: float, target: Target) -> DepthSetpoint:
@@ -32,12 +43,21 @@ async def run_mission(
     utc: UtcClock,
     surface_depth_m: float,
     progress: Callable[[float], None] | None = None,
-) -> None:
-    """Publish the active target; return once the mission is over and the float has been
-    at the surface for `SURFACED_S`."""
+    emergency_surfaced_s: float = 60.0,
+) -> str | None:
+    """Publish the active target until the run is over; return None when the mission ran
+    as planned, else why it ended (an emergency).
+
+    As planned: after the last waypoint, once the float has been at the surface for
+    `SURFACED_S` (a valid estimate near the surface, or the piston out long enough to
+    have risen, `SafetyStatus.surfaced`). After an emergency: once safety has known the
+    float to be at the surface for `emergency_surfaced_s`.
+    """
     loop = asyncio.get_running_loop()
     last: Target | None = None
     surfaced_s = 0.0
+    emergency_up_s = 0.0
+    reached: set[int] = set()
     while True:
         elapsed = (utc.now() - start).total_seconds()
         target = plan.target(elapsed)
@@ -46,12 +66,25 @@ async def run_mission(
             last = target
         if progress is not None:
             progress(min(max(elapsed, 0.0), plan.duration_s))
-        if target.phase == "surfacing":
+        safety = bus.latest(SafetyStatus)
+        if target.phase == "dive" and target.waypoint not in reached:
             est = bus.latest(DepthEstimate)
-            at_surface = est is not None and est.valid and est.depth_m < surface_depth_m
+            if est is not None and est.valid and abs(est.depth_m - target.depth_m) < REACHED_M:
+                reached.add(target.waypoint)
+        if safety is not None and safety.emergency:
+            emergency_up_s = emergency_up_s + PERIOD_S if safety.surfaced else 0.0
+            if emergency_up_s >= emergency_surfaced_s:
+                if safety.confirmed_by == "deadline":
+                    return f"{safety.reason} (surfacing not confirmed: piston never reported out)"
+                return safety.reason
+        elif target.phase == "surfacing":
+            est = bus.latest(DepthEstimate)
+            at_surface = (est is not None and est.valid and est.depth_m < surface_depth_m) or (
+                safety is not None and safety.surfaced
+            )
             surfaced_s = surfaced_s + PERIOD_S if at_surface else 0.0
             if surfaced_s >= SURFACED_S:
-                return
+                return _missed(plan, reached)
         # Wake on the next waypoint boundary if it comes before the next period.
         boundary = plan.next_boundary_s(elapsed)
         await asyncio.sleep(min(PERIOD_S, max(1e-3, boundary - elapsed)))

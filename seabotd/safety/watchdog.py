@@ -1,4 +1,5 @@
-"""The safety task: applies `rules.evaluate` at 1 Hz and latches an emergency."""
+"""The safety task: applies the pure rules at 1 Hz, latches an emergency, and tells
+when the float is known to be at the surface (`SafetyStatus.surfaced`)."""
 
 from __future__ import annotations
 
@@ -6,31 +7,92 @@ import asyncio
 import logging
 
 from seabotd.bus import Bus
-from seabotd.messages import DepthEstimate, SafetyStatus
-from seabotd.safety.rules import SafetyInputs, SafetyLimits, evaluate
+from seabotd.messages import (
+    DepthEstimate,
+    DeviceHealth,
+    PistonCommand,
+    PistonState,
+    PressureSample,
+    SafetyStatus,
+)
+from seabotd.safety.rules import SafetyInputs, SafetyLimits, SurfacingMonitor, evaluate
 
 _log = logging.getLogger("seabotd.safety")
 PERIOD_S = 1.0
+SUBMERGED_MODES = frozenset(("sink", "descend", "control", "hold"))
+STATE_FRESH_S = 1.0
+DEEP_M = 0.5
+"""A valid estimate deeper than this (or readings over range for a while) say: not up."""
 
 
-async def run_safety(bus: Bus, limits: SafetyLimits) -> None:
+async def run_safety(bus: Bus, limits: SafetyLimits, surfacing: SurfacingMonitor) -> None:
     loop = asyncio.get_running_loop()
-    last_valid = loop.time()
+    health = bus.subscribe(DeviceHealth, maxsize=64)
+    now = loop.time()
+    outage_since = now
+    wait_since = now
+    in_range_since = now
+    piston_fault = ""
+    piston_bad_since = now
     reason: str | None = None
-    while True:
-        now = loop.time()
-        est = bus.latest(DepthEstimate)
-        if est is not None and est.valid:
-            last_valid = est.time_s
-        if reason is None:
-            reason = evaluate(
-                SafetyInputs(
-                    depth_m=est.depth_m if est is not None and est.valid else None,
-                    estimate_outage_s=now - last_valid,
-                ),
-                limits,
+    try:
+        while True:
+            now = loop.time()
+            for h in health.drain():
+                if h.device == "piston":
+                    if h.healthy:
+                        piston_fault = ""
+                    elif not piston_fault:
+                        piston_fault = h.reason or "unhealthy"
+                        piston_bad_since = h.time_s
+            est = bus.latest(DepthEstimate)
+            cmd = bus.latest(PistonCommand)
+            state = bus.latest(PistonState)
+            mode = cmd.mode if cmd is not None else "surface"
+            valid = est is not None and est.valid
+            if valid or mode not in SUBMERGED_MODES:
+                outage_since = now
+            if mode != "wait":
+                wait_since = now
+            fresh = state is not None and now - state.time_s <= STATE_FRESH_S
+            if not piston_fault and (fresh or state is None):
+                piston_bad_since = now
+            sample = bus.latest(PressureSample)
+            if sample is None or not sample.over_range:
+                in_range_since = now
+            if reason is None:
+                reason = evaluate(
+                    SafetyInputs(
+                        depth_m=est.depth_m if est is not None and valid else None,
+                        estimate_outage_s=now - outage_since,
+                        piston_fault=piston_fault,
+                        piston_outage_s=now - piston_bad_since,
+                        surface_wait_s=now - wait_since,
+                        over_range_s=now - in_range_since,
+                    ),
+                    limits,
+                )
+                if reason is not None:
+                    _log.error("emergency ascent: %s", reason)
+            piston_out = (
+                state.position_ticks <= 0 and state.switch_out
+                if fresh and state is not None and not piston_fault
+                else None
             )
-            if reason is not None:
-                _log.error("emergency ascent: %s", reason)
-        bus.publish(SafetyStatus(time_s=now, emergency=reason is not None, reason=reason or ""))
-        await asyncio.sleep(PERIOD_S)
+            commanded_out = reason is not None or (cmd is not None and cmd.setpoint_ticks == 0)
+            deep = (valid and est is not None and est.depth_m > DEEP_M) or (
+                now - in_range_since > limits.max_over_range_s
+            )
+            up = surfacing.update(now, commanded_out, piston_out, deep)
+            bus.publish(
+                SafetyStatus(
+                    time_s=now,
+                    emergency=reason is not None,
+                    reason=reason or "",
+                    surfaced=up.surfaced,
+                    confirmed_by=up.confirmed_by,
+                )
+            )
+            await asyncio.sleep(PERIOD_S)
+    finally:
+        bus.unsubscribe(health)

@@ -43,8 +43,10 @@ class FloatPhysics:
         """Where a buoyant float floats (z < 0), or 0 when it would sink."""
         return min(0.0, -v_p / self.wl)
 
-    def gauge_pressure_pa(self) -> float:
-        return self.rho_g * self.z if self.z > 0.0 else 0.0
+    def gauge_pressure_pa(self, ahead_s: float = 0.0) -> float:
+        """rho g z at the sensor (0 in the air), `ahead_s` seconds after the last step."""
+        z = self.z + self.dz * ahead_s
+        return self.rho_g * z if z > 0.0 else 0.0
 
     def equilibrium_volume(self, z: float) -> float:
         """V_p that holds the float still at depth z >= 0 (eq. 7 with ddz = dz = 0)."""

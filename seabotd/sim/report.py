@@ -3,7 +3,7 @@
 For each depth stop: time to settle (after which the error stays within
 `settle_band_m`), overshoot past the target in the direction of travel, RMS and max
 error over the second half of the stop, and the fraction of that half during which the
-piston moved (volume travelled / max piston rate / hold time). Pure: fed samples.
+piston's motor ran (motor time / hold time: never more than 100 %). Pure: fed samples.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ class _Stop:
     n_half: int = 0
     sum_sq: float = 0.0
     max_err_m: float = 0.0
-    travel_half_m3: float = 0.0
+    moving_half_s: float = 0.0
     v_eq_error_m3: float = 0.0
 
 
@@ -109,6 +109,7 @@ class MissionReport:
         step = 0.0 if self._last_volume is None else abs(piston_volume_m3 - self._last_volume)
         self._last_volume = piston_volume_m3
         self._travel += step
+        moved_s = max(0.0, motor_time_s - self._motor_time)
         self._motor_time = motor_time_s
         stop = self._stop_at(t)
         if stop is None or stop.surface:
@@ -121,7 +122,7 @@ class MissionReport:
             stop.n_half += 1
             stop.sum_sq += err * err
             stop.max_err_m = max(stop.max_err_m, abs(err))
-            stop.travel_half_m3 += step
+            stop.moving_half_s += moved_s
 
     def add_estimate(
         self, t: float, values: tuple[float, ...], equilibrium_error_m3: float
@@ -150,7 +151,7 @@ class MissionReport:
                     overshoot_m=max(0.0, s.overshoot_m),
                     rms_error_m=math.sqrt(s.sum_sq / s.n_half) if s.n_half else math.nan,
                     max_error_m=s.max_err_m if s.n_half else math.nan,
-                    piston_moving_fraction=s.travel_half_m3 / flt.piston_rate_max_m3_s / hold,
+                    piston_moving_fraction=s.moving_half_s / hold,
                     equilibrium_error_m3=s.v_eq_error_m3,
                 )
             )

@@ -65,7 +65,9 @@ class SimWorld:
         return self._offset - self.piston.position_exact * self._tick
 
     def _pressure(self) -> tuple[float, float]:
-        return self._atm + self.physics.gauge_pressure_pa(), self._temp
+        # The physics runs in whole sub-steps, up to one behind the loop clock: the
+        # sensor sees the float where it is now, extrapolated over that remainder.
+        return self._atm + self.physics.gauge_pressure_pa(self._now() - self.time_s), self._temp
 
     def advance(self) -> None:
         """Integrate up to the loop's current time, in whole physics sub-steps."""

@@ -6,8 +6,8 @@ import asyncio
 
 from seabotd.bus import Bus
 from seabotd.clock import VirtualTimeLoop
-from seabotd.messages import DepthEstimate, SafetyStatus
-from seabotd.safety.rules import SafetyInputs, SafetyLimits, evaluate
+from seabotd.messages import DepthEstimate, PistonCommand, SafetyStatus
+from seabotd.safety.rules import SafetyInputs, SafetyLimits, SurfacingMonitor, evaluate
 from seabotd.safety.watchdog import run_safety
 
 LIMITS = SafetyLimits(max_depth_m=52.0, max_estimate_outage_s=60.0)
@@ -43,7 +43,9 @@ def test_watchdog_latches_an_emergency() -> None:
         bus = Bus()
         statuses = bus.subscribe(SafetyStatus, maxsize=1000)
         async with asyncio.TaskGroup() as tg:
-            task = tg.create_task(run_safety(bus, LIMITS))
+            task = tg.create_task(run_safety(bus, LIMITS, SurfacingMonitor(30.0, 300.0)))
+            # Under water, holding a stop: the outage rule applies (not at the surface).
+            bus.publish(PistonCommand(loop.time(), 1000, -7e-5, 0.0, "control"))
             for _ in range(20):  # 20 s of good estimates
                 bus.publish(_estimate(loop.time(), 10.0, True))
                 await asyncio.sleep(1.0)
@@ -63,3 +65,62 @@ def test_watchdog_latches_an_emergency() -> None:
     assert all(not s.emergency for s in got[:first])
     assert all(s.emergency for s in got[first:])
     assert "no trustworthy depth estimate" in got[-1].reason
+
+
+def test_no_outage_is_counted_while_the_float_rests_at_the_surface() -> None:
+    async def scenario() -> list[SafetyStatus]:
+        loop = asyncio.get_running_loop()
+        bus = Bus()
+        statuses = bus.subscribe(SafetyStatus, maxsize=1000)
+        async with asyncio.TaskGroup() as tg:
+            task = tg.create_task(run_safety(bus, LIMITS, SurfacingMonitor(30.0, 300.0)))
+            bus.publish(PistonCommand(loop.time(), 0, 0.0, 0.0, "surface"))
+            for _ in range(100):
+                bus.publish(_estimate(loop.time(), 0.0, False))
+                await asyncio.sleep(1.0)
+            task.cancel()
+        return statuses.drain()
+
+    with asyncio.Runner(loop_factory=VirtualTimeLoop) as runner:
+        got = runner.run(scenario())
+    assert not any(s.emergency for s in got)
+
+
+def test_rules_in_order_of_precedence() -> None:
+    limits = SafetyLimits(
+        max_depth_m=6.0,
+        max_estimate_outage_s=30.0,
+        max_piston_outage_s=10.0,
+        max_surface_wait_s=600.0,
+    )
+    everything = SafetyInputs(
+        depth_m=7.0,
+        estimate_outage_s=31.0,
+        piston_fault="jam: no motion",
+        piston_outage_s=11.0,
+        surface_wait_s=601.0,
+        over_range_s=6.0,
+    )
+    order = []
+    inputs = everything
+    for cleared in (
+        {"depth_m": None},
+        {"over_range_s": 0.0},
+        {"piston_fault": ""},
+        {"piston_outage_s": 0.0},
+        {"estimate_outage_s": 0.0},
+        {"surface_wait_s": 0.0},
+    ):
+        reason = evaluate(inputs, limits)
+        assert reason is not None
+        order.append(reason.split(" ")[0:2])
+        inputs = SafetyInputs(**{**{k: getattr(inputs, k) for k in inputs.__slots__}, **cleared})
+    assert evaluate(inputs, limits) is None
+    assert order == [
+        ["depth", "7.00"],
+        ["pressure", "beyond"],
+        ["piston", "jam:"],
+        ["piston", "unusable"],
+        ["no", "trustworthy"],
+        ["no", "trustworthy"],
+    ]

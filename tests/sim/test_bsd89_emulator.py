@@ -242,7 +242,9 @@ def test_frontend_samples_on_a_drift_free_schedule() -> None:
     assert t0 == pytest.approx(0.03)  # after the reset wait
     for k, s in enumerate(run.samples):
         assert s.time_s == pytest.approx(t0 + 0.2 * k, abs=1e-6)
-        assert s.valid and not s.over_range
+        assert not s.over_range
+        # A new stream earns trust: the first readings only confirm each other.
+        assert s.valid == (k >= 4), s.reason
     pressures = [s.pressure_pa for s in run.samples]
     assert statistics.fmean(pressures) == pytest.approx(TRUE_PA, abs=3.0)
     assert 7.0 < statistics.stdev(pressures) < 13.0
@@ -253,7 +255,9 @@ def test_frontend_samples_on_a_drift_free_schedule() -> None:
 def test_frontend_publishes_over_range_samples() -> None:
     run = run_frontend(2.0, source=constant(6.5e5))
     assert len(run.samples) == 10
-    assert all(s.over_range and s.valid for s in run.samples)
+    # Reported, flagged, and never trusted: a saturating sensor says nothing of depth.
+    assert all(s.over_range and not s.valid for s in run.samples)
+    assert all("beyond the sensor's range" in s.reason for s in run.samples)
     assert all(s.pressure_pa == pytest.approx(6.5e5, abs=50.0) for s in run.samples)
 
 
@@ -269,8 +273,10 @@ def test_nack_fault_reports_down_once_and_up_once(caplog: pytest.LogCaptureFixtu
     assert len(during) == 5  # one explicit "no reading" per period
     assert all(not s.valid and math.isnan(s.pressure_pa) for s in during)
     valid_times = [s.time_s for s in run.samples if s.valid]
-    assert len([t for t in valid_times if t < 2.0]) == 10
-    assert len([t for t in valid_times if t >= 3.0]) == 10
+    # 10 readings each side of the gap; after a gap of more than confirm_gap_s the
+    # first 4 of them only confirm each other (5 agreeing readings earn trust).
+    assert len([t for t in valid_times if t < 2.0]) == 6
+    assert len([t for t in valid_times if t >= 3.0]) == 6
     warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
     assert len(warnings) == 1
     assert [r.getMessage() for r in caplog.records if r.levelno == logging.INFO] == [
@@ -286,7 +292,12 @@ def test_init_is_retried_every_second() -> None:
         (True, pytest.approx(3.03)),
     ]
     assert run.health[0].reason.startswith("init")
-    assert run.samples[0].time_s == pytest.approx(3.03)
+    # While init fails, the estimator still hears "no reading" once per retry.
+    blind = [s for s in run.samples if math.isnan(s.pressure_pa)]
+    assert [s.time_s for s in blind] == pytest.approx([0.0, 1.0, 2.0])
+    assert all(not s.valid and s.reason == "init" for s in blind)
+    readings = [s for s in run.samples if not math.isnan(s.pressure_pa)]
+    assert readings[0].time_s == pytest.approx(3.03)
 
 
 def test_garbage_gives_wildly_wrong_values() -> None:
@@ -305,8 +316,8 @@ def test_stuck_is_detected_after_stuck_samples() -> None:
     # The fault freezes the last D1 before it (sample at 1.83), so the 10th identical D1
     # is the sample at 1.83 + 9 * 0.2.
     first_invalid = 1.83 + 9 * 0.2
-    for s in run.samples:
-        expected_valid = not (first_invalid - 0.01 < s.time_s < 10.0)
+    for k, s in enumerate(run.samples):
+        expected_valid = k >= 4 and not (first_invalid - 0.01 < s.time_s < 10.0)
         assert s.valid == expected_valid, s
     frozen = {s.pressure_pa for s in run.samples if 1.8 < s.time_s < 10.0}
     assert len(frozen) == 1
@@ -317,8 +328,9 @@ def test_stuck_is_detected_after_stuck_samples() -> None:
 
 
 def test_without_noise_a_constant_pressure_looks_stuck() -> None:
-    run = run_frontend(3.0, noise_pa=0.0, cfg=PressureSensorConfig(stuck_samples=4))
-    assert [s.valid for s in run.samples[:6]] == [True, True, True, False, False, False]
+    run = run_frontend(3.0, noise_pa=0.0, cfg=PressureSensorConfig(stuck_samples=8))
+    # 4 readings confirm the stream, then the 8th identical count marks it stuck.
+    assert [s.valid for s in run.samples[:9]] == [False] * 4 + [True] * 3 + [False] * 2
 
 
 async def test_temperature_is_refreshed_every_few_samples() -> None:

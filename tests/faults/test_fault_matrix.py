@@ -1,0 +1,210 @@
+"""The fault matrix: each fault at the moment it hurts most, end to end through the CLI.
+
+Every row asserts the action taken and its deadline, the exit code and its one-line
+cause, that the float never went deeper than its deepest target plus one metre, that
+every estimate published as valid was within 3 sigma (and 0.2 m) of the truth, and that
+the MCAP log was closed with its summary.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import pytest
+from conftest import SHORT, TWO_STOPS, Run, fault
+
+pytestmark = pytest.mark.timeout(240)
+
+Simulate = Callable[[dict[str, Any], dict[str, Any]], Run]
+
+# Defaults these deadlines follow: [estimation] max_prediction_s 20, [safety]
+# max_estimate_outage_s 30 and max_piston_outage_s 10, the safety task's 1 s period.
+BLIND_UNDER_WATER_S = 20.0 + 30.0 + 2.0
+PISTON_SILENT_S = 10.0 + 2.0
+
+
+def faults(*rows: dict[str, Any], **sim: Any) -> dict[str, Any]:
+    return {"sim": {**sim, "faults": list(rows)}}
+
+
+def check_common(run: Run, deepest_m: float) -> None:
+    assert run.mcap_complete, "the MCAP log was not finished"
+    assert run.max_true_depth_m <= deepest_m + 1.0
+    lies = run.lying_estimates()
+    assert not lies, f"{len(lies)} valid estimates off the truth, first {lies[:3]}"
+
+
+def check_failed(run: Run, cause: str) -> None:
+    assert run.code == 1, run.stderr
+    assert cause in run.failure_line, run.stderr
+    assert "Traceback" not in run.stderr
+
+
+def test_pressure_lost_at_the_surface_never_sinks_the_float(simulate: Simulate) -> None:
+    """Row 1: nack 5 s -> 255 s on a one-stop mission (2 m for 300 s)."""
+    run = simulate(faults(fault("pressure", "nack", 5.0, 250.0)), SHORT)
+    during = [t for t in run.truth if 6.0 <= t["time_s"] < 255.0]
+    assert max(t["depth_m"] for t in during) < 0.05  # it waited at the surface
+    assert "wait" in run.modes(6.0, 255.0)
+    assert run.modes(6.0, 255.0) <= {"wait", "surface"}
+    assert "sink" in run.modes(255.0, 300.0)  # and tried again once the sensor was back
+    assert not any(
+        e["valid"] for e in run.estimates if 30.0 <= e["time_s"] < 255.0
+    ), "an estimate without readings was published as valid"
+    # 45 s are not enough to leave the surface: the stop was missed, and it says so.
+    check_failed(run, "stops never reached: 0 (2 m)")
+    assert run.emergency_at() is None
+    check_common(run, 2.0)
+
+
+def test_pressure_lost_at_the_surface_gives_up_after_the_configured_wait(
+    simulate: Simulate,
+) -> None:
+    cfg = faults(fault("pressure", "nack", 5.0))
+    cfg["mission"] = {"max_surface_wait_s": 120.0}
+    run = simulate(cfg, TWO_STOPS)
+    emergency = run.emergency_at()
+    assert emergency is not None and 120.0 <= emergency <= 5.0 + 120.0 + 3.0
+    check_failed(run, "no trustworthy pressure at the surface for")
+    assert run.max_true_depth_m < 0.05
+    check_common(run, 2.0)
+
+
+def test_a_heavy_float_with_a_blind_sensor_is_not_reported_at_the_surface(
+    simulate: Simulate,
+) -> None:
+    """Row 1, second half: the float sinks with its piston out; the estimate must not say 0 m."""
+    cfg = faults(fault("pressure", "nack", 5.0, 250.0), piston_offset_m3=-0.05)
+    run = simulate(cfg, SHORT)
+    assert run.code == 1, run.stderr
+    assert "Traceback" not in run.stderr
+    assert run.mcap_complete
+    # At rest at start it is taken to be at the surface (its surface pressure is read
+    # there), so a float already sinking then is a few cm off; never more than 0.2 m.
+    lies = [bad for bad in run.lying_estimates() if abs(bad[1]) > 0.2]
+    assert not lies, lies[:3]
+
+
+def test_garbage_before_the_first_dive_delays_it(simulate: Simulate) -> None:
+    """Row 2: garbage 0 -> 10 s: no implausible sample is valid; the mission then runs."""
+    run = simulate(faults(fault("pressure", "garbage", 0.0, 10.0)), TWO_STOPS)
+    samples = [s for s in run.topic("pressure_sample") if s["pressure_pa"] is not None]
+    assert all(
+        85_000.0 <= s["pressure_pa"] <= 600_000.0 for s in samples if s["valid"]
+    ), "an implausible pressure was published as valid"
+    garbage = [s for s in samples if s["time_s"] < 10.0 and abs(s["pressure_pa"] - 101_325.0) > 2e3]
+    assert len(garbage) > 30 and not any(s["valid"] for s in garbage)
+    assert run.code == 0, run.stderr
+    assert run.max_true_depth_m > 4.9  # both stops were dived
+    check_common(run, 5.0)
+
+
+@pytest.mark.parametrize(
+    ("name", "rows", "start_s"),
+    [
+        ("garbage 300-900 s (row 3)", [fault("pressure", "garbage", 300.0, 600.0)], 300.0),
+        (
+            "stuck 850-950 s then garbage 900-1000 s (row 4)",
+            [fault("pressure", "stuck", 850.0, 100.0), fault("pressure", "garbage", 900.0, 100.0)],
+            850.0,
+        ),
+        ("nack for good from 300 s (row 5)", [fault("pressure", "nack", 300.0)], 300.0),
+        ("stuck for good from 300 s (row 5)", [fault("pressure", "stuck", 300.0)], 300.0),
+        ("garbage for good mid-sink", [fault("pressure", "garbage", 60.0)], 60.0),
+        ("nack mid-descent to 5 m", [fault("pressure", "nack", 630.0, 120.0)], 630.0),
+    ],
+)
+def test_a_blind_float_under_water_ascends_and_the_run_ends(
+    simulate: Simulate, name: str, rows: list[dict[str, Any]], start_s: float
+) -> None:
+    run = simulate(faults(*rows), TWO_STOPS)
+    emergency = run.emergency_at()
+    if start_s > 100.0:  # already under water when the fault began
+        assert emergency is not None, name
+        # The stuck sensor is caught after 10 identical readings (2 s).
+        assert start_s < emergency <= start_s + 2.0 + BLIND_UNDER_WATER_S, name
+        check_failed(run, "no trustworthy depth estimate")
+    else:  # sinking: the float goes back up and waits, then gives up (600 s)
+        check_failed(run, "no trustworthy pressure at the surface")
+    # Surfaced: the piston confirmed out, the float at the surface by the end.
+    assert run.truth[-1]["depth_m"] < 0.05
+    statuses = run.topic("safety_status")
+    assert statuses[-1]["surfaced"] and statuses[-1]["confirmed_by"] == "piston out"
+    assert run.end_s < 2 * 3600.0
+    check_common(run, 5.0)
+
+
+def test_the_estimator_reacquires_after_a_long_burst(simulate: Simulate) -> None:
+    """Rows 3 and 4: after the fault the estimate is valid again, at the surface."""
+    run = simulate(faults(fault("pressure", "garbage", 300.0, 120.0)), TWO_STOPS)
+    after = [e for e in run.estimates if e["time_s"] > 460.0]
+    assert after and after[-1]["valid"]
+    assert abs(after[-1]["depth_m"]) < 0.05
+    check_common(run, 5.0)
+
+
+def test_a_short_burst_at_a_stop_is_ridden_out(simulate: Simulate) -> None:
+    """The paper's event: 10 s of garbage at a stop; prediction bridges it, no emergency."""
+    run = simulate(faults(fault("pressure", "garbage", 500.0, 10.0)), TWO_STOPS)
+    assert run.emergency_at() is None
+    assert run.code == 0, run.stderr
+    check_common(run, 5.0)
+
+
+@pytest.mark.parametrize(
+    "cfg",
+    [
+        pytest.param(faults(piston_offset_m3=-2e-4), id="float too heavy"),
+        pytest.param({"estimation": {"v0_prior_m3": 1.0}}, id="absurd V0 prior"),
+    ],
+)
+def test_every_emergency_ends_the_run_with_exit_1(simulate: Simulate, cfg: dict[str, Any]) -> None:
+    """Row 5: whatever raised it, an emergency ends the run, exit 1, cause on one line."""
+    run = simulate(cfg, TWO_STOPS)
+    assert run.code == 1, run.stderr
+    assert run.failure_line.startswith("seabotd: mission failed: ")
+    assert run.mcap_complete
+    assert "Traceback" not in run.stderr
+
+
+def test_a_silent_piston_board_is_an_emergency(simulate: Simulate) -> None:
+    """Row 6: piston nack from 300 s for good."""
+    run = simulate(faults(fault("piston", "nack", 300.0)), TWO_STOPS)
+    emergency = run.emergency_at()
+    assert emergency is not None and 300.0 < emergency <= 300.0 + PISTON_SILENT_S
+    check_failed(run, "piston unusable")
+    # The board cannot say it is out: surfacing waits for its firmware watchdog.
+    assert "surfacing not confirmed" in run.failure_line
+    assert run.truth[-1]["depth_m"] < 0.05  # its watchdog did drive it out
+    check_common(run, 5.0)
+
+
+@pytest.mark.parametrize(
+    ("kind", "cause"),
+    [("garbage", "piston unusable"), ("stuck", "piston unusable"), ("jam", "piston jam")],
+)
+@pytest.mark.parametrize("start_s", [60.0, 700.0], ids=["mid-sink", "mid-descent"])
+def test_every_piston_fault_is_detected(
+    simulate: Simulate, kind: str, cause: str, start_s: float
+) -> None:
+    """Row 7: piston garbage, stuck and jam are real, detected, and end in an ascent.
+
+    At both moments the piston is moving, so a frozen state block shows at once (a
+    board frozen while the piston rests at its set point looks like a resting piston
+    until the next set point is written).
+    """
+    run = simulate(faults(fault("piston", kind, start_s)), TWO_STOPS)
+    emergency = run.emergency_at()
+    assert emergency is not None and start_s < emergency <= start_s + PISTON_SILENT_S + 5.0
+    check_failed(run, cause)
+    assert run.mcap_complete
+    states = run.topic("piston_state")
+    if kind == "garbage":  # junk is never published as the piston's state
+        assert all(0 <= s["position_ticks"] <= 2400 for s in states)
+    if kind == "jam" and start_s > 100.0:
+        # Jammed in below neutral, nothing can bring the float up: it says so and ends.
+        assert "surfacing not confirmed" in run.failure_line
+    else:
+        assert run.max_true_depth_m <= 6.0
+        assert run.truth[-1]["depth_m"] < 0.05

@@ -1,0 +1,44 @@
+"""SurfacingMonitor: surfacing confirmed by the piston, never by a sensor that may lie."""
+
+from __future__ import annotations
+
+from seabotd.safety.rules import SurfacingMonitor
+
+
+def feed(monitor: SurfacingMonitor, times: range, **kw: object) -> list[tuple[bool, str]]:
+    out = []
+    for t in times:
+        up = monitor.update(float(t), **kw)  # type: ignore[arg-type]
+        out.append((up.surfaced, up.confirmed_by))
+    return out
+
+
+def test_piston_out_for_the_ascent_time_confirms() -> None:
+    m = SurfacingMonitor(ascent_s=30.0, blind_s=300.0)
+    seen = feed(m, range(0, 40), commanded_out=True, piston_out=True)
+    assert seen[29] == (False, "") and seen[30] == (True, "piston out")
+
+
+def test_the_clock_restarts_when_the_piston_leaves_the_out_stop() -> None:
+    m = SurfacingMonitor(ascent_s=30.0, blind_s=300.0)
+    feed(m, range(0, 20), commanded_out=True, piston_out=True)
+    feed(m, range(20, 21), commanded_out=True, piston_out=False)
+    seen = feed(m, range(21, 60), commanded_out=True, piston_out=True)
+    assert seen[29] == (False, "") and seen[30] == (True, "piston out")  # t = 51
+
+
+def test_an_unreadable_piston_surfaces_only_by_the_deadline() -> None:
+    m = SurfacingMonitor(ascent_s=30.0, blind_s=200.0)
+    seen = feed(m, range(0, 201), commanded_out=True, piston_out=None)
+    assert not any(s for s, _ in seen[:200]) and seen[200] == (True, "deadline")
+
+
+def test_a_trustworthy_deep_reading_outvotes_the_piston() -> None:
+    m = SurfacingMonitor(ascent_s=30.0, blind_s=200.0)
+    seen = feed(m, range(0, 100), commanded_out=True, piston_out=True, deep=True)
+    assert not any(s for s, _ in seen)
+
+
+def test_nothing_is_confirmed_while_the_piston_is_not_sent_out() -> None:
+    m = SurfacingMonitor(ascent_s=1.0, blind_s=2.0)
+    assert not any(s for s, _ in feed(m, range(0, 10), commanded_out=False, piston_out=True))
