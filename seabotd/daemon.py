@@ -172,7 +172,14 @@ async def run_daemon(
                 tg.create_task(_feed_report(bus, report, cfg), name="report")
             tg.create_task(run_pressure_sensor(bus, i2c, cfg.pressure_sensor), name="pressure")
             tg.create_task(
-                run_piston(bus, i2c, cfg.piston, cfg.float.piston_tick_volume_m3), name="piston"
+                run_piston(
+                    bus,
+                    i2c,
+                    cfg.piston,
+                    cfg.float.piston_tick_volume_m3,
+                    stroke_ticks=cfg.float.piston_stroke_ticks,
+                ),
+                name="piston",
             )
             tg.create_task(run_depth_control(bus, cfg), name="depth_control")
             tg.create_task(run_safety(bus, limits, surfacing), name="safety")

@@ -11,8 +11,10 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+from collections import deque
+from collections.abc import Awaitable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, TypeVar
 
 from seabotd.bus import Bus, Subscription
 from seabotd.config import PistonConfig
@@ -47,6 +49,7 @@ PistonMode = Literal["reset", "regulation", "emergency"]
 _MODES: tuple[PistonMode, ...] = ("reset", "regulation", "emergency")
 _MODE_BITS = {mode: i for i, mode in enumerate(_MODES)}
 _log = logging.getLogger("seabotd.piston")
+_T = TypeVar("_T")
 
 STATUS_SWITCH_OUT = 0x01
 STATUS_SWITCH_IN = 0x02
@@ -158,16 +161,30 @@ class PistonBoard:
         """Drive out; the firmware leaves this mode only on a reset."""
         await self._write(REG_EMERGENCY, b"\x01")
 
-    async def read_state(self) -> PistonBoardState:
-        return decode_state(await self._read(REG_STATE, STATE_LENGTH))
+    async def read_block(self) -> bytes:
+        """The raw 6-byte state block (see `decode_state`)."""
+        return await self._read(REG_STATE, STATE_LENGTH)
 
-    async def exchange(self, setpoint: int | None) -> PistonBoardState:
-        """Write `setpoint` (unless None), then read the state, under one timeout."""
+    async def read_state(self) -> PistonBoardState:
+        return decode_state(await self.read_block())
+
+    async def exchange(self, setpoint: int | None) -> bytes:
+        """Write `setpoint` (unless None), then read the raw state block, under one timeout."""
+        return await self._timed(self._exchange(setpoint))
+
+    async def command_emergency(self) -> None:
+        """`emergency` under the exchange's timeout."""
+        await self._timed(self.emergency())
+
+    async def _exchange(self, setpoint: int | None) -> bytes:
+        if setpoint is not None:
+            await self.set_setpoint(setpoint)
+        return await self.read_block()
+
+    async def _timed(self, transfer: Awaitable[_T]) -> _T:
         try:
             async with asyncio.timeout(self._timeout_s):
-                if setpoint is not None:
-                    await self.set_setpoint(setpoint)
-                return await self.read_state()
+                return await transfer
         except TimeoutError:
             raise DeviceTimeout(
                 f"piston board at 0x{self._address:02x}: no answer within {self._timeout_s} s"
@@ -183,6 +200,211 @@ class PistonBoard:
 # ---------------------------------------------------------------- frontend
 
 
+MOTOR_SPEED_TICKS_S = 20.0
+"""The piston's speed: `FloatConfig.piston_rate_max_m3_s` over the tick volume (a full
+2400-tick stroke in two minutes)."""
+JUMP_FACTOR = 4.0
+"""Between two reads the count may not move more than this times `MOTOR_SPEED_TICKS_S`
+(the mechanical limit, `piston_rate_mechanical_max_m3_s`, is 3.7 times it)."""
+JUMP_SLACK_TICKS = 4
+"""Added to the jump bound: rounding of the count, and reads not exactly on their slot."""
+POSITION_MARGIN_TICKS = 50
+"""How far outside 0..stroke a count may read (switch travel, a few missed ticks)."""
+SETTLED_TICKS = 5
+"""Within this of its target the piston has arrived: the firmware no longer drives it."""
+STUCK_TIMEOUT_S = 1.0
+"""How long a frozen state block may go on contradicting the writes before it is stuck."""
+RECENT_SETPOINTS = 8
+"""Set points remembered to recognise a block from before the last writes."""
+EMERGENCY_COMMAND = "emergency"
+"""`PistonCommand.mode` of an emergency ascent: the board's emergency is commanded too."""
+
+
+@dataclass(frozen=True, slots=True)
+class Verdict:
+    """What to do with one state block.
+
+    `state` is published (None: it is not); `fault` is the reason to report the board
+    down, else `ok` reports it up, and neither leaves the health as it is (a suspicion
+    still within its bound). `probe`: write a set point one tick off at the next
+    exchange, to see whether the board still follows writes (a jam does, a stuck board
+    does not).
+    """
+
+    state: PistonBoardState | None
+    fault: str | None = None
+    ok: bool = False
+    probe: bool = False
+
+
+class PistonMonitor:
+    """Judges each state block read once the board is referenced. No I/O, no clock.
+
+    Tell it every set point written (`wrote`), then `judge` the blocks read after:
+
+    - garbage: a block that does not decode, a count outside the stroke (with
+      `POSITION_MARGIN_TICKS`), both end switches at once, the reset mode, a set point
+      echo that was never written, or a count that moved faster than `JUMP_FACTOR` times
+      the motor's speed since the last accepted block. Not published.
+    - stuck: the block still shows a set point from before the last write (the very
+      same bytes, or the first block after a write) for more than `STUCK_TIMEOUT_S`,
+      counted from when the piston should have been moving if it was. A board that
+      should move but repeats itself for `STUCK_TIMEOUT_S` with nothing written is
+      probed (`Verdict.probe`) to tell stuck from jammed. Not published until the bytes
+      change.
+    - jam: the count has not changed for more than `jam_timeout_s` while the piston is
+      more than `SETTLED_TICKS` from its target (regulating) or off the out switch
+      (emergency), motor on, and the board has echoed a write since the count froze.
+      Published (the count is true); down until the count moves.
+    """
+
+    def __init__(
+        self,
+        stroke_ticks: int,
+        jam_timeout_s: float,
+        speed_ticks_s: float = MOTOR_SPEED_TICKS_S,
+    ) -> None:
+        self._stroke = stroke_ticks
+        self._jam_timeout_s = jam_timeout_s
+        self._speed = speed_ticks_s
+        self._written: deque[int] = deque([0], maxlen=RECENT_SETPOINTS)  # a reset leaves 0
+        self._block: bytes | None = None
+        self._echo: int | None = None
+        self._ref_t = -math.inf
+        self._ref_pos: int | None = None
+        self._trusted = True  # the reset's last block was
+        self._candidate: tuple[float, int] | None = None
+        self._pos: int | None = None
+        self._pos_since = -math.inf
+        self._move_since: float | None = None
+        self._echo_at = -math.inf
+        self._probed_for = math.nan
+        self._stale_since: float | None = None
+        self._stuck: str | None = None
+        self._jam: tuple[int, str] | None = None
+
+    def probe_value(self) -> int:
+        """One tick off the set point, toward out."""
+        setpoint = self._written[-1]
+        return setpoint - 1 if setpoint > 0 else setpoint + 1
+
+    def wrote(self, setpoint: int) -> None:
+        if setpoint != self._written[-1]:
+            self._written.append(setpoint)
+
+    def judge(self, time_s: float, block: bytes) -> Verdict:
+        identical = block == self._block
+        self._block = block
+        if self._stuck is not None:
+            if identical:
+                return Verdict(None, self._stuck)
+            self._stuck = None
+        try:
+            state = decode_state(block)
+        except ProtocolError as exc:
+            return self._rejected(f"garbage: {exc}")
+        wrong = self._implausible(time_s, state)
+        if wrong:
+            return self._rejected(f"implausible: {wrong}")
+        expected = self._written[-1]
+        echo = state.setpoint_ticks
+        if echo != expected and not identical and echo not in self._written:
+            return self._rejected(f"implausible: set point {echo} read, {expected} written")
+        pos = state.position_ticks
+        if not self._trusted:
+            # After garbage, believe a block once the next one agrees with it.
+            candidate, self._candidate = self._candidate, (time_s, pos)
+            if candidate is None or not _agrees(*candidate, time_s, pos, self._speed):
+                return Verdict(None)
+            self._trusted = True
+        previous_echo, self._echo = self._echo, echo
+        still = self._still_since(time_s, state)
+        if echo != expected:
+            # A block from before the last write: the board is frozen, or late.
+            if self._stale_since is None:
+                self._stale_since = time_s
+            since = self._stale_since if still is None else min(self._stale_since, still)
+            if time_s - since > STUCK_TIMEOUT_S:
+                self._stuck = (
+                    f"stuck: the same state block for {time_s - since:.1f} s "
+                    f"(set point {echo} read, {expected} written)"
+                )
+                self._stale_since = None
+                return Verdict(None, self._stuck)
+            return Verdict(None)
+        self._stale_since = None
+        if not identical and previous_echo != echo:
+            self._echo_at = time_s  # it follows writes: what it says is fresh
+        self._ref_t, self._ref_pos = time_s, pos
+        if self._jam is not None and self._jam[0] != pos:
+            self._jam = None
+        if still is not None and self._jam is None:
+            live = self._echo_at > self._pos_since
+            if live and time_s - still > self._jam_timeout_s:
+                self._jam = (
+                    pos,
+                    f"jam: position {pos} for {time_s - still:.1f} s, set point {echo}, "
+                    f"mode {state.mode}",
+                )
+            elif not live and time_s - still > STUCK_TIMEOUT_S and self._probed_for != still:
+                self._probed_for = still
+                return Verdict(state, ok=True, probe=True)
+        if self._jam is not None:
+            return Verdict(state, self._jam[1])
+        return Verdict(state, ok=True)
+
+    def _implausible(self, time_s: float, state: PistonBoardState) -> str:
+        pos = state.position_ticks
+        lo, hi = -POSITION_MARGIN_TICKS, self._stroke + POSITION_MARGIN_TICKS
+        if not lo <= pos <= hi:
+            return f"position {pos} outside {lo}..{hi}"
+        if state.switch_out and state.switch_in:
+            return "both end switches closed"
+        if state.mode == "reset":
+            return "reset mode, none was commanded"
+        ref = self._ref_pos
+        if ref is not None and not _agrees(self._ref_t, ref, time_s, pos, self._speed):
+            return f"position {ref} then {pos} {time_s - self._ref_t:.1f} s later"
+        return ""
+
+    def _rejected(self, reason: str) -> Verdict:
+        self._trusted = False
+        self._candidate = None
+        return Verdict(None, reason)
+
+    def _should_move(self, state: PistonBoardState) -> bool:
+        if not state.motor_on:
+            return False
+        if state.mode != "regulation":
+            return not state.switch_out  # driving out to the switch
+        gap = min(max(state.setpoint_ticks, 0), self._stroke) - state.position_ticks
+        if gap > SETTLED_TICKS:
+            return not state.switch_in
+        if gap < -SETTLED_TICKS:
+            return not state.switch_out
+        return False
+
+    def _still_since(self, time_s: float, state: PistonBoardState) -> float | None:
+        """Since when the piston should be moving but its count has not changed."""
+        pos = state.position_ticks
+        if pos != self._pos:
+            self._pos = pos
+            self._pos_since = time_s
+        if not self._should_move(state):
+            self._move_since = None
+            return None
+        if self._move_since is None:
+            self._move_since = time_s
+        return max(self._pos_since, self._move_since)
+
+
+def _agrees(
+    t0: float, pos0: int, t: float, pos: int, speed_ticks_s: float = MOTOR_SPEED_TICKS_S
+) -> bool:
+    """Whether the motor can have moved the count from `pos0` at `t0` to `pos` at `t`."""
+    return abs(pos - pos0) <= JUMP_FACTOR * speed_ticks_s * max(0.0, t - t0) + JUMP_SLACK_TICKS
+
+
 def _clamp_setpoint(wanted: int) -> int:
     setpoint = min(max(wanted, 0), SETPOINT_MAX)
     if setpoint != wanted:
@@ -191,15 +413,37 @@ def _clamp_setpoint(wanted: int) -> int:
 
 
 def _referenced(state: PistonBoardState) -> bool:
-    return state.mode == "regulation" and state.position_ticks == 0 and state.switch_out
+    return (
+        state.mode == "regulation"
+        and state.position_ticks == 0
+        and state.switch_out
+        and not state.switch_in
+        and state.setpoint_ticks == 0
+    )
 
 
-async def _start(board: PistonBoard, health: HealthReporter, cfg: PistonConfig) -> None:
+def _implausible_unreferenced(state: PistonBoardState, stroke_ticks: int) -> str:
+    """Before the reset ends the count starts wherever the piston was at power-up."""
+    reach = stroke_ticks + POSITION_MARGIN_TICKS
+    if not -reach <= state.position_ticks <= reach:
+        return f"position {state.position_ticks} outside -{reach}..{reach}"
+    if state.switch_out and state.switch_in:
+        return "both end switches closed"
+    if state.mode == "emergency":
+        return "emergency mode, none was commanded"
+    return ""
+
+
+async def _start(
+    board: PistonBoard, health: HealthReporter, cfg: PistonConfig, stroke_ticks: int
+) -> None:
     """Version check, motor on, reset, and wait for the board to be referenced at tick 0.
 
-    DeviceErrors are retried; the whole start is bounded by `cfg.reset_timeout_s`. The
-    watchdog is fed with set point 0 during the wait (a reset of the whole stroke takes
-    about two minutes).
+    DeviceErrors are retried. The board is up again after implausible blocks once a
+    plausible one agrees with the one read before it (garbage does not), or once it is
+    referenced (mode, count, switches and set point: garbage never looks like it); the
+    whole start is bounded by `cfg.reset_timeout_s`. The watchdog is fed with set point 0
+    during the wait (a reset of the whole stroke takes about two minutes).
     """
     loop = asyncio.get_running_loop()
     deadline = loop.time() + cfg.reset_timeout_s
@@ -222,20 +466,35 @@ async def _start(board: PistonBoard, health: HealthReporter, cfg: PistonConfig) 
                     health.down(loop.time(), f"start: {exc}")
                 await asyncio.sleep(STARTUP_RETRY_S)
             fed_at = loop.time()
+            last: tuple[float, int] | None = None
             while True:
                 await asyncio.sleep(cfg.period_s)
+                previous, last = last, None
                 try:
                     if loop.time() - fed_at >= cfg.refresh_s:
                         # A full-stroke reset outlasts the watchdog; 0 is what it would set.
                         await board.set_setpoint(0)
                         fed_at = loop.time()
+                    time_s = loop.time()
                     state = await board.read_state()
+                except ProtocolError as exc:
+                    health.down(loop.time(), f"garbage during the reset: {exc}")
+                    continue
                 except DeviceError as exc:
                     health.down(loop.time(), f"reset: {exc}")
                     continue
-                health.up(loop.time())
+                wrong = _implausible_unreferenced(state, stroke_ticks)
+                if wrong:
+                    health.down(time_s, f"implausible during the reset: {wrong}")
+                    continue
+                last = (time_s, state.position_ticks)
                 if _referenced(state):
+                    # Garbage is too unlikely to look like it (the count is zeroed here,
+                    # so it need not agree with the block before).
+                    health.up(time_s)
                     return
+                if previous is not None and _agrees(*previous, *last):
+                    health.up(time_s)
     except TimeoutError:
         raise DeviceTimeout(
             f"piston board did not finish its reset within {cfg.reset_timeout_s} s"
@@ -257,54 +516,92 @@ async def _wait_command(commands: Subscription[PistonCommand], period_s: float) 
     await commands.wait_message(1.5 * period_s)
 
 
-async def run_piston(bus: Bus, i2c: I2CBus, cfg: PistonConfig, tick_volume_m3: float) -> None:
+async def run_piston(
+    bus: Bus,
+    i2c: I2CBus,
+    cfg: PistonConfig,
+    tick_volume_m3: float,
+    *,
+    stroke_ticks: int = 2400,
+) -> None:
     """Drive the piston from the newest `PistonCommand` and publish `PistonState` forever.
 
     The set point is written when it changes and at least every `cfg.refresh_s`, which
-    feeds the firmware watchdog. `volume_m3` is V_m of the paper (eq. 18): tick 0 is the
-    piston fully out, so V_m = -ticks * tick volume. On exit the piston is sent out.
+    feeds the firmware watchdog. A command of mode "emergency" also commands the board's
+    emergency (it drives out until a reset) once, and set point 0. `volume_m3` is V_m of
+    the paper (eq. 18): tick 0 is the piston fully out, so V_m = -ticks * tick volume.
+    Each block is judged by a `PistonMonitor` (`stroke_ticks`: `FloatConfig`'s): garbage
+    and stuck blocks are not published, a jam is; each fault is reported through
+    `DeviceHealth` once down and once back. On exit the piston is sent out.
     """
     loop = asyncio.get_running_loop()
     board = PistonBoard(i2c, cfg)
     health = HealthReporter(bus, "piston", _log)
     commands = bus.subscribe(PistonCommand, maxsize=8)
     try:
-        await _start(board, health, cfg)
+        await _start(board, health, cfg, stroke_ticks)
         # Commands sent during the reset are not lost: the newest one is on the bus.
         latest = bus.latest(PistonCommand)
         wanted = 0 if latest is None else latest.setpoint_ticks
+        emergency = latest is not None and latest.mode == EMERGENCY_COMMAND
         setpoint = _clamp_setpoint(wanted)
+        monitor = PistonMonitor(stroke_ticks, cfg.jam_timeout_s)
         written: int | None = None
         written_at = -math.inf
+        emergency_sent = False
+        probe = False
         while True:
             pending = commands.drain()
-            if pending and pending[-1].setpoint_ticks != wanted:
-                wanted = pending[-1].setpoint_ticks
-                setpoint = _clamp_setpoint(wanted)
+            if pending:
+                emergency = pending[-1].mode == EMERGENCY_COMMAND
+                if pending[-1].setpoint_ticks != wanted:
+                    wanted = pending[-1].setpoint_ticks
+                    setpoint = _clamp_setpoint(wanted)
+            if not emergency:
+                emergency_sent = False
+            if probe:  # one exchange one tick off: does the board still follow writes?
+                value = monitor.probe_value()
+                probe = False
+            else:
+                value = 0 if emergency else setpoint
             now = loop.time()
             try:
-                write = setpoint != written or now - written_at >= cfg.refresh_s
+                if emergency and not emergency_sent:
+                    await board.command_emergency()
+                    emergency_sent = True
+                    _log.warning("piston: emergency commanded, the board drives out")
+                write = value != written or now - written_at >= cfg.refresh_s
                 time_s = loop.time()
-                state = await board.exchange(setpoint if write else None)
+                block = await board.exchange(value if write else None)
                 if write:
-                    written = setpoint
+                    written = value
                     written_at = now
+                    monitor.wrote(value)
+            except ProtocolError as exc:
+                health.down(now, f"garbage: {exc}")
             except DeviceError as exc:
                 health.down(now, str(exc))
             else:
-                health.up(time_s)
-                bus.publish(
-                    PistonState(
-                        time_s=time_s,
-                        position_ticks=state.position_ticks,
-                        volume_m3=-state.position_ticks * tick_volume_m3,
-                        setpoint_ticks=state.setpoint_ticks,
-                        switch_out=state.switch_out,
-                        switch_in=state.switch_in,
-                        mode=state.mode,
-                        motor_on=state.motor_on,
+                verdict = monitor.judge(time_s, block)
+                probe = verdict.probe
+                if verdict.fault is not None:
+                    health.down(time_s, verdict.fault)
+                elif verdict.ok:
+                    health.up(time_s)
+                state = verdict.state
+                if state is not None:
+                    bus.publish(
+                        PistonState(
+                            time_s=time_s,
+                            position_ticks=state.position_ticks,
+                            volume_m3=-state.position_ticks * tick_volume_m3,
+                            setpoint_ticks=state.setpoint_ticks,
+                            switch_out=state.switch_out,
+                            switch_in=state.switch_in,
+                            mode=state.mode,
+                            motor_on=state.motor_on,
+                        )
                     )
-                )
             await _wait_command(commands, cfg.period_s)
     finally:
         bus.unsubscribe(commands)

@@ -6,10 +6,17 @@ is what buoyancy depends on. The board's count is relative to where it was at po
 to the end stop and zeroes it. The emulator follows the firmware's I2C handling: a write
 is a register byte and values for consecutive registers, a bare register byte is ignored
 (and does not feed the watchdog), and unknown registers read as 0.
+
+Faults happen where they would on a float: "nack" (the board does not acknowledge),
+"garbage" (noise on the bus: every read returns random bytes; writes still land),
+"stuck" (the firmware keeps answering the state block of when the fault began while the
+motor keeps obeying writes underneath) and "jam" (the mechanism is blocked: the motor is
+driven but the piston does not move, which the state block reports truthfully).
 """
 
 from __future__ import annotations
 
+import random
 from collections.abc import Callable
 
 from seabotd.drivers.piston import (
@@ -32,7 +39,7 @@ from seabotd.drivers.piston import (
     PistonMode,
     encode_state,
 )
-from seabotd.sim.faults import FaultSchedule
+from seabotd.sim.faults import FaultKind, FaultSchedule
 from seabotd.sim.i2c import I2CDevice, NackError, sized_reply
 
 _SETTINGS = frozenset(
@@ -48,6 +55,8 @@ _SETTINGS = frozenset(
     )
 )
 _SWITCH_MARGIN_TICKS = 0.5
+DEFAULT_RNG_SEED = 0x38
+"""Seed of the garbage generator when no `rng` is given (the board's address)."""
 
 
 class PistonBoardEmulator(I2CDevice):
@@ -57,16 +66,24 @@ class PistonBoardEmulator(I2CDevice):
     out at speed to the out switch, zero the count, regulate to set point 0. 0xB0 drives
     out until the next reset. With no write for more than `watchdog_s` the board drives
     out in emergency mode too, and the next set point write returns it to regulation.
-    The "nack" fault NACKs every transfer.
+
+    Faults, checked at every transfer (and, for "jam", at every `advance`): "nack" NACKs
+    every transfer; "garbage" makes every read return bytes from `rng` (seeded with
+    `DEFAULT_RNG_SEED` when None); "stuck" makes 0x00 return the block of the fault's first
+    transfer, taken before that transfer acts, while writes are still obeyed; "jam" keeps
+    the piston where it is although the firmware drives the motor (H-bridge enabled, speed
+    byte as when moving, and `motor_time_s` runs: a stalled motor draws current).
     """
 
     __slots__ = (
         "_faults",
+        "_frozen",
         "_mode",
         "_motor_on",
         "_moving",
         "_now",
         "_offset",
+        "_rng",
         "_setpoint",
         "_since_write_s",
         "_speed",
@@ -86,6 +103,7 @@ class PistonBoardEmulator(I2CDevice):
         stroke_ticks: int = 2400,
         watchdog_s: float = 60.0,
         start_ticks: float | None = None,
+        rng: random.Random | None = None,
     ) -> None:
         if speed_ticks_s <= 0:
             raise ValueError("speed_ticks_s must be positive")
@@ -96,6 +114,8 @@ class PistonBoardEmulator(I2CDevice):
         self._speed = float(speed_ticks_s)
         self._stroke = float(stroke_ticks)
         self._watchdog_s = watchdog_s
+        self._rng = random.Random(DEFAULT_RNG_SEED) if rng is None else rng
+        self._frozen: bytes | None = None
         start = min(max(0.0 if start_ticks is None else float(start_ticks), 0.0), self._stroke)
         self.position_exact = start
         self.motor_time_s = 0.0
@@ -148,6 +168,7 @@ class PistonBoardEmulator(I2CDevice):
         """Let `dt` seconds pass: watchdog, then motion at speed toward the target."""
         if dt <= 0.0:
             return
+        jammed = bool(self._faults) and self._faults.active(self._now()) == "jam"
         self._since_write_s += dt
         mode = self._mode
         if self._since_write_s > self._watchdog_s:
@@ -163,7 +184,11 @@ class PistonBoardEmulator(I2CDevice):
         else:
             target = 0.0
         moving = False
-        if self._motor_on and pos != target:
+        if self._motor_on and pos != target and jammed:
+            # Driven, blocked: the firmware does not know, the count does not change.
+            self.motor_time_s += dt
+            moving = True
+        elif self._motor_on and pos != target:
             speed = self._speed
             gap = target - pos
             step = speed * dt
@@ -183,9 +208,22 @@ class PistonBoardEmulator(I2CDevice):
 
     # ------------------------------------------------------------ I2C
 
-    def write(self, register: int, data: bytes) -> None:
-        if self._faults and self._faults.active(self._now()) == "nack":
+    def _fault(self) -> FaultKind | None:
+        """The fault of this transfer; NACKs it, or freezes the state block at a "stuck"."""
+        if not self._faults:
+            return None
+        fault = self._faults.active(self._now())
+        if fault == "nack":
             raise NackError("piston board: injected NACK")
+        if fault == "stuck":
+            if self._frozen is None:
+                self._frozen = encode_state(self.state())
+        else:
+            self._frozen = None
+        return fault
+
+    def write(self, register: int, data: bytes) -> None:
+        self._fault()
         if not data:
             return
         n = len(data)
@@ -214,9 +252,11 @@ class PistonBoardEmulator(I2CDevice):
         self._since_write_s = 0.0
 
     def read(self, register: int, length: int) -> bytes:
-        if self._faults and self._faults.active(self._now()) == "nack":
-            raise NackError("piston board: injected NACK")
+        if self._fault() == "garbage":
+            return self._rng.randbytes(length)
         if register == REG_STATE:
+            if self._frozen is not None:
+                return sized_reply(self._frozen, length)
             return sized_reply(encode_state(self.state()), length)
         if register == REG_VERSION:
             # 0xC1 is the firmware's "initialising" flag, 0 once it runs.

@@ -42,6 +42,7 @@ class SimWorld:
             FaultSchedule(sim.faults, "piston"),
             speed_ticks_s=sim.piston_speed_ticks_s,
             stroke_ticks=flt.piston_stroke_ticks,
+            rng=random.Random(sim.seed + 1),
         )
         self.pressure = Bsd89Emulator(
             source=self._pressure,

@@ -4,17 +4,32 @@ from __future__ import annotations
 
 import asyncio
 import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 
 import pytest
 
-from seabotd.config import PistonConfig
+from seabotd.bus import Bus
+from seabotd.clock import VirtualTimeLoop
+from seabotd.config import FaultConfig, PistonConfig
 from seabotd.drivers.piston import (
     PistonBoard,
     PistonBoardState,
+    PistonMonitor,
+    Verdict,
     decode_state,
     encode_state,
+    run_piston,
 )
 from seabotd.errors import DeviceTimeout, ProtocolError
+from seabotd.messages import DeviceHealth, PistonCommand, PistonState
+from seabotd.sim.faults import FaultSchedule
+from seabotd.sim.i2c import EmulatedI2CBus
+from seabotd.sim.piston import PistonBoardEmulator
+
+SPEED = 20.0
+TICK_M3 = 7.16e-8
 
 
 def state(**fields: object) -> PistonBoardState:
@@ -198,3 +213,330 @@ async def test_the_5hz_exchange_is_timed_out() -> None:
         await board.exchange(5)
     with pytest.raises(DeviceTimeout):
         await board.exchange(None)
+
+
+# ---------------------------------------------------------------- monitor (pure)
+
+STROKE = 2400
+
+
+def block(**fields: object) -> bytes:
+    return encode_state(state(**{"mode": "regulation", "motor_on": True, **fields}))
+
+
+def test_monitor_refuses_what_no_board_can_say() -> None:
+    m = PistonMonitor(STROKE, jam_timeout_s=3.0)
+    m.wrote(500)
+    assert m.judge(0.0, block(position_ticks=100, setpoint_ticks=500)).ok
+    for bad, reason in [
+        (bytes([100, 0, 0b1100, 0xF4, 1, 0]), "garbage: piston status"),
+        (block(position_ticks=2451, setpoint_ticks=500), "implausible: position 2451 outside"),
+        (block(position_ticks=-51, setpoint_ticks=500), "implausible: position -51 outside"),
+        (block(position_ticks=100, setpoint_ticks=501), "implausible: set point 501 read"),
+        (block(position_ticks=130, setpoint_ticks=500), "implausible: position 100 then 130"),
+        (block(position_ticks=100, setpoint_ticks=500, mode="reset"), "implausible: reset"),
+        (
+            block(position_ticks=100, setpoint_ticks=500, switch_out=True, switch_in=True),
+            "implausible: both end switches",
+        ),
+    ]:
+        verdict = m.judge(0.2, bad)
+        assert verdict.state is None and verdict.fault is not None, bad
+        assert verdict.fault.startswith(reason), verdict.fault
+    # 16 ticks in 0.2 s is the bound (4 x 20 ticks/s, plus 4), from the last good block
+    assert m.judge(0.2, block(position_ticks=120, setpoint_ticks=500)).state is None  # held
+    assert m.judge(0.4, block(position_ticks=124, setpoint_ticks=500)).ok  # confirmed
+
+
+def test_monitor_believes_again_only_two_agreeing_blocks() -> None:
+    m = PistonMonitor(STROKE, jam_timeout_s=3.0)
+    m.wrote(500)
+    assert m.judge(0.0, block(position_ticks=100, setpoint_ticks=500, enabled=True)).ok
+    assert m.judge(0.2, bytes([1, 2, 3, 4, 5, 6])).fault is not None
+    # A lucky garbage block that passes every check is held, and the next one disowns it.
+    held = m.judge(0.4, block(position_ticks=110, setpoint_ticks=500, speed=99))
+    assert held == Verdict(None)
+    assert m.judge(0.6, block(position_ticks=200, setpoint_ticks=500)).state is None
+    assert m.judge(0.8, block(position_ticks=116, setpoint_ticks=500)).state is None
+    verdict = m.judge(1.0, block(position_ticks=120, setpoint_ticks=500))
+    assert verdict.ok and verdict.state is not None and verdict.state.position_ticks == 120
+
+
+def test_monitor_tells_stuck_from_jammed_with_a_probe() -> None:
+    frozen = block(position_ticks=200, setpoint_ticks=1000, enabled=True, speed=20)
+    for jammed in (False, True):
+        m = PistonMonitor(STROKE, jam_timeout_s=3.0)
+        m.wrote(1000)
+        t = 0.0
+        verdict = m.judge(t, frozen)
+        while not verdict.probe:  # the same block while it should move: which is it?
+            assert verdict.ok and verdict.state is not None
+            t += 0.2
+            verdict = m.judge(t, frozen)
+        assert t == pytest.approx(1.2)
+        assert m.probe_value() == 999
+        m.wrote(999)
+        t += 0.2
+        if not jammed:
+            verdict = m.judge(t, frozen)
+            assert verdict.state is None and verdict.fault is not None
+            assert verdict.fault.startswith("stuck")
+            m.wrote(1000)
+            assert m.judge(t + 0.2, frozen).fault == verdict.fault  # until the bytes change
+            continue
+        echoed = block(position_ticks=200, setpoint_ticks=999, enabled=True, speed=20)
+        assert m.judge(t, echoed).ok
+        m.wrote(1000)
+        while verdict.fault is None:
+            t += 0.2
+            verdict = m.judge(t, frozen)
+            assert verdict.state is not None and not verdict.probe
+        assert verdict.fault.startswith("jam: position 200")
+        assert 3.0 < t < 3.3  # more than jam_timeout_s without the count moving
+        assert m.judge(t + 0.2, block(position_ticks=204, setpoint_ticks=1000)).ok
+
+
+def test_monitor_sees_no_fault_in_a_piston_at_rest_or_at_a_stop() -> None:
+    m = PistonMonitor(STROKE, jam_timeout_s=3.0)
+    m.wrote(500)
+    resting = block(position_ticks=497, setpoint_ticks=500, enabled=True)  # in its dead band
+    m.wrote(65535)
+    at_the_stop = block(position_ticks=2400, setpoint_ticks=65535, switch_in=True)
+    m2 = PistonMonitor(STROKE, jam_timeout_s=3.0)
+    m2.wrote(500)
+    m3 = PistonMonitor(STROKE, jam_timeout_s=3.0)  # set point 0 and out: nothing to do
+    motor_off = block(position_ticks=300, setpoint_ticks=0, motor_on=False)
+    for i in range(100):
+        t = 0.2 * i
+        for monitor, b in ((m2, resting), (m, at_the_stop), (m3, motor_off)):
+            v = monitor.judge(t, b)
+            assert v.ok and not v.probe and v.state is not None
+
+
+# ---------------------------------------------------------------- frontend against faults
+
+
+class Transfers:
+    """The emulated bus, physics caught up before each transfer, every write logged."""
+
+    def __init__(self, emu: PistonBoardEmulator, loop: asyncio.AbstractEventLoop) -> None:
+        self.emu = emu
+        self.loop = loop
+        self.inner = EmulatedI2CBus({0x38: emu}, self._catch_up)
+        self.t = loop.time()
+        self.writes: list[tuple[float, int, bytes]] = []
+
+    def _catch_up(self) -> None:
+        t = self.loop.time()
+        self.emu.advance(t - self.t)
+        self.t = t
+
+    async def write(self, address: int, register: int, data: bytes = b"") -> None:
+        self.writes.append((self.loop.time(), register, data))
+        await self.inner.write(address, register, data)
+
+    async def read(self, address: int, register: int, length: int) -> bytes:
+        return await self.inner.read(address, register, length)
+
+
+@dataclass
+class Trace:
+    emu: PistonBoardEmulator
+    i2c: Transfers
+    states: list[PistonState] = field(default_factory=list)
+    health: list[DeviceHealth] = field(default_factory=list)
+    truth: list[tuple[float, float]] = field(default_factory=list)  # (time, position_exact)
+
+    def states_between(self, start: float, end: float) -> list[PistonState]:
+        return [s for s in self.states if start <= s.time_s < end]
+
+    def writes_to(self, register: int) -> list[tuple[float, bytes]]:
+        return [(t, d) for t, r, d in self.i2c.writes if r == register]
+
+
+Commands = list[tuple[float, int, str]]  # from time, set point, mode
+
+
+def trace(
+    commands: Commands,
+    end_s: float,
+    faults: Sequence[FaultConfig] = (),
+    start_ticks: float | None = None,
+    cfg: PistonConfig | None = None,
+) -> Trace:
+    """run_piston against the emulator on virtual time, commanded at 5 Hz like control."""
+    cfg = cfg or PistonConfig()
+
+    async def main() -> Trace:
+        loop = asyncio.get_running_loop()
+        emu = PistonBoardEmulator(
+            loop.time, FaultSchedule(faults, "piston"), SPEED, start_ticks=start_ticks
+        )
+        i2c = Transfers(emu, loop)
+        run = Trace(emu, i2c)
+        bus = Bus()
+        sub = bus.subscribe(PistonState, DeviceHealth, maxsize=1_000_000)
+        async with asyncio.TaskGroup() as tg:
+            task = tg.create_task(run_piston(bus, i2c, cfg, TICK_M3, stroke_ticks=STROKE))
+            t0 = loop.time()
+            for k in range(round(end_s / 0.2)):
+                now = loop.time() - t0
+                current = [c for c in commands if c[0] <= now + 1e-9]
+                if current:
+                    _, ticks, mode = current[-1]
+                    bus.publish(PistonCommand(loop.time(), ticks, -ticks * TICK_M3, 0.0, mode))
+                run.truth.append((now, emu.position_exact))
+                await asyncio.sleep(t0 + 0.2 * (k + 1) - loop.time())
+            task.cancel()
+        for m in sub.drain():
+            if isinstance(m, PistonState):
+                run.states.append(m)
+            elif isinstance(m, DeviceHealth):
+                run.health.append(m)
+        return run
+
+    with asyncio.Runner(loop_factory=VirtualTimeLoop) as runner:
+        return runner.run(main())
+
+
+def fault(kind: str, start_s: float, duration_s: float | None) -> FaultConfig:
+    return FaultConfig.model_validate(
+        {"device": "piston", "kind": kind, "start_s": start_s, "duration_s": duration_s}
+    )
+
+
+def down_and_up(run: Trace) -> tuple[DeviceHealth, DeviceHealth | None]:
+    """The one outage of the run (after the start's `up`)."""
+    assert run.health[0].healthy and all(h.device == "piston" for h in run.health)
+    assert [h.healthy for h in run.health[1:]] in ([False], [False, True]), run.health
+    return run.health[1], run.health[2] if len(run.health) == 3 else None
+
+
+def test_garbage_is_reported_at_once_and_never_published() -> None:
+    run = trace([(0.0, 1000, "control")], 30.0, [fault("garbage", 10.0, 5.0)])
+    down, up = down_and_up(run)
+    assert down.reason.startswith(("garbage", "implausible"))
+    assert 10.0 <= down.time_s <= 10.2  # latency: the first read
+    assert up is not None and 15.0 <= up.time_s <= 15.4  # two agreeing blocks
+    assert not run.states_between(10.0, 15.0)
+    for s in run.states:  # every published state is the truth
+        assert s.setpoint_ticks == 1000 and s.mode == "regulation"
+        assert s.position_ticks == pytest.approx(SPEED * s.time_s, abs=5.0)
+        assert s.volume_m3 == -s.position_ticks * TICK_M3
+
+
+def test_garbage_for_good_never_gets_through() -> None:
+    run = trace([(0.0, 1000, "control")], 900.0, [fault("garbage", 10.0, None)])
+    down, up = down_and_up(run)
+    assert up is None and down.reason.startswith(("garbage", "implausible"))
+    assert not run.states_between(10.0, math.inf)
+    # Writes still land: the piston went on to its set point and the watchdog was fed.
+    assert run.emu.position_exact == 1000.0 and run.emu.mode == "regulation"
+
+
+def test_stuck_while_moving_is_found_by_a_probe_and_not_published() -> None:
+    run = trace([(0.0, 1000, "control")], 30.0, [fault("stuck", 10.0, 10.0)])
+    down, up = down_and_up(run)
+    assert down.reason.startswith("stuck")
+    assert 11.0 <= down.time_s <= 11.8  # latency: 1 s of the same block, then the probe
+    # The probe: one tick off for one exchange, then back.
+    probes = [t for t, d in run.writes_to(0x10) if d == (999).to_bytes(2, "little")]
+    assert len(probes) == 1 and 11.0 < probes[0] <= down.time_s  # its exchange tells
+    frozen = run.states_between(10.0, down.time_s)
+    assert len({s.position_ticks for s in frozen}) == 1  # the few before it was sure
+    assert not run.states_between(down.time_s, 20.0)
+    assert up is not None and 20.0 <= up.time_s <= 20.2
+    # The motor went on underneath (it started at 0.4 s), and the count says so at once.
+    truth_at_20 = next(p for t, p in run.truth if t >= 20.0)
+    assert truth_at_20 == pytest.approx(392.0)
+    assert run.states_between(20.0, 21.0)[0].position_ticks == pytest.approx(392.0, abs=4.0)
+
+
+def test_stuck_at_rest_is_found_at_the_next_set_point() -> None:
+    commands = [(0.0, 300, "control"), (25.0, 600, "control")]
+    run = trace(commands, 50.0, [fault("stuck", 20.0, 20.0)])
+    down, up = down_and_up(run)
+    assert down.reason.startswith("stuck") and "600 written" in down.reason
+    assert 26.0 <= down.time_s <= 26.4  # latency from the set point change
+    assert {s.position_ticks for s in run.states_between(20.0, 25.0)} == {300}  # true
+    assert not run.states_between(25.0, 40.0)  # the set point echo gave it away at once
+    assert up is not None and 40.0 <= up.time_s <= 40.2
+    assert run.states_between(40.0, 41.0)[0].position_ticks == 600
+
+
+def test_jam_while_moving_is_reported_and_still_published() -> None:
+    run = trace([(0.0, 1000, "control")], 30.0, [fault("jam", 10.0, 10.0)])
+    down, up = down_and_up(run)
+    assert down.reason.startswith("jam")
+    assert 12.6 <= down.time_s <= 13.4  # latency: jam_timeout_s (3 s) from the last move
+    during = run.states_between(10.0, 20.0)
+    assert len(during) >= 49  # at 5 Hz: the count is true, the estimator needs it
+    jammed_at = during[0].position_ticks
+    assert {s.position_ticks for s in during} == {jammed_at}
+    assert jammed_at == pytest.approx(200.0, abs=10.0)
+    assert all(s.volume_m3 == -jammed_at * TICK_M3 for s in during)
+    probes = [t for t, d in run.writes_to(0x10) if d == (999).to_bytes(2, "little")]
+    assert len(probes) == 1 and probes[0] < down.time_s  # the board still follows writes
+    assert up is not None and 20.0 <= up.time_s <= 20.4  # the count moves again
+    assert run.emu.setpoint_ticks == 0  # safe state on exit; 1000 before it
+    assert run.states[-1].setpoint_ticks == 1000
+
+
+def test_jam_at_rest_is_found_once_it_should_move() -> None:
+    commands = [(0.0, 300, "control"), (25.0, 600, "control")]
+    run = trace(commands, 50.0, [fault("jam", 20.0, 20.0)])
+    down, up = down_and_up(run)
+    assert down.reason.startswith("jam: position 300")
+    assert 28.0 <= down.time_s <= 28.4  # latency: jam_timeout_s from the new set point
+    assert {s.position_ticks for s in run.states_between(20.0, 40.0)} == {300}
+    assert not [t for t, d in run.writes_to(0x10) if d == (599).to_bytes(2, "little")]
+    assert up is not None and 40.0 <= up.time_s <= 40.4
+
+
+def test_an_emergency_command_commands_the_boards_emergency_once() -> None:
+    # Before it, a normal run: holding, pushing past the in stop, back: no fault, no probe.
+    commands = [(0.0, 700, "control"), (60.0, 3000, "control"), (200.0, 800, "control")]
+    run = trace([*commands, (300.0, 0, "emergency")], 360.0)
+    assert [h.healthy for h in run.health] == [True]
+    values = {int.from_bytes(d, "little") for _, d in run.writes_to(0x10)}
+    assert values == {0, 700, 3000, 800}
+    assert run.states_between(299.0, 300.0)[-1].position_ticks == 800
+    emergencies = run.writes_to(0xB0)
+    assert emergencies == [(pytest.approx(300.0, abs=0.21), b"\x01")]
+    assert run.emu.mode == "emergency"
+    out = run.states_between(300.2, 360.0)
+    assert {s.mode for s in out} == {"emergency"}
+    assert all(s.setpoint_ticks == 0 for s in out)
+    # Out at speed from 800: at the out switch 40 s later, and it stays there.
+    at_switch = next(s for s in out if s.switch_out)
+    assert at_switch.time_s == pytest.approx(340.0, abs=0.5)
+    assert run.states[-1].position_ticks == 0 and run.states[-1].switch_out
+
+
+@pytest.mark.parametrize(
+    ("kind", "end_s", "referenced_s"),
+    [
+        ("garbage", 15.0, 40.0),  # 800 ticks out at 20 ticks/s, as without it
+        ("stuck", 50.0, 50.0),  # out by 40 s, seen once the block is fresh
+        ("jam", 15.0, 50.0),  # 10 s without moving
+    ],
+)
+def test_a_fault_during_the_reset_only_delays_it(
+    kind: str, end_s: float, referenced_s: float
+) -> None:
+    run = trace([], 70.0, [fault(kind, 5.0, end_s - 5.0)], start_ticks=800)
+    assert run.emu.referenced
+    first = run.states[0]
+    assert (first.position_ticks, first.switch_out, first.mode) == (0, True, "regulation")
+    assert referenced_s <= first.time_s <= referenced_s + 0.6
+    if kind == "garbage":
+        assert [h.healthy for h in run.health] == [True, False, True]
+        assert run.health[1].reason.startswith("implausible during the reset")
+        assert 5.0 <= run.health[1].time_s <= 5.2 and 15.0 <= run.health[2].time_s <= 15.6
+
+
+@pytest.mark.parametrize("kind", ["garbage", "stuck", "jam"])
+def test_a_fault_for_good_during_the_reset_is_a_device_timeout(kind: str) -> None:
+    with pytest.raises(ExceptionGroup) as info:
+        trace([], 90.0, [fault(kind, 5.0, None)], 800, PistonConfig(reset_timeout_s=60.0))
+    assert info.group_contains(DeviceTimeout)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import random
 from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -12,7 +13,7 @@ import pytest
 from seabotd.bus import Bus
 from seabotd.clock import VirtualTimeLoop
 from seabotd.config import FaultConfig, PistonConfig
-from seabotd.drivers.piston import PistonBoard, decode_state, run_piston
+from seabotd.drivers.piston import PistonBoard, decode_state, encode_state, run_piston
 from seabotd.errors import DeviceIOError, DeviceTimeout
 from seabotd.messages import DeviceHealth, PistonCommand, PistonState
 from seabotd.sim.faults import FaultSchedule
@@ -185,6 +186,87 @@ def test_nack_fault_nacks_every_transfer() -> None:
     clock[0] = 2.0
     emu.write(0x10, setpoint(5))
     assert emu.setpoint_ticks == 5
+
+
+def test_garbage_fault_makes_reads_random_and_reproducible() -> None:
+    def garbage_reads(rng: random.Random | None) -> tuple[list[bytes], PistonBoardEmulator]:
+        clock = [0.0]
+        emu = PistonBoardEmulator(
+            lambda: clock[0], FaultSchedule([fault("garbage", 1.0, 1.0)], "piston"), SPEED, rng=rng
+        )
+        emu.write(0x10, setpoint(300))
+        emu.advance(0.5)
+        good = emu.read(0x00, 6)
+        clock[0] = 1.5
+        reads = [emu.read(0x00, 6) for _ in range(50)] + [emu.read(0xC0, 1)]
+        emu.write(0x10, setpoint(600))  # writes still land
+        clock[0] = 2.0
+        assert emu.read(0x00, 6) == encode_state(emu.state()) != good
+        return reads, emu
+
+    reads, emu = garbage_reads(None)
+    assert emu.setpoint_ticks == 600
+    assert len(set(reads[:50])) == 50 and all(len(r) == 6 for r in reads[:50])
+    assert len(reads[50]) == 1
+    assert garbage_reads(None)[0] == reads  # the default generator is seeded
+    assert garbage_reads(random.Random(7))[0] != reads
+
+
+def test_stuck_fault_freezes_the_block_while_the_motor_obeys() -> None:
+    clock = [0.0]
+    emu = emulator(now=lambda: clock[0], faults=[fault("stuck", 10.0, 10.0)])
+    emu.write(0x10, setpoint(1000))
+    run_for(emu, 10.0)
+    clock[0] = 10.0
+    frozen = encode_state(emu.state())
+    emu.write(0x10, setpoint(600))  # the first transfer of the fault: frozen before it acts
+    assert emu.read(0x00, 6) == frozen
+    assert decode_state(frozen).setpoint_ticks == 1000
+    run_for(emu, 5.0)
+    clock[0] = 15.0
+    assert emu.read(0x00, 6) == frozen
+    assert emu.read(0x00, 2) == frozen[:2]
+    assert emu.setpoint_ticks == 600  # underneath, the board obeyed
+    assert emu.position_exact == pytest.approx(300.0)
+    assert emu.read(0xC0, 1) == b"\x08"
+    clock[0] = 20.0
+    block = emu.read(0x00, 6)
+    assert block == encode_state(emu.state()) != frozen
+    assert decode_state(block).position_ticks == 300
+
+
+def test_jam_fault_stops_the_piston_and_the_block_says_so() -> None:
+    clock = [0.0]
+    emu = emulator(now=lambda: clock[0], faults=[fault("jam", 10.0, 5.0)])
+    emu.write(0x10, setpoint(1000))
+    run_for(emu, 10.0)
+    clock[0] = 10.0
+    run_for(emu, 5.0)
+    assert emu.position_exact == pytest.approx(200.0)
+    assert emu.motor_time_s == pytest.approx(15.0)  # driven, stalled
+    s = decode_state(emu.read(0x00, 6))
+    assert (s.position_ticks, s.setpoint_ticks, s.mode) == (200, 1000, "regulation")
+    assert s.enabled and s.motor_on and s.speed == 20
+    emu.write(0x10, setpoint(100))  # out is blocked too
+    run_for(emu, 2.0)
+    assert emu.position_exact == pytest.approx(200.0)
+    assert emu.read(0x00, 6) == encode_state(emu.state())
+    clock[0] = 15.0
+    run_for(emu, 2.0)
+    assert emu.position_exact == pytest.approx(160.0)
+
+
+def test_a_jam_keeps_the_reset_from_ending() -> None:
+    clock = [0.0]
+    emu = emulator(start_ticks=100, now=lambda: clock[0], faults=[fault("jam", 0.0, 20.0)])
+    emu.write(0x01, b"\x01")
+    run_for(emu, 15.0)
+    assert emu.mode == "reset" and not emu.referenced
+    s = emu.state()
+    assert s.enabled and not s.switch_out and s.position_ticks == 0
+    clock[0] = 20.0
+    run_for(emu, 6.0)
+    assert emu.referenced and emu.mode == "regulation"
 
 
 # ---------------------------------------------------------------- driver over the bus
