@@ -40,7 +40,7 @@ class DepthPilot:
         at_surface = ctl.mode in ("surface", "wait", "sink")
         z_meas = math.nan
         resting = ctl.mode in ("surface", "wait")
-        if not resting:
+        if not at_surface:
             self._surface_since = math.nan
         if pressure_pa is not None:
             self._last_reading_s = time_s
