@@ -88,6 +88,12 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
     limited = piston_limited_velocity(rate, chi)
     capacity = fl.battery_capacity_wh
 
+    max_speed = cfg.mission.max_limit_velocity_m_s
+    electronics_w = fl.electronics_power_w
+    # A leg's verdict and energy depend only on its two depths and its velocity, and a
+    # mission repeats a few legs many times (the Guerledan mission is 8 cycles of 7):
+    # each distinct leg is checked once (its interval enclosure is the costly part).
+    legs: dict[tuple[float, ...], tuple[tuple[str, ...], float]] = {}
     violations: list[str] = []
     piston_wh = electronics_wh = duration_s = 0.0
     exhausted = False
@@ -102,20 +108,21 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
                 f"{label}: depth {depth:g} m is beyond the limit of {depth_limit:.4g} m "
                 f"({limit_name})"
             )
-        if speed > cfg.mission.max_limit_velocity_m_s:
+        if speed > max_speed:
             violations.append(
                 f"{label}: limit velocity {speed:g} m/s is beyond "
-                f"mission.max_limit_velocity_m_s {cfg.mission.max_limit_velocity_m_s:g} m/s"
+                f"mission.max_limit_velocity_m_s {max_speed:g} m/s"
             )
         if depth != previous:
-            violations.extend(
-                f"{label}: {v}" for v in _leg_violations(cfg, previous, depth, speed, limited)
-            )
-            piston_wh += dive_energy(
-                a, b, chi, depth - previous, speed, rate, fl.motor_power_w
-            ).energy_wh
+            # The signs keep -0.0 apart from 0.0: messages print the depths with :g.
+            key = (previous, depth, speed, math.copysign(1.0, previous), math.copysign(1.0, depth))
+            leg = legs.get(key)
+            if leg is None:
+                leg = legs[key] = _leg(cfg, previous, depth, speed, limited)
+            violations.extend(f"{label}: {v}" for v in leg[0])
+            piston_wh += leg[1]
         duration_s += wp.duration_s
-        electronics_wh += fl.electronics_power_w * wp.duration_s / 3600.0
+        electronics_wh += electronics_w * wp.duration_s / 3600.0
         if not exhausted and piston_wh + electronics_wh > capacity:
             exhausted = True
             violations.append(
@@ -150,6 +157,17 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
         battery_capacity_wh=capacity,
         depth_limit_m=depth_limit,
     )
+
+
+def _leg(
+    cfg: Config, start_m: float, end_m: float, speed_m_s: float, limited_m_s: float
+) -> tuple[tuple[str, ...], float]:
+    """The violations of the leg start_m -> end_m at speed_m_s, and its energy (eq. 20)."""
+    fl = cfg.float
+    energy = dive_energy(
+        fl.a, fl.b, fl.chi_m2, end_m - start_m, speed_m_s, fl.piston_rate_max_m3_s, fl.motor_power_w
+    )
+    return tuple(_leg_violations(cfg, start_m, end_m, speed_m_s, limited_m_s)), energy.energy_wh
 
 
 def _leg_violations(

@@ -17,12 +17,14 @@ tolerance of the true range (docs/design.md).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from mpmath import iv
+from mpmath.libmp import finf, fninf, from_float, mpf_lt, to_float
 
 from seabotd.config import Config
 from seabotd.control import law
@@ -149,24 +151,53 @@ class Enclosure:
 
 def _down(x: Any) -> float:
     """A float <= the lower end of interval `x` (exact at the default 53-bit precision)."""
-    v = float(x.a)
-    if iv.mpf(v) > x.a:
+    a = x._mpi_[0]
+    v: float = to_float(a)
+    if mpf_lt(a, from_float(v)):
         v = math.nextafter(v, -math.inf)
     return v
 
 
 def _up(x: Any) -> float:
     """A float >= the upper end of interval `x`."""
-    v = float(x.b)
-    if iv.mpf(v) < x.b:
+    b = x._mpi_[1]
+    v: float = to_float(b)
+    if mpf_lt(from_float(v), b):
         v = math.nextafter(v, math.inf)
     return v
+
+
+_IV = iv.mpf
+_ZERO = iv.mpf(0)
+_ONE = iv.mpf(1)
+_TWO = iv.mpf(2)
+_PLUS_MINUS_ONE = iv.mpf([-1, 1])
+
+
+@functools.lru_cache(maxsize=4096)
+def _point(x: float) -> Any:
+    """The exact point interval of a float or int constant, converted once."""
+    return iv.mpf(x)
+
+
+def _as_iv(x: Any) -> Any:
+    """`x` as an interval: what mpmath would convert it to (exactly) in an operation."""
+    return x if isinstance(x, _IV) else _point(x)
+
+
+def _finite(x: Any) -> bool:
+    a, b = x._mpi_
+    return bool(a != fninf and b != finf)
 
 
 class _Grad:
     """An interval value with the interval enclosure of its gradient (forward mode).
 
     Just enough arithmetic for the rules' formulas; constants are floats or intervals.
+    With a constant operand the product and quotient rules lose their zero terms: adding
+    an exact zero, or subtracting it, changes no bound, so the results are those of the
+    full rules (whenever the value is finite; otherwise the full rules are applied).
+    Constants are converted to intervals once (`_point`), as mpmath would convert them.
     """
 
     __slots__ = ("d", "v")
@@ -182,8 +213,9 @@ class _Grad:
         return _Grad(x, (0,) * n)
 
     def __add__(self, o: Any) -> _Grad:
-        g = _Grad._lift(o, len(self.d))
-        return _Grad(self.v + g.v, tuple(p + q for p, q in zip(self.d, g.d, strict=True)))
+        if isinstance(o, _Grad):
+            return _Grad(self.v + o.v, tuple(p + q for p, q in zip(self.d, o.d, strict=True)))
+        return _Grad(self.v + _as_iv(o), self.d)
 
     __radd__ = __add__
 
@@ -191,24 +223,34 @@ class _Grad:
         return _Grad(-self.v, tuple(-p for p in self.d))
 
     def __sub__(self, o: Any) -> _Grad:
-        return self + -_Grad._lift(o, len(self.d))
+        return self.__add__(-o)
 
     def __rsub__(self, o: Any) -> _Grad:
-        return -self + _Grad._lift(o, len(self.d))
+        return (-self).__add__(o)
 
     def __mul__(self, o: Any) -> _Grad:
-        g = _Grad._lift(o, len(self.d))
+        if isinstance(o, _Grad) or not _finite(self.v):
+            g = _Grad._lift(o, len(self.d))
+            return _Grad(
+                self.v * g.v,
+                tuple(p * g.v + self.v * q for p, q in zip(self.d, g.d, strict=True)),
+            )
+        c = _as_iv(o)
         return _Grad(
-            self.v * g.v,
-            tuple(p * g.v + self.v * q for p, q in zip(self.d, g.d, strict=True)),
+            self.v * c, tuple(p * c if isinstance(p, _IV) else _as_iv(p * o) for p in self.d)
         )
 
     __rmul__ = __mul__
 
     def __truediv__(self, o: Any) -> _Grad:
-        g = _Grad._lift(o, len(self.d))
-        r = self.v / g.v
-        return _Grad(r, tuple((p - r * q) / g.v for p, q in zip(self.d, g.d, strict=True)))
+        if isinstance(o, _Grad):
+            r = self.v / o.v
+            return _Grad(r, tuple((p - r * q) / o.v for p, q in zip(self.d, o.d, strict=True)))
+        c = _as_iv(o)
+        r = self.v / c
+        if not _finite(r):
+            return _Grad(r, tuple((p - r * 0) / c for p in self.d))
+        return _Grad(r, tuple(_as_iv(p) / c for p in self.d))
 
     def __rtruediv__(self, o: Any) -> _Grad:
         return _Grad._lift(o, len(self.d)) / self
@@ -216,32 +258,35 @@ class _Grad:
     def __pow__(self, n: int) -> _Grad:
         if n != 2:
             raise NotImplementedError("only squares are needed")
-        return _Grad(self.v**2, tuple(2 * self.v * p for p in self.d))
+        return _Grad(self.v**_TWO, tuple(_TWO * self.v * p for p in self.d))
 
     def __abs__(self) -> _Grad:
-        if self.v.a >= 0:
-            sign: Any = 1
-        elif self.v.b <= 0:
-            sign = -1
-        else:
-            sign = iv.mpf([-1, 1])
-        return _Grad(abs(self.v), tuple(sign * p for p in self.d))
+        if not self.d:
+            return _Grad(abs(self.v), ())
+        if self.v.a >= _ZERO:
+            return _Grad(abs(self.v), self.d)
+        if self.v.b <= _ZERO:
+            return _Grad(abs(self.v), tuple(-p for p in self.d))
+        return _Grad(abs(self.v), tuple(_PLUS_MINUS_ONE * p for p in self.d))
 
 
 def _atan(x: Any) -> Any:
     """atan of an interval (mpmath.iv has atan2 but no atan), or of a _Grad."""
     if isinstance(x, _Grad):
-        return _Grad(iv.atan2(x.v, 1), tuple(p / (1 + x.v**2) for p in x.d))
-    return iv.atan2(x, 1)
+        if not x.d:
+            return _Grad(iv.atan2(x.v, _ONE), ())
+        den = _ONE + x.v**_TWO
+        return _Grad(iv.atan2(x.v, _ONE), tuple(p / den for p in x.d))
+    return iv.atan2(x, _ONE)
 
 
 def _sign(slope: Any) -> int:
     """+1 or -1 when an interval slope has a definite sign, else 0."""
     if isinstance(slope, int):
         return 0
-    if slope.a > 0:
+    if slope.a > _ZERO:
         return 1
-    if slope.b < 0:
+    if slope.b < _ZERO:
         return -1
     return 0
 
@@ -310,7 +355,12 @@ def enclose(
         xs = [iv.mpf([lo, hi]) for lo, hi in b]
         cs = [lo + (hi - lo) / 2.0 for lo, hi in b]
         g = f([_Grad(x, tuple(int(i == j) for j in range(n))) for i, x in enumerate(xs)])
-        fc = f([iv.mpf(c) for c in cs])
+        # The point value without a gradient: a _Grad too, so that constants are
+        # converted once (the same bounds as f on the bare intervals: every operation
+        # is the correctly rounded one).
+        fc = f([_Grad(iv.mpf(c), ()) for c in cs])
+        if isinstance(fc, _Grad):
+            fc = fc.v
         mv = fc + sum(p * (x - c) for p, x, c in zip(g.d, xs, cs, strict=True))
         signs = tuple(_sign(p) for p in g.d)
         slopes = tuple(0.0 if isinstance(p, int) else _up(abs(p)) for p in g.d)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+import hashlib
 import math
 from pathlib import Path
 from typing import Any
@@ -9,8 +11,14 @@ from typing import Any
 import pytest
 
 from seabotd.config import Config, load_config
-from seabotd.design import ascent_time_s, check_mission, dive_energy, mission_check_main
-from seabotd.mission.model import Mission, parse_mission
+from seabotd.design import (
+    MissionCheck,
+    ascent_time_s,
+    check_mission,
+    dive_energy,
+    mission_check_main,
+)
+from seabotd.mission.model import Mission, Waypoint, parse_mission
 
 REF = load_config(None)
 
@@ -193,3 +201,130 @@ def test_unreadable_mission_exits_2(
     assert captured.out == ""
     assert captured.err.startswith(f"seabotd: error: {path}")
     assert "Traceback" not in captured.err
+
+
+# -- many repeated, varied legs: the per-leg cache changes nothing -------------------------
+
+# The reference float, spelled out so that a change of default does not move the figures.
+PINNED = {
+    "float": {
+        "mass_kg": 9.0,
+        "added_mass_kg": 9.0,
+        "water_density_kg_m3": 1025.0,
+        "gravity_m_s2": 9.81,
+        "cross_section_m2": 4.5e-2,
+        "drag_coefficient": 1.0,
+        "chi_m2": 2.15e-6,
+        "piston_volume_min_m3": -2.148e-5,
+        "piston_volume_max_m3": 1.503e-4,
+        "piston_rate_max_m3_s": 1.431e-6,
+        "motor_power_w": 19.8,
+        "electronics_power_w": 2.5,
+        "battery_capacity_wh": 226.0,
+        "max_depth_m": 50.0,
+    },
+    "control": {"alpha_m": 1.0, "pole_s": -1.0, "limit_velocity_m_s": 0.04},
+    "mission": {"max_depth_m": 50.0, "max_limit_velocity_m_s": 0.3},
+}
+
+# 15 stops: repeated depths, the default and explicit velocities, too deep, too fast down
+# and up, beyond the configured limit velocity; 450 waypoints exhaust the battery.
+CYCLE = (
+    (10.0, 600.0, None),
+    (17.5, 1200.0, 0.02),
+    (25.0, 900.0, 0.05),
+    (17.0, 600.0, None),
+    (17.0, 300.0, 0.06),
+    (9.5, 300.0, 0.09),
+    (2.0, 600.0, 0.04),
+    (0.0, 450.0, None),
+    (30.0, 1200.0, 0.15),
+    (45.0, 600.0, 0.1),
+    (60.0, 300.0, None),
+    (5.0, 900.0, 0.16),
+    (12.25, 600.0, 0.35),
+    (0.2, 300.0, 0.03),
+    (33.3, 2400.0, 0.07),
+)
+
+
+def repeated(n: int) -> Mission:
+    return Mission(
+        version=1,
+        waypoint=tuple(
+            Waypoint(depth_m=z, duration_s=t, limit_velocity_m_s=v)
+            for z, t, v in (CYCLE[i % len(CYCLE)] for i in range(n))
+        ),
+    )
+
+
+def fingerprint(check: MissionCheck) -> tuple[int, str, tuple[str, ...]]:
+    figures = (
+        check.predicted_duration_s,
+        check.predicted_energy_wh,
+        check.piston_energy_wh,
+        check.electronics_energy_wh,
+    )
+    digest = hashlib.sha256("\n".join(check.violations).encode()).hexdigest()
+    return len(check.violations), digest, tuple(x.hex() for x in figures)
+
+
+# Computed by check_mission before legs were cached (every leg enclosed anew): the
+# violations (count and SHA-256 of their lines) and the figures, bit for bit.
+@pytest.mark.parametrize(
+    ("rate", "expected"),
+    [
+        (
+            1.431e-6,
+            (
+                241,
+                "8e7aab6791e2d13c162c528cb3d9ee37e950c423cf1687031de317454ebeefa9",
+                (
+                    "0x1.49bcbc2e6cbb0p+18",
+                    "0x1.9080de55305b5p+8",
+                    "0x1.4c0c11bdaf51bp+7",
+                    "0x1.d4f5aaecb164fp+7",
+                ),
+            ),
+        ),
+        (
+            2e-7,  # slow piston: the vector field is beyond it on most legs
+            (
+                451,
+                "56e9eb436501489e756dd3419e7d2ed5256381f0e984bf68543e8d9b81333bb9",
+                (
+                    "0x1.49bcbc2e6cbb0p+18",
+                    "0x1.6398391298935p+10",
+                    "0x1.28f983b50266bp+10",
+                    "0x1.d4f5aaecb164fp+7",
+                ),
+            ),
+        ),
+    ],
+)
+def test_many_repeated_legs_give_the_same_verdict_as_before(
+    rate: float, expected: tuple[int, str, tuple[str, ...]]
+) -> None:
+    data = copy.deepcopy(PINNED)
+    data["float"]["piston_rate_max_m3_s"] = rate
+    check = check_mission(repeated(450), Config.model_validate(data))
+    assert fingerprint(check) == expected
+    # Readable samples of what the digest covers: a cached leg's lines carry its own index.
+    for i in (8, 8 + 15 * 29):
+        assert (
+            f"waypoint {i} (30 m): limit velocity 0.15 m/s is beyond the terminal descent "
+            "velocity 0.09677 m/s at 0 m (eq. 19)"
+        ) in check.violations
+    assert sum("battery exhausted" in v for v in check.violations) == 1
+
+
+def test_a_cached_leg_reports_like_a_fresh_one() -> None:
+    """The same leg early and late in a mission: the same lines, under each index."""
+    cfg = Config.model_validate(PINNED)
+    once = check_mission(repeated(13), cfg)
+    twice = check_mission(repeated(13 + 15), cfg)
+    late = [
+        v.replace("waypoint 27 ", "waypoint 12 ") for v in twice.violations if "waypoint 27 " in v
+    ]
+    assert late == [v for v in once.violations if v.startswith("waypoint 12 ")]
+    assert late  # 12.25 m at 0.35 m/s: three violations

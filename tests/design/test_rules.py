@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from mpmath import iv
 
 from seabotd.config import Config, load_config
 from seabotd.design import (
@@ -30,7 +31,7 @@ from seabotd.design import (
     tube_min_thickness,
     tube_radial_travel,
 )
-from seabotd.design.rules import _atan
+from seabotd.design.rules import _atan, _Grad
 
 REF = load_config(None)
 FL = REF.float
@@ -191,6 +192,67 @@ def test_enclose_out_of_budget_is_still_sound() -> None:
     e = enclose(lambda x: x[0] ** 2 - x[0], [(-1.0, 2.0)], rel_tol=1e-12, max_boxes=4)
     assert not e.tight
     assert e.lo <= -0.25 and e.hi >= 2.0
+
+
+# Enclosures of the reference float's on-field u (eq. 17 with y = 0) and of the disturbed
+# u (w in +-5 mm/s) over a few legs, bit for bit as the enclosure computed them before it
+# was made faster (constants converted once, the zero terms of the product rule dropped,
+# the point values evaluated as gradient-free _Grad values): every interval operation is
+# correctly rounded, so the bounds and the number of boxes must not change at all.
+_A_REF = 1025.0 * 9.81 / 18.0
+_B_REF = 1.0 * 4.5e-2 * 1025.0 / (2.0 * 18.0)
+EXACT_NOMINAL = [
+    ((0.0, 10.0, 0.04), ("0x0.0p+0", "0x1.67a6b60a7605bp-24", 67)),
+    ((25.0, 17.0, 0.04), ("-0x1.67c23818c505dp-24", "0x0.0p+0", 61)),
+    ((2.0, 30.0, 0.15), ("-0x1.a14b9b803edafp-24", "0x1.c9a0a09250fdfp-20", 81)),
+    ((60.0, 5.0, 0.16), ("-0x1.11d2c5b789746p-19", "0x1.05d5f0b64b7e6p-23", 87)),
+    ((17.5, 17.6, 0.3), ("-0x1.c2637df54300ep-21", "0x0.0p+0", 3)),
+    ((45.0, 12.25, 0.02), ("-0x1.6a5f9380b8706p-25", "0x0.0p+0", 19)),
+]
+EXACT_DISTURBED = [
+    ((0.0, 10.0, 0.04), ("-0x1.3a076f32c158fp-17", "0x1.381d59edd57cdp-17", 57)),
+    ((30.0, 2.0, 0.07), ("-0x1.438cb88171631p-17", "0x1.4594050aaec5ap-17", 81)),
+]
+
+
+def _leg_field(start: float, end: float, speed: float) -> VectorField:
+    return VectorField(_A_REF, _B_REF, 2.15e-6, 1.0, VectorField.beta_for(speed), end, -1.0)
+
+
+@pytest.mark.parametrize(("leg", "expected"), EXACT_NOMINAL)
+def test_leg_enclosure_is_bit_exact(
+    leg: tuple[float, float, float], expected: tuple[str, str, int]
+) -> None:
+    start, end, speed = leg
+    e = _leg_field(start, end, speed).rate_bound((min(start, end), max(start, end)))
+    assert (e.lo.hex(), e.hi.hex(), e.boxes) == expected
+    assert e.tight
+
+
+@pytest.mark.parametrize(("leg", "expected"), EXACT_DISTURBED)
+def test_disturbed_leg_enclosure_is_bit_exact(
+    leg: tuple[float, float, float], expected: tuple[str, str, int]
+) -> None:
+    start, end, speed = leg
+    depths = (min(start, end), max(start, end))
+    e = _leg_field(start, end, speed).disturbed_rate_bound(depths, 5e-3)
+    assert (e.lo.hex(), e.hi.hex(), e.boxes) == expected
+
+
+def test_gradient_values_equal_the_plain_interval_evaluation() -> None:
+    """The enclosure evaluates f on _Grad values, with and without a gradient, where the
+    formulas were written for intervals: the value must be the same interval exactly."""
+    vf = _leg_field(3.0, 21.5, 0.07)
+    for lo, hi in [(3.0, 21.5), (3.0, 3.0), (10.1, 10.2), (21.5, 21.5), (0.0, 50.0)]:
+        x = iv.mpf([lo, hi])
+        plain = vf.u_on_field(x)
+        with_gradient = vf.u_on_field(_Grad(x, (1,)))
+        without = vf.u_on_field(_Grad(x, ()))
+        assert plain._mpi_ == with_gradient.v._mpi_ == without.v._mpi_
+        w = iv.mpf([-5e-3, 2e-3])
+        plain = vf.u_disturbed(x, w)
+        grad = vf.u_disturbed(_Grad(x, (1, 0)), _Grad(w, (0, 1)))
+        assert plain._mpi_ == grad.v._mpi_
 
 
 def _u_nominal(z: np.ndarray, vf: VectorField) -> np.ndarray:

@@ -2,18 +2,24 @@
 
 from __future__ import annotations
 
+import math
 from datetime import UTC, datetime
 from pathlib import Path
 
 import pytest
+from pydantic import ValidationError
 
 from seabotd.config import MissionLimits
 from seabotd.errors import MissionError, SeabotError
 from seabotd.mission.model import (
+    MAX_LEGS,
+    MAX_WAYPOINT_DURATION_S,
+    MAX_WAYPOINTS,
     MISSION_VERSION,
     Mission,
     Waypoint,
     check_limits,
+    distinct_legs,
     load_mission,
     parse_mission,
 )
@@ -215,6 +221,154 @@ def test_missing_file(tmp_path: Path) -> None:
 def test_mission_error_is_a_seabot_error() -> None:
     assert issubclass(MissionError, SeabotError)
     assert MISSION_VERSION == 1
+
+
+# -- size and sanity limits ----------------------------------------------------------------
+
+
+def stops(n: int, depths: tuple[float, ...] = (10.0, 20.0)) -> list[dict[str, object]]:
+    return [{"depth_m": depths[i % len(depths)], "duration_s": 60.0} for i in range(n)]
+
+
+def test_the_most_waypoints_is_accepted() -> None:
+    mission = parse_mission({"version": 1, "waypoint": stops(MAX_WAYPOINTS)})
+    assert len(mission.waypoint) == MAX_WAYPOINTS
+    assert mission.legs == 3  # 0 -> 10, 10 -> 20, 20 -> 10
+
+
+def test_too_many_waypoints_is_refused_in_one_line() -> None:
+    with pytest.raises(MissionError) as info:
+        parse_mission({"version": 1, "waypoint": stops(MAX_WAYPOINTS + 1)}, "big.toml")
+    message = str(info.value)
+    assert message == (
+        f"big.toml: waypoint: Value error, {MAX_WAYPOINTS + 1} waypoints, more than the "
+        f"limit of {MAX_WAYPOINTS} (docs/mission.md)"
+    )
+
+
+def test_too_many_waypoints_is_refused_before_validating_them() -> None:
+    # A million waypoints that are not even tables: one line, about the count.
+    with pytest.raises(MissionError, match=r"^m: waypoint: .*1000000 waypoints") as info:
+        parse_mission({"version": 1, "waypoint": [None] * 1_000_000}, "m")
+    assert ";" not in str(info.value)
+
+
+def test_too_many_distinct_legs_is_refused() -> None:
+    depths = tuple(i / 10 for i in range(1, MAX_LEGS + 1))  # 0.1 ... m: a leg each
+    parse_mission({"version": 1, "waypoint": stops(MAX_LEGS, depths)})
+    more = (*depths, depths[-1] + 0.1)
+    with pytest.raises(MissionError) as info:
+        parse_mission({"version": 1, "waypoint": stops(MAX_LEGS + 1, more)}, "m")
+    assert str(info.value) == (
+        f"m: waypoint: Value error, {MAX_LEGS + 1} distinct legs (from depth, to depth, "
+        f"limit velocity), more than the limit of {MAX_LEGS} (docs/mission.md)"
+    )
+
+
+def test_a_staircase_profile_down_to_50_m_and_back_fits_the_leg_limit() -> None:
+    down = [round(0.2 * i, 1) for i in range(1, 251)]  # 0.2 ... 50 m
+    up = [round(0.2 * i, 1) for i in range(249, -1, -1)]  # 49.8 ... 0 m
+    mission = parse_mission({"version": 1, "waypoint": stops(500, tuple(down + up))})
+    assert mission.legs == MAX_LEGS == 500
+
+
+def test_distinct_legs_counts_depth_changes_and_velocities() -> None:
+    waypoints = (
+        Waypoint(depth_m=5.0, duration_s=60.0),  # 0 -> 5
+        Waypoint(depth_m=5.0, duration_s=60.0),  # no depth change: no leg
+        Waypoint(depth_m=0.0, duration_s=60.0),  # 5 -> 0
+        Waypoint(depth_m=5.0, duration_s=60.0),  # 0 -> 5 again
+        Waypoint(depth_m=0.0, duration_s=60.0, limit_velocity_m_s=0.04),  # another speed
+    )
+    assert distinct_legs(waypoints) == 3
+
+
+def test_the_empty_waypoint_list_is_one_line() -> None:
+    with pytest.raises(MissionError) as info:
+        parse_mission({"version": 1, "waypoint": []}, "m")
+    assert str(info.value) == "m: waypoint: Value error, at least one waypoint is required"
+
+
+def test_an_invalid_waypoint_is_not_also_reported_as_missing() -> None:
+    with pytest.raises(MissionError) as info:
+        parse_mission({"version": 1, "waypoint": [{"depth_m": -1.0, "duration_s": 60}]}, "m")
+    assert str(info.value) == "m: waypoint.0.depth_m: Input should be greater than or equal to 0"
+
+
+@pytest.mark.parametrize(
+    "start",
+    [
+        "0001-01-01T00:00:00Z",
+        "9999-12-31T23:59:59Z",
+        "1999-12-31T23:59:59Z",
+        "2100-01-01T00:00:00Z",
+        "2100-01-01T03:00:00+02:00",
+    ],
+)
+def test_start_far_in_the_past_or_future_is_refused(start: str) -> None:
+    with pytest.raises(MissionError) as info:
+        parse_mission(one_waypoint(start=start), "m.toml")
+    message = str(info.value)
+    assert message.startswith("m.toml: start: ")
+    assert message.endswith("is not between 2000-01-01 and 2100-01-01 UTC (docs/mission.md)")
+    assert ";" not in message and "\n" not in message
+
+
+def test_start_bounds_as_toml_datetimes(tmp_path: Path) -> None:
+    for year in ("0001", "9999"):
+        text = VALID.replace('start = "now"', f"start = {year}-06-01T00:00:00Z")
+        _, message = refusal(tmp_path, text)
+        assert f"start: Value error, {year}-06-01T00:00:00+00:00 is not between" in message
+
+
+@pytest.mark.parametrize(
+    ("start", "expected"),
+    [
+        ("2000-01-01T00:00:00Z", datetime(2000, 1, 1, tzinfo=UTC)),
+        ("2099-12-31T23:59:59Z", datetime(2099, 12, 31, 23, 59, 59, tzinfo=UTC)),
+        ("2100-01-01T01:00:00+02:00", datetime(2099, 12, 31, 23, tzinfo=UTC)),
+    ],
+)
+def test_start_within_the_bounds_is_accepted(start: str, expected: datetime) -> None:
+    assert parse_mission(one_waypoint(start=start)).start == expected
+
+
+def test_a_stop_longer_than_30_days_is_refused() -> None:
+    assert MAX_WAYPOINT_DURATION_S == 30 * 86400
+    ok = {"version": 1, "waypoint": [{"depth_m": 5.0, "duration_s": 30 * 86400}]}
+    assert parse_mission(ok).duration_s == 30 * 86400
+    long = {"version": 1, "waypoint": [{"depth_m": 5.0, "duration_s": 30 * 86400 + 1}]}
+    with pytest.raises(MissionError) as info:
+        parse_mission(long, "m")
+    assert str(info.value) == (
+        "m: waypoint.0.duration_s: Value error, 2592001 s is longer than 30 days "
+        "(2592000 s), the longest stop"
+    )
+
+
+@pytest.mark.parametrize("key", ["depth_m", "duration_s", "limit_velocity_m_s"])
+@pytest.mark.parametrize("value", ["inf", "-inf", "nan"])
+def test_non_finite_numbers_are_refused(tmp_path: Path, key: str, value: str) -> None:
+    numbers = {"depth_m": "5.0", "duration_s": "60", "limit_velocity_m_s": "0.04"}
+    numbers[key] = value
+    text = "version = 1\n[[waypoint]]\n" + "".join(f"{k} = {v}\n" for k, v in numbers.items())
+    _, message = refusal(tmp_path, text)
+    assert f"waypoint.0.{key}: " in message
+    assert ";" not in message
+
+
+def test_non_finite_numbers_are_refused_by_the_model_itself() -> None:
+    for bad in (math.inf, math.nan):
+        with pytest.raises(ValidationError, match="finite"):
+            Waypoint(depth_m=bad, duration_s=60.0)
+        with pytest.raises(ValidationError, match="finite"):
+            Waypoint(depth_m=1.0, duration_s=60.0, limit_velocity_m_s=bad)
+
+
+def test_negative_zero_depth_is_zero() -> None:
+    mission = parse_mission({"version": 1, "waypoint": [{"depth_m": -0.0, "duration_s": 60}]})
+    assert math.copysign(1.0, mission.waypoint[0].depth_m) == 1.0
+    assert mission.legs == 0
 
 
 # -- limits --------------------------------------------------------------------------------
