@@ -157,8 +157,9 @@ def test_a_long_sensor_outage_surfaces_the_float(tmp_path: Path) -> None:
             emergency_at = t
         if topic.endswith("/sim/truth") and depth_at_900 is None and t >= 900.0:
             depth_at_900 = msg["depth_m"]
-    # The estimate stays valid for 20 s of prediction alone; 30 s after that
-    # ([safety] max_estimate_outage_s), safety acts.
-    assert emergency_at is not None and 745.0 <= emergency_at <= 755.0
+    # The estimate stays valid while predicting alone (until its sigma passes 6 cm,
+    # about 11 s, at most 20 s); 30 s after that ([safety] max_estimate_outage_s),
+    # safety acts.
+    assert emergency_at is not None and 738.0 <= emergency_at <= 755.0
     # The mission still wanted 3 m; safety brought the float up.
     assert depth_at_900 is not None and depth_at_900 < 0.3

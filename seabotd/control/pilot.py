@@ -59,9 +59,7 @@ class DepthPilot:
             z_meas = depth_m(pressure_pa, self.surface_ref.pressure_pa, self.rho_g)
         blind = False
         if at_surface:
-            if pressure_pa is not None:
-                ekf.hold(time_s, max(0.0, z_meas))
-            else:
+            if pressure_pa is None or not ekf.hold(time_s, max(0.0, z_meas)):
                 ekf.coast(dt)
             # Never sink blind: without a fresh trustworthy reading and a measured surface
             # pressure the float waits at the surface with the piston out.
@@ -71,8 +69,8 @@ class DepthPilot:
             )
         else:
             ekf.predict(v_m, dt)
-            if pressure_pa is not None:
-                ekf.update(time_s, z_meas)
+            if pressure_pa is None or not ekf.update(time_s, z_meas):
+                ekf.unobserved(dt)
         dz, z, v0, chi = ekf.x
         if at_surface and blind:
             cmd, departure = ctl.surface("wait"), None

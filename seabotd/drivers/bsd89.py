@@ -217,10 +217,13 @@ class Bsd89Reading:
     d1: int
     d2: int
     over_range: bool
+    temperature_trusted: bool = True
 
 
 TEMPERATURE_RANGE_C = (-10.0, 60.0)
-MAX_TEMPERATURE_STEP_C = 2.0
+TEMPERATURE_AGREE_C = 0.2
+"""Two temperature conversions in a row this close confirm each other (water changes
+far more slowly between two conversions, a second apart)."""
 
 
 class Bsd89:
@@ -236,6 +239,8 @@ class Bsd89:
         self._address = cfg.address
         self._calibration: Bsd89Calibration | None = None
         self._d2: int | None = None
+        self._d2_last_c = math.nan  # the last raw temperature read, adopted or not
+        self._d2_trusted = False
         self._since_d2 = 0
 
     @property
@@ -273,8 +278,10 @@ class Bsd89:
 
         Water temperature changes slowly, so, as ArduPilot's drivers for this sensor
         family do, the temperature conversion is refreshed every few pressure samples
-        instead of every one. A D2 implying an implausible temperature, or a jump of
-        more than 2 degC, is ignored and the previous one kept. Raises DeviceError
+        instead of every one. A D2 is adopted only when it is plausible and agrees
+        within 0.2 degC with the conversion before it (or with the adopted one); one
+        that does not is ignored, and until two agree again the readings say
+        `temperature_trusted=False`: the compensation may be off. Raises DeviceError
         (never returns junk zeros).
         """
         cal = self._calibration
@@ -299,25 +306,30 @@ class Bsd89:
             d1=d1,
             d2=d2,
             over_range=p_bar > full_scale or d1 >= ADC_MAX,
+            temperature_trusted=self._d2_trusted,
         )
 
     def _accept_d2(self, d2: int, cal: Bsd89Calibration) -> None:
         self._since_d2 = 0
         t_new = convert(0, d2, cal)[1]
+        plausible = TEMPERATURE_RANGE_C[0] <= t_new <= TEMPERATURE_RANGE_C[1]
+        last_c, self._d2_last_c = self._d2_last_c, t_new if plausible else math.nan
         if self._d2 is None:
-            if TEMPERATURE_RANGE_C[0] <= t_new <= TEMPERATURE_RANGE_C[1]:
-                self._d2 = d2
-            else:
+            if not plausible:
                 raise ProtocolError(
                     f"89BSD at 0x{self._address:02x}: temperature {t_new:.1f} degC is implausible"
                 )
+            self._d2 = d2
             return
-        t_old = convert(0, self._d2, cal)[1]
-        if (
-            TEMPERATURE_RANGE_C[0] <= t_new <= TEMPERATURE_RANGE_C[1]
-            and abs(t_new - t_old) <= MAX_TEMPERATURE_STEP_C
+        adopted_c = convert(0, self._d2, cal)[1]
+        if plausible and (
+            abs(t_new - last_c) <= TEMPERATURE_AGREE_C
+            or abs(t_new - adopted_c) <= TEMPERATURE_AGREE_C
         ):
             self._d2 = d2
+            self._d2_trusted = True
+        else:
+            self._d2_trusted = False
 
     async def _conversion(self, command: int) -> int:
         await self._write(command)
@@ -390,6 +402,8 @@ async def run_pressure_sensor(bus: Bus, i2c: I2CBus, cfg: PressureSensorConfig) 
             )
         else:
             reason = plausible.check(time_s, reading.pressure_pa)
+            if not reason and not reading.temperature_trusted:
+                reason = "temperature unconfirmed (compensation may be off)"
             if stuck.update(reading.d1):
                 reason = f"stuck: D1 = {reading.d1} for {cfg.stuck_samples} samples"
                 health.down(time_s, reason)

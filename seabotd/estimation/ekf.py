@@ -14,8 +14,14 @@ discretised by Euler (the paper's scheme). Beyond the paper:
   state that drifted during a long outage is pulled back by the good readings;
 * Joseph-form update, symmetrisation and a reset to the prior if anything turns
   non-finite, so the covariance stays symmetric positive definite;
+* honest uncertainty without readings: a step with no accepted reading (`unobserved`)
+  widens the covariance by an unmodelled acceleration (`prediction_noise_m_s2`: the
+  compressibility mismatch, a stale piston reading), so that the stated sigma covers
+  what pure prediction can drift;
 * `valid` is False before the first reading, while only predicting for longer than
-  `max_prediction_s`, and after a reset.
+  `max_prediction_s` or with a depth sigma above `max_prediction_sigma_m`, after
+  `max_rejects` readings in a row disagreed with the state (it is not confident), at
+  the surface more than `max_hold_s` after the last reading, and after a reset.
 
 The algebra is written out on Python floats: the matrices are 4x4 with a known
 structure, and at 5 Hz (300 000 steps in a 17 h simulation) numpy's per-call overhead
@@ -83,6 +89,9 @@ class DepthEkf:
         self.consecutive_rejects = 0
         self.last_innovation = 0.0
         self._since_update_s = math.inf
+        self._held = False  # (z, dz) pinned at the surface, not predicted
+        self._max_var = cfg.max_prediction_sigma_m**2
+        self._q_unobserved = cfg.prediction_noise_m_s2**2
         self._last_z = 0.0  # the last depth a reading confirmed: where a reset restarts
         self.x: list[float] = [0.0] * 4
         self.p: Matrix = _diag([0.0] * 4)
@@ -100,7 +109,12 @@ class DepthEkf:
 
     @property
     def valid(self) -> bool:
-        return self._since_update_s <= self.cfg.max_prediction_s
+        c = self.cfg
+        if self.consecutive_rejects >= c.max_rejects:
+            return False
+        if self._held:
+            return self._since_update_s <= c.max_hold_s
+        return self._since_update_s <= c.max_prediction_s and self.p[1][1] <= self._max_var
 
     def _pin(self, dz: float, z: float, var_dz: float) -> None:
         """Set (dz, z) with fresh variances, uncorrelated with (V0, chi)."""
@@ -114,6 +128,7 @@ class DepthEkf:
         p[0][0] = var_dz
         p[1][1] = self._r
         self._since_update_s = 0.0
+        self._held = False
         self._last_z = z
         self._candidates.clear()
         self.consecutive_rejects = 0
@@ -127,6 +142,7 @@ class DepthEkf:
         if not math.isfinite(z):
             self.rejected += 1
             return False
+        self._held = True
         if abs(z - self.x[1]) > self.cfg.surface_gate_m and math.isfinite(self._since_update_s):
             self.rejected += 1
             self.consecutive_rejects += 1
@@ -136,11 +152,25 @@ class DepthEkf:
             if self._candidates:
                 return False
         self._pin(0.0, z, 1e-6)
+        self._held = True
         return True
 
     def coast(self, dt: float) -> None:
         """Time passes at the surface without a reading: the held depth ages out of `valid`."""
         self._since_update_s += dt
+
+    def unobserved(self, dt: float) -> None:
+        """A predicted step that no reading confirmed: widen (dz, z) by the unmodelled
+        acceleration (white, spectral density prediction_noise_m_s2^2)."""
+        q = self._q_unobserved
+        if q <= 0.0 or dt <= 0.0:
+            return
+        p = self.p
+        p[0][0] += q * dt
+        cross = q * dt * dt / 2.0
+        p[0][1] += cross
+        p[1][0] += cross
+        p[1][1] += q * dt * dt * dt / 3.0
 
     def observe_v0(self, v0_m3: float, sigma_m3: float) -> None:
         """Fuse a direct observation of V0 (e.g. where the float left the surface)."""
@@ -156,6 +186,7 @@ class DepthEkf:
         rows 2 and 3 of A are the identity and row 1 is (dt, 1, 0, 0)."""
         f0 = jacobian(self.x, v_m, dt, self.a, self.b)[0]
         self.x = transition(self.x, v_m, dt, self.a, self.b)
+        self._held = False
         if dt != self._q_dt:
             self._q = self._process_noise(dt)
             self._q_dt = dt

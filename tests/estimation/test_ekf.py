@@ -3,6 +3,7 @@ re-acquisition, covariance hygiene and non-finite inputs."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import random
 from collections.abc import Iterator
@@ -314,7 +315,8 @@ def test_a_blown_up_state_is_reset_counted_and_recovers(holding: Holding) -> Non
 
 
 def test_valid_only_while_readings_are_recent() -> None:
-    ekf = make_ekf()
+    # The time limit alone (the sigma bound is the next test's).
+    ekf = DepthEkf(A, B, CFG.model_copy(update={"max_prediction_sigma_m": 1e9}))
     assert not ekf.valid
     ekf.predict(-CFG.v0_prior_m3, DT)
     assert not ekf.valid
@@ -328,6 +330,46 @@ def test_valid_only_while_readings_are_recent() -> None:
     ekf.predict(-CFG.v0_prior_m3, DT)
     assert not ekf.valid  # 20.2 s
     assert ekf.update((steps + 2) * DT, 0.001)
+    assert ekf.valid
+
+
+def test_an_unconfirmed_prediction_widens_until_it_is_not_valid() -> None:
+    """At a stop with V0 and chi known, prediction alone drifts by the model mismatch: the
+    stated sigma grows with the unmodelled acceleration and ends validity near 11 s."""
+    ekf = make_ekf()
+    ekf.x = [0.0, 5.0, 1e-5, 2e-6]
+    ekf.p = [[1e-6 if i == j else 0.0 for j in range(4)] for i in range(4)]
+    ekf.p[2][2], ekf.p[3][3] = 1e-16, 1e-18
+    assert ekf.update(0.0, 5.0)
+    v_m = ekf.equilibrium_volume(5.0)
+    sigmas, t, last_valid = [], 0.0, 0.0
+    while t < 30.0:
+        ekf.predict(v_m, DT)
+        ekf.unobserved(DT)
+        t += DT
+        sigmas.append(math.sqrt(ekf.p[1][1]))
+        if ekf.valid:
+            last_valid = t
+    q = CFG.prediction_noise_m_s2**2
+    expected = math.sqrt(q) * 10.0**1.5 / math.sqrt(3.0)  # sqrt(q t^3 / 3) at 10 s
+    assert sigmas[49] == pytest.approx(expected, rel=0.2)
+    assert all(b >= a for a, b in itertools.pairwise(sigmas))
+    assert 9.0 <= last_valid <= 13.0
+
+
+def test_readings_rejected_in_a_row_make_the_estimate_not_confident() -> None:
+    ekf = make_ekf()
+    ekf.x = [0.0, 5.0, 1e-5, 2e-6]
+    assert ekf.update(0.0, 5.0)
+    assert ekf.valid
+    v_m = ekf.equilibrium_volume(5.0)
+    for k in range(CFG.max_rejects):
+        assert ekf.valid
+        ekf.predict(v_m, DT)
+        assert not ekf.update((k + 1) * DT, 5.0 + 0.3 * (-1) ** k)  # far off, and jumping
+    assert not ekf.valid
+    ekf.predict(v_m, DT)
+    assert ekf.update((CFG.max_rejects + 1) * DT, 5.0)
     assert ekf.valid
 
 

@@ -156,7 +156,7 @@ def test_a_short_burst_at_a_stop_is_ridden_out(simulate: Simulate) -> None:
     "cfg",
     [
         pytest.param(faults(piston_offset_m3=-2e-4), id="float too heavy"),
-        pytest.param({"estimation": {"v0_prior_m3": 1.0}}, id="absurd V0 prior"),
+        pytest.param(faults(piston_offset_m3=-1e-5), id="float 10 mL too heavy"),
     ],
 )
 def test_every_emergency_ends_the_run_with_exit_1(simulate: Simulate, cfg: dict[str, Any]) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import math
 import random
@@ -19,12 +20,13 @@ from seabotd.drivers.bsd89 import (
     ADC_MAX,
     REFERENCE_CALIBRATION,
     Bsd89,
+    Bsd89Reading,
     d1_for_pressure,
     d2_for_temperature,
     encode_prom,
     run_pressure_sensor,
 )
-from seabotd.errors import DeviceIOError, ProtocolError
+from seabotd.errors import DeviceError, DeviceIOError, ProtocolError
 from seabotd.messages import DeviceHealth, PressureSample
 from seabotd.sim.bsd89 import Bsd89Emulator
 from seabotd.sim.faults import FaultSchedule
@@ -243,8 +245,9 @@ def test_frontend_samples_on_a_drift_free_schedule() -> None:
     for k, s in enumerate(run.samples):
         assert s.time_s == pytest.approx(t0 + 0.2 * k, abs=1e-6)
         assert not s.over_range
-        # A new stream earns trust: the first readings only confirm each other.
-        assert s.valid == (k >= 4), s.reason
+        # A new stream earns trust: the first readings only confirm each other, and
+        # the temperature is confirmed by the second conversion (sample 5).
+        assert s.valid == (k >= 5), s.reason
     pressures = [s.pressure_pa for s in run.samples]
     assert statistics.fmean(pressures) == pytest.approx(TRUE_PA, abs=3.0)
     assert 7.0 < statistics.stdev(pressures) < 13.0
@@ -275,7 +278,7 @@ def test_nack_fault_reports_down_once_and_up_once(caplog: pytest.LogCaptureFixtu
     valid_times = [s.time_s for s in run.samples if s.valid]
     # 10 readings each side of the gap; after a gap of more than confirm_gap_s the
     # first 4 of them only confirm each other (5 agreeing readings earn trust).
-    assert len([t for t in valid_times if t < 2.0]) == 6
+    assert len([t for t in valid_times if t < 2.0]) == 5  # first temperature at sample 5
     assert len([t for t in valid_times if t >= 3.0]) == 6
     warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
     assert len(warnings) == 1
@@ -317,7 +320,7 @@ def test_stuck_is_detected_after_stuck_samples() -> None:
     # is the sample at 1.83 + 9 * 0.2.
     first_invalid = 1.83 + 9 * 0.2
     for k, s in enumerate(run.samples):
-        expected_valid = k >= 4 and not (first_invalid - 0.01 < s.time_s < 10.0)
+        expected_valid = k >= 5 and not (first_invalid - 0.01 < s.time_s < 10.0)
         assert s.valid == expected_valid, s
     frozen = {s.pressure_pa for s in run.samples if 1.8 < s.time_s < 10.0}
     assert len(frozen) == 1
@@ -329,8 +332,8 @@ def test_stuck_is_detected_after_stuck_samples() -> None:
 
 def test_without_noise_a_constant_pressure_looks_stuck() -> None:
     run = run_frontend(3.0, noise_pa=0.0, cfg=PressureSensorConfig(stuck_samples=8))
-    # 4 readings confirm the stream, then the 8th identical count marks it stuck.
-    assert [s.valid for s in run.samples[:9]] == [False] * 4 + [True] * 3 + [False] * 2
+    # The temperature is confirmed at sample 5, then the 8th identical count is stuck.
+    assert [s.valid for s in run.samples[:9]] == [False] * 5 + [True] * 2 + [False] * 2
 
 
 async def test_temperature_is_refreshed_every_few_samples() -> None:
@@ -360,3 +363,39 @@ async def test_a_garbage_temperature_is_ignored() -> None:
     after = await sensor.sample()
     assert after.pressure_pa == pytest.approx(TRUE_PA, abs=0.1)
     assert after.temperature_c == pytest.approx(good.temperature_c, abs=1e-3)
+    # Until two conversions agree again, the compensation is not vouched for.
+    assert not after.temperature_trusted
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_garbage_temperatures_cannot_walk_the_compensation_away(seed: int) -> None:
+    """A random D2 that happens to land near the adopted one must not be a step of a walk
+    that ends far from the truth and then refuses the true temperature (a lock-up)."""
+
+    async def scenario() -> list[tuple[float, Bsd89Reading]]:
+        loop = asyncio.get_running_loop()
+        t0 = loop.time()
+        emu = Bsd89Emulator(
+            constant(),
+            lambda: loop.time() - t0,
+            FaultSchedule([fault("garbage", 2.0, 60.0)], "pressure"),
+            random.Random(seed),
+            0.0,
+        )
+        i2c = EmulatedI2CBus({ADDRESS: emu})
+        sensor = Bsd89(i2c, PressureSensorConfig(conversion_wait_s=0.01, temperature_every=1))
+        await sensor.init()
+        await sensor.sample()
+        readings = []
+        while loop.time() - t0 < 70.0:
+            with contextlib.suppress(DeviceError):  # a garbage D1 of 0: "not finished"
+                readings.append((loop.time() - t0, await sensor.sample()))
+            await asyncio.sleep(0.2)
+        return readings
+
+    with asyncio.Runner(loop_factory=VirtualTimeLoop) as runner:
+        readings = runner.run(scenario())
+    after = [r for t, r in readings if t > 63.0]
+    assert len(after) > 20 and all(r.temperature_trusted for r in after[2:])
+    assert all(r.temperature_c == pytest.approx(TRUE_C, abs=0.05) for r in after[2:])
+    assert all(r.pressure_pa == pytest.approx(TRUE_PA, abs=60.0) for r in after[2:])
