@@ -571,8 +571,11 @@ async def run_piston(
                     emergency_sent = True
                     _log.warning("piston: emergency commanded, the board drives out")
                 write = value != written or now - written_at >= cfg.refresh_s
-                time_s = loop.time()
                 block = await board.exchange(value if write else None)
+                # The block is the board's state when it was read, the exchange's last
+                # transfer: stamp it then (at --speed F the loop clock runs F times
+                # faster than the code, and a stamp taken before the write drifts).
+                time_s = loop.time()
                 if write:
                     written = value
                     written_at = now
