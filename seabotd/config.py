@@ -30,6 +30,8 @@ from pydantic import (
 from seabotd.errors import ConfigError
 
 CONFIG_VERSION = 1
+MAX_CHI_M2 = 1e-4
+"""The largest plausible compressibility: 5 L lost at 50 m (the reference float: 2e-6)."""
 
 MAX_FILE_BYTES = 1024 * 1024
 """A config or mission file larger than this (1 MiB) is refused unread."""
@@ -82,8 +84,8 @@ class FloatConfig(Section):
     added_mass_kg: float = Field(9.0, ge=0, le=1000)
     water_density_kg_m3: float = Field(1025.0, ge=900, le=1300)
     gravity_m_s2: float = Field(9.81, ge=9.7, le=9.9)
-    cross_section_m2: float = Field(4.5e-2, gt=0, le=10)
-    drag_coefficient: float = Field(1.0, gt=0, le=10)
+    cross_section_m2: float = Field(4.5e-2, ge=1e-4, le=10)
+    drag_coefficient: float = Field(1.0, ge=0.01, le=10)
     chi_m2: float = Field(2.15e-6, ge=-1e-3, le=1e-3)
     piston_volume_min_m3: float = Field(-2.148e-5, ge=-0.1, le=0.1)
     piston_volume_max_m3: float = Field(1.503e-4, ge=-0.1, le=0.1)
@@ -229,7 +231,12 @@ class EstimationConfig(Section):
     reacquire_tolerance_m: float = Field(0.02, gt=0)
     max_prediction_s: float = Field(20.0, gt=0, le=3600)
     surface_gate_m: float = Field(0.5, gt=0)
-    surface_samples: int = Field(10, ge=1)
+    surface_samples: int = Field(10, ge=2)
+    surface_still_pa_s: float = Field(50.0, gt=0)
+    prediction_noise_m_s2: float = Field(3e-3, ge=0)
+    max_prediction_sigma_m: float = Field(0.06, gt=0)
+    max_hold_s: float = Field(0.1, gt=0)
+    max_rejects: int = Field(3, ge=1)
 
 
 class ControlConfig(Section):
@@ -302,7 +309,7 @@ class SimConfig(Section):
     piston_offset_m3: float = Field(1.503e-4, ge=-0.1, le=0.1)
     chi_m2: float = Field(2.0e-6, ge=-1e-3, le=1e-3)
     chi2_m: float = Field(2.0e-8, ge=-1e-3, le=1e-3)
-    drag_coefficient: float = Field(1.0, gt=0, le=10)
+    drag_coefficient: float = Field(1.0, ge=0.01, le=10)
     water_density_kg_m3: float = Field(1025.0, ge=900, le=1300)
     waterline_area_m2: float = Field(5e-3, gt=0, le=10)
     surface_damping_s_inv: float = Field(1.0, ge=0, le=100)
@@ -353,6 +360,25 @@ class Config(Section):
             )
         if self.version < 1:
             raise ValueError("version must be >= 1")
+        return self
+
+    @model_validator(mode="after")
+    def _priors(self) -> Config:
+        # V0 is the piston's offset from neutral at tick 0 (V_p = V_m + V0, V_m in
+        # [-stroke, 0]): a float that can both float and sink has V0 within the stroke.
+        # A prior far outside it is a typo that would throw the EKF off on its first step.
+        stroke = self.float.piston_stroke_ticks * self.float.piston_tick_volume_m3
+        v0 = self.estimation.v0_prior_m3
+        if not -stroke <= v0 <= 2.0 * stroke:
+            raise ValueError(
+                f"estimation.v0_prior_m3 = {v0:g} is outside [-{stroke:.3g}, {2 * stroke:.3g}] "
+                "m3 (minus one to two piston strokes): not a float this piston can trim"
+            )
+        chi = self.estimation.chi_prior_m2
+        if not 0.0 <= chi <= MAX_CHI_M2:
+            raise ValueError(
+                f"estimation.chi_prior_m2 = {chi:g} is outside [0, {MAX_CHI_M2:g}] m2"
+            )
         return self
 
 

@@ -23,7 +23,7 @@ class DepthPilot:
         self.rho_g = flt.water_density_kg_m3 * flt.gravity_m_s2
         self.ekf = DepthEkf(flt.a, flt.b, est)
         self.controller = DepthController(flt, ctl)
-        self.surface_ref = SurfaceReference(est.surface_samples)
+        self.surface_ref = SurfaceReference(est.surface_samples, est.surface_still_pa_s)
         self._last_t: float | None = None
         self._surface_since = -math.inf  # the float is assumed at rest at the surface at start
         self._last_reading_s = -math.inf
@@ -55,11 +55,13 @@ class DepthPilot:
                 and time_s - self._surface_since >= self.ctl.surface_settle_s
                 and z_rel < self.ctl.surface_depth_m
             ):
-                self.surface_ref.add(pressure_pa)
+                self.surface_ref.add(time_s, pressure_pa)
             z_meas = depth_m(pressure_pa, self.surface_ref.pressure_pa, self.rho_g)
+        # Without a measured surface pressure a reading gives no depth worth trusting.
+        usable = pressure_pa is not None and self.surface_ref.measured
         blind = False
         if at_surface:
-            if pressure_pa is None or not ekf.hold(time_s, max(0.0, z_meas)):
+            if not usable or not ekf.hold(time_s, max(0.0, z_meas)):
                 ekf.coast(dt)
             # Never sink blind: without a fresh trustworthy reading and a measured surface
             # pressure the float waits at the surface with the piston out.
@@ -69,7 +71,7 @@ class DepthPilot:
             )
         else:
             ekf.predict(v_m, dt)
-            if pressure_pa is None or not ekf.update(time_s, z_meas):
+            if not usable or not ekf.update(time_s, z_meas):
                 ekf.unobserved(dt)
         dz, z, v0, chi = ekf.x
         if at_surface and blind:

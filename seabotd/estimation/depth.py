@@ -2,36 +2,54 @@
 
 from __future__ import annotations
 
+from collections import deque
+
 
 class SurfaceReference:
-    """Running mean of the pressure read while the float is at the surface.
+    """The surface pressure: the mean of `samples` readings taken while the float rests
+    at the surface.
 
-    The mean restarts whenever the float comes back to the surface, so a long mission
-    follows the weather. Until the first sample the standard atmosphere is assumed.
+    A window of readings is adopted only when it shows no trend (the least-squares slope
+    within `still_pa_s`, 50 Pa/s is 5 mm/s): a float that is still sinking or rising
+    is not at rest, and averaging it would bias every depth of the dive. Until the first
+    window is adopted the standard atmosphere stands in and `measured` is False. Each
+    surfacing `restart()`s the window; the previous reference stays in force until a new
+    one is adopted, so a long mission follows the weather.
     """
 
-    __slots__ = ("_count", "_max", "_sum", "pressure_pa")
+    __slots__ = ("_max", "_still", "_window", "measured", "pressure_pa", "settled")
 
-    def __init__(self, samples: int, initial_pa: float = 101325.0) -> None:
+    def __init__(self, samples: int, still_pa_s: float = 50.0, initial_pa: float = 101325.0) -> None:
         self._max = samples
-        self._sum = 0.0
-        self._count = 0
+        self._still = still_pa_s
+        self._window: deque[tuple[float, float]] = deque(maxlen=samples)
         self.pressure_pa = initial_pa
+        self.measured = False
+        self.settled = False  # a window was adopted since the last restart
 
     def restart(self) -> None:
-        self._sum = 0.0
-        self._count = 0
+        self._window.clear()
+        self.settled = False
 
-    def add(self, pressure_pa: float) -> None:
-        if self._count >= self._max:
-            return
-        self._sum += pressure_pa
-        self._count += 1
-        self.pressure_pa = self._sum / self._count
-
-    @property
-    def measured(self) -> bool:
-        return self._count > 0
+    def add(self, time_s: float, pressure_pa: float) -> bool:
+        """Feed a reading taken at the surface; True when it completed an adopted window."""
+        if self.settled:
+            return False
+        window = self._window
+        window.append((time_s, pressure_pa))
+        if len(window) < self._max:
+            return False
+        n = len(window)
+        t_mean = sum(t for t, _ in window) / n
+        p_mean = sum(p for _, p in window) / n
+        denom = sum((t - t_mean) ** 2 for t, _ in window)
+        slope = 0.0 if denom <= 0.0 else sum((t - t_mean) * (p - p_mean) for t, p in window) / denom
+        if abs(slope) > self._still:
+            return False
+        self.pressure_pa = p_mean
+        self.measured = True
+        self.settled = True
+        return True
 
 
 def depth_m(pressure_pa: float, surface_pa: float, rho_g: float) -> float:

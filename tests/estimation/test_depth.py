@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import random
+
 import pytest
 
 from seabotd.estimation.depth import SurfaceReference, depth_m
@@ -27,6 +29,10 @@ def test_depth_follows_the_surface_reference() -> None:
     )
 
 
+def feed(ref: SurfaceReference, t0: float, pressures: list[float]) -> list[bool]:
+    return [ref.add(t0 + 0.2 * i, p) for i, p in enumerate(pressures)]
+
+
 def test_reference_starts_at_the_standard_atmosphere() -> None:
     ref = SurfaceReference(samples=10)
     assert ref.pressure_pa == 101325.0
@@ -34,55 +40,43 @@ def test_reference_starts_at_the_standard_atmosphere() -> None:
     assert SurfaceReference(samples=10, initial_pa=99000.0).pressure_pa == 99000.0
 
 
-def test_reference_is_the_running_mean_of_its_samples() -> None:
+def test_a_still_window_is_adopted_as_its_mean() -> None:
+    rng = random.Random(2)
     ref = SurfaceReference(samples=10)
-    ref.add(100000.0)
-    assert ref.measured
-    assert ref.pressure_pa == 100000.0
-    ref.add(100200.0)
-    assert ref.pressure_pa == pytest.approx(100100.0)
-    ref.add(100400.0)
-    assert ref.pressure_pa == pytest.approx(100200.0)
+    readings = [100_500.0 + rng.gauss(0.0, 10.0) for _ in range(10)]
+    assert feed(ref, 0.0, readings) == [False] * 9 + [True]
+    assert ref.measured and ref.settled
+    assert ref.pressure_pa == pytest.approx(sum(readings) / 10)
+    # Once adopted, later readings (the float diving) do not move it.
+    feed(ref, 2.0, [150_000.0, 200_000.0])
+    assert ref.pressure_pa == pytest.approx(sum(readings) / 10)
 
 
-def test_reference_stops_after_its_sample_count() -> None:
-    ref = SurfaceReference(samples=3)
-    for p in (100000.0, 100100.0, 100200.0):
-        ref.add(p)
-    assert ref.pressure_pa == pytest.approx(100100.0)
-    # Once the float dives the readings are not surface readings any more.
-    ref.add(150000.0)
-    ref.add(200000.0)
-    assert ref.pressure_pa == pytest.approx(100100.0)
-
-
-def test_restart_forgets_the_old_samples() -> None:
-    ref = SurfaceReference(samples=3)
-    for p in (100000.0, 100000.0, 100000.0):
-        ref.add(p)
-    ref.restart()
+def test_a_moving_float_is_not_at_rest() -> None:
+    """A float that sinks from the start (ballasted heavy) must not lend its first
+    readings to the reference: that bias would follow every depth of the dive."""
+    ref = SurfaceReference(samples=10, still_pa_s=50.0)
+    sinking = [101_325.0 + RHO_G * 0.5 * 0.01 * (0.2 * i) ** 2 for i in range(60)]
+    assert not any(feed(ref, 0.0, sinking))
     assert not ref.measured
-    # Until the first new sample the previous reference is kept.
-    assert ref.pressure_pa == pytest.approx(100000.0)
-    ref.add(102000.0)
-    assert ref.measured
-    assert ref.pressure_pa == pytest.approx(102000.0)
-    ref.add(102200.0)
-    assert ref.pressure_pa == pytest.approx(102100.0)
+    assert ref.pressure_pa == 101325.0
+    steady = [101_325.0 + RHO_G * 0.004 * 0.2 * i for i in range(10)]  # 4 mm/s: still enough
+    assert feed(ref, 20.0, steady)[-1]
 
 
-def test_restart_allows_a_full_new_set_of_samples() -> None:
-    ref = SurfaceReference(samples=2)
-    ref.add(100000.0)
-    ref.add(100000.0)
+def test_restart_keeps_the_old_reference_until_a_new_one_is_adopted() -> None:
+    ref = SurfaceReference(samples=3)
+    feed(ref, 0.0, [100_000.0] * 3)
     ref.restart()
-    for p in (101000.0, 101200.0, 190000.0):
-        ref.add(p)
-    assert ref.pressure_pa == pytest.approx(101100.0)
+    assert ref.measured and not ref.settled
+    assert ref.pressure_pa == pytest.approx(100_000.0)
+    feed(ref, 10.0, [102_000.0, 102_010.0])
+    assert ref.pressure_pa == pytest.approx(100_000.0)
+    assert feed(ref, 10.4, [102_020.0]) == [True]
+    assert ref.pressure_pa == pytest.approx(102_010.0)
 
 
 def test_depth_from_the_measured_reference() -> None:
-    ref = SurfaceReference(samples=5)
-    for p in (100990.0, 101010.0):
-        ref.add(p)
+    ref = SurfaceReference(samples=2)
+    feed(ref, 0.0, [101_000.0, 101_000.0])
     assert depth_m(101000.0 + RHO_G * 17.5, ref.pressure_pa, RHO_G) == pytest.approx(17.5)

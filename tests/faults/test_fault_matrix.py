@@ -80,9 +80,9 @@ def test_a_heavy_float_with_a_blind_sensor_is_not_reported_at_the_surface(
     assert run.code == 1, run.stderr
     assert "Traceback" not in run.stderr
     assert run.mcap_complete
-    # At rest at start it is taken to be at the surface (its surface pressure is read
-    # there), so a float already sinking then is a few cm off; never more than 0.2 m.
-    lies = [bad for bad in run.lying_estimates() if abs(bad[1]) > 0.2]
+    # Sinking from the start, it is never at rest at the surface: no surface pressure
+    # is adopted, so no estimate claims a depth it cannot know.
+    lies = run.lying_estimates()
     assert not lies, lies[:3]
 
 
@@ -166,6 +166,8 @@ def test_every_emergency_ends_the_run_with_exit_1(simulate: Simulate, cfg: dict[
     assert run.failure_line.startswith("seabotd: mission failed: ")
     assert run.mcap_complete
     assert "Traceback" not in run.stderr
+    lies = run.lying_estimates()
+    assert not lies, lies[:3]
 
 
 def test_a_silent_piston_board_is_an_emergency(simulate: Simulate) -> None:
