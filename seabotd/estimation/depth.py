@@ -19,7 +19,9 @@ class SurfaceReference:
 
     __slots__ = ("_max", "_still", "_window", "measured", "pressure_pa", "settled")
 
-    def __init__(self, samples: int, still_pa_s: float = 50.0, initial_pa: float = 101325.0) -> None:
+    def __init__(
+        self, samples: int, still_pa_s: float = 50.0, initial_pa: float = 101325.0
+    ) -> None:
         self._max = samples
         self._still = still_pa_s
         self._window: deque[tuple[float, float]] = deque(maxlen=samples)
