@@ -4,8 +4,12 @@
     seabotd design [--config FILE] [--json]
     seabotd mission check MISSION.toml [--config FILE] [--json]
 
-Exit status: 0 done, 1 a failure while running, 2 bad input, 130 interrupted (Ctrl-C),
-143 terminated (SIGTERM). Both stops are clean: piston sent out, MCAP file closed.
+Exit status: 0 done; 1 a failure while running (a device, or the mission did not run as
+planned: ``seabotd: mission failed: <cause>`` after the log and summary); 2 bad input
+(a file, ``--speed`` outside 0.01..10000, a ``--log-dir`` that cannot be written or has
+less than 16 MiB free); 130 interrupted (Ctrl-C), 143 terminated (SIGTERM), whenever it
+comes. Every error is one ``seabotd: ...`` line on stderr, never a traceback. A stop
+while the mission runs is clean: piston sent out, MCAP file closed.
 """
 
 from __future__ import annotations
@@ -13,13 +17,20 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
+import math
+import os
+import shutil
 import signal
 import sys
-from collections.abc import Callable, Sequence
+import tempfile
+import threading
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from datetime import UTC, datetime
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from types import FrameType
+from typing import TYPE_CHECKING, Any
 
 from seabotd.clock import VirtualTimeLoop
 from seabotd.config import Config, load_config
@@ -28,7 +39,16 @@ from seabotd.mission.accept import accept_mission
 from seabotd.mission.model import Mission, load_mission
 from seabotd.sim.report import format_summary
 
+if TYPE_CHECKING:
+    from seabotd.daemon import RunResult
+
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 130, 143
+
+SPEED_MIN, SPEED_MAX = 0.01, 10_000.0
+"""The factors of real time `--speed` accepts (beyond, use `--speed max`)."""
+
+MIN_FREE_BYTES = 16 * 1024 * 1024
+"""A run is refused when the log directory's filesystem has less free space (16 MiB)."""
 
 
 def bundled(name: str) -> Path:
@@ -43,8 +63,11 @@ def _speed(text: str) -> float | None:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number or 'max'") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError("speed must be positive")
+    if not (math.isfinite(value) and SPEED_MIN <= value <= SPEED_MAX):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: a factor of real time must be within {SPEED_MIN:g}..{SPEED_MAX:g} "
+            "(or max, as fast as possible)"
+        )
     return value
 
 
@@ -88,6 +111,39 @@ def _log_path(log_dir: Path, float_id: str, when: datetime) -> Path:
     return path
 
 
+def _log_dir_problem(log_dir: Path) -> str | None:
+    """Create the MCAP directory and check a log can be written there: why not, or None.
+
+    Checked before the run starts: writable (a real probe file, not only the mode bits)
+    and at least `MIN_FREE_BYTES` free on its filesystem.
+    """
+    where = f"--log-dir {log_dir}"
+    try:
+        log_dir.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        return f"{where}: exists and is not a directory"
+    except OSError as exc:
+        return f"{where}: cannot create it: {exc.strerror or exc}"
+    if not os.access(log_dir, os.W_OK | os.X_OK):
+        return f"{where}: not writable"
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".seabotd-probe-", dir=log_dir)
+        try:
+            os.write(fd, b"seabotd\n")
+        finally:
+            os.close(fd)
+            os.unlink(probe)
+        free = shutil.disk_usage(log_dir).free
+    except OSError as exc:
+        return f"{where}: cannot write there: {exc.strerror or exc}"
+    if free < MIN_FREE_BYTES:
+        return (
+            f"{where}: only {free / 2**20:.1f} MiB free on its filesystem; a run needs "
+            f"{MIN_FREE_BYTES // 2**20} MiB"
+        )
+    return None
+
+
 class _Progress:
     """tqdm bar over mission time (lazy import: only long runs need it)."""
 
@@ -129,22 +185,29 @@ def _first_seabot_error(exc: BaseException) -> SeabotError | None:
 def run(args: argparse.Namespace) -> int:
     from seabotd.daemon import run_daemon, sim_epoch
 
+    mission_path = args.mission or bundled("missions/default.toml")
     try:
         cfg: Config = load_config(args.config)
-        mission_path = args.mission or bundled("missions/default.toml")
         mission: Mission = load_mission(mission_path)
         accept_mission(mission, cfg, str(mission_path))
     except SeabotError as exc:
         return _fail(str(exc), EXIT_USAGE)
+    except ArithmeticError as exc:  # the envelope's rules overflow at extreme values
+        return _fail(f"{mission_path}: the mission check cannot be computed ({exc})", EXIT_USAGE)
+    logging_on = not args.no_log and cfg.recorder.enabled
+    if logging_on:
+        problem = _log_dir_problem(args.log_dir)
+        if problem is not None:
+            return _fail(problem, EXIT_USAGE)
     if not args.sim:
         if not Path("/dev/i2c-1").exists():
             return _fail(
                 "hardware mode needs the float's I2C bus; on a laptop use --sim", EXIT_FAILED
             )
-        return _run_hardware(cfg, mission, args)
+        return _run_hardware(cfg, mission, args, logging_on)
 
     log_path = None
-    if not args.no_log:
+    if logging_on:
         log_path = _log_path(args.log_dir, cfg.float_id, sim_epoch(cfg, mission))
     print(
         f"seabotd: simulating {mission_path} ({mission.duration_s / 3600:.2f} h, "
@@ -174,7 +237,15 @@ def run(args: argparse.Namespace) -> int:
             f"simulated {result.sim_time_s:.0f} s in {result.wall_time_s:.1f} s "
             f"({result.sim_time_s / max(result.wall_time_s, 1e-9):.0f}x real time)"
         )
-    return code
+    return _failed(result, code)
+
+
+def _failed(result: RunResult | None, code: int) -> int:
+    """After the log and the summary: the cause when the mission did not run as planned."""
+    if result is None or result.failure is None:
+        return code
+    print(f"seabotd: mission failed: {result.failure}", file=sys.stderr)
+    return EXIT_FAILED if code == EXIT_OK else code
 
 
 async def _stoppable(main: Callable[[], Any], stopped: list[int]) -> Any:
@@ -187,11 +258,14 @@ async def _stoppable(main: Callable[[], Any], stopped: list[int]) -> Any:
         stopped.append(signal.SIGTERM)
         task.cancel()
 
+    previous = signal.getsignal(signal.SIGTERM)
     loop.add_signal_handler(signal.SIGTERM, stop)
     try:
         return await main()
     finally:
-        loop.remove_signal_handler(signal.SIGTERM)
+        loop.remove_signal_handler(signal.SIGTERM)  # which leaves SIGTERM's default action
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 def _execute(
@@ -206,13 +280,25 @@ def _execute(
         print(f"seabotd: {how}; piston sent out, log closed", file=sys.stderr)
         return (EXIT_TERMINATED if stopped else EXIT_INTERRUPTED), None
     except BaseException as exc:
-        err = _first_seabot_error(exc)
+        # A SeabotError, else an OSError (an I/O error, a full disk): no traceback either.
+        err: Exception | None = _first_seabot_error(exc) or _first_os_error(exc)
         if err is None:
             raise
         return _fail(str(err), EXIT_FAILED), None
 
 
-def _run_hardware(cfg: Config, mission: Mission, args: argparse.Namespace) -> int:
+def _first_os_error(exc: BaseException) -> OSError | None:
+    if isinstance(exc, OSError):
+        return exc
+    if isinstance(exc, BaseExceptionGroup):
+        for inner in exc.exceptions:
+            found = _first_os_error(inner)
+            if found is not None:
+                return found
+    return None
+
+
+def _run_hardware(cfg: Config, mission: Mission, args: argparse.Namespace, log: bool) -> int:
     from seabotd.daemon import run_daemon
     from seabotd.drivers.i2c import Smbus2Bus
 
@@ -220,14 +306,48 @@ def _run_hardware(cfg: Config, mission: Mission, args: argparse.Namespace) -> in
         i2c = Smbus2Bus(1)
     except SeabotError as exc:
         return _fail(str(exc), EXIT_FAILED)
-    log_path = None if args.no_log else _log_path(args.log_dir, cfg.float_id, datetime.now(UTC))
-    code, _ = _execute(None, lambda: run_daemon(cfg, mission, i2c=i2c, log_path=log_path))
+    log_path = _log_path(args.log_dir, cfg.float_id, datetime.now(UTC)) if log else None
+    code, result = _execute(None, lambda: run_daemon(cfg, mission, i2c=i2c, log_path=log_path))
     if log_path is not None and log_path.exists():
         print(f"mcap: {log_path}")
-    return code
+    return _failed(result, code)
+
+
+class _Terminated(BaseException):
+    """SIGTERM outside a running mission (which has its own, clean, handler)."""
+
+
+def _raise_terminated(signum: int, frame: FrameType | None) -> None:
+    raise _Terminated
+
+
+@contextmanager
+def _sigterm_raises() -> Iterator[None]:
+    """Inside, SIGTERM raises `_Terminated` (only the main thread may set handlers)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """The whole command line; Ctrl-C or SIGTERM at any moment gives one line, 130 or 143."""
+    try:
+        with _sigterm_raises():
+            return _main(argv)
+    except KeyboardInterrupt:
+        print("seabotd: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except _Terminated:
+        print("seabotd: terminated", file=sys.stderr)
+        return EXIT_TERMINATED
+
+
+def _main(argv: Sequence[str] | None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["design"]:
         from seabotd.design.cli import design_main

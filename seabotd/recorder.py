@@ -8,7 +8,9 @@ UTC in simulation), mapped from the message's loop-clock ``time_s`` by the injec
 
 `run_recorder` wakes once per ``flush_period_s``: it drains its subscription, writes,
 ends the current chunk and fsyncs, so a crash loses at most one flush period (plus
-whatever the bus queue held). `read_messages` reads a finished file through its index
+whatever the bus queue held). A write error (a full disk) stops the recording, never
+the float: it is published as an unhealthy ``recorder`` device and the file is left
+unfinished but readable. `read_messages` reads a finished file through its index
 and an unfinished one (crash, power cut) by scanning it up to the first torn record.
 """
 
@@ -41,6 +43,7 @@ from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from seabotd.bus import Bus, Subscription
 from seabotd.config import RecorderConfig
+from seabotd.messages import DeviceHealth
 
 __all__ = [
     "CHUNK_SIZE_BYTES",
@@ -234,6 +237,7 @@ class McapRecorder:
         self._bytes = 0
         self._flushes = 0
         self._closed = False
+        self._failure: OSError | None = None
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 (closed by close())
         try:
@@ -272,55 +276,94 @@ class McapRecorder:
         self.write_many((msg,))
 
     def write_many(self, msgs: Iterable[Recordable]) -> None:
-        """Append messages in order; the recorder's hot path (a batch per flush period)."""
+        """Append messages in order; the recorder's hot path (a batch per flush period).
+
+        An OSError (a full disk) is raised once and stops the recorder: see `failure`.
+        """
         if self._closed:
             raise ValueError(f"recorder {self.path} is closed")
+        if self._failure is not None:
+            raise ValueError(f"recorder {self.path} stopped writing: {self._failure}")
         channels = self._channels
         add = self._writer.add_message
         utc_ns = self._utc_ns
         dumps = orjson.dumps  # the message type was checked when its channel was registered
         count = 0
         size = 0
-        for msg in msgs:
-            channel = channels.get(type(msg))
-            if channel is None:
-                channel = self._register(type(msg))
-            data = dumps(msg)
-            t_ns = utc_ns(msg.time_s)
-            add(channel.id, t_ns, data, t_ns, channel.sequence)
-            channel.sequence = (channel.sequence + 1) & 0xFFFF_FFFF  # MCAP sequence is uint32
-            channel.count += 1
-            count += 1
-            size += len(data)
-        self._messages += count
-        self._bytes += size
+        try:
+            for msg in msgs:
+                channel = channels.get(type(msg))
+                if channel is None:
+                    channel = self._register(type(msg))
+                data = dumps(msg)
+                t_ns = utc_ns(msg.time_s)
+                add(channel.id, t_ns, data, t_ns, channel.sequence)
+                channel.sequence = (channel.sequence + 1) & 0xFFFF_FFFF  # MCAP sequence: uint32
+                channel.count += 1
+                count += 1
+                size += len(data)
+        except OSError as exc:  # a chunk reached CHUNK_SIZE_BYTES and could not be written
+            self._failure = exc
+            raise
+        finally:
+            self._messages += count
+            self._bytes += size
 
     def flush(self) -> None:
-        """Make everything written so far durable: end the chunk, flush, fsync."""
-        if self._closed:
+        """Make everything written so far durable: end the chunk, flush, fsync.
+
+        An OSError (a full disk) is raised once and stops the recorder: see `failure`.
+        """
+        if self._closed or self._failure is not None:
             return
-        # Ends the chunk in progress and flushes the file object (mcap has it untyped).
-        self._writer.flush()  # type: ignore[no-untyped-call]
-        if self.durable:
-            os.fsync(self._file.fileno())
+        try:
+            # Ends the chunk in progress and flushes the file object (mcap has it untyped).
+            self._writer.flush()  # type: ignore[no-untyped-call]
+            if self.durable:
+                os.fsync(self._file.fileno())
+        except OSError as exc:
+            self._failure = exc
+            raise
         self._flushes += 1
 
     def close(self) -> None:
-        """Finish the file (summary, footer, trailing magic) and close it. Idempotent."""
+        """Finish the file (summary, footer, trailing magic) and close it. Idempotent.
+
+        Never raises OSError: after a write error (see `failure`) the file is closed
+        unfinished, and `read_messages` reads it up to its last complete chunk.
+        """
         if self._closed:
             return
         self._closed = True
         try:
-            self._writer.finish()  # type: ignore[no-untyped-call]
-            self._file.flush()
-            if self.durable:
-                os.fsync(self._file.fileno())
+            if self._failure is None:
+                self._writer.finish()  # type: ignore[no-untyped-call]
+                self._file.flush()
+                if self.durable:
+                    os.fsync(self._file.fileno())
+        except OSError as exc:
+            self._failure = exc
+            logger.warning("%s: cannot finish the file: %s", self.path, exc)
         finally:
-            self._file.close()
+            try:
+                self._file.close()  # may flush what the file object still buffers
+            except OSError as exc:
+                if self._failure is None:
+                    self._failure = exc
+                    logger.warning("%s: cannot close the file: %s", self.path, exc)
 
     @property
     def closed(self) -> bool:
         return self._closed
+
+    @property
+    def failure(self) -> OSError | None:
+        """The write error (e.g. ENOSPC, a full disk) that stopped this recorder, if any.
+
+        After it, `write_many` refuses, `flush` does nothing and `close` does not finish
+        the file: everything flushed before the error stays readable.
+        """
+        return self._failure
 
     def __enter__(self) -> McapRecorder:
         return self
@@ -367,26 +410,54 @@ async def run_recorder(
     the two clocks agree. On cancellation or error the remaining messages are written
     and the file is closed. Whether to run at all (``cfg.enabled``) is the caller's
     decision.
+
+    A write error (OSError: a full disk, an I/O error) never leaves this task: it is
+    logged once and published as ``DeviceHealth(device="recorder", healthy=False)``,
+    and from then on messages are drained and counted, not written, so the float
+    carries on unrecorded. The file stays readable up to its last complete chunk.
     """
     sub: Subscription[Any] = bus.subscribe(maxsize=cfg.queue_size)
     warned = False
+    lost = 0
     last_flush = wall_clock()
+
+    def fault(exc: OSError) -> None:
+        logger.error("recorder %s: recording stopped, the mission goes on: %s", recorder.path, exc)
+        reason = f"write error: {exc.strerror or exc}"
+        bus.publish(DeviceHealth(asyncio.get_running_loop().time(), "recorder", False, reason))
+
     try:
         while True:
             await asyncio.sleep(cfg.flush_period_s)
-            warned = _write_all(recorder, sub, warned)
-            now = wall_clock()
-            if now - last_flush >= cfg.flush_period_s * (1.0 - 1e-9):
-                recorder.flush()
-                last_flush = now
+            if recorder.failure is not None:
+                lost += len(sub.drain())
+                continue
+            try:
+                warned = _write_all(recorder, sub, warned)
+                now = wall_clock()
+                if now - last_flush >= cfg.flush_period_s * (1.0 - 1e-9):
+                    recorder.flush()
+                    last_flush = now
+            except OSError as exc:
+                fault(exc)
     finally:
         bus.unsubscribe(sub)
         try:
-            _write_all(recorder, sub, warned)
+            if recorder.failure is None:
+                try:
+                    _write_all(recorder, sub, warned)
+                except OSError as exc:
+                    fault(exc)
+            lost += len(sub.drain())
         finally:
             recorder.close()
-            if sub.dropped:
-                logger.info("recorder closed %s; %d messages dropped", recorder.path, sub.dropped)
+            if sub.dropped or lost:
+                logger.info(
+                    "recorder closed %s; %d messages dropped, %d not written after an error",
+                    recorder.path,
+                    sub.dropped,
+                    lost,
+                )
 
 
 def _has_footer(f: IO[bytes]) -> bool:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import threading
 from pathlib import Path
 
 import pytest
@@ -9,6 +11,7 @@ from pydantic import ValidationError
 
 from seabotd.config import (
     CONFIG_VERSION,
+    MAX_FILE_BYTES,
     Config,
     FloatConfig,
     SimConfig,
@@ -139,10 +142,10 @@ def test_version_zero_is_refused(tmp_path: Path) -> None:
 
 
 def test_negative_value_where_positive_required(tmp_path: Path) -> None:
-    path = write(tmp_path, "[float]\ncross_section_m2 = -0.045\n")
+    path = write(tmp_path, "[float]\nbattery_capacity_wh = -226.0\n")
     message = refusal(path)
     assert str(path) in message
-    assert "float.cross_section_m2" in message
+    assert "float.battery_capacity_wh" in message
     assert "greater than 0" in message
 
 
@@ -180,6 +183,192 @@ def test_inverted_piston_range_is_refused(tmp_path: Path) -> None:
 
 def test_positive_pole_is_refused(tmp_path: Path) -> None:
     assert "control.pole_s" in refusal(write(tmp_path, "[control]\npole_s = 0.5\n"))
+
+
+# -- strict types ------------------------------------------------------------------------
+
+FAULT = '{ device = "piston", kind = "nack", start_s = 5.0 }'
+
+
+@pytest.mark.parametrize(
+    ("text", "key"),
+    [
+        ("[float]\nmass_kg = true\n", "float.mass_kg"),  # not 1 kg
+        ('[float]\nmass_kg = "9"\n', "float.mass_kg"),  # not 9 kg
+        ("[float]\npiston_stroke_ticks = 2400.0\n", "float.piston_stroke_ticks"),
+        ("[sim]\nseed = 1.5\n", "sim.seed"),
+        ("[sim]\nseed = true\n", "sim.seed"),
+        ("[recorder]\nenabled = 1\n", "recorder.enabled"),
+        ("float_id = 7\n", "float_id"),
+        ("[sim]\nstart_utc = 2019-10-10T15:05:00Z\n", "sim.start_utc"),  # a string is asked
+        ("[hull]\ntube = 3\n", "hull.tube"),
+        (f"[sim]\nfaults = {FAULT}\n", "sim.faults"),  # a table, not an array
+        ('[sim]\nfaults = [{ device = "piston", kind = "nack", start_s = "5" }]\n', "start_s"),
+    ],
+)
+def test_a_wrong_type_is_refused_not_converted(tmp_path: Path, text: str, key: str) -> None:
+    message = refusal(write(tmp_path, text))
+    assert key in message
+
+
+@pytest.mark.parametrize(
+    ("text", "key"),
+    [
+        ("[float]\nmass_kg = inf\n", "float.mass_kg"),
+        ("[float]\nchi_m2 = nan\n", "float.chi_m2"),
+        ("[float]\npiston_volume_max_m3 = inf\n", "float.piston_volume_max_m3"),
+        ("[sim]\nchi2_m = -inf\n", "sim.chi2_m"),
+        ("[hull]\ncap_radius_m = nan\n", "hull.cap_radius_m"),
+        (
+            '[sim]\nfaults = [{ device = "piston", kind = "jam", start_s = 1.0, '
+            "duration_s = inf }]\n",
+            "sim.faults.0.duration_s",
+        ),
+    ],
+)
+def test_infinities_and_nan_are_refused(tmp_path: Path, text: str, key: str) -> None:
+    message = refusal(write(tmp_path, text))
+    assert key in message
+    assert "finite" in message
+
+
+def test_integers_arrays_and_tables_are_still_accepted(tmp_path: Path) -> None:
+    text = (
+        "[float]\nmass_kg = 10\nchi_m2 = 0\n"
+        "[hull.tube]\nyoung_modulus_pa = 2300000000\n"
+        f"[sim]\nfaults = [{FAULT}]\n"
+    )
+    cfg = load_config(write(tmp_path, text))
+    assert cfg.float.mass_kg == 10.0 and isinstance(cfg.float.mass_kg, float)
+    assert cfg.float.chi_m2 == 0.0 and isinstance(cfg.float.chi_m2, float)
+    assert cfg.hull.tube.young_modulus_pa == 2.3e9
+    assert isinstance(cfg.sim.faults, tuple) and cfg.sim.faults[0].duration_s is None
+
+
+# -- absurd values -----------------------------------------------------------------------
+
+
+def test_every_default_is_within_its_bounds() -> None:
+    assert Config.model_validate(Config().model_dump()) == Config()
+
+
+@pytest.mark.parametrize(
+    ("text", "key"),
+    [
+        ("[sim]\nphysics_step_s = 10\n", "sim.physics_step_s"),
+        ("[recorder]\nflush_period_s = 1e-9\n", "recorder.flush_period_s"),
+        ("[recorder]\nqueue_size = 1000000000000\n", "recorder.queue_size"),
+        ("[pressure_sensor]\nperiod_s = 1e-9\n", "pressure_sensor.period_s"),
+        ("[pressure_sensor]\nperiod_s = 1e300\n", "pressure_sensor.period_s"),
+        ("[piston]\nperiod_s = 1e-9\n", "piston.period_s"),
+        ("[float]\ngravity_m_s2 = 1e300\n", "float.gravity_m_s2"),
+        ("[float]\nwater_density_kg_m3 = 1e300\n", "float.water_density_kg_m3"),
+        ("[float]\nmass_kg = 1e300\n", "float.mass_kg"),
+        ("[float]\nmax_depth_m = 1e300\n", "float.max_depth_m"),
+        ("[float]\ndrag_coefficient = 5e-324\n", "float.drag_coefficient"),
+        ("[float]\nchi_m2 = 1e300\n", "float.chi_m2"),
+        ("[hull.tube]\nyoung_modulus_pa = 1e-300\n", "hull.tube.young_modulus_pa"),
+        ("[hull]\ntube_thickness_m = 1e-300\n", "hull.tube_thickness_m"),
+        ("[control]\nlimit_velocity_m_s = 1e300\n", "control.limit_velocity_m_s"),
+        ("[control]\npole_s = -1e300\n", "control.pole_s"),
+        ("[design]\nvelocity_disturbance_m_s = 1e300\n", "design.velocity_disturbance_m_s"),
+        ("[sim]\natmospheric_pressure_pa = 1e300\n", "sim.atmospheric_pressure_pa"),
+        ("[sim]\nwater_temperature_c = -1e300\n", "sim.water_temperature_c"),
+        ("[mission]\nmax_depth_m = 1e6\n", "mission.max_depth_m"),
+    ],
+)
+def test_absurd_values_are_refused(tmp_path: Path, text: str, key: str) -> None:
+    message = refusal(write(tmp_path, text))
+    assert key in message
+    assert "should be" in message  # pydantic's "Input should be less than ..." and so on
+
+
+def test_sane_extremes_are_accepted(tmp_path: Path) -> None:
+    text = (
+        "[sim]\nphysics_step_s = 0.1\n[recorder]\nflush_period_s = 0.05\n"
+        "[float]\nmax_depth_m = 11000\n"
+    )
+    cfg = load_config(write(tmp_path, text))
+    assert cfg.sim.physics_step_s == 0.1
+    assert cfg.recorder.flush_period_s == 0.05
+
+
+def test_float_id_is_capped_at_64_characters(tmp_path: Path) -> None:
+    assert load_config(write(tmp_path, f'float_id = "{"f" * 64}"\n')).float_id == "f" * 64
+    message = refusal(write(tmp_path, f'float_id = "{"f" * 65}"\n'))
+    assert "float_id" in message
+    assert "at most 64 characters" in message
+
+
+# -- huge and endless files ----------------------------------------------------------------
+
+
+def test_a_file_of_exactly_the_cap_is_read(tmp_path: Path) -> None:
+    path = tmp_path / "big.toml"
+    line = "# " + "x" * 1021 + "\n"  # 1 KiB
+    path.write_text(line * (MAX_FILE_BYTES // len(line)))
+    assert path.stat().st_size == MAX_FILE_BYTES
+    assert load_config(path) == Config()
+
+
+def test_a_file_over_the_cap_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "huge.toml"
+    path.write_text("#" * MAX_FILE_BYTES + "\n")
+    message = refusal(path)
+    assert message == f"{path}: larger than 1024 KiB: not a TOML file to read"
+
+
+def test_an_endless_file_is_refused_after_the_cap() -> None:
+    message = refusal(Path("/dev/zero"))
+    assert message.startswith("/dev/zero: larger than 1024 KiB")
+
+
+def test_a_fifo_is_read(tmp_path: Path) -> None:
+    fifo = tmp_path / "config.fifo"
+    os.mkfifo(fifo)
+
+    def feed() -> None:
+        with open(fifo, "w") as f:
+            f.write("[float]\nmass_kg = 10.0\n")
+
+    writer = threading.Thread(target=feed)
+    writer.start()
+    try:
+        assert load_config(fifo).float.mass_kg == 10.0
+    finally:
+        writer.join(timeout=10)
+
+
+def test_a_directory_is_refused_on_one_line(tmp_path: Path) -> None:
+    assert refusal(tmp_path).startswith(f"{tmp_path}: cannot read: ")
+
+
+# -- partial hull materials ----------------------------------------------------------------
+
+
+def test_a_partial_tube_keeps_the_other_pc_keys(tmp_path: Path) -> None:
+    cfg = load_config(write(tmp_path, "[hull.tube]\npoisson_ratio = 0.3\n"))
+    default = Config().hull
+    assert cfg.hull.tube.poisson_ratio == 0.3
+    assert cfg.hull.tube.young_modulus_pa == default.tube.young_modulus_pa == 2.3e9
+    assert cfg.hull.tube.elastic_limit_pa == default.tube.elastic_limit_pa
+    assert cfg.hull.tube.density_kg_m3 == default.tube.density_kg_m3
+    assert cfg.hull.caps == default.caps
+
+
+def test_a_partial_caps_keeps_the_other_pom_keys(tmp_path: Path) -> None:
+    cfg = load_config(write(tmp_path, "[hull.caps]\ndensity_kg_m3 = 1500\n"))
+    default = Config().hull
+    assert cfg.hull.caps.density_kg_m3 == 1500.0
+    assert cfg.hull.caps.young_modulus_pa == default.caps.young_modulus_pa == 2.8e9
+    assert cfg.hull.caps.poisson_ratio == default.caps.poisson_ratio
+    assert cfg.hull.tube == default.tube
+
+
+def test_a_partial_material_is_still_validated(tmp_path: Path) -> None:
+    message = refusal(write(tmp_path, "[hull.caps]\npoisson_ratio = 0.7\ncolour = 'red'\n"))
+    assert "hull.caps.poisson_ratio" in message
+    assert "hull.caps.colour: unknown key" in message
 
 
 def test_config_error_is_a_seabot_error() -> None:
@@ -255,3 +444,15 @@ def test_sim_defaults_are_the_model_defaults() -> None:
     assert Config().sim == SimConfig()
     assert Config().sim.faults == ()
     assert Config().sim.start_utc is None
+
+
+@pytest.mark.parametrize(
+    ("section", "key", "value"),
+    [("estimation", "v0_prior_m3", 1.0), ("estimation", "v0_prior_m3", -1e-3),
+     ("estimation", "chi_prior_m2", -1e-6), ("estimation", "chi_prior_m2", 1.0)],
+)
+def test_absurd_priors_are_refused(tmp_path: Path, section: str, key: str, value: float) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text(f"[{section}]\n{key} = {value!r}\n")
+    with pytest.raises(ConfigError, match=key):
+        load_config(path)

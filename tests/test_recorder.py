@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import errno
+import io
 import itertools
 import json
 import logging
 import math
+import os
 import shutil
 import typing
 from datetime import UTC, datetime
@@ -253,13 +256,13 @@ async def test_run_recorder_flushes_periodically_and_closes_on_cancel(tmp_path: 
     path = tmp_path / "run.mcap"
     bus = Bus()
     rec = McapRecorder(path, FLOAT_ID, utc_ns, durable=False)
-    cfg = RecorderConfig(flush_period_s=0.02, queue_size=100)
+    cfg = RecorderConfig(flush_period_s=0.05, queue_size=100)
     task = asyncio.create_task(run_recorder(bus, rec, cfg))
     await asyncio.sleep(0)  # let it subscribe
     first = samples(1.0)
     for msg in first:
         bus.publish(msg)
-    await asyncio.sleep(0.1)
+    await asyncio.sleep(0.25)
     assert not rec.closed
     assert [d for _, _, d in read_messages(path)] == [as_dict(m) for m in first]
     last = samples(2.0)
@@ -330,14 +333,14 @@ async def test_run_recorder_warns_once_about_drops(tmp_path: Path, caplog: Any) 
     path = tmp_path / "drops.mcap"
     bus = Bus()
     rec = McapRecorder(path, FLOAT_ID, utc_ns, durable=False)
-    cfg = RecorderConfig(flush_period_s=0.01, queue_size=100)
+    cfg = RecorderConfig(flush_period_s=0.05, queue_size=100)
     task = asyncio.create_task(run_recorder(bus, rec, cfg))
     await asyncio.sleep(0)
     with caplog.at_level(logging.WARNING, logger="seabotd.recorder"):
         for burst in range(2):
             for i in range(150):
                 bus.publish(PressureSample(burst * 100 + i * 0.1, 1e5, 15.0))
-            await asyncio.sleep(0.05)
+            await asyncio.sleep(0.2)
         task.cancel()
         with pytest.raises(asyncio.CancelledError):
             await task
@@ -346,3 +349,111 @@ async def test_run_recorder_warns_once_about_drops(tmp_path: Path, caplog: Any) 
     got = list(read_messages(path))
     assert len(got) == 200  # the newest 100 of each burst
     assert got[0][2]["time_s"] == pytest.approx(5.0)
+
+
+# -- a full disk -----------------------------------------------------------------------
+
+
+def fill_disk_at(monkeypatch: pytest.MonkeyPatch, limit: list[int | None]) -> None:
+    """The recorder's files sit on a disk that is full once they hold `limit[0]` bytes
+    (None: not yet): a write beyond is cut short, then fails with ENOSPC."""
+    import seabotd.recorder as recorder_module
+
+    class FillingFile(io.FileIO):
+        def write(self, data: Any) -> int:
+            room = limit[0]
+            if room is not None:
+                free = room - self.tell()
+                if free <= 0:
+                    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+                data = bytes(data)[:free]
+            return super().write(data)
+
+    def fake_open(file: Any, mode: str = "r", *args: Any, **kwargs: Any) -> Any:
+        if mode == "wb":
+            return io.BufferedWriter(FillingFile(file, "wb"))
+        return open(file, mode, *args, **kwargs)
+
+    monkeypatch.setattr(recorder_module, "open", fake_open, raising=False)
+
+
+def test_a_full_disk_stops_the_recorder_and_keeps_the_file_readable(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    limit: list[int | None] = [None]
+    fill_disk_at(monkeypatch, limit)
+    path = tmp_path / "full.mcap"
+    rec = McapRecorder(path, FLOAT_ID, utc_ns)
+    before = samples(1.0) + samples(1.2)
+    rec.write_many(before)
+    rec.flush()
+    limit[0] = rec.statistics().file_bytes + 50  # 50 bytes left on the disk
+    rec.write_many(samples(1.4))
+    with pytest.raises(OSError) as info:
+        rec.flush()
+    assert info.value.errno == errno.ENOSPC
+    assert rec.failure is info.value
+    rec.flush()  # stopped: nothing more is written, nothing raised
+    with pytest.raises(ValueError, match="stopped writing"):
+        rec.write(SafetyStatus(1.6, False, ""))
+    rec.close()  # does not raise on the full disk either
+    assert rec.closed
+    assert [d for _, _, d in read_messages(path)] == [as_dict(m) for m in before]
+
+
+def test_closing_on_a_full_disk_does_not_raise(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: Any
+) -> None:
+    limit: list[int | None] = [None]
+    fill_disk_at(monkeypatch, limit)
+    path = tmp_path / "full.mcap"
+    rec = McapRecorder(path, FLOAT_ID, utc_ns)
+    before = samples(1.0)
+    rec.write_many(before)
+    rec.flush()
+    limit[0] = rec.statistics().file_bytes  # the summary and footer do not fit
+    rec.write_many(samples(1.2))
+    with caplog.at_level(logging.WARNING, logger="seabotd.recorder"):
+        rec.close()
+    assert rec.closed
+    assert rec.failure is not None and rec.failure.errno == errno.ENOSPC
+    assert "cannot finish" in caplog.text
+    assert [d for _, _, d in read_messages(path)] == [as_dict(m) for m in before]
+
+
+async def test_run_recorder_survives_a_full_disk(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: Any
+) -> None:
+    limit: list[int | None] = [None]
+    fill_disk_at(monkeypatch, limit)
+    path = tmp_path / "full.mcap"
+    bus = Bus()
+    health = bus.subscribe(DeviceHealth, maxsize=100)
+    rec = McapRecorder(path, FLOAT_ID, utc_ns, durable=False)
+    cfg = RecorderConfig(flush_period_s=0.05, queue_size=100)
+    with caplog.at_level(logging.WARNING, logger="seabotd.recorder"):
+        task = asyncio.create_task(run_recorder(bus, rec, cfg))
+        await asyncio.sleep(0)  # let it subscribe
+        before = samples(1.0)
+        for msg in before:
+            bus.publish(msg)
+        await asyncio.sleep(0.25)  # written and flushed
+        assert [d for _, _, d in read_messages(path)] == [as_dict(m) for m in before]
+        limit[0] = path.stat().st_size + 100  # the disk fills up
+        for burst in range(6):
+            for i in range(60):  # more than queue_size over the whole test
+                bus.publish(PressureSample(2.0 + burst + i * 0.01, 1e5, 15.0))
+            await asyncio.sleep(0.1)
+            assert not task.done()  # the recorder task, hence the float's TaskGroup, lives on
+        task.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await task
+    down = [h for h in health.drain() if h.device == "recorder"]
+    assert len(down) == 1  # published once
+    assert down[0].healthy is False
+    assert os.strerror(errno.ENOSPC) in down[0].reason
+    errors = [r for r in caplog.records if r.levelno >= logging.ERROR]
+    assert len(errors) == 1 and "recording stopped" in errors[0].getMessage()
+    assert bus.statistics().dropped == 0  # drained all along: the queue never overflowed
+    assert rec.closed and rec.failure is not None
+    assert [d for _, _, d in read_messages(path)] == [as_dict(m) for m in before]

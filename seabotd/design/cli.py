@@ -2,7 +2,7 @@
 
 Exit status: 0 when every rule passes (the mission fits), 1 when one fails (it does
 not), 2 when a file cannot be read or is malformed, with `seabotd: error: <message>` on
-stderr and no traceback.
+stderr and no traceback. `--json` prints strict JSON: an unbounded figure is null.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import json
 import math
 import sys
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 from seabotd.config import Config, load_config
 from seabotd.design.mission_check import MissionCheck, check_mission
@@ -83,6 +83,26 @@ def _error(message: object, err: TextIO) -> int:
     return EXIT_ERROR
 
 
+def _finite(value: Any) -> Any:
+    """`value` with every non-finite float (an unbounded figure) replaced by None."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value
+
+
+def to_json_text(data: Any) -> str:
+    """Strict JSON (RFC 8259: no NaN or Infinity tokens); non-finite numbers are null."""
+    return json.dumps(_finite(data), indent=2, allow_nan=False)
+
+
+def _arithmetic(exc: ArithmeticError, source: str) -> str:
+    return f"{source}: the design rules cannot be computed for this float ({exc})"
+
+
 def _common_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", type=Path, metavar="FILE", help="float configuration")
     parser.add_argument("--json", action="store_true", help="print a JSON object")
@@ -103,9 +123,12 @@ def design_main(argv: list[str]) -> int:
         cfg = load_config(args.config)
     except SeabotError as exc:
         return _error(exc, sys.stderr)
-    report = design_report(cfg)
+    try:
+        report = design_report(cfg)
+    except ArithmeticError as exc:  # overflow at extreme (yet accepted) values
+        return _error(_arithmetic(exc, _config_source(args.config)), sys.stderr)
     if args.json:
-        print(json.dumps(report.to_json(), indent=2))
+        print(to_json_text(report.to_json()))
     else:
         print(format_design_report(report, cfg, _config_source(args.config)))
     return EXIT_OK if report.ok else EXIT_FAILS
@@ -127,9 +150,12 @@ def mission_check_main(argv: list[str]) -> int:
         mission = load_mission(args.mission)
     except SeabotError as exc:
         return _error(exc, sys.stderr)
-    check = check_mission(mission, cfg)
+    try:
+        check = check_mission(mission, cfg)
+    except ArithmeticError as exc:  # overflow at extreme (yet accepted) values
+        return _error(_arithmetic(exc, _config_source(args.config)), sys.stderr)
     if args.json:
-        print(json.dumps(check.to_json(), indent=2))
+        print(to_json_text(check.to_json()))
     else:
         print(format_mission_check(check, args.mission, _config_source(args.config)))
     return EXIT_OK if check.ok else EXIT_FAILS

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -163,3 +164,82 @@ def test_python_m_seabotd_design(tmp_path: Path) -> None:
     )
     assert missing.returncode == 2
     assert missing.stderr == f"seabotd: error: {tmp_path / 'no.toml'}: no such file\n"
+
+
+def strict_json(text: str) -> Any:
+    """Parse RFC 8259 JSON: NaN, Infinity and -Infinity are not JSON."""
+
+    def refuse(token: str) -> None:
+        raise ValueError(f"not strict JSON: {token}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+UNBOUNDED = "[float]\npiston_rate_max_m3_s = 1e-320\n"  # accepted, but the motor time is infinite
+
+
+def test_design_json_is_strict_when_a_figure_is_unbounded(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    config = tmp_path / "slow.toml"
+    config.write_text(UNBOUNDED)
+    assert design_main(["--config", str(config), "--json"]) == 1
+    out = capsys.readouterr().out
+    assert "Infinity" not in out and "NaN" not in out
+    data = strict_json(out)
+    assert data["energy"]["motor_time_s"] is None
+    assert data["energy"]["energy_wh"] is None
+    assert data["piston_increment"]["codewheel_step_m3"] == 7.16e-8  # finite values stay
+
+
+def test_mission_check_json_is_strict_when_a_figure_is_unbounded(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    config = tmp_path / "slow.toml"
+    config.write_text(UNBOUNDED)
+    mission = tmp_path / "m.toml"
+    mission.write_text("version = 1\n[[waypoint]]\ndepth_m = 10.0\nduration_s = 600\n")
+    assert mission_check_main([str(mission), "--config", str(config), "--json"]) == 1
+    data = strict_json(capsys.readouterr().out)
+    assert data["ok"] is False
+    assert data["predicted_energy_wh"] is None
+
+
+def test_json_text_nulls_every_non_finite_number() -> None:
+    from seabotd.design.cli import to_json_text
+
+    data = {"a": math.inf, "b": [1.0, -math.inf, (math.nan, 2)], "c": {"d": True, "e": "x"}}
+    assert strict_json(to_json_text(data)) == {
+        "a": None,
+        "b": [1.0, None, [None, 2]],
+        "c": {"d": True, "e": "x"},
+    }
+
+
+@pytest.mark.parametrize("command", ["design", "mission check"])
+def test_an_overflow_in_the_rules_is_one_line_and_exit_2(
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    command: str,
+) -> None:
+    import seabotd.design.cli as design_cli
+
+    def overflow(*args: Any) -> Any:
+        raise OverflowError("(34, 'Numerical result out of range')")
+
+    monkeypatch.setattr(design_cli, "design_report", overflow)
+    monkeypatch.setattr(design_cli, "check_mission", overflow)
+    mission = tmp_path / "m.toml"
+    mission.write_text("version = 1\n[[waypoint]]\ndepth_m = 10.0\nduration_s = 600\n")
+    if command == "design":
+        status = design_main(["--json"])
+    else:
+        status = mission_check_main([str(mission), "--json"])
+    assert status == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert captured.err.splitlines() == [
+        "seabotd: error: the built-in reference float: the design rules cannot be computed "
+        "for this float ((34, 'Numerical result out of range'))"
+    ]
