@@ -1,11 +1,14 @@
 """Time: the event loop's clock, virtual in simulation, and one injectable UTC clock.
 
-`VirtualTimeLoop` is a stock selector event loop whose `time()` is virtual. With
-``speed=None`` ("max") the selector never sleeps: when every task waits, the clock
-jumps to the next timer, so `asyncio.sleep` and `asyncio.timeout` keep their meaning
-while a 17 h mission runs in seconds. With a finite speed the clock runs at
-``speed`` times real time. Real file descriptors (and `call_soon_threadsafe`) still
-work: they are polled at every step.
+`VirtualTimeLoop` is a stock selector event loop whose `time()` is virtual: the clock
+moves only when every task waits, and then jumps to the next timer, so the time code
+takes to run costs no simulated time and `asyncio.sleep` and `asyncio.timeout` keep
+their meaning at any speed. With ``speed=None`` ("max") it jumps at once: a 17 h
+mission runs in seconds. With a finite speed each jump is paced to take 1/speed of its
+length in real time; a machine that cannot keep up simply runs slower than asked,
+never with device timeouts that expire because the clock ran ahead of the code. Real
+file descriptors (signals, `call_soon_threadsafe`) still work: they are polled at every
+step, and one that wakes a paced wait advances the clock only by the real time waited.
 """
 
 from __future__ import annotations
@@ -44,23 +47,46 @@ class _VirtualSelector(selectors.BaseSelector):
 
     def select(self, timeout: float | None = None) -> list[tuple[selectors.SelectorKey, int]]:
         loop = self._loop
+        if timeout is None:
+            # Nothing scheduled: only another thread or a signal can wake us.
+            return self._real.select(None)
+        if timeout <= 0:
+            # Callbacks are ready: they run first. Real events are polled below,
+            # before the clock moves, so none waits longer than a busy stretch.
+            return []
         if loop.speed is None:
-            if timeout is None:
-                # Nothing scheduled: only another thread can wake us.
-                return self._real.select(None)
-            if timeout <= 0:
-                # Callbacks are ready: they run first. Real events are polled below,
-                # before the clock moves, so none waits longer than a busy stretch.
-                return []
             events = self._real.select(0)
             if not events:
                 loop._advance(timeout)
             return events
-        return self._real.select(None if timeout is None else timeout / loop.speed)
+        return self._paced(loop, timeout, loop.speed)
+
+    def _paced(
+        self, loop: VirtualTimeLoop, timeout: float, speed: float
+    ) -> list[tuple[selectors.SelectorKey, int]]:
+        target = loop._virtual + timeout
+        now = time.monotonic()
+        due = loop._real_anchor + (target - loop._virtual_anchor) / speed
+        if due < now - _MAX_LAG_S:
+            # Behind (a slow machine): accept the lag instead of racing to catch up.
+            loop._real_anchor = now - (target - loop._virtual_anchor) / speed
+            due = now
+        events = self._real.select(max(0.0, due - now))
+        if events:
+            waited = time.monotonic() - now
+            loop._advance(min(timeout, waited * speed))
+        else:
+            loop._advance(timeout)
+        return events
+
+
+_MAX_LAG_S = 0.1
+"""Real seconds a paced loop may fall behind before it re-anchors (no catch-up burst)."""
 
 
 class VirtualTimeLoop(asyncio.SelectorEventLoop):
-    """An asyncio loop on virtual time: `speed=None` runs as fast as possible."""
+    """An asyncio loop on virtual time: `speed=None` runs as fast as possible, a finite
+    speed paces the clock's jumps to that factor of real time."""
 
     def __init__(self, speed: float | None = None, start: float = 0.0) -> None:
         if speed is not None and not speed > 0:
@@ -68,13 +94,12 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
             raise ValueError("speed must be positive")
         self.speed = speed
         self._virtual = start
-        self._real0 = time.monotonic()
+        self._virtual_anchor = start
+        self._real_anchor = time.monotonic()
         super().__init__(_VirtualSelector(self))
 
     def time(self) -> float:
-        if self.speed is None:
-            return self._virtual
-        return self._virtual + (time.monotonic() - self._real0) * self.speed
+        return self._virtual
 
     def _advance(self, dt: float) -> None:
         self._virtual += dt

@@ -229,16 +229,39 @@ def test_finite_speed_scales_wall_time() -> None:
     assert t1 - t0 < 1.0 + 0.5 * 50.0
 
 
-def test_finite_speed_clock_follows_wall_time() -> None:
-    loop = VirtualTimeLoop(speed=100.0, start=10.0)
-    try:
-        first = loop.time()
-        time.sleep(0.05)
-        second = loop.time()
-    finally:
-        loop.close()
-    assert first >= 10.0
-    assert 0.05 * 100.0 * 0.9 <= second - first < 0.5 * 100.0
+def test_finite_speed_paces_many_waits_to_real_time() -> None:
+    async def main() -> float:
+        loop = asyncio.get_running_loop()
+        for _ in range(50):
+            await asyncio.sleep(0.2)  # 10 s of simulated time in 5 Hz steps
+        return loop.time()
+
+    wall0 = time.perf_counter()
+    end = run_virtual(main, lambda: VirtualTimeLoop(speed=100.0))
+    wall = time.perf_counter() - wall0
+    assert end == pytest.approx(10.0)
+    assert 0.09 < wall < 1.0  # nominally 10 s / 100 = 0.1 s
+
+
+def test_busy_code_costs_no_simulated_time_at_a_finite_speed() -> None:
+    """At --speed F the code does not run F times faster: a device timeout must not
+    expire because the clock ran ahead of a busy stretch of code."""
+
+    async def main() -> tuple[float, bool]:
+        loop = asyncio.get_running_loop()
+        t0 = loop.time()
+        expired = False
+        try:
+            async with asyncio.timeout(0.5):
+                time.sleep(0.05)  # 5 s of wall time at 100x, inside a 0.5 s timeout
+                await asyncio.sleep(0)
+        except TimeoutError:
+            expired = True
+        return loop.time() - t0, expired
+
+    elapsed, expired = run_virtual(main, lambda: VirtualTimeLoop(speed=100.0))
+    assert not expired
+    assert elapsed < 0.01
 
 
 # -- UTC ----------------------------------------------------------------------------------
