@@ -30,7 +30,7 @@ from datetime import UTC, datetime
 from importlib import resources
 from pathlib import Path
 from types import FrameType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from seabotd.clock import VirtualTimeLoop
 from seabotd.config import Config, load_config
@@ -171,12 +171,16 @@ class _Progress:
         self._bar.close()
 
 
-def _first_seabot_error(exc: BaseException) -> SeabotError | None:
-    if isinstance(exc, SeabotError):
+E = TypeVar("E", bound=BaseException)
+
+
+def _first_error(exc: BaseException, kind: type[E]) -> E | None:
+    """The first `kind` in `exc`, searching exception groups depth first."""
+    if isinstance(exc, kind):
         return exc
     if isinstance(exc, BaseExceptionGroup):
         for inner in exc.exceptions:
-            found = _first_seabot_error(inner)
+            found = _first_error(inner, kind)
             if found is not None:
                 return found
     return None
@@ -281,21 +285,12 @@ def _execute(
         return (EXIT_TERMINATED if stopped else EXIT_INTERRUPTED), None
     except BaseException as exc:
         # A SeabotError, else an OSError (an I/O error, a full disk): no traceback either.
-        err: Exception | None = _first_seabot_error(exc) or _first_os_error(exc)
+        err: Exception | None = _first_error(exc, SeabotError) or _first_error(exc, OSError)
         if err is None:
             raise
         return _fail(str(err), EXIT_FAILED), None
 
 
-def _first_os_error(exc: BaseException) -> OSError | None:
-    if isinstance(exc, OSError):
-        return exc
-    if isinstance(exc, BaseExceptionGroup):
-        for inner in exc.exceptions:
-            found = _first_os_error(inner)
-            if found is not None:
-                return found
-    return None
 
 
 def _run_hardware(cfg: Config, mission: Mission, args: argparse.Namespace, log: bool) -> int:

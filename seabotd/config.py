@@ -196,11 +196,11 @@ class PressureSensorConfig(Section):
     full_scale_bar: float = Field(6.0, ge=1, le=100)
     stuck_samples: int = Field(10, ge=2, le=1000)
     temperature_every: int = Field(5, ge=1, le=1000)
-    min_pressure_pa: float = Field(85_000.0, gt=0)
-    max_rate_pa_s: float = Field(5_000.0, gt=0)
-    jump_noise_pa: float = Field(300.0, ge=0)
-    confirm_samples: int = Field(5, ge=2)
-    confirm_gap_s: float = Field(1.0, gt=0)
+    min_pressure_pa: float = Field(85_000.0, ge=10_000, le=110_000)
+    max_rate_pa_s: float = Field(5_000.0, gt=0, le=1e6)
+    jump_noise_pa: float = Field(300.0, ge=0, le=1e5)
+    confirm_samples: int = Field(5, ge=2, le=100)
+    confirm_gap_s: float = Field(1.0, gt=0, le=60)
 
 
 class PistonConfig(Section):
@@ -211,8 +211,8 @@ class PistonConfig(Section):
     refresh_s: float = Field(5.0, ge=0.05, le=3600)
     timeout_s: float = Field(0.5, ge=0.001, le=60)
     reset_timeout_s: float = Field(300.0, gt=0, le=3600)
-    firmware_watchdog_s: float = Field(60.0, gt=0)
-    jam_timeout_s: float = Field(3.0, gt=0)
+    firmware_watchdog_s: float = Field(60.0, gt=0, le=3600)
+    jam_timeout_s: float = Field(3.0, gt=0, le=600)
 
 
 class EstimationConfig(Section):
@@ -232,11 +232,11 @@ class EstimationConfig(Section):
     max_prediction_s: float = Field(20.0, gt=0, le=3600)
     surface_gate_m: float = Field(0.5, gt=0)
     surface_samples: int = Field(10, ge=2)
-    surface_still_pa_s: float = Field(50.0, gt=0)
-    prediction_noise_m_s2: float = Field(3e-3, ge=0)
-    max_prediction_sigma_m: float = Field(0.06, gt=0)
-    max_hold_s: float = Field(0.1, gt=0)
-    max_rejects: int = Field(3, ge=1)
+    surface_still_pa_s: float = Field(50.0, gt=0, le=1e5)
+    prediction_noise_m_s2: float = Field(3e-3, ge=0, le=1)
+    max_prediction_sigma_m: float = Field(0.06, gt=0, le=10)
+    max_hold_s: float = Field(0.1, gt=0, le=60)
+    max_rejects: int = Field(3, ge=1, le=100)
 
 
 class ControlConfig(Section):
@@ -254,7 +254,7 @@ class ControlConfig(Section):
     velocity_interval_fraction: float = Field(0.25, ge=0, lt=1)
     surface_depth_m: float = Field(0.1, gt=0)
     surface_settle_s: float = Field(30.0, ge=0, le=3600)
-    pressure_stale_s: float = Field(1.0, gt=0)
+    pressure_stale_s: float = Field(1.0, gt=0, le=60)
 
 
 class MissionLimits(Section):
@@ -262,17 +262,17 @@ class MissionLimits(Section):
 
     max_depth_m: float = Field(50.0, gt=0, le=11_000)
     max_limit_velocity_m_s: float = Field(0.3, gt=0, le=1)
-    max_surface_wait_s: float = Field(600.0, gt=0)
+    max_surface_wait_s: float = Field(600.0, gt=0, le=86_400)
 
 
 class SafetyConfig(Section):
     """The safety supervisor: when the float gives up and surfaces (docs/safety.md)."""
 
-    depth_margin_m: float = Field(1.0, gt=0)
-    max_estimate_outage_s: float = Field(30.0, gt=0)
-    max_piston_outage_s: float = Field(10.0, gt=0)
-    ascent_time_factor: float = Field(2.0, ge=1)
-    surfaced_s: float = Field(60.0, gt=0)
+    depth_margin_m: float = Field(1.0, gt=0, le=50)
+    max_estimate_outage_s: float = Field(30.0, gt=0, le=600)
+    max_piston_outage_s: float = Field(10.0, gt=0, le=600)
+    ascent_time_factor: float = Field(2.0, ge=1, le=10)
+    surfaced_s: float = Field(60.0, gt=0, le=3600)
 
 
 class RecorderConfig(Section):
