@@ -204,8 +204,11 @@ def test_every_piston_fault_is_detected(
     states = run.topic("piston_state")
     if kind == "garbage":  # junk is never published as the piston's state
         assert all(0 <= s["position_ticks"] <= 2400 for s in states)
+    lies = run.lying_estimates()
+    assert not lies, f"{len(lies)} valid estimates off the truth, first {lies[:3]}"
     if kind == "jam" and start_s > 100.0:
-        # Jammed in below neutral, nothing can bring the float up: it says so and ends.
+        # Jammed in below neutral, nothing can bring the float up (it has no drop
+        # weight): it says so, and the run ends.
         assert "surfacing not confirmed" in run.failure_line
     else:
         assert run.max_true_depth_m <= 6.0
