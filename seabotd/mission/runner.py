@@ -75,7 +75,7 @@ async def run_mission(
             emergency_up_s = emergency_up_s + PERIOD_S if safety.surfaced else 0.0
             if emergency_up_s >= emergency_surfaced_s:
                 if safety.confirmed_by == "deadline":
-                    return f"{safety.reason} (surfacing not confirmed: piston never reported out)"
+                    return f"{safety.reason} (surfacing not confirmed before the deadline)"
                 return safety.reason
         elif target.phase == "surfacing":
             est = bus.latest(DepthEstimate)

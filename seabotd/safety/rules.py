@@ -43,12 +43,16 @@ class SafetyInputs:
     """How long the float has waited at the surface for a trustworthy pressure stream."""
     over_range_s: float = 0.0
     """How long the pressure sensor has read beyond its full scale (deeper than it sees)."""
+    sinking: bool = False
+    """The piston has been out for the ascent time and the float is still deep."""
 
 
 def evaluate(inputs: SafetyInputs, limits: SafetyLimits) -> str | None:
     """The reason for an emergency ascent, or None; rules in order of precedence."""
     if inputs.depth_m is not None and inputs.depth_m > limits.max_depth_m:
         return f"depth {inputs.depth_m:.2f} m beyond the limit of {limits.max_depth_m:g} m"
+    if inputs.sinking:
+        return "the float stays deep with its piston fully out: too heavy to surface"
     if inputs.over_range_s > limits.max_over_range_s:
         return (
             f"pressure beyond the sensor's full scale for {inputs.over_range_s:.0f} s: "
@@ -76,6 +80,8 @@ class Surfacing:
     surfaced: bool
     confirmed_by: str
     """'piston out' (confirmed), 'deadline' (the piston could not be confirmed out), or ''."""
+    sinking: bool = False
+    """The piston has been out for the ascent time, yet a reading says the float is deep."""
 
 
 class SurfacingMonitor:
@@ -102,13 +108,16 @@ class SurfacingMonitor:
             return Surfacing(False, "")
         if math.isnan(self._commanded_since):
             self._commanded_since = time_s
-        if piston_out and not deep:
+        sinking = False
+        if piston_out:
             if math.isnan(self._out_since):
                 self._out_since = time_s
             if time_s - self._out_since >= self._ascent_s:
-                return Surfacing(True, "piston out")
+                if not deep:
+                    return Surfacing(True, "piston out")
+                sinking = True
         else:
             self._out_since = math.nan
         if time_s - self._commanded_since >= self._blind_s:
-            return Surfacing(True, "deadline")
-        return Surfacing(False, "")
+            return Surfacing(True, "deadline", sinking)
+        return Surfacing(False, "", sinking)

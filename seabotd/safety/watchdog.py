@@ -23,6 +23,8 @@ SUBMERGED_MODES = frozenset(("sink", "descend", "control", "hold"))
 STATE_FRESH_S = 1.0
 DEEP_M = 0.5
 """A valid estimate deeper than this (or readings over range for a while) say: not up."""
+SURFACE_MAX_PA = 110_000.0
+"""No weather gives this at sea level (the record is 108.4 kPa): the sensor is under water."""
 
 
 async def run_safety(bus: Bus, limits: SafetyLimits, surfacing: SurfacingMonitor) -> None:
@@ -60,6 +62,20 @@ async def run_safety(bus: Bus, limits: SafetyLimits, surfacing: SurfacingMonitor
             sample = bus.latest(PressureSample)
             if sample is None or not sample.over_range:
                 in_range_since = now
+            piston_out = (
+                state.position_ticks <= 0 and state.switch_out
+                if fresh and state is not None and not piston_fault
+                else None
+            )
+            commanded_out = reason is not None or (cmd is not None and cmd.setpoint_ticks == 0)
+            # Deep, whatever the surface reference: a valid estimate, readings over range
+            # for a while, or a trustworthy absolute pressure no weather gives at the surface.
+            deep = (
+                (valid and est is not None and est.depth_m > DEEP_M)
+                or now - in_range_since > limits.max_over_range_s
+                or (sample is not None and sample.valid and sample.pressure_pa > SURFACE_MAX_PA)
+            )
+            up = surfacing.update(now, commanded_out, piston_out, deep)
             if reason is None:
                 reason = evaluate(
                     SafetyInputs(
@@ -69,21 +85,12 @@ async def run_safety(bus: Bus, limits: SafetyLimits, surfacing: SurfacingMonitor
                         piston_outage_s=now - piston_bad_since,
                         surface_wait_s=now - wait_since,
                         over_range_s=now - in_range_since,
+                        sinking=up.sinking,
                     ),
                     limits,
                 )
                 if reason is not None:
                     _log.error("emergency ascent: %s", reason)
-            piston_out = (
-                state.position_ticks <= 0 and state.switch_out
-                if fresh and state is not None and not piston_fault
-                else None
-            )
-            commanded_out = reason is not None or (cmd is not None and cmd.setpoint_ticks == 0)
-            deep = (valid and est is not None and est.depth_m > DEEP_M) or (
-                now - in_range_since > limits.max_over_range_s
-            )
-            up = surfacing.update(now, commanded_out, piston_out, deep)
             bus.publish(
                 SafetyStatus(
                     time_s=now,

@@ -124,3 +124,8 @@ def test_rules_in_order_of_precedence() -> None:
         ["no", "trustworthy"],
         ["no", "trustworthy"],
     ]
+
+
+def test_sinking_with_the_piston_out_is_an_emergency() -> None:
+    reason = evaluate(SafetyInputs(depth_m=None, estimate_outage_s=0.0, sinking=True), LIMITS)
+    assert reason is not None and "too heavy to surface" in reason

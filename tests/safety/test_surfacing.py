@@ -42,3 +42,9 @@ def test_a_trustworthy_deep_reading_outvotes_the_piston() -> None:
 def test_nothing_is_confirmed_while_the_piston_is_not_sent_out() -> None:
     m = SurfacingMonitor(ascent_s=1.0, blind_s=2.0)
     assert not any(s for s, _ in feed(m, range(0, 10), commanded_out=False, piston_out=True))
+
+
+def test_a_float_deep_with_its_piston_out_for_the_ascent_time_is_sinking() -> None:
+    m = SurfacingMonitor(ascent_s=30.0, blind_s=200.0)
+    seen = [m.update(float(t), True, True, deep=True).sinking for t in range(0, 40)]
+    assert not any(seen[:30]) and all(seen[30:])
