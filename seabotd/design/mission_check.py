@@ -57,6 +57,10 @@ class MissionCheck:
         }
 
 
+COARSE_REL_TOL = 0.2
+"""Tolerance of the first, cheap enclosure of a leg's control rate."""
+
+
 def _limit(cfg: Config) -> tuple[float, str]:
     """The deepest a waypoint may be, and which limit that is."""
     fl = cfg.float
@@ -204,7 +208,14 @@ def _leg_violations(
                 f"{-worst.ascent_m_s:.4g} m/s at {worst.depth_m:g} m (eq. 19)"
             )
     field = field_for(cfg, end_m, speed_m_s)
-    bound = field.rate_bound((min(start_m, end_m), max(start_m, end_m)))
+    depths = (min(start_m, end_m), max(start_m, end_m))
+    # A coarse enclosure is as guaranteed as a tight one: when it fits the piston rate,
+    # so does the tight one inside it. Only a leg it cannot clear pays for the tight one
+    # (whose bounds the violation prints), so verdicts and lines are the same, 3x sooner.
+    coarse = field.rate_bound(depths, rel_tol=COARSE_REL_TOL)
+    if -rate <= coarse.lo and coarse.hi <= rate:
+        return out
+    bound = field.rate_bound(depths)
     if bound.lo < -rate or bound.hi > rate:
         out.append(
             f"following the vector field needs u in [{bound.lo:.4g}, {bound.hi:.4g}] m3/s, "
