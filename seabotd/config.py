@@ -275,6 +275,50 @@ class SafetyConfig(Section):
     surfaced_s: float = Field(60.0, gt=0, le=3600)
 
 
+class InternalSensorConfig(Section):
+    """Bosch BME280 inside the hull: pressure, temperature, humidity (leak detection)."""
+
+    address: int = Field(0x76, ge=0x03, le=0x77)
+    period_s: float = Field(1.0, ge=0.05, le=60)
+    timeout_s: float = Field(0.5, ge=0.001, le=60)
+
+
+class WaterTemperatureConfig(Section):
+    """TSYS01 water temperature sensor behind its bridge microcontroller."""
+
+    address: int = Field(0x45, ge=0x03, le=0x77)
+    period_s: float = Field(1.0, ge=0.1, le=60)
+    conversion_wait_s: float = Field(0.06, ge=0, le=1)
+    timeout_s: float = Field(0.5, ge=0.001, le=60)
+
+
+class PowerConfig(Section):
+    """Power board (PIC, firmware 0x09): battery voltages, sleep, LED, its Pi watchdog."""
+
+    address: int = Field(0x39, ge=0x03, le=0x77)
+    period_s: float = Field(1.0, ge=0.1, le=60)
+    timeout_s: float = Field(0.5, ge=0.001, le=60)
+    watchdog_min: int = Field(60, ge=1, le=255)
+    cells_per_pack: int = Field(3, ge=1, le=12)
+
+
+class ThrustersConfig(Section):
+    """Thruster board (PIC, firmware 0x05): two ESCs, PWM 110..190, 150 = stop."""
+
+    address: int = Field(0x20, ge=0x03, le=0x77)
+    refresh_s: float = Field(1.0, ge=0.05, le=2.5)
+    timeout_s: float = Field(0.5, ge=0.001, le=60)
+
+
+class GnssConfig(Section):
+    """GNSS receiver, NMEA 0183 on a serial port."""
+
+    backend: Literal["sim", "hardware"] = "sim"
+    port: str = Field("/dev/ttyAMA0", min_length=1, max_length=255)
+    baud: Literal[4800, 9600, 19200, 38400, 57600, 115200] = 9600
+    timeout_s: float = Field(3.0, ge=0.1, le=60)
+
+
 class RecorderConfig(Section):
     """MCAP recorder."""
 
@@ -349,6 +393,11 @@ class Config(Section):
     control: ControlConfig = Field(default_factory=ControlConfig)
     mission: MissionLimits = Field(default_factory=MissionLimits)
     safety: SafetyConfig = Field(default_factory=SafetyConfig)
+    internal_sensor: InternalSensorConfig = Field(default_factory=InternalSensorConfig)
+    water_temperature: WaterTemperatureConfig = Field(default_factory=WaterTemperatureConfig)
+    power: PowerConfig = Field(default_factory=PowerConfig)
+    thrusters: ThrustersConfig = Field(default_factory=ThrustersConfig)
+    gnss: GnssConfig = Field(default_factory=GnssConfig)
     recorder: RecorderConfig = Field(default_factory=RecorderConfig)
     sim: SimConfig = Field(default_factory=SimConfig)
 

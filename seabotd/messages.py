@@ -114,6 +114,67 @@ class DeviceHealth:
 
 
 @dataclass(frozen=True, slots=True)
+class GnssFix:
+    """A GNSS position (WGS84). `fix_quality` 0 means no fix: then lat/lon are NaN."""
+
+    TOPIC: ClassVar[str] = "gnss_fix"
+    time_s: float
+    utc: str
+    """RFC 3339 UTC time of the fix as the receiver gave it ('' when it gave none)."""
+    lat_deg: float
+    lon_deg: float
+    fix_quality: int
+    satellites: int
+    hdop: float
+    speed_m_s: float
+    course_deg: float
+
+
+@dataclass(frozen=True, slots=True)
+class InternalSample:
+    """The hull's inside (BME280): a leak raises humidity and pressure."""
+
+    TOPIC: ClassVar[str] = "internal_sample"
+    time_s: float
+    pressure_pa: float
+    temperature_c: float
+    humidity_pct: float
+
+
+@dataclass(frozen=True, slots=True)
+class WaterTemperature:
+    """Water temperature at the float (TSYS01)."""
+
+    TOPIC: ClassVar[str] = "water_temperature"
+    time_s: float
+    temperature_c: float
+
+
+@dataclass(frozen=True, slots=True)
+class BatteryState:
+    """The four battery packs (power board)."""
+
+    TOPIC: ClassVar[str] = "battery_state"
+    time_s: float
+    pack1_v: float
+    pack2_v: float
+    pack3_v: float
+    pack4_v: float
+    lowest_v: float
+    remaining_wh: float
+
+
+@dataclass(frozen=True, slots=True)
+class ThrusterCommand:
+    """Efforts for the two surface thrusters, each in [-1, 1] (0 = stop)."""
+
+    TOPIC: ClassVar[str] = "thruster_command"
+    time_s: float
+    left: float
+    right: float
+
+
+@dataclass(frozen=True, slots=True)
 class SimTruth:
     """Ground truth of the simulated float (simulation only)."""
 
@@ -133,6 +194,11 @@ Message = (
     | DepthSetpoint
     | SafetyStatus
     | DeviceHealth
+    | GnssFix
+    | InternalSample
+    | WaterTemperature
+    | BatteryState
+    | ThrusterCommand
     | SimTruth
 )
 
@@ -144,5 +210,10 @@ ALL_MESSAGES: tuple[type, ...] = (
     DepthSetpoint,
     SafetyStatus,
     DeviceHealth,
+    GnssFix,
+    InternalSample,
+    WaterTemperature,
+    BatteryState,
+    ThrusterCommand,
     SimTruth,
 )

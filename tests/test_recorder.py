@@ -26,14 +26,19 @@ from seabotd.clock import SimulatedUtcClock, VirtualTimeLoop
 from seabotd.config import RecorderConfig
 from seabotd.messages import (
     ALL_MESSAGES,
+    BatteryState,
     DepthEstimate,
     DepthSetpoint,
     DeviceHealth,
+    GnssFix,
+    InternalSample,
     PistonCommand,
     PistonState,
     PressureSample,
     SafetyStatus,
     SimTruth,
+    ThrusterCommand,
+    WaterTemperature,
 )
 from seabotd.recorder import (
     McapRecorder,
@@ -63,6 +68,11 @@ def samples(t: float = 12.4) -> list[Any]:
         DepthSetpoint(t, 5.0, 0.04, 1, "dive"),
         SafetyStatus(t, False, ""),
         DeviceHealth(t, "pressure", True, "back"),
+        GnssFix(t, "2019-10-10T15:06:12Z", 48.1983, -3.0168, 1, 9, 0.9, 0.1, 270.0),
+        InternalSample(t, 70_000.0, 21.5, 35.0),
+        WaterTemperature(t, 13.2),
+        BatteryState(t, 12.4, 12.3, 12.5, 12.4, 12.3, 180.0),
+        ThrusterCommand(t, 0.5, -0.25),
         SimTruth(t, 5.0, 0.04, 7.9e-5, 12.5),
     ]
 
@@ -172,7 +182,7 @@ def test_file_is_a_complete_mcap(tmp_path: Path) -> None:
         assert reader.get_header().profile == "seabot"
         summary = reader.get_summary()
         assert summary is not None and summary.statistics is not None
-        assert summary.statistics.message_count == 16
+        assert summary.statistics.message_count == 2 * len(ALL_MESSAGES)
         assert len(summary.channels) == len(ALL_MESSAGES)
         for schema in summary.schemas.values():
             assert schema.encoding == "jsonschema"
