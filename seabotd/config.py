@@ -213,6 +213,7 @@ class PistonConfig(Section):
     reset_timeout_s: float = Field(300.0, gt=0, le=3600)
     firmware_watchdog_s: float = Field(60.0, gt=0, le=3600)
     jam_timeout_s: float = Field(3.0, gt=0, le=600)
+    command_stale_s: float = Field(5.0, ge=0.5, le=50)
 
 
 class EstimationConfig(Section):

@@ -527,9 +527,12 @@ async def run_piston(
     """Drive the piston from the newest `PistonCommand` and publish `PistonState` forever.
 
     The set point is written when it changes and at least every `cfg.refresh_s`, which
-    feeds the firmware watchdog. A command of mode "emergency" also commands the board's
-    emergency (it drives out until a reset) once, and set point 0. `volume_m3` is V_m of
-    the paper (eq. 18): tick 0 is the piston fully out, so V_m = -ticks * tick volume.
+    feeds the firmware watchdog, but only while commands keep coming (within
+    `cfg.command_stale_s`): if the control loop stalls, the board's own watchdog
+    drives the piston out, as it would if the whole Pi hung. A command of mode
+    "emergency" also commands the board's emergency (it drives out until a reset) once,
+    and set point 0. `volume_m3` is V_m of the paper (eq. 18): tick 0 is the piston
+    fully out, so V_m = -ticks * tick volume.
     Each block is judged by a `PistonMonitor` (`stroke_ticks`: `FloatConfig`'s): garbage
     and stuck blocks are not published, a jam is; each fault is reported through
     `DeviceHealth` once down and once back. On exit the piston is sent out.
@@ -542,6 +545,8 @@ async def run_piston(
         await _start(board, health, cfg, stroke_ticks)
         # Commands sent during the reset are not lost: the newest one is on the bus.
         latest = bus.latest(PistonCommand)
+        commanded_at = loop.time() if latest is None else latest.time_s
+        stale_logged = False
         wanted = 0 if latest is None else latest.setpoint_ticks
         emergency = latest is not None and latest.mode == EMERGENCY_COMMAND
         setpoint = _clamp_setpoint(wanted)
@@ -553,6 +558,7 @@ async def run_piston(
         while True:
             pending = commands.drain()
             if pending:
+                commanded_at = pending[-1].time_s
                 emergency = pending[-1].mode == EMERGENCY_COMMAND
                 if pending[-1].setpoint_ticks != wanted:
                     wanted = pending[-1].setpoint_ticks
@@ -570,7 +576,17 @@ async def run_piston(
                     await board.command_emergency()
                     emergency_sent = True
                     _log.warning("piston: emergency commanded, the board drives out")
-                write = value != written or now - written_at >= cfg.refresh_s
+                # The set point is refreshed only while control keeps commanding: a
+                # stalled control loop must let the firmware watchdog surface the float.
+                alive = now - commanded_at <= cfg.command_stale_s
+                write = alive and (value != written or now - written_at >= cfg.refresh_s)
+                if not alive and not stale_logged:
+                    _log.error(
+                        "piston: no command for %.0f s: the set point is no longer refreshed, "
+                        "the board's watchdog will drive the piston out",
+                        now - commanded_at,
+                    )
+                stale_logged = not alive
                 block = await board.exchange(value if write else None)
                 # The block is the board's state when it was read, the exchange's last
                 # transfer: stamp it then (at --speed F the loop clock runs F times

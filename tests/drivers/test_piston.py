@@ -540,3 +540,39 @@ def test_a_fault_for_good_during_the_reset_is_a_device_timeout(kind: str) -> Non
     with pytest.raises(ExceptionGroup) as info:
         trace([], 90.0, [fault(kind, 5.0, None)], 800, PistonConfig(reset_timeout_s=60.0))
     assert info.group_contains(DeviceTimeout)
+
+
+def test_a_stalled_control_loop_lets_the_firmware_watchdog_surface_the_float() -> None:
+    """Control commands at 5 Hz for 30 s, then stalls: the set point stops being refreshed,
+    and the board's own 60 s watchdog drives the piston out."""
+    cfg = PistonConfig()
+
+    async def main() -> Trace:
+        loop = asyncio.get_running_loop()
+        emu = PistonBoardEmulator(loop.time, FaultSchedule((), "piston"), SPEED)
+        i2c = Transfers(emu, loop)
+        run = Trace(emu, i2c)
+        bus = Bus()
+        sub = bus.subscribe(PistonState, DeviceHealth, maxsize=1_000_000)
+        async with asyncio.TaskGroup() as tg:
+            task = tg.create_task(run_piston(bus, i2c, cfg, TICK_M3, stroke_ticks=STROKE))
+            t0 = loop.time()
+            for k in range(round(200.0 / 0.2)):
+                if loop.time() - t0 < 30.0:
+                    bus.publish(PistonCommand(loop.time(), 800, -800 * TICK_M3, 0.0, "control"))
+                await asyncio.sleep(t0 + 0.2 * (k + 1) - loop.time())
+            task.cancel()
+        run.states = [m for m in sub.drain() if isinstance(m, PistonState)]
+        return run
+
+    with asyncio.Runner(loop_factory=VirtualTimeLoop) as runner:
+        run = runner.run(main())
+    writes = [t for t, _ in run.writes_to(0x10) if t < 199.0]  # not the exit's safe state
+    # No refresh after the last command plus command_stale_s.
+    assert max(writes) <= 30.0 + cfg.command_stale_s + 0.5
+    held = run.states_between(45.0, max(writes) + cfg.firmware_watchdog_s - 1.0)
+    assert held and all(s.mode == "regulation" and s.position_ticks == 800 for s in held)
+    # The watchdog fires 60 s after the last write, then 800 ticks out at 20 ticks/s.
+    fired = next(s for s in run.states if s.mode == "emergency")
+    assert fired.time_s == pytest.approx(max(writes) + cfg.firmware_watchdog_s, abs=0.5)
+    assert run.states[-1].position_ticks == 0 and run.states[-1].switch_out
