@@ -332,7 +332,9 @@ class FaultConfig(Section):
     """One injected fault: on `device`, of `kind`, from `start_s` for `duration_s` (sim time;
     omitted: for good)."""
 
-    device: Literal["pressure", "piston"]
+    device: Literal[
+        "pressure", "piston", "internal_sensor", "water_temperature", "power", "thrusters", "gnss"
+    ]
     kind: Literal["garbage", "stuck", "nack", "jam"]
     start_s: float = Field(ge=0)
     duration_s: float | None = Field(None, gt=0)
@@ -365,6 +367,13 @@ class SimConfig(Section):
     physics_step_s: float = Field(0.05, gt=0, le=0.1)
     seed: int = 1
     start_utc: str | None = None
+    start_lat_deg: float = Field(48.1983, ge=-90, le=90)
+    start_lon_deg: float = Field(-3.0168, ge=-180, le=180)
+    current_east_m_s: float = Field(0.0, ge=-5, le=5)
+    current_north_m_s: float = Field(0.0, ge=-5, le=5)
+    deep_water_temperature_c: float = Field(10.0, ge=-5, le=40)
+    thermocline_depth_m: float = Field(15.0, ge=0, le=1000)
+    thermocline_width_m: float = Field(3.0, gt=0, le=1000)
     faults: tuple[FaultConfig, ...] = ()
 
     @field_validator("start_utc")
