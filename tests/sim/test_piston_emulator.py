@@ -420,10 +420,16 @@ def test_run_piston_goes_to_its_safe_state_on_exit() -> None:
     assert run.setpoint_writes[-1] == pytest.approx(5.0)
 
 
+async def command_at_5hz(bus: Bus, ticks: int, duration_s: float) -> None:
+    """What the control task does: the same command, five times a second."""
+    for _ in range(round(duration_s / 0.2)):
+        bus.publish(command(ticks))
+        await asyncio.sleep(0.2)
+
+
 def test_refresh_keeps_the_watchdog_from_firing() -> None:
     async def script(bus: Bus, run: Run) -> None:
-        bus.publish(command(700))
-        await asyncio.sleep(300.0)
+        await command_at_5hz(bus, 700, 300.0)
 
     run = run_frontend(script)
     assert {s.mode for s in run.states} == {"regulation"}
@@ -435,8 +441,7 @@ def test_refresh_keeps_the_watchdog_from_firing() -> None:
 
 def test_without_refresh_the_watchdog_fires() -> None:
     async def script(bus: Bus, run: Run) -> None:
-        bus.publish(command(700))
-        await asyncio.sleep(150.0)
+        await command_at_5hz(bus, 700, 150.0)
 
     run = run_frontend(script, cfg=PistonConfig(refresh_s=100.0))
     modes = [s.mode for s in run.states]
