@@ -3,6 +3,7 @@
     seabotd [--sim] [--config FILE] [--mission FILE] [--speed FACTOR|max] [--log-dir DIR]
     seabotd design [--config FILE] [--json]
     seabotd mission check MISSION.toml [--config FILE] [--json]
+    seabotd probe [--config FILE] [--sim] [--json]
 
 Exit status: 0 done; 1 a failure while running (a device, or the mission did not run as
 planned: ``seabotd: mission failed: <cause>`` after the log and summary); 2 bad input
@@ -74,7 +75,7 @@ def _speed(text: str) -> float | None:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="seabotd",
-        description="SeaBot profiling float daemon. Subcommands: design, mission check.",
+        description="SeaBot profiling float daemon. Subcommands: design, mission check, probe.",
     )
     p.add_argument("--sim", action="store_true", help="run against the simulated float")
     p.add_argument("--config", type=Path, help="float configuration (TOML); default: bundled")
@@ -209,6 +210,13 @@ def run(args: argparse.Namespace) -> int:
                 "hardware mode needs the float's I2C bus; on a laptop use --sim", EXIT_FAILED
             )
         return _run_hardware(cfg, mission, args, logging_on)
+    if cfg.gnss.backend == "hardware" and args.speed != 1.0:
+        # A real receiver on a serial port lives in real time: so must the simulated float.
+        return _fail(
+            "[gnss] backend = \"hardware\" runs the simulation in real time: "
+            "use --speed 1 (not max or another factor)",
+            EXIT_USAGE,
+        )
 
     log_path = None
     if logging_on:
@@ -340,6 +348,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except _Terminated:
         print("seabotd: terminated", file=sys.stderr)
         return EXIT_TERMINATED
+    except BrokenPipeError:
+        # The reader went away (`seabotd probe --json | head`): nothing left to say to it.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_OK
 
 
 def _main(argv: Sequence[str] | None) -> int:
@@ -348,6 +361,10 @@ def _main(argv: Sequence[str] | None) -> int:
         from seabotd.design.cli import design_main
 
         return design_main(argv[1:])
+    if argv[:1] == ["probe"]:
+        from seabotd.probe import probe_main
+
+        return probe_main(argv[1:])
     if argv[:2] == ["mission", "check"]:
         from seabotd.design.cli import mission_check_main
 

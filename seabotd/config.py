@@ -297,7 +297,7 @@ class PowerConfig(Section):
     """Power board (PIC, firmware 0x09): battery voltages, sleep, LED, its Pi watchdog."""
 
     address: int = Field(0x39, ge=0x03, le=0x77)
-    period_s: float = Field(1.0, ge=0.1, le=60)
+    period_s: float = Field(5.0, ge=0.1, le=60)
     timeout_s: float = Field(0.5, ge=0.001, le=60)
     watchdog_min: int = Field(60, ge=1, le=255)
     cells_per_pack: int = Field(3, ge=1, le=12)

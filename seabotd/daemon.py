@@ -7,6 +7,7 @@ the emulated bus of `seabotd.sim.world`) and in the UTC clock.
 from __future__ import annotations
 
 import asyncio
+import logging
 import math
 import time
 from collections.abc import Callable
@@ -19,10 +20,17 @@ from seabotd.clock import SimulatedUtcClock, SystemUtcClock, UtcClock, parse_utc
 from seabotd.config import Config
 from seabotd.control.task import run_depth_control
 from seabotd.design.rules import ascent_time_s
+from seabotd.drivers.bme280 import run_internal_sensor
 from seabotd.drivers.bsd89 import run_pressure_sensor
-from seabotd.drivers.i2c import I2CBus
+from seabotd.drivers.gnss import run_gnss
+from seabotd.drivers.i2c import HealthReporter, I2CBus
 from seabotd.drivers.piston import run_piston
-from seabotd.messages import DepthEstimate, SimTruth
+from seabotd.drivers.power import run_power
+from seabotd.drivers.serial import ByteStream, open_serial
+from seabotd.drivers.thrusters import run_thrusters
+from seabotd.drivers.tsys01 import run_water_temperature
+from seabotd.errors import DeviceError
+from seabotd.messages import DepthEstimate, PistonCommand, SafetyStatus, SimTruth
 from seabotd.mission.model import Mission
 from seabotd.mission.plan import MissionPlan
 from seabotd.mission.runner import run_mission
@@ -42,6 +50,10 @@ class RunResult:
     """Why the mission did not run as planned (an emergency, a device, a rule): exit 1."""
 
 
+_log = logging.getLogger("seabotd.gnss")
+LOOPS_ALIVE_S = 5.0
+"""Control and safety silent this long: stop feeding the power board's watchdog."""
+GNSS_REOPEN_S = 5.0
 MAX_ASCENT_S = 3600.0
 """Ascent time assumed when eq. 19 says the float cannot rise from its depth limit."""
 
@@ -83,6 +95,26 @@ def safety_rules(cfg: Config, mission: Mission) -> tuple[SafetyLimits, Surfacing
     )
     blind_s = cfg.piston.firmware_watchdog_s + stroke_s + ascent_s
     return limits, SurfacingMonitor(ascent_s, blind_s)
+
+
+async def _gnss(bus: Bus, cfg: Config, stream: ByteStream | None) -> None:
+    """The GNSS task on the given stream, or on the configured serial port (opened, and
+    reopened after a failure, every `GNSS_REOPEN_S`: no fix is needed to dive)."""
+    if stream is not None:
+        await run_gnss(bus, stream, cfg.gnss)
+        return
+    health = HealthReporter(bus, "gnss", _log)
+    while True:
+        try:
+            port = await open_serial(cfg.gnss.port, cfg.gnss.baud)
+        except DeviceError as exc:
+            health.down(asyncio.get_running_loop().time(), str(exc))
+            await asyncio.sleep(GNSS_REOPEN_S)
+            continue
+        try:
+            await run_gnss(bus, port, cfg.gnss)
+        finally:
+            await port.close()
 
 
 async def _feed_report(bus: Bus, report: MissionReport, cfg: Config) -> None:
@@ -130,14 +162,26 @@ async def run_daemon(
     bus = Bus() if bus is None else bus
     world = None
     utc: UtcClock
+    gnss_stream: ByteStream | None = None
     if i2c is None:
         from seabotd.sim.world import SimWorld
 
-        world = SimWorld(cfg, loop.time, bus.publish, cfg.pressure_sensor.period_s)
-        i2c = world.i2c
         utc = SimulatedUtcClock(loop.time, sim_epoch(cfg, mission), loop.time())
+        world = SimWorld(cfg, loop.time, bus.publish, cfg.pressure_sensor.period_s, utc.now)
+        i2c = world.i2c
+        if cfg.gnss.backend == "sim":
+            gnss_stream = world.gnss
     else:
         utc = SystemUtcClock(loop.time)
+
+    def loops_alive() -> bool:
+        """Control and safety are still publishing: the power board's watchdog may be fed."""
+        now = loop.time()
+        cmd, status = bus.latest(PistonCommand), bus.latest(SafetyStatus)
+        # Before their first message they are starting (each start is bounded).
+        return (cmd is None or now - cmd.time_s <= LOOPS_ALIVE_S) and (
+            status is None or now - status.time_s <= LOOPS_ALIVE_S
+        )
     start = utc.now() if mission.start == "now" else mission.start
     assert isinstance(start, datetime)
     plan = MissionPlan(mission, cfg.control.limit_velocity_m_s, cfg.control.transition_depth_m)
@@ -181,6 +225,18 @@ async def run_daemon(
                 ),
                 name="piston",
             )
+            tg.create_task(
+                run_internal_sensor(bus, i2c, cfg.internal_sensor), name="internal_sensor"
+            )
+            tg.create_task(
+                run_water_temperature(bus, i2c, cfg.water_temperature), name="water_temperature"
+            )
+            tg.create_task(
+                run_power(bus, i2c, cfg.power, cfg.float.battery_capacity_wh, loops_alive),
+                name="power",
+            )
+            tg.create_task(run_thrusters(bus, i2c, cfg.thrusters), name="thrusters")
+            tg.create_task(_gnss(bus, cfg, gnss_stream), name="gnss")
             tg.create_task(run_depth_control(bus, cfg), name="depth_control")
             tg.create_task(run_safety(bus, limits, surfacing), name="safety")
             tg.create_task(mission_task(), name="mission")

@@ -490,3 +490,13 @@ def test_an_io_error_while_running_is_one_line_and_exit_1(
     assert code == 1
     assert_one_line_error(err, "No space left on device")
     assert "Traceback" not in err
+
+
+def test_a_hardware_gnss_backend_refuses_a_simulation_faster_than_real_time(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[gnss]\nbackend = "hardware"\nport = "/dev/ttyUSB0"\n')
+    code = main(["--sim", "--speed", "max", "--config", str(cfg), "--no-log"])
+    assert code == 2
+    assert "real time" in capsys.readouterr().err

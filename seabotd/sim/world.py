@@ -3,21 +3,36 @@
 The physics advances lazily, in fixed sub-steps, up to the loop time of each I2C
 transfer, so the emulators always answer from the state of the float at the moment
 they are asked. The truth (`SimTruth`) is published from the same sub-steps, every
-`truth_period_s` of simulated time, without a task of its own.
+`truth_period_s` of simulated time, without a task of its own. The slow parts of the
+world (the air in the hull, the batteries, the drift) step once per simulated second.
+
+Every device of the float has its emulator: the 89BSD, the piston board, the BME280 in
+the hull, the TSYS01 water temperature, the power board and its batteries, the
+thruster board on the I2C bus, and the GNSS receiver as a byte stream (`gnss`).
 """
 
 from __future__ import annotations
 
 import random
 from collections.abc import Callable
+from datetime import UTC, datetime
 
 from seabotd.config import Config
 from seabotd.messages import SimTruth
+from seabotd.sim.bme280 import Bme280Emulator, InternalAir
 from seabotd.sim.bsd89 import Bsd89Emulator
+from seabotd.sim.drift import Drift
 from seabotd.sim.faults import FaultSchedule
-from seabotd.sim.i2c import EmulatedI2CBus
+from seabotd.sim.gnss import GnssEmulator, GnssState
+from seabotd.sim.i2c import EmulatedI2CBus, I2CDevice
 from seabotd.sim.physics import FloatPhysics
 from seabotd.sim.piston import PistonBoardEmulator
+from seabotd.sim.power import BatteryModel, PowerBoardEmulator
+from seabotd.sim.thrusters import ThrusterBoardEmulator
+from seabotd.sim.tsys01 import Tsys01Emulator, water_temperature_profile
+
+SLOW_STEP_S = 1.0
+"""Simulated seconds between steps of the slow models (hull air, batteries, drift)."""
 
 
 class SimWorld:
@@ -27,6 +42,7 @@ class SimWorld:
         now: Callable[[], float],
         publish: Callable[[SimTruth], None] | None = None,
         truth_period_s: float = 0.2,
+        utc: Callable[[], datetime] | None = None,
     ) -> None:
         sim, flt = cfg.sim, cfg.float
         self._now = now
@@ -52,14 +68,79 @@ class SimWorld:
             noise_pa=sim.pressure_noise_pa,
             full_scale_bar=cfg.pressure_sensor.full_scale_bar,
         )
-        self.i2c = EmulatedI2CBus(
-            {cfg.pressure_sensor.address: self.pressure, cfg.piston.address: self.piston},
-            before_transfer=self.advance,
+        self.air = InternalAir()
+        self.battery = BatteryModel(flt.battery_capacity_wh, cfg.power.cells_per_pack)
+        self.drift = Drift(
+            sim.start_lat_deg, sim.start_lon_deg, sim.current_east_m_s, sim.current_north_m_s
         )
+        self._sim = sim
+        self._motor_w = flt.motor_power_w
+        self._electronics_w = flt.electronics_power_w
+        self._utc: Callable[[], datetime] = utc or (lambda: datetime.now(UTC))
+        air = self.air
+        self.internal = Bme280Emulator(
+            lambda: (air.pressure_pa, air.temperature_c, air.humidity_pct),
+            now,
+            FaultSchedule(sim.faults, "internal_sensor"),
+            rng=random.Random(sim.seed + 3),
+        )
+        self.water = Tsys01Emulator(
+            self._water_temperature,
+            now,
+            FaultSchedule(sim.faults, "water_temperature"),
+            rng=random.Random(sim.seed + 4),
+        )
+        self.power = PowerBoardEmulator(
+            now, self.battery, FaultSchedule(sim.faults, "power"), rng=random.Random(sim.seed + 5)
+        )
+        self.thrusters = ThrusterBoardEmulator(
+            now, FaultSchedule(sim.faults, "thrusters"), rng=random.Random(sim.seed + 6)
+        )
+        self.gnss = GnssEmulator(
+            now, self._gnss_state, random.Random(sim.seed + 7), FaultSchedule(sim.faults, "gnss")
+        )
+        devices: dict[int, I2CDevice] = {
+            cfg.pressure_sensor.address: self.pressure,
+            cfg.piston.address: self.piston,
+            cfg.internal_sensor.address: self.internal,
+            cfg.water_temperature.address: self.water,
+            cfg.power.address: self.power,
+            cfg.thrusters.address: self.thrusters,
+        }
+        if len(devices) != 6:
+            raise ValueError("two devices of [sim] share an I2C address: check the config")
+        self.i2c = EmulatedI2CBus(devices, before_transfer=self.advance)
         self.time_s = now()
         self._publish = publish
         self._truth_period = truth_period_s
         self._next_truth = self.time_s
+        self._next_slow = self.time_s + SLOW_STEP_S
+        self._motor_s = 0.0
+
+    def _water_temperature(self) -> float:
+        sim = self._sim
+        return water_temperature_profile(
+            max(self.physics.z, 0.0),
+            sim.water_temperature_c,
+            sim.deep_water_temperature_c,
+            sim.thermocline_depth_m,
+            sim.thermocline_width_m,
+        )
+
+    def _gnss_state(self) -> GnssState:
+        self.advance()
+        d = self.drift
+        # The antenna is on top of the hull: out of the water while the hull floats up.
+        antenna_out = self.physics.z < 0.0
+        return (self._utc(), d.lat_deg, d.lon_deg, antenna_out, d.speed_m_s, d.course_deg)
+
+    def _slow_step(self, dt: float) -> None:
+        self.air.step(dt)
+        self.drift.step(dt)
+        motor = self.piston.motor_time_s
+        energy_j = self._electronics_w * dt + self._motor_w * (motor - self._motor_s)
+        self._motor_s = motor
+        self.battery.drain(energy_j / 3600.0)
 
     def piston_volume_m3(self) -> float:
         """True V_p: the piston's offset from neutral at tick 0, minus its travel in."""
@@ -83,6 +164,9 @@ class SimWorld:
             piston.advance(h)
             physics.step(h, self._offset - piston.position_exact * self._tick)
             self.time_s += h
+            if self.time_s >= self._next_slow:
+                self._slow_step(SLOW_STEP_S)
+                self._next_slow += SLOW_STEP_S
 
     def truth_now(self) -> SimTruth:
         """The truth at the physics' own time (no advance)."""

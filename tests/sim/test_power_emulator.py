@@ -288,7 +288,9 @@ def sleep_for(seconds: float) -> Script:
 
 def test_publishes_battery_state_every_period() -> None:
     model = BatteryModel(CAPACITY_WH, soc=(1.0, 0.5, 1.0, 1.0))
-    run = run_frontend(sleep_for(10.5), cfg=PowerConfig(period_s=1.0, watchdog_min=15), battery=model)
+    run = run_frontend(
+        sleep_for(10.5), cfg=PowerConfig(period_s=1.0, watchdog_min=15), battery=model
+    )
     assert [s.time_s for s in run.states] == [float(t) for t in range(11)]
     s = run.states[-1]
     assert (s.pack1_v, s.pack2_v) == (12.59375, 11.09375)  # 806 and 710 counts
@@ -324,7 +326,9 @@ def test_watchdog_fires_when_the_loops_are_not_alive(caplog: pytest.LogCaptureFi
 
 
 def test_watchdog_minutes_from_the_config() -> None:
-    run = run_frontend(sleep_for(1000.0), cfg=PowerConfig(period_s=1.0, watchdog_min=5), alive=lambda t: t < 50.0)
+    run = run_frontend(
+        sleep_for(1000.0), cfg=PowerConfig(period_s=1.0, watchdog_min=5), alive=lambda t: t < 50.0
+    )
     assert run.emu.power_cycle_times == [49.0 + 300.0, 49.0 + 600.0, 49.0 + 900.0]
 
 
@@ -374,7 +378,9 @@ def test_each_fault_reports_down_once_and_up_once(
 
 def test_start_retries_while_the_board_nacks() -> None:
     run = run_frontend(
-        sleep_for(10.0), cfg=PowerConfig(period_s=1.0, watchdog_min=9), faults=Windows(("nack", 0.0, 3.5))
+        sleep_for(10.0),
+        cfg=PowerConfig(period_s=1.0, watchdog_min=9),
+        faults=Windows(("nack", 0.0, 3.5)),
     )
     assert [h.healthy for h in run.health] == [False, True]
     assert run.health[1].time_s == 4.0

@@ -1,0 +1,266 @@
+"""`seabotd probe [--config F] [--sim] [--json]`: check each of the float's devices once.
+
+One row per device: bus, address or port, found, identity, one live reading, verdict.
+Exit 0 when every device answers as expected, 1 otherwise, 2 for a bad config. Each
+check is bounded by its device's timeout; a missing or wrong device is one line naming
+the device, the bus, the address and what was expected.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import math
+import sys
+from collections.abc import Awaitable, Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from seabotd.config import Config, load_config
+from seabotd.drivers.bme280 import Bme280
+from seabotd.drivers.bsd89 import Bsd89
+from seabotd.drivers.i2c import I2CBus
+from seabotd.drivers.nmea import FixAssembler, NmeaReader
+from seabotd.drivers.piston import FIRMWARE_VERSION as PISTON_FIRMWARE
+from seabotd.drivers.piston import PistonBoard
+from seabotd.drivers.power import FIRMWARE_VERSION as POWER_FIRMWARE
+from seabotd.drivers.power import PowerBoard
+from seabotd.drivers.serial import ByteStream, open_serial
+from seabotd.drivers.thrusters import ThrusterBoard
+from seabotd.drivers.tsys01 import Tsys01
+from seabotd.errors import SeabotError
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+GNSS_LISTEN_S = 3.0
+"""How long probe listens to the GNSS receiver for one valid sentence (it talks at 1 Hz)."""
+
+
+@dataclass(frozen=True, slots=True)
+class ProbeRow:
+    device: str
+    bus: str
+    address: str
+    found: bool
+    identity: str
+    reading: str
+    ok: bool
+    problem: str
+
+
+Check = Callable[[], Awaitable[tuple[str, str, str]]]
+"""Returns (identity, reading, problem: '' when as expected); raises on no answer."""
+
+
+async def _row(device: str, bus: str, address: str, timeout_s: float, check: Check) -> ProbeRow:
+    try:
+        async with asyncio.timeout(timeout_s):
+            identity, reading, problem = await check()
+    except (SeabotError, OSError, TimeoutError) as exc:
+        why = str(exc) or "no answer within the timeout"
+        return ProbeRow(
+            device, bus, address, False, "", "", False, f"{device} on {bus} at {address}: {why}"
+        )
+    problem = f"{device} on {bus} at {address}: {problem}" if problem else ""
+    return ProbeRow(device, bus, address, True, identity, reading, not problem, problem)
+
+
+def _hex(address: int) -> str:
+    return f"0x{address:02x}"
+
+
+async def probe_devices(
+    cfg: Config,
+    i2c: I2CBus,
+    bus_name: str,
+    open_gnss: Callable[[], Awaitable[ByteStream]],
+    gnss_where: str,
+) -> list[ProbeRow]:
+    """Check every configured device once, in turn (the I2C bus is shared)."""
+    rows = []
+
+    async def pressure() -> tuple[str, str, str]:
+        sensor = Bsd89(i2c, cfg.pressure_sensor)
+        cal = await sensor.init()
+        reading = await sensor.sample()
+        return (
+            f"89BSD, PROM C1={cal.C1}",
+            f"{reading.pressure_pa:.0f} Pa, {reading.temperature_c:.1f} degC",
+            "",
+        )
+
+    async def piston() -> tuple[str, str, str]:
+        board = PistonBoard(i2c, cfg.piston)
+        version = await board.version()
+        state = await board.read_state()
+        problem = (
+            ""
+            if version == PISTON_FIRMWARE
+            else f"firmware 0x{version:02x}, expected 0x{PISTON_FIRMWARE:02x}"
+        )
+        return (
+            f"piston board, firmware 0x{version:02x}",
+            f"position {state.position_ticks} ticks, {state.mode}",
+            problem,
+        )
+
+    async def internal() -> tuple[str, str, str]:
+        sensor = Bme280(i2c, cfg.internal_sensor)
+        await sensor.init()  # refuses a BMP280 (no humidity) by name
+        r = await sensor.measure()
+        return (
+            "BME280",
+            f"{r.pressure_pa:.0f} Pa, {r.temperature_c:.1f} degC, {r.humidity_pct:.0f} %RH",
+            "",
+        )
+
+    async def water() -> tuple[str, str, str]:
+        sensor = Tsys01(i2c, cfg.water_temperature)
+        await sensor.init()
+        r = await sensor.measure()
+        return "TSYS01", f"{r.temperature_c:.2f} degC", ""
+
+    async def power() -> tuple[str, str, str]:
+        board = PowerBoard(i2c, cfg.power)
+        version = await board.version()
+        volts = await board.read_voltages()
+        problem = (
+            ""
+            if version == POWER_FIRMWARE
+            else f"firmware 0x{version:02x}, expected 0x{POWER_FIRMWARE:02x}"
+        )
+        return (
+            f"power board, firmware 0x{version:02x}",
+            "packs " + " ".join(f"{v:.2f}" for v in volts) + " V",
+            problem,
+        )
+
+    async def thrusters() -> tuple[str, str, str]:
+        board = ThrusterBoard(i2c, cfg.thrusters)
+        await board.stop()  # the board has nothing to read: an acknowledged stop is its answer
+        return "thruster board (write only)", "stop acknowledged", ""
+
+    async def gnss() -> tuple[str, str, str]:
+        stream = await open_gnss()
+        reader, fixes = NmeaReader(), FixAssembler()
+        try:
+            while True:
+                data = await stream.receive()
+                if not data:
+                    raise SeabotError("the port closed")
+                for s in reader.feed(data):
+                    for fix in fixes.add(s, 0.0):
+                        where = (
+                            f"{fix.lat_deg:.5f}, {fix.lon_deg:.5f}"
+                            if fix.fix_quality > 0 and math.isfinite(fix.lat_deg)
+                            else "no fix"
+                        )
+                        return f"NMEA 0183 ({s[1:6]})", f"{where}, {fix.satellites} satellites", ""
+        finally:
+            await stream.close()
+
+    i2c_checks: list[tuple[str, int, float, Check]] = [
+        ("pressure", cfg.pressure_sensor.address, cfg.pressure_sensor.timeout_s + 0.5, pressure),
+        ("piston", cfg.piston.address, cfg.piston.timeout_s * 4, piston),
+        (
+            "internal_sensor",
+            cfg.internal_sensor.address,
+            cfg.internal_sensor.timeout_s * 4,
+            internal,
+        ),
+        (
+            "water_temperature",
+            cfg.water_temperature.address,
+            cfg.water_temperature.timeout_s * 4,
+            water,
+        ),
+        ("power", cfg.power.address, cfg.power.timeout_s * 4, power),
+        ("thrusters", cfg.thrusters.address, cfg.thrusters.timeout_s * 2, thrusters),
+    ]
+    for device, address, timeout_s, check in i2c_checks:
+        rows.append(await _row(device, bus_name, _hex(address), timeout_s, check))
+    rows.append(await _row("gnss", "serial", gnss_where, GNSS_LISTEN_S + 2.0, gnss))
+    return rows
+
+
+def format_rows(rows: Sequence[ProbeRow]) -> str:
+    lines = [f"{'device':18} {'bus':8} {'address':14} found  {'identity':30} reading  -> verdict"]
+    for r in rows:
+        verdict = "ok" if r.ok else "FAIL"
+        lines.append(
+            f"{r.device:18} {r.bus:8} {r.address:14} {'yes' if r.found else 'no':5}  "
+            f"{r.identity:30} {r.reading or '-'}  -> {verdict}"
+        )
+    lines += [r.problem for r in rows if r.problem]
+    return "\n".join(lines)
+
+
+async def _probe_sim(cfg: Config) -> list[ProbeRow]:
+    from seabotd.sim.world import SimWorld
+
+    loop = asyncio.get_running_loop()
+    world = SimWorld(cfg, loop.time)
+
+    async def open_gnss() -> ByteStream:
+        if cfg.gnss.backend == "hardware":
+            return await open_serial(cfg.gnss.port, cfg.gnss.baud)
+        return world.gnss
+
+    where = cfg.gnss.port if cfg.gnss.backend == "hardware" else "emulated"
+    return await probe_devices(cfg, world.i2c, "sim-i2c", open_gnss, where)
+
+
+async def _probe_hardware(cfg: Config) -> list[ProbeRow]:
+    from seabotd.drivers.i2c import Smbus2Bus
+
+    i2c = Smbus2Bus(1)
+
+    async def open_gnss() -> ByteStream:
+        return await open_serial(cfg.gnss.port, cfg.gnss.baud)
+
+    return await probe_devices(cfg, i2c, "i2c-1", open_gnss, cfg.gnss.port)
+
+
+def probe_main(argv: list[str]) -> int:
+    """`seabotd probe [--config FILE] [--sim] [--json]`."""
+    parser = argparse.ArgumentParser(
+        prog="seabotd probe", description="Check each of the float's devices once."
+    )
+    parser.add_argument("--config", type=Path, metavar="FILE", help="float configuration")
+    parser.add_argument("--sim", action="store_true", help="probe the simulated float")
+    parser.add_argument("--json", action="store_true", help="print a JSON list of objects")
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:
+        return EXIT_USAGE if exc.code else EXIT_OK
+    try:
+        cfg = load_config(args.config)
+    except SeabotError as exc:
+        print(f"seabotd: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    if not args.sim and not Path("/dev/i2c-1").exists():
+        print("seabotd: error: no I2C bus /dev/i2c-1 here; on a laptop use --sim", file=sys.stderr)
+        return EXIT_FAILED
+    try:
+        if args.sim:
+            from seabotd.clock import VirtualTimeLoop
+
+            # A real GNSS port is probed in real time; the emulated float on virtual time.
+            speed = 1.0 if cfg.gnss.backend == "hardware" else None
+            with asyncio.Runner(loop_factory=lambda: VirtualTimeLoop(speed=speed)) as runner:
+                rows = runner.run(_probe_sim(cfg))
+        else:
+            rows = asyncio.run(_probe_hardware(cfg))
+    except KeyboardInterrupt:
+        print("seabotd: interrupted", file=sys.stderr)
+        return 130
+    except SeabotError as exc:
+        print(f"seabotd: error: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    if args.json:
+        out: list[dict[str, Any]] = [asdict(r) for r in rows]
+        print(json.dumps(out, indent=2, allow_nan=False))
+    else:
+        print(format_rows(rows))
+    return EXIT_OK if all(r.ok for r in rows) else EXIT_FAILED
