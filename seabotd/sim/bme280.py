@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 import random
 from collections.abc import Callable
-from typing import Protocol
 
 from seabotd.drivers.bme280 import (
     CALIB_H_LENGTH,
@@ -46,13 +45,8 @@ from seabotd.drivers.bme280 import (
     encode_data,
     measurement_time_s,
 )
+from seabotd.sim.faults import FaultSource
 from seabotd.sim.i2c import I2CDevice, NackError, sized_reply
-
-
-class FaultSource(Protocol):
-    """What `seabotd.sim.faults.FaultSchedule` offers: the fault active at a sim time."""
-
-    def active(self, t: float) -> str | None: ...
 
 
 class NoFaults:

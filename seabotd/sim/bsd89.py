@@ -24,7 +24,7 @@ from seabotd.drivers.bsd89 import (
     d2_for_temperature,
     encode_prom,
 )
-from seabotd.sim.faults import FaultKind, FaultSchedule
+from seabotd.sim.faults import FaultGate, FaultKind, FaultSchedule
 from seabotd.sim.i2c import I2CDevice, NackError, sized_reply
 
 
@@ -39,8 +39,8 @@ class Bsd89Emulator(I2CDevice):
     __slots__ = (
         "_cal",
         "_conversion_time_s",
-        "_faults",
         "_full_scale_bar",
+        "_gate",
         "_kind",
         "_last",
         "_noise_pa",
@@ -70,7 +70,6 @@ class Bsd89Emulator(I2CDevice):
             raise ValueError("noise_pa must be >= 0")
         self._source = source
         self._now = now
-        self._faults = faults
         self._rng = rng
         self._noise_pa = noise_pa
         self._cal = cal
@@ -85,22 +84,14 @@ class Bsd89Emulator(I2CDevice):
         self._started_s = -math.inf
         self._last = {CMD_CONVERT_D1: 0, CMD_CONVERT_D2: 0}
         self._stuck: dict[int, int] | None = None
+        self._gate: FaultGate[dict[int, int]] = FaultGate(faults, "89BSD", lambda: dict(self._last))
         self._t_cache = (math.nan, 0)
         self.conversions = 0
 
     def _fault(self) -> FaultKind | None:
-        fault = self._faults.active(self._now())
-        if fault is None:
-            self._stuck = None
-            return None
-        if fault == "nack":
-            raise NackError("89BSD: injected NACK")
-        if fault == "stuck":
-            if self._stuck is None:
-                self._stuck = dict(self._last)
-        else:
-            self._stuck = None
-        return fault
+        fault = self._gate.check(self._now())
+        self._stuck = self._gate.frozen
+        return fault  # type: ignore[return-value]
 
     def _d2(self, t_c: float) -> int:
         # Water temperature changes slowly: skip the square root when it has not.

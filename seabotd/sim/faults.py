@@ -3,12 +3,48 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from typing import Literal
+from collections.abc import Callable, Sequence
+from typing import Generic, Literal, Protocol, TypeVar
 
 from seabotd.config import FaultConfig
+from seabotd.sim.i2c import NackError
 
 FaultKind = Literal["garbage", "stuck", "nack", "jam"]
+T = TypeVar("T")
+
+
+class FaultSource(Protocol):
+    """What an emulator needs of a fault schedule (`FaultSchedule`, or a test's own)."""
+
+    def active(self, t: float) -> str | None: ...
+
+
+class FaultGate(Generic[T]):
+    """An emulator's faults at a transfer, the same way for every device.
+
+    `check(t)` raises the NACK of a "nack" fault and returns the active kind (None
+    without one); while a "stuck" fault lasts, `frozen` holds what `snapshot()` gave when
+    it began (the device's last answer), and None otherwise.
+    """
+
+    __slots__ = ("_faults", "_name", "_snapshot", "frozen")
+
+    def __init__(self, faults: FaultSource | None, name: str, snapshot: Callable[[], T]) -> None:
+        self._faults = faults
+        self._name = name
+        self._snapshot = snapshot
+        self.frozen: T | None = None
+
+    def check(self, t: float) -> str | None:
+        fault = None if self._faults is None else self._faults.active(t)
+        if fault == "nack":
+            raise NackError(f"{self._name}: injected NACK")
+        if fault == "stuck":
+            if self.frozen is None:
+                self.frozen = self._snapshot()
+        else:
+            self.frozen = None
+        return fault
 
 
 class FaultSchedule:

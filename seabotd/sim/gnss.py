@@ -22,9 +22,9 @@ import random
 import struct
 from collections.abc import Callable
 from datetime import datetime
-from typing import Protocol
 
 from seabotd.drivers.nmea import KNOT_M_S, nmea_checksum, ubx_checksum
+from seabotd.sim.faults import FaultSource
 
 GnssState = tuple[datetime, float, float, bool, float, float]
 """(utc, lat_deg, lon_deg, antenna_out_of_water, speed_m_s, course_deg)."""
@@ -33,10 +33,6 @@ PERIOD_S = 1.0
 UBX_NAV_PVT = (0x01, 0x07)
 _NAV_PVT = struct.Struct("<IHBBBBBBIiBBBBiiiiIIiiiiiIIH6xihH")  # 92 bytes
 _CORRUPT_WITH = "0123456789ABCDEFGHJKLMNPQRSTUVWXYZ"
-
-
-class FaultSource(Protocol):
-    def active(self, t: float) -> str | None: ...
 
 
 def sentence(body: str) -> bytes:

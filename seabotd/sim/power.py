@@ -26,7 +26,6 @@ from __future__ import annotations
 import math
 import random
 from collections.abc import Callable, Sequence
-from typing import Protocol
 
 from seabotd.drivers.power import (
     FIRMWARE_VERSION,
@@ -45,17 +44,12 @@ from seabotd.drivers.power import (
     cell_voltage_from_soc,
     encode_voltages,
 )
-from seabotd.sim.i2c import I2CDevice, NackError, sized_reply
+from seabotd.sim.faults import FaultGate, FaultSource
+from seabotd.sim.i2c import I2CDevice, sized_reply
 
 DEFAULT_RNG_SEED = 0x39
 """Seed of the garbage generator when no `rng` is given (the board's address)."""
 DEFAULT_WATCHDOG_MIN = 60
-
-
-class FaultSource(Protocol):
-    """Which fault a device suffers at a sim time (`FaultSchedule` is one)."""
-
-    def active(self, t: float) -> str | None: ...
 
 
 class BatteryModel:
@@ -113,9 +107,9 @@ class PowerBoardEmulator(I2CDevice):
         "_battery",
         "_cut_at",
         "_cycle_times",
-        "_faults",
         "_fed_at",
         "_frozen",
+        "_gate",
         "_last_block",
         "_now",
         "_rng",
@@ -139,10 +133,12 @@ class PowerBoardEmulator(I2CDevice):
     ) -> None:
         self._now = now
         self._battery = battery
-        self._faults = faults
         self._rng = random.Random(DEFAULT_RNG_SEED) if rng is None else rng
         self._fed_at = now()
         self._frozen: bytes | None = None
+        self._gate: FaultGate[bytes] = FaultGate(
+            faults, "power board", lambda: b"" if self._last_block is None else self._last_block
+        )
         self._last_block: bytes | None = None
         self._cut_at: float | None = None
         self._wake_at = math.inf
@@ -219,16 +215,8 @@ class PowerBoardEmulator(I2CDevice):
     # ------------------------------------------------------------ I2C
 
     def _fault(self) -> str | None:
-        if self._faults is None:
-            return None
-        fault = self._faults.active(self._now())
-        if fault == "nack":
-            raise NackError("power board: injected NACK")
-        if fault == "stuck":
-            if self._frozen is None:
-                self._frozen = self._last_block if self._last_block is not None else b""
-        else:
-            self._frozen = None
+        fault = self._gate.check(self._now())
+        self._frozen = self._gate.frozen
         return fault
 
     def write(self, register: int, data: bytes) -> None:

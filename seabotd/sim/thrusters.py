@@ -6,7 +6,7 @@ PWM write for `watchdog_s` (3 s) the firmware stops every ESC (150). The driver 
 reads this board; for completeness 0xC0 answers the version, like the other PIC
 boards (an assumption, not a documented register), and other registers read as 0.
 
-Faults, from any object with `active(t)` (see `seabotd.sim.power.FaultSource`):
+Faults, from any object with `active(t)` (see `seabotd.sim.faults.FaultSource`):
 "nack" NACKs every transfer (the write does not land, the watchdog is not fed);
 "garbage" makes reads return seeded random bytes and "stuck" makes them repeat the last
 read block. Writes land under garbage and stuck: with no read-back register, neither
@@ -26,8 +26,8 @@ from seabotd.drivers.thrusters import (
     REG_PWM,
     pwm_to_effort,
 )
-from seabotd.sim.i2c import I2CDevice, NackError, sized_reply
-from seabotd.sim.power import FaultSource
+from seabotd.sim.faults import FaultGate, FaultSource
+from seabotd.sim.i2c import I2CDevice, sized_reply
 
 DEFAULT_RNG_SEED = 0x20
 REG_VERSION = 0xC0
@@ -40,8 +40,8 @@ class ThrusterBoardEmulator(I2CDevice):
     """
 
     __slots__ = (
-        "_faults",
         "_frozen",
+        "_gate",
         "_last_block",
         "_now",
         "_pwm",
@@ -60,11 +60,15 @@ class ThrusterBoardEmulator(I2CDevice):
         watchdog_s: float = BOARD_WATCHDOG_S,
     ) -> None:
         self._now = now
-        self._faults = faults
         self._rng = random.Random(DEFAULT_RNG_SEED) if rng is None else rng
         self._pwm = [PWM_STOP] * ESCS
         self._written_at: float | None = None
         self._frozen: bytes | None = None
+        self._gate: FaultGate[bytes] = FaultGate(
+            faults,
+            "thruster board",
+            lambda: b"" if self._last_block is None else self._last_block,
+        )
         self._last_block: bytes | None = None
         self.watchdog_s = watchdog_s
         self._stops = 0
@@ -106,16 +110,8 @@ class ThrusterBoardEmulator(I2CDevice):
     # ------------------------------------------------------------ I2C
 
     def _fault(self) -> str | None:
-        if self._faults is None:
-            return None
-        fault = self._faults.active(self._now())
-        if fault == "nack":
-            raise NackError("thruster board: injected NACK")
-        if fault == "stuck":
-            if self._frozen is None:
-                self._frozen = self._last_block if self._last_block is not None else b""
-        else:
-            self._frozen = None
+        fault = self._gate.check(self._now())
+        self._frozen = self._gate.frozen
         return fault
 
     def write(self, register: int, data: bytes) -> None:

@@ -21,7 +21,7 @@ from seabotd.drivers.tsys01 import (
     adc_for_temperature,
     encode_prom,
 )
-from seabotd.sim.bme280 import FaultSource, NoFaults
+from seabotd.sim.faults import FaultGate, FaultSource
 from seabotd.sim.i2c import I2CDevice, NackError, sized_reply
 
 CONVERSION_TIME_S = 0.06
@@ -54,8 +54,8 @@ class Tsys01Emulator(I2CDevice):
     __slots__ = (
         "_cal",
         "_conversion_time_s",
-        "_faults",
         "_garbage",
+        "_gate",
         "_last",
         "_noise_c",
         "_now",
@@ -81,7 +81,6 @@ class Tsys01Emulator(I2CDevice):
         """Without an `rng` the emulator is noiseless (for exact round trips)."""
         self._source = source
         self._now = now
-        self._faults: FaultSource = faults if faults is not None else NoFaults()
         self._cal = calibration
         self._rng = rng
         self._garbage = rng if rng is not None else random.Random(0x01)
@@ -95,20 +94,12 @@ class Tsys01Emulator(I2CDevice):
         self._last = 0
         self._started_s = -math.inf
         self._stuck: int | None = None
+        self._gate: FaultGate[int] = FaultGate(faults, "TSYS01", lambda: self._last)
         self.conversions = 0
 
     def _fault(self) -> str | None:
-        fault = self._faults.active(self._now())
-        if fault is None:
-            self._stuck = None
-            return None
-        if fault == "nack":
-            raise NackError("TSYS01: injected NACK")
-        if fault == "stuck":
-            if self._stuck is None:
-                self._stuck = self._last
-        else:
-            self._stuck = None
+        fault = self._gate.check(self._now())
+        self._stuck = self._gate.frozen
         return fault
 
     def write(self, register: int, data: bytes) -> None:
