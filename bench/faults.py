@@ -47,6 +47,8 @@ ROWS: list[tuple[str, dict[str, Any], dict[str, Any]]] = [
     ("piston garbage for good from 700 s", faults(fault("piston", "garbage", 700)), TWO_STOPS),
     ("piston stuck for good from 700 s", faults(fault("piston", "stuck", 700)), TWO_STOPS),
     ("piston jam for good from 60 s (sinking)", faults(fault("piston", "jam", 60)), TWO_STOPS),
+    ("a leak of 2 mL/s from 400 s", faults(leak_m3_s=2e-6, leak_start_s=400.0), TWO_STOPS),
+    ("every battery pack empty", faults(battery_soc=0.0), TWO_STOPS),
     ("no fault", {}, TWO_STOPS),
 ]
 

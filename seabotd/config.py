@@ -274,6 +274,10 @@ class SafetyConfig(Section):
     max_piston_outage_s: float = Field(10.0, gt=0, le=600)
     ascent_time_factor: float = Field(2.0, ge=1, le=10)
     surfaced_s: float = Field(60.0, gt=0, le=3600)
+    max_humidity_pct: float = Field(70.0, gt=0, le=100)
+    max_internal_pressure_pa: float = Field(85_000.0, ge=10_000, le=200_000)
+    min_pack_v: float = Field(10.0, ge=0, le=60)
+    confirm_samples: int = Field(3, ge=1, le=100)
 
 
 class InternalSensorConfig(Section):
@@ -374,6 +378,9 @@ class SimConfig(Section):
     deep_water_temperature_c: float = Field(10.0, ge=-5, le=40)
     thermocline_depth_m: float = Field(15.0, ge=0, le=1000)
     thermocline_width_m: float = Field(3.0, gt=0, le=1000)
+    leak_m3_s: float = Field(0.0, ge=0, le=1e-4)
+    leak_start_s: float = Field(0.0, ge=0, le=1e7)
+    battery_soc: float = Field(1.0, ge=0, le=1)
     faults: tuple[FaultConfig, ...] = ()
 
     @field_validator("start_utc")

@@ -92,6 +92,9 @@ def safety_rules(cfg: Config, mission: Mission) -> tuple[SafetyLimits, Surfacing
         max_estimate_outage_s=sf.max_estimate_outage_s,
         max_piston_outage_s=sf.max_piston_outage_s,
         max_surface_wait_s=cfg.mission.max_surface_wait_s,
+        max_humidity_pct=sf.max_humidity_pct,
+        max_internal_pressure_pa=sf.max_internal_pressure_pa,
+        min_pack_v=sf.min_pack_v,
     )
     blind_s = cfg.piston.firmware_watchdog_s + stroke_s + ascent_s
     return limits, SurfacingMonitor(ascent_s, blind_s)
@@ -182,6 +185,7 @@ async def run_daemon(
         return (cmd is None or now - cmd.time_s <= LOOPS_ALIVE_S) and (
             status is None or now - status.time_s <= LOOPS_ALIVE_S
         )
+
     start = utc.now() if mission.start == "now" else mission.start
     assert isinstance(start, datetime)
     plan = MissionPlan(mission, cfg.control.limit_velocity_m_s, cfg.control.transition_depth_m)
@@ -238,7 +242,9 @@ async def run_daemon(
             tg.create_task(run_thrusters(bus, i2c, cfg.thrusters), name="thrusters")
             tg.create_task(_gnss(bus, cfg, gnss_stream), name="gnss")
             tg.create_task(run_depth_control(bus, cfg), name="depth_control")
-            tg.create_task(run_safety(bus, limits, surfacing), name="safety")
+            tg.create_task(
+                run_safety(bus, limits, surfacing, cfg.safety.confirm_samples), name="safety"
+            )
             tg.create_task(mission_task(), name="mission")
     except* _MissionOver:
         pass

@@ -27,6 +27,9 @@ class SafetyLimits:
     max_piston_outage_s: float = math.inf
     max_surface_wait_s: float = math.inf
     max_over_range_s: float = 5.0
+    max_humidity_pct: float = math.inf
+    max_internal_pressure_pa: float = math.inf
+    min_pack_v: float = -math.inf
 
 
 @dataclass(frozen=True, slots=True)
@@ -45,6 +48,11 @@ class SafetyInputs:
     """How long the pressure sensor has read beyond its full scale (deeper than it sees)."""
     sinking: bool = False
     """The piston has been out for the ascent time and the float is still deep."""
+    humidity_pct: float | None = None
+    """Inside the hull, confirmed over a few samples (None: no trustworthy reading)."""
+    internal_pressure_pa: float | None = None
+    highest_pack_v: float | None = None
+    """The best of the four battery packs (every pack is below it)."""
 
 
 def evaluate(inputs: SafetyInputs, limits: SafetyLimits) -> str | None:
@@ -58,15 +66,28 @@ def evaluate(inputs: SafetyInputs, limits: SafetyLimits) -> str | None:
             f"pressure beyond the sensor's full scale for {inputs.over_range_s:.0f} s: "
             "deeper than the sensor can measure"
         )
+    if inputs.humidity_pct is not None and inputs.humidity_pct > limits.max_humidity_pct:
+        return (
+            f"leak: humidity {inputs.humidity_pct:.0f} % in the hull "
+            f"(limit {limits.max_humidity_pct:g} %)"
+        )
+    if (
+        inputs.internal_pressure_pa is not None
+        and inputs.internal_pressure_pa > limits.max_internal_pressure_pa
+    ):
+        return (
+            f"leak: {inputs.internal_pressure_pa / 100:.0f} mbar in the hull "
+            f"(limit {limits.max_internal_pressure_pa / 100:.0f} mbar)"
+        )
+    if inputs.highest_pack_v is not None and inputs.highest_pack_v < limits.min_pack_v:
+        return f"battery: every pack below {limits.min_pack_v:g} V ({inputs.highest_pack_v:.2f} V)"
     if inputs.piston_fault.startswith("jam"):
         return f"piston {inputs.piston_fault}"
     if inputs.piston_outage_s > limits.max_piston_outage_s:
         what = inputs.piston_fault or "no state from the board"
         return f"piston unusable for {inputs.piston_outage_s:.0f} s ({what})"
     if inputs.estimate_outage_s > limits.max_estimate_outage_s:
-        return (
-            f"no trustworthy depth estimate for {inputs.estimate_outage_s:.0f} s under water"
-        )
+        return f"no trustworthy depth estimate for {inputs.estimate_outage_s:.0f} s under water"
     if inputs.surface_wait_s > limits.max_surface_wait_s:
         return (
             f"no trustworthy pressure at the surface for {inputs.surface_wait_s:.0f} s: "

@@ -5,11 +5,15 @@ from __future__ import annotations
 
 import asyncio
 import logging
+from collections import deque
+from collections.abc import Callable, Iterable
 
-from seabotd.bus import Bus
+from seabotd.bus import Bus, Subscription
 from seabotd.messages import (
+    BatteryState,
     DepthEstimate,
     DeviceHealth,
+    InternalSample,
     PistonCommand,
     PistonState,
     PressureSample,
@@ -27,9 +31,22 @@ SURFACE_MAX_PA = 110_000.0
 """No weather gives this at sea level (the record is 108.4 kPa): the sensor is under water."""
 
 
-async def run_safety(bus: Bus, limits: SafetyLimits, surfacing: SurfacingMonitor) -> None:
+def _confirmed(values: deque[float], worst: Callable[[Iterable[float]], float]) -> float | None:
+    """The least alarming of the last samples: a rule fires only when all of them agree."""
+    return worst(values) if len(values) == values.maxlen else None
+
+
+async def run_safety(
+    bus: Bus, limits: SafetyLimits, surfacing: SurfacingMonitor, confirm_samples: int = 3
+) -> None:
     loop = asyncio.get_running_loop()
     health = bus.subscribe(DeviceHealth, maxsize=64)
+    inside: Subscription[InternalSample | BatteryState] = bus.subscribe(
+        InternalSample, BatteryState, maxsize=256
+    )
+    humidity: deque[float] = deque(maxlen=confirm_samples)
+    hull_pa: deque[float] = deque(maxlen=confirm_samples)
+    best_pack: deque[float] = deque(maxlen=confirm_samples)
     now = loop.time()
     outage_since = now
     wait_since = now
@@ -40,6 +57,12 @@ async def run_safety(bus: Bus, limits: SafetyLimits, surfacing: SurfacingMonitor
     try:
         while True:
             now = loop.time()
+            for m in inside.drain():
+                if isinstance(m, InternalSample):
+                    humidity.append(m.humidity_pct)
+                    hull_pa.append(m.pressure_pa)
+                else:
+                    best_pack.append(max(m.pack1_v, m.pack2_v, m.pack3_v, m.pack4_v))
             for h in health.drain():
                 if h.device == "piston":
                     if h.healthy:
@@ -86,6 +109,9 @@ async def run_safety(bus: Bus, limits: SafetyLimits, surfacing: SurfacingMonitor
                         surface_wait_s=now - wait_since,
                         over_range_s=now - in_range_since,
                         sinking=up.sinking,
+                        humidity_pct=_confirmed(humidity, min),
+                        internal_pressure_pa=_confirmed(hull_pa, min),
+                        highest_pack_v=_confirmed(best_pack, max),
                     ),
                     limits,
                 )
@@ -103,3 +129,4 @@ async def run_safety(bus: Bus, limits: SafetyLimits, surfacing: SurfacingMonitor
             await asyncio.sleep(PERIOD_S)
     finally:
         bus.unsubscribe(health)
+        bus.unsubscribe(inside)

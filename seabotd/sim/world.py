@@ -69,7 +69,9 @@ class SimWorld:
             full_scale_bar=cfg.pressure_sensor.full_scale_bar,
         )
         self.air = InternalAir()
-        self.battery = BatteryModel(flt.battery_capacity_wh, cfg.power.cells_per_pack)
+        self.battery = BatteryModel(
+            flt.battery_capacity_wh, cfg.power.cells_per_pack, soc=sim.battery_soc
+        )
         self.drift = Drift(
             sim.start_lat_deg, sim.start_lon_deg, sim.current_east_m_s, sim.current_north_m_s
         )
@@ -135,6 +137,9 @@ class SimWorld:
         return (self._utc(), d.lat_deg, d.lon_deg, antenna_out, d.speed_m_s, d.course_deg)
 
     def _slow_step(self, dt: float) -> None:
+        sim = self._sim
+        if sim.leak_m3_s > 0.0 and self.air.leak_m3_s == 0.0 and self.time_s >= sim.leak_start_s:
+            self.air.set_leak(sim.leak_m3_s)
         self.air.step(dt)
         self.drift.step(dt)
         motor = self.piston.motor_time_s

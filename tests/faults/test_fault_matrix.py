@@ -213,3 +213,35 @@ def test_every_piston_fault_is_detected(
     else:
         assert run.max_true_depth_m <= 6.0
         assert run.truth[-1]["depth_m"] < 0.05
+
+
+def test_a_leak_mid_dive_is_an_emergency(simulate: Simulate) -> None:
+    """Water comes in at 2 mL/s from 400 s (at the 2 m stop): the humidity and the hull's
+    pressure rise; the float ascends on the first confirmed sign, exit 1."""
+    run = simulate(faults(leak_m3_s=2e-6, leak_start_s=400.0), TWO_STOPS)
+    emergency = run.emergency_at()
+    assert emergency is not None and 400.0 < emergency < 400.0 + 600.0
+    check_failed(run, "leak: ")
+    assert run.truth[-1]["depth_m"] < 0.05
+    inside = [s for s in run.topic("internal_sample") if s["time_s"] <= emergency]
+    assert inside[0]["humidity_pct"] < 70.0 and inside[0]["pressure_pa"] < 85_000.0
+    check_common(run, 5.0)
+
+
+def test_a_flat_battery_is_an_emergency(simulate: Simulate) -> None:
+    """Every pack empty at the start (3.3 V a cell): the float surfaces and says why."""
+    run = simulate(faults(battery_soc=0.0), TWO_STOPS)
+    emergency = run.emergency_at()
+    assert emergency is not None and emergency < 30.0
+    check_failed(run, "battery: every pack below 10 V")
+    check_common(run, 5.0)
+
+
+def test_a_device_fault_without_a_rule_does_not_end_the_mission(simulate: Simulate) -> None:
+    """The GNSS and the water temperature lost under water: reported, the dive goes on."""
+    cfg = faults(fault("gnss", "nack", 100.0), fault("water_temperature", "garbage", 200.0, 60.0))
+    run = simulate(cfg, TWO_STOPS)
+    assert run.code == 0, run.stderr
+    down = {h["device"] for h in run.topic("device_health") if not h["healthy"]}
+    assert {"gnss", "water_temperature"} <= down
+    check_common(run, 5.0)
