@@ -28,7 +28,7 @@ from dataclasses import dataclass, fields
 from seabotd.bus import Bus
 from seabotd.config import InternalSensorConfig
 from seabotd.drivers.bsd89 import StuckDetector
-from seabotd.drivers.i2c import HealthReporter, I2CBus, Ticker, read_exact
+from seabotd.drivers.i2c import HealthReporter, I2CBus, Ticker, init_until_ready, read_exact
 from seabotd.errors import DeviceError, DeviceTimeout, ProtocolError
 from seabotd.messages import InternalSample
 
@@ -90,7 +90,6 @@ HUMIDITY_RANGE_PCT = (0.0, 100.0)
 STUCK_SAMPLES = 5
 """The three raw ADC values identical this many times in a row mean a frozen chip: at x1
 the pressure noise alone (3.3 Pa RMS, about 1.3 LSB) makes that practically impossible."""
-INIT_RETRY_S = 1.0
 
 _log = logging.getLogger("seabotd.internal_sensor")
 
@@ -492,13 +491,7 @@ async def run_internal_sensor(bus: Bus, i2c: I2CBus, cfg: InternalSensorConfig) 
     loop = asyncio.get_running_loop()
     sensor = Bme280(i2c, cfg)
     health = HealthReporter(bus, "internal_sensor", _log)
-    while True:
-        try:
-            await sensor.init()
-            break
-        except DeviceError as exc:
-            health.down(loop.time(), f"init: {exc}")
-        await asyncio.sleep(INIT_RETRY_S)
+    await init_until_ready(sensor.init, health)
 
     stuck = StuckDetector(STUCK_SAMPLES)
     ticker = Ticker(cfg.period_s, loop)

@@ -19,7 +19,7 @@ from dataclasses import astuple, dataclass
 
 from seabotd.bus import Bus
 from seabotd.config import PressureSensorConfig
-from seabotd.drivers.i2c import HealthReporter, I2CBus, Ticker, read_exact
+from seabotd.drivers.i2c import HealthReporter, I2CBus, Ticker, init_until_ready, read_exact
 from seabotd.drivers.plausibility import PlausibilityLimits, PressurePlausibility
 from seabotd.errors import DeviceError, DeviceTimeout, ProtocolError
 from seabotd.messages import PressureSample
@@ -33,7 +33,6 @@ PROM_WORDS = 7
 PROM_ADDRESSES = tuple(PROM_FIRST + 2 * i for i in range(PROM_WORDS))
 ADC_MAX = (1 << 24) - 1
 PA_PER_BAR = 1e5
-INIT_RETRY_S = 1.0
 
 _FIELD_BITS = (14, 14, 10, 10, 10, 10, 10, 10, 10, 10)
 _PROM_BITS = 16 * PROM_WORDS
@@ -377,14 +376,12 @@ async def run_pressure_sensor(bus: Bus, i2c: I2CBus, cfg: PressureSensorConfig) 
     loop = asyncio.get_running_loop()
     sensor = Bsd89(i2c, cfg)
     health = HealthReporter(bus, "pressure", _log)
-    while True:
-        try:
-            await sensor.init()
-            break
-        except DeviceError as exc:
-            health.down(loop.time(), f"init: {exc}")
-            bus.publish(PressureSample(loop.time(), math.nan, math.nan, False, reason="init"))
-        await asyncio.sleep(INIT_RETRY_S)
+    # While it cannot start, the estimator still hears "no reading" once per retry.
+    await init_until_ready(
+        sensor.init,
+        health,
+        lambda t: bus.publish(PressureSample(t, math.nan, math.nan, False, reason="init")),
+    )
 
     stuck = StuckDetector(cfg.stuck_samples)
     plausible = PressurePlausibility(plausibility_limits(cfg))
@@ -397,9 +394,7 @@ async def run_pressure_sensor(bus: Bus, i2c: I2CBus, cfg: PressureSensorConfig) 
             health.down(time_s, str(exc))
             plausible.miss()
             # An explicit "no reading" keeps the estimator's 5 Hz rhythm (it predicts).
-            bus.publish(
-                PressureSample(time_s, math.nan, math.nan, valid=False, reason="no answer")
-            )
+            bus.publish(PressureSample(time_s, math.nan, math.nan, valid=False, reason="no answer"))
         else:
             reason = plausible.check(time_s, reading.pressure_pa)
             if not reason and not reading.temperature_trusted:

@@ -15,10 +15,11 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
-from typing import Any, Protocol
+from collections.abc import Awaitable, Callable
+from typing import Any, Protocol, TypeVar
 
 from seabotd.bus import Bus
-from seabotd.errors import DeviceIOError, ProtocolError
+from seabotd.errors import DeviceError, DeviceIOError, ProtocolError
 from seabotd.messages import DeviceHealth
 
 
@@ -85,6 +86,31 @@ class Smbus2Bus:
 
     def close(self) -> None:
         self._smbus.close()
+
+
+T = TypeVar("T")
+INIT_RETRY_S = 1.0
+"""How often a device that failed its start (identity, calibration) is tried again."""
+
+
+async def init_until_ready(
+    init: Callable[[], Awaitable[T]],
+    health: HealthReporter,
+    on_failure: Callable[[float], None] | None = None,
+    retry_s: float = INIT_RETRY_S,
+) -> T:
+    """`init()` until it succeeds: each failure puts the device down once (with the
+    reason) and calls `on_failure(time)`, then waits `retry_s`. A float whose sensor
+    is slow to boot must not crash the daemon; safety decides what its absence means."""
+    loop = asyncio.get_running_loop()
+    while True:
+        try:
+            return await init()
+        except DeviceError as exc:
+            health.down(loop.time(), f"init: {exc}")
+            if on_failure is not None:
+                on_failure(loop.time())
+        await asyncio.sleep(retry_s)
 
 
 class HealthReporter:

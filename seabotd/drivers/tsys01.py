@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from seabotd.bus import Bus
 from seabotd.config import WaterTemperatureConfig
 from seabotd.drivers.bsd89 import StuckDetector
-from seabotd.drivers.i2c import HealthReporter, I2CBus, Ticker, read_exact
+from seabotd.drivers.i2c import HealthReporter, I2CBus, Ticker, init_until_ready, read_exact
 from seabotd.errors import DeviceError, DeviceTimeout, ProtocolError
 from seabotd.messages import WaterTemperature
 
@@ -37,7 +37,6 @@ TEMPERATURE_RANGE_C = (-5.0, 40.0)
 STUCK_SAMPLES = 5
 """A 24-bit count repeated this many times in a row is a frozen sensor or bridge: the
 ADC's own noise is several counts."""
-INIT_RETRY_S = 1.0
 MAX_RATE_C_S = 1.0
 """The fastest the water temperature at the float can change: 0.5 m/s through a sharp
 thermocline of 2 degC/m."""
@@ -204,13 +203,7 @@ async def run_water_temperature(bus: Bus, i2c: I2CBus, cfg: WaterTemperatureConf
     loop = asyncio.get_running_loop()
     sensor = Tsys01(i2c, cfg)
     health = HealthReporter(bus, "water_temperature", _log)
-    while True:
-        try:
-            await sensor.init()
-            break
-        except DeviceError as exc:
-            health.down(loop.time(), f"init: {exc}")
-        await asyncio.sleep(INIT_RETRY_S)
+    await init_until_ready(sensor.init, health)
 
     stuck = StuckDetector(STUCK_SAMPLES)
     ticker = Ticker(cfg.period_s, loop)
