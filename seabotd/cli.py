@@ -188,7 +188,8 @@ def _first_error(exc: BaseException, kind: type[E]) -> E | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from seabotd.daemon import run_daemon, sim_epoch
+    from seabotd.daemon import run_daemon
+    from seabotd.sim.hardware import sim_epoch
 
     mission_path = args.mission or bundled("missions/default.toml")
     try:
@@ -213,7 +214,7 @@ def run(args: argparse.Namespace) -> int:
     if cfg.gnss.backend == "hardware" and args.speed != 1.0:
         # A real receiver on a serial port lives in real time: so must the simulated float.
         return _fail(
-            "[gnss] backend = \"hardware\" runs the simulation in real time: "
+            '[gnss] backend = "hardware" runs the simulation in real time: '
             "use --speed 1 (not max or another factor)",
             EXIT_USAGE,
         )
@@ -299,18 +300,18 @@ def _execute(
         return _fail(str(err), EXIT_FAILED), None
 
 
-
-
 def _run_hardware(cfg: Config, mission: Mission, args: argparse.Namespace, log: bool) -> int:
     from seabotd.daemon import run_daemon
-    from seabotd.drivers.i2c import Smbus2Bus
+    from seabotd.hardware import float_hardware
 
     try:
-        i2c = Smbus2Bus(1)
+        hardware = float_hardware(cfg)
     except SeabotError as exc:
         return _fail(str(exc), EXIT_FAILED)
     log_path = _log_path(args.log_dir, cfg.float_id, datetime.now(UTC)) if log else None
-    code, result = _execute(None, lambda: run_daemon(cfg, mission, i2c=i2c, log_path=log_path))
+    code, result = _execute(
+        None, lambda: run_daemon(cfg, mission, hardware=hardware, log_path=log_path)
+    )
     if log_path is not None and log_path.exists():
         print(f"mcap: {log_path}")
     return _failed(result, code)

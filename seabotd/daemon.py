@@ -1,7 +1,7 @@
 """The daemon: every task of the float in one `asyncio.TaskGroup`.
 
-Hardware or simulation differ only in the I2C bus handed to the drivers (smbus2, or
-the emulated bus of `seabotd.sim.world`) and in the UTC clock.
+The float or its simulation differ only in the `Hardware` handed to it
+(`seabotd.hardware`): the I2C bus, the serial devices and the UTC clock.
 """
 
 from __future__ import annotations
@@ -10,26 +10,26 @@ import asyncio
 import logging
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
-from datetime import datetime, timedelta
+from datetime import datetime
 from pathlib import Path
 
 from seabotd.bus import Bus
-from seabotd.clock import SimulatedUtcClock, SystemUtcClock, UtcClock, parse_utc
 from seabotd.config import Config
 from seabotd.control.task import run_depth_control
 from seabotd.design.rules import ascent_time_s
 from seabotd.drivers.bme280 import run_internal_sensor
 from seabotd.drivers.bsd89 import run_pressure_sensor
 from seabotd.drivers.gnss import run_gnss
-from seabotd.drivers.i2c import HealthReporter, I2CBus
+from seabotd.drivers.i2c import HealthReporter
 from seabotd.drivers.piston import run_piston
 from seabotd.drivers.power import run_power
-from seabotd.drivers.serial import ByteStream, open_serial
+from seabotd.drivers.serial import ByteStream
 from seabotd.drivers.thrusters import run_thrusters
 from seabotd.drivers.tsys01 import run_water_temperature
 from seabotd.errors import DeviceError
+from seabotd.hardware import Hardware
 from seabotd.messages import DepthEstimate, PistonCommand, SafetyStatus, SimTruth
 from seabotd.mission.model import Mission
 from seabotd.mission.plan import MissionPlan
@@ -62,14 +62,6 @@ class _MissionOver(Exception):
     """Raised inside the task group to stop every task once the mission is over."""
 
 
-def sim_epoch(cfg: Config, mission: Mission) -> datetime:
-    if cfg.sim.start_utc is not None:
-        return parse_utc(cfg.sim.start_utc)
-    if isinstance(mission.start, datetime):
-        return mission.start - timedelta(seconds=60)
-    return SystemUtcClock(time.monotonic).now()
-
-
 def safety_rules(cfg: Config, mission: Mission) -> tuple[SafetyLimits, SurfacingMonitor]:
     """The safety limits of this mission, and how its surfacing is confirmed.
 
@@ -100,24 +92,21 @@ def safety_rules(cfg: Config, mission: Mission) -> tuple[SafetyLimits, Surfacing
     return limits, SurfacingMonitor(ascent_s, blind_s)
 
 
-async def _gnss(bus: Bus, cfg: Config, stream: ByteStream | None) -> None:
-    """The GNSS task on the given stream, or on the configured serial port (opened, and
-    reopened after a failure, every `GNSS_REOPEN_S`: no fix is needed to dive)."""
-    if stream is not None:
-        await run_gnss(bus, stream, cfg.gnss)
-        return
+async def _gnss(bus: Bus, cfg: Config, open_gnss: Callable[[], Awaitable[ByteStream]]) -> None:
+    """The GNSS task on the receiver's stream, opened (and reopened after a failure)
+    every `GNSS_REOPEN_S`: no fix is needed to dive."""
     health = HealthReporter(bus, "gnss", _log)
     while True:
         try:
-            port = await open_serial(cfg.gnss.port, cfg.gnss.baud)
+            stream = await open_gnss()
         except DeviceError as exc:
             health.down(asyncio.get_running_loop().time(), str(exc))
             await asyncio.sleep(GNSS_REOPEN_S)
             continue
         try:
-            await run_gnss(bus, port, cfg.gnss)
+            await run_gnss(bus, stream, cfg.gnss)
         finally:
-            await port.close()
+            await stream.close()
 
 
 async def _feed_report(bus: Bus, report: MissionReport, cfg: Config) -> None:
@@ -152,30 +141,23 @@ async def run_daemon(
     cfg: Config,
     mission: Mission,
     *,
-    i2c: I2CBus | None = None,
+    hardware: Hardware | None = None,
     log_path: Path | None = None,
     progress: Callable[[float], None] | None = None,
     bus: Bus | None = None,
 ) -> RunResult:
-    """Run `mission` to its end. Simulation when `i2c` is None (on the running loop's
-    clock, virtual when it is a `VirtualTimeLoop`), hardware otherwise."""
+    """Run `mission` to its end on `hardware`: the simulated float when None (on the
+    running loop's clock, virtual when it is a `VirtualTimeLoop`)."""
     loop = asyncio.get_running_loop()
     wall0 = time.perf_counter()
     t0 = loop.time()
     bus = Bus() if bus is None else bus
-    world = None
-    utc: UtcClock
-    gnss_stream: ByteStream | None = None
-    if i2c is None:
-        from seabotd.sim.world import SimWorld
+    if hardware is None:
+        from seabotd.sim.hardware import sim_hardware
 
-        utc = SimulatedUtcClock(loop.time, sim_epoch(cfg, mission), loop.time())
-        world = SimWorld(cfg, loop.time, bus.publish, cfg.pressure_sensor.period_s, utc.now)
-        i2c = world.i2c
-        if cfg.gnss.backend == "sim":
-            gnss_stream = world.gnss
-    else:
-        utc = SystemUtcClock(loop.time)
+        hardware, _ = sim_hardware(cfg, mission, loop, bus.publish)
+    i2c, utc = hardware.i2c, hardware.utc
+    simulated = hardware.simulated
 
     def loops_alive() -> bool:
         """Control and safety are still publishing: the power board's watchdog may be fed."""
@@ -190,10 +172,10 @@ async def run_daemon(
     assert isinstance(start, datetime)
     plan = MissionPlan(mission, cfg.control.limit_velocity_m_s, cfg.control.transition_depth_m)
     start_loop = loop.time() + (start - utc.now()).total_seconds()
-    report = MissionReport(plan, cfg.float, start_s=start_loop) if world is not None else None
+    report = MissionReport(plan, cfg.float, start_s=start_loop) if simulated else None
     recorder = None
     if log_path is not None and cfg.recorder.enabled:
-        recorder = McapRecorder(log_path, cfg.float_id, utc.utc_ns, durable=world is None)
+        recorder = McapRecorder(log_path, cfg.float_id, utc.utc_ns, durable=not simulated)
     limits, surfacing = safety_rules(cfg, mission)
     outcome: list[str | None] = []
 
@@ -215,8 +197,7 @@ async def run_daemon(
         async with asyncio.TaskGroup() as tg:
             if recorder is not None:
                 tg.create_task(run_recorder(bus, recorder, cfg.recorder), name="recorder")
-            if world is not None:
-                assert report is not None
+            if report is not None:
                 tg.create_task(_feed_report(bus, report, cfg), name="report")
             tg.create_task(run_pressure_sensor(bus, i2c, cfg.pressure_sensor), name="pressure")
             tg.create_task(
@@ -240,7 +221,7 @@ async def run_daemon(
                 name="power",
             )
             tg.create_task(run_thrusters(bus, i2c, cfg.thrusters), name="thrusters")
-            tg.create_task(_gnss(bus, cfg, gnss_stream), name="gnss")
+            tg.create_task(_gnss(bus, cfg, hardware.open_gnss), name="gnss")
             tg.create_task(run_depth_control(bus, cfg), name="depth_control")
             tg.create_task(
                 run_safety(bus, limits, surfacing, cfg.safety.confirm_samples), name="safety"

@@ -27,7 +27,7 @@ from seabotd.drivers.piston import FIRMWARE_VERSION as PISTON_FIRMWARE
 from seabotd.drivers.piston import PistonBoard
 from seabotd.drivers.power import FIRMWARE_VERSION as POWER_FIRMWARE
 from seabotd.drivers.power import PowerBoard
-from seabotd.drivers.serial import ByteStream, open_serial
+from seabotd.drivers.serial import ByteStream
 from seabotd.drivers.thrusters import ThrusterBoard
 from seabotd.drivers.tsys01 import Tsys01
 from seabotd.errors import SeabotError
@@ -196,30 +196,19 @@ def format_rows(rows: Sequence[ProbeRow]) -> str:
     return "\n".join(lines)
 
 
-async def _probe_sim(cfg: Config) -> list[ProbeRow]:
-    from seabotd.sim.world import SimWorld
+async def _probe(cfg: Config, simulated: bool) -> list[ProbeRow]:
+    if simulated:
+        from seabotd.sim.hardware import sim_hardware
 
-    loop = asyncio.get_running_loop()
-    world = SimWorld(cfg, loop.time)
+        hardware, _ = sim_hardware(cfg, None, asyncio.get_running_loop())
+        bus_name = "sim-i2c"
+    else:
+        from seabotd.hardware import float_hardware
 
-    async def open_gnss() -> ByteStream:
-        if cfg.gnss.backend == "hardware":
-            return await open_serial(cfg.gnss.port, cfg.gnss.baud)
-        return world.gnss
-
-    where = cfg.gnss.port if cfg.gnss.backend == "hardware" else "emulated"
-    return await probe_devices(cfg, world.i2c, "sim-i2c", open_gnss, where)
-
-
-async def _probe_hardware(cfg: Config) -> list[ProbeRow]:
-    from seabotd.drivers.i2c import Smbus2Bus
-
-    i2c = Smbus2Bus(1)
-
-    async def open_gnss() -> ByteStream:
-        return await open_serial(cfg.gnss.port, cfg.gnss.baud)
-
-    return await probe_devices(cfg, i2c, "i2c-1", open_gnss, cfg.gnss.port)
+        hardware = float_hardware(cfg)
+        bus_name = "i2c-1"
+    where = "emulated" if simulated and cfg.gnss.backend == "sim" else cfg.gnss.port
+    return await probe_devices(cfg, hardware.i2c, bus_name, hardware.open_gnss, where)
 
 
 def probe_main(argv: list[str]) -> int:
@@ -249,9 +238,9 @@ def probe_main(argv: list[str]) -> int:
             # A real GNSS port is probed in real time; the emulated float on virtual time.
             speed = 1.0 if cfg.gnss.backend == "hardware" else None
             with asyncio.Runner(loop_factory=lambda: VirtualTimeLoop(speed=speed)) as runner:
-                rows = runner.run(_probe_sim(cfg))
+                rows = runner.run(_probe(cfg, simulated=True))
         else:
-            rows = asyncio.run(_probe_hardware(cfg))
+            rows = asyncio.run(_probe(cfg, simulated=False))
     except KeyboardInterrupt:
         print("seabotd: interrupted", file=sys.stderr)
         return 130
