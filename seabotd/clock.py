@@ -106,7 +106,13 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
 
 
 class UtcClock(Protocol):
-    """Maps the loop clock to UTC: the only way seabotd reads wall-clock time."""
+    """Maps the loop clock to UTC: the only way seabotd reads wall-clock time.
+
+    `synchronised` says whether the UTC can be trusted to schedule a mission.
+    """
+
+    @property
+    def synchronised(self) -> bool: ...
 
     def now(self) -> datetime: ...
 
@@ -114,7 +120,9 @@ class UtcClock(Protocol):
 
 
 class SystemUtcClock:
-    """UTC from the system clock (set from GNSS on the float)."""
+    """UTC from the system clock, trusted as it is (a laptop, a Pi kept on time by chrony)."""
+
+    synchronised = True
 
     def __init__(self, loop_time: Any) -> None:
         self._loop_time = loop_time
@@ -128,6 +136,8 @@ class SystemUtcClock:
 
 class SimulatedUtcClock:
     """UTC derived from the (virtual) loop clock: `epoch` is UTC at loop time `loop_epoch_s`."""
+
+    synchronised = True
 
     def __init__(self, loop_time: Any, epoch: datetime, loop_epoch_s: float = 0.0) -> None:
         if epoch.tzinfo is None:
@@ -144,6 +154,45 @@ class SimulatedUtcClock:
 
     def utc_ns(self, loop_time_s: float) -> int:
         return self._epoch_ns + round((loop_time_s - self._loop_epoch) * 1e9)
+
+
+class GnssUtcClock:
+    """UTC learnt from GNSS: the Pi has no real-time clock and at sea no network time.
+
+    Each fix with a date and time (`learn`) sets the offset from the loop clock; until
+    the first one the clock is not `synchronised` and falls back on the system clock,
+    which a mission with a fixed start must not trust. The receiver's output latency
+    (a fraction of a second) is the error.
+    """
+
+    def __init__(self, loop_time: Any) -> None:
+        self._loop_time = loop_time
+        self._fallback = SystemUtcClock(loop_time)
+        self._offset_ns: int | None = None
+
+    @property
+    def synchronised(self) -> bool:
+        return self._offset_ns is not None
+
+    def learn(self, loop_time_s: float, utc: datetime) -> None:
+        """A fix said it was `utc` at loop time `loop_time_s`."""
+        if utc.tzinfo is None:
+            raise ValueError("utc must be timezone-aware")
+        utc_ns = int(utc.timestamp()) * 1_000_000_000 + utc.microsecond * 1000
+        self._offset_ns = utc_ns - round(loop_time_s * 1e9)
+
+    def utc_ns(self, loop_time_s: float) -> int:
+        if self._offset_ns is None:
+            return self._fallback.utc_ns(loop_time_s)
+        return self._offset_ns + round(loop_time_s * 1e9)
+
+    def now(self) -> datetime:
+        if self._offset_ns is None:
+            return self._fallback.now()
+        ns = self.utc_ns(self._loop_time())
+        return datetime.fromtimestamp(ns // 1_000_000_000, UTC) + timedelta(
+            microseconds=(ns % 1_000_000_000) // 1000
+        )
 
 
 def parse_utc(text: str) -> datetime:

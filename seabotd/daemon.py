@@ -16,6 +16,7 @@ from datetime import datetime
 from pathlib import Path
 
 from seabotd.bus import Bus
+from seabotd.clock import GnssUtcClock, parse_utc
 from seabotd.config import Config
 from seabotd.control.task import run_depth_control
 from seabotd.design.rules import ascent_time_s
@@ -30,7 +31,7 @@ from seabotd.drivers.thrusters import run_thrusters
 from seabotd.drivers.tsys01 import run_water_temperature
 from seabotd.errors import DeviceError
 from seabotd.hardware import Hardware
-from seabotd.messages import DepthEstimate, PistonCommand, SafetyStatus, SimTruth
+from seabotd.messages import DepthEstimate, GnssFix, PistonCommand, SafetyStatus, SimTruth
 from seabotd.mission.model import Mission
 from seabotd.mission.plan import MissionPlan
 from seabotd.mission.runner import run_mission
@@ -107,6 +108,26 @@ async def _gnss(bus: Bus, cfg: Config, open_gnss: Callable[[], Awaitable[ByteStr
             await run_gnss(bus, stream, cfg.gnss)
         finally:
             await stream.close()
+
+
+async def _learn_utc(bus: Bus, clock: GnssUtcClock) -> None:
+    """Set the UTC clock from every GNSS fix that carries a date and time."""
+    fixes = bus.subscribe(GnssFix, maxsize=16)
+    try:
+        while True:
+            fix = await fixes.get()
+            if not fix.utc:
+                continue
+            try:
+                utc = parse_utc(fix.utc)
+            except ValueError:
+                continue
+            first = not clock.synchronised
+            clock.learn(fix.time_s, utc)
+            if first:
+                _log.warning("UTC synchronised from GNSS: %s", fix.utc)
+    finally:
+        bus.unsubscribe(fixes)
 
 
 async def _feed_report(bus: Bus, report: MissionReport, cfg: Config) -> None:
@@ -222,6 +243,8 @@ async def run_daemon(
             )
             tg.create_task(run_thrusters(bus, i2c, cfg.thrusters), name="thrusters")
             tg.create_task(_gnss(bus, cfg, hardware.open_gnss), name="gnss")
+            if isinstance(utc, GnssUtcClock):
+                tg.create_task(_learn_utc(bus, utc), name="utc")
             tg.create_task(run_depth_control(bus, cfg), name="depth_control")
             tg.create_task(
                 run_safety(bus, limits, surfacing, cfg.safety.confirm_samples), name="safety"

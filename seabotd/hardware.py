@@ -2,9 +2,10 @@
 
 `Hardware` holds the I2C bus, how to open the serial devices, and the UTC clock; the
 daemon never asks whether they are the float's or the simulator's. `float_hardware`
-builds the float's (smbus2 on /dev/i2c-1, pyserial-asyncio-fast, the system clock set
-from GNSS); `seabotd.sim.hardware.sim_hardware` builds the simulated float's (the
-emulated bus, the emulated receiver, a UTC clock on the loop's virtual time). Production
+builds the float's (smbus2 on /dev/i2c-1, pyserial-asyncio-fast, UTC learnt from the
+GNSS receiver: the Pi has no real-time clock); `seabotd.sim.hardware.sim_hardware`
+builds the simulated float's (the emulated bus, the emulated receiver, a UTC clock on
+the loop's virtual time). Production
 code never imports `seabotd.sim`.
 """
 
@@ -14,7 +15,7 @@ import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 
-from seabotd.clock import SystemUtcClock, UtcClock
+from seabotd.clock import GnssUtcClock, UtcClock
 from seabotd.config import Config
 from seabotd.drivers.i2c import I2CBus
 from seabotd.drivers.serial import ByteStream, open_serial
@@ -41,9 +42,9 @@ def float_hardware(cfg: Config, i2c_bus: int | str = 1) -> Hardware:
     """The float's devices. Raises DeviceError when the I2C bus cannot be opened."""
     from seabotd.drivers.i2c import Smbus2Bus
 
-    # The default event loop's clock is time.monotonic: the UTC clock maps it directly.
+    # The default event loop's clock is time.monotonic; UTC is learnt from GNSS fixes.
     return Hardware(
         i2c=Smbus2Bus(i2c_bus),
-        utc=SystemUtcClock(time.monotonic),
+        utc=GnssUtcClock(time.monotonic),
         open_gnss=serial_opener(cfg.gnss.port, cfg.gnss.baud, "GNSS"),
     )

@@ -355,3 +355,30 @@ def test_parse_utc_refuses_a_naive_time() -> None:
 def test_parse_utc_refuses_garbage() -> None:
     with pytest.raises(ValueError):
         parse_utc("yesterday")
+
+
+# -- UTC from GNSS ------------------------------------------------------------------------
+
+
+def test_gnss_clock_is_not_synchronised_before_a_fix() -> None:
+    from seabotd.clock import GnssUtcClock
+
+    loop_time = FakeLoopTime(100.0)
+    clock = GnssUtcClock(loop_time)
+    assert not clock.synchronised
+    # It falls back on the system clock, which a fixed-start mission must not trust.
+    assert abs((clock.now() - datetime.now(UTC)).total_seconds()) < 5.0
+
+
+def test_gnss_clock_follows_the_loop_from_the_last_fix() -> None:
+    from seabotd.clock import GnssUtcClock
+
+    loop_time = FakeLoopTime(100.0)
+    clock = GnssUtcClock(loop_time)
+    clock.learn(100.0, datetime(2026, 8, 5, 5, 52, 34, 500_000, tzinfo=UTC))
+    assert clock.synchronised
+    loop_time.t = 161.25
+    assert clock.now() == datetime(2026, 8, 5, 5, 53, 35, 750_000, tzinfo=UTC)
+    assert clock.utc_ns(100.0) == 1785909154_500_000_000
+    with pytest.raises(ValueError, match="timezone"):
+        clock.learn(1.0, datetime(2026, 1, 1))

@@ -163,3 +163,41 @@ def test_a_long_sensor_outage_surfaces_the_float(tmp_path: Path) -> None:
     assert emergency_at is not None and 738.0 <= emergency_at <= 755.0
     # The mission still wanted 3 m; safety brought the float up.
     assert depth_at_900 is not None and depth_at_900 < 0.3
+
+
+def test_a_float_that_learns_utc_from_gnss_starts_a_scheduled_mission_on_time() -> None:
+    """The float's clock (no RTC): UTC learnt from the receiver's fixes at the surface;
+    the mission scheduled in UTC starts at its time, not at the Pi's idea of it."""
+    import dataclasses
+
+    from seabotd.bus import Bus
+    from seabotd.clock import GnssUtcClock
+    from seabotd.messages import DepthSetpoint
+    from seabotd.sim.hardware import sim_hardware
+
+    mission = parse_mission(
+        {
+            "version": 1,
+            "start": "2019-10-10T15:06:00Z",
+            "waypoint": [{"depth_m": 1.0, "duration_s": 300}],
+        }
+    )
+
+    async def scenario() -> tuple[RunResult, list[DepthSetpoint], GnssUtcClock]:
+        loop = asyncio.get_running_loop()
+        bus = Bus()
+        sub = bus.subscribe(DepthSetpoint, maxsize=100)
+        hardware, _ = sim_hardware(Config(), mission, loop, bus.publish)
+        clock = GnssUtcClock(loop.time)  # the system clock (2026) says 2019 is long past
+        result = await run_daemon(
+            Config(), mission, hardware=dataclasses.replace(hardware, utc=clock), bus=bus
+        )
+        return result, sub.drain(), clock
+
+    with asyncio.Runner(loop_factory=VirtualTimeLoop) as runner:
+        result, setpoints, clock = runner.run(scenario())
+    assert clock.synchronised
+    dive = next(s for s in setpoints if s.phase == "dive")
+    # The simulated world starts a minute before the mission's UTC start.
+    assert 59.0 <= dive.time_s <= 61.5
+    assert result.failure is None

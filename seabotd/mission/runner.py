@@ -58,9 +58,13 @@ async def run_mission(
     surfaced_s = 0.0
     emergency_up_s = 0.0
     reached: set[int] = set()
+    fixed_start = plan.mission.start != "now"
     while True:
         elapsed = (utc.now() - start).total_seconds()
         target = plan.target(elapsed)
+        if fixed_start and not utc.synchronised:
+            # Never start a mission scheduled in UTC on a clock that does not know UTC.
+            target = plan.target(-1.0)
         if target != last:
             bus.publish(setpoint_message(loop.time(), target))
             last = target

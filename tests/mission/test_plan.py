@@ -131,3 +131,55 @@ def test_basin_plan() -> None:
     assert {t.phase for t in targets} == {"dive"}
     assert {t.limit_velocity_m_s for t in targets} == {0.04}
     assert plan.target(plan.duration_s).phase == "surfacing"
+
+
+def test_a_fixed_start_waits_for_a_synchronised_clock() -> None:
+    """The runner never starts a mission scheduled in UTC on a clock that does not know UTC."""
+    import asyncio
+    from datetime import UTC, datetime, timedelta
+
+    from seabotd.bus import Bus
+    from seabotd.clock import VirtualTimeLoop
+    from seabotd.messages import DepthSetpoint
+    from seabotd.mission.model import parse_mission
+    from seabotd.mission.plan import MissionPlan
+    from seabotd.mission.runner import run_mission
+
+    start = datetime(2026, 12, 15, 12, 0, tzinfo=UTC)
+
+    class Clock:
+        synchronised = False
+
+        def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
+            self.loop = loop
+
+        def now(self) -> datetime:
+            return start + timedelta(seconds=self.loop.time())  # "right" time, untrusted
+
+        def utc_ns(self, loop_time_s: float) -> int:
+            return 0
+
+    async def scenario() -> list[DepthSetpoint]:
+        loop = asyncio.get_running_loop()
+        bus = Bus()
+        sub = bus.subscribe(DepthSetpoint, maxsize=100)
+        mission = parse_mission(
+            {
+                "version": 1,
+                "start": "2026-12-15T12:00:10Z",
+                "waypoint": [{"depth_m": 2.0, "duration_s": 60}],
+            }
+        )
+        clock = Clock(loop)
+        plan = MissionPlan(mission, 0.04, 0.3)
+        task = asyncio.ensure_future(run_mission(bus, plan, mission.start, clock, 0.1))  # type: ignore[arg-type]
+        await asyncio.sleep(30.0)
+        clock.synchronised = True
+        await asyncio.sleep(5.0)
+        task.cancel()
+        return sub.drain()
+
+    with asyncio.Runner(loop_factory=VirtualTimeLoop) as runner:
+        setpoints = runner.run(scenario())
+    assert [s.phase for s in setpoints] == ["waiting", "dive"]
+    assert 30.0 <= setpoints[1].time_s <= 31.0  # at sync, not at 10 s
