@@ -186,8 +186,9 @@ class DesignConfig(Section):
 
 
 class PressureSensorConfig(Section):
-    """TE 89BSD external pressure sensor (HARDWARE.md)."""
+    """External pressure sensor: the TE 89BSD (0-6 bar) or the MS5837-30BA (0-30 bar)."""
 
+    model: Literal["89bsd", "ms5837"] = "89bsd"
     address: int = Field(0x77, ge=0x03, le=0x77)
     period_s: float = Field(0.2, ge=0.01, le=10)
     reset_wait_s: float = Field(0.03, ge=0, le=1)
@@ -426,6 +427,26 @@ class Config(Section):
             )
         if self.version < 1:
             raise ValueError("version must be >= 1")
+        return self
+
+    @model_validator(mode="after")
+    def _addresses(self) -> Config:
+        taken: dict[int, str] = {}
+        for name in (
+            "pressure_sensor",
+            "piston",
+            "internal_sensor",
+            "water_temperature",
+            "power",
+            "thrusters",
+        ):
+            address = getattr(self, name).address
+            if address in taken:
+                raise ValueError(
+                    f"{name}.address 0x{address:02x} is {taken[address]}'s too: two devices "
+                    "cannot share an I2C address"
+                )
+            taken[address] = name
         return self
 
     @model_validator(mode="after")

@@ -456,3 +456,10 @@ def test_absurd_priors_are_refused(tmp_path: Path, section: str, key: str, value
     path.write_text(f"[{section}]\n{key} = {value!r}\n")
     with pytest.raises(ConfigError, match=key):
         load_config(path)
+
+
+def test_two_devices_cannot_share_an_i2c_address(tmp_path: Path) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text("[internal_sensor]\naddress = 0x77\n")  # the 89BSD's
+    with pytest.raises(ConfigError, match="pressure_sensor's too"):
+        load_config(path)

@@ -109,8 +109,6 @@ class SimWorld:
             cfg.power.address: self.power,
             cfg.thrusters.address: self.thrusters,
         }
-        if len(devices) != 6:
-            raise ValueError("two devices of [sim] share an I2C address: check the config")
         self.i2c = EmulatedI2CBus(devices, before_transfer=self.advance)
         self.time_s = now()
         self._publish = publish
