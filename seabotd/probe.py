@@ -20,7 +20,7 @@ from typing import Any
 
 from seabotd.config import Config, load_config
 from seabotd.drivers.bme280 import Bme280
-from seabotd.drivers.bsd89 import Bsd89
+from seabotd.drivers.bsd89 import pressure_backend
 from seabotd.drivers.i2c import I2CBus
 from seabotd.drivers.nmea import FixAssembler, NmeaReader
 from seabotd.drivers.piston import FIRMWARE_VERSION as PISTON_FIRMWARE
@@ -81,11 +81,12 @@ async def probe_devices(
     rows = []
 
     async def pressure() -> tuple[str, str, str]:
-        sensor = Bsd89(i2c, cfg.pressure_sensor)
-        cal = await sensor.init()
+        sensor = pressure_backend(i2c, cfg.pressure_sensor)
+        await sensor.init()  # checks the PROM (the MS5837's CRC-4 too)
         reading = await sensor.sample()
+        name = "MS5837-30BA" if cfg.pressure_sensor.model == "ms5837" else "89BSD"
         return (
-            f"89BSD, PROM C1={cal.C1}",
+            f"{name}, PROM ok",
             f"{reading.pressure_pa:.0f} Pa, {reading.temperature_c:.1f} degC",
             "",
         )

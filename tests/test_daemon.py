@@ -201,3 +201,17 @@ def test_a_float_that_learns_utc_from_gnss_starts_a_scheduled_mission_on_time() 
     # The simulated world starts a minute before the mission's UTC start.
     assert 59.0 <= dive.time_s <= 61.5
     assert result.failure is None
+
+
+def test_the_ms5837_alternative_sensor_flies_the_same_mission() -> None:
+    """[pressure_sensor] model = "ms5837" (0x76, the BME280 strapped to 0x77): the same
+    driver frontend, plausibility and EKF; the stops meet the same bounds."""
+    cfg = Config.model_validate(
+        {
+            "pressure_sensor": {"model": "ms5837", "address": 0x76},
+            "internal_sensor": {"address": 0x77},
+        }
+    )
+    result = run(cfg, SHORT)
+    assert result.failure is None
+    assert_bounds(result)

@@ -16,6 +16,7 @@ import logging
 import math
 from collections.abc import Sequence
 from dataclasses import astuple, dataclass
+from typing import Protocol
 
 from seabotd.bus import Bus
 from seabotd.config import PressureSensorConfig
@@ -352,10 +353,36 @@ class Bsd89:
 # ---------------------------------------------------------------- frontend
 
 
+class PressureBackend(Protocol):
+    """What the pressure frontend needs of a sensor: the 89BSD's or the MS5837's class."""
+
+    async def init(self) -> object: ...
+
+    async def sample(self) -> Bsd89Reading: ...
+
+
+def full_scale_pa(cfg: PressureSensorConfig) -> float:
+    """The configured sensor's full scale (the MS5837-30BA's is fixed: 30 bar)."""
+    if cfg.model == "ms5837":
+        from seabotd.drivers.ms5837 import FULL_SCALE_BAR
+
+        return FULL_SCALE_BAR * PA_PER_BAR
+    return cfg.full_scale_bar * PA_PER_BAR
+
+
+def pressure_backend(i2c: I2CBus, cfg: PressureSensorConfig) -> PressureBackend:
+    """The driver of `[pressure_sensor] model`."""
+    if cfg.model == "ms5837":
+        from seabotd.drivers.ms5837 import Ms5837
+
+        return Ms5837(i2c, cfg)
+    return Bsd89(i2c, cfg)
+
+
 def plausibility_limits(cfg: PressureSensorConfig) -> PlausibilityLimits:
     return PlausibilityLimits(
         min_pa=cfg.min_pressure_pa,
-        max_pa=cfg.full_scale_bar * PA_PER_BAR,
+        max_pa=full_scale_pa(cfg),
         max_rate_pa_s=cfg.max_rate_pa_s,
         jump_noise_pa=cfg.jump_noise_pa,
         confirm_samples=cfg.confirm_samples,
@@ -374,7 +401,7 @@ async def run_pressure_sensor(bus: Bus, i2c: I2CBus, cfg: PressureSensorConfig) 
     reason, never as truth. `time_s` is the loop time at the start of the D1 conversion.
     """
     loop = asyncio.get_running_loop()
-    sensor = Bsd89(i2c, cfg)
+    sensor = pressure_backend(i2c, cfg)
     health = HealthReporter(bus, "pressure", _log)
     # While it cannot start, the estimator still hears "no reading" once per retry.
     await init_until_ready(

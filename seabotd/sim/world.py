@@ -25,6 +25,7 @@ from seabotd.sim.drift import Drift
 from seabotd.sim.faults import FaultSchedule
 from seabotd.sim.gnss import GnssEmulator, GnssState
 from seabotd.sim.i2c import EmulatedI2CBus, I2CDevice
+from seabotd.sim.ms5837 import Ms5837Emulator
 from seabotd.sim.physics import FloatPhysics
 from seabotd.sim.piston import PistonBoardEmulator
 from seabotd.sim.power import BatteryModel, PowerBoardEmulator
@@ -60,14 +61,24 @@ class SimWorld:
             stroke_ticks=flt.piston_stroke_ticks,
             rng=random.Random(sim.seed + 1),
         )
-        self.pressure = Bsd89Emulator(
-            source=self._pressure,
-            now=now,
-            faults=FaultSchedule(sim.faults, "pressure"),
-            rng=random.Random(sim.seed),
-            noise_pa=sim.pressure_noise_pa,
-            full_scale_bar=cfg.pressure_sensor.full_scale_bar,
-        )
+        self.pressure: I2CDevice
+        if cfg.pressure_sensor.model == "ms5837":
+            self.pressure = Ms5837Emulator(
+                self._pressure,
+                now,
+                FaultSchedule(sim.faults, "pressure"),
+                random.Random(sim.seed),
+                sim.pressure_noise_pa,
+            )
+        else:
+            self.pressure = Bsd89Emulator(
+                source=self._pressure,
+                now=now,
+                faults=FaultSchedule(sim.faults, "pressure"),
+                rng=random.Random(sim.seed),
+                noise_pa=sim.pressure_noise_pa,
+                full_scale_bar=cfg.pressure_sensor.full_scale_bar,
+            )
         self.air = InternalAir()
         self.battery = BatteryModel(
             flt.battery_capacity_wh, cfg.power.cells_per_pack, soc=sim.battery_soc
