@@ -226,6 +226,43 @@ TEMPERATURE_AGREE_C = 0.2
 far more slowly between two conversions, a second apart)."""
 
 
+class TemperatureConfirmation:
+    """Which temperature conversion (D2) to compensate pressure with. Pure.
+
+    A D2 is adopted when its temperature is plausible and agrees within
+    `TEMPERATURE_AGREE_C` with the conversion before it, or with the adopted one; one
+    that does not is ignored and `trusted` stays False until two agree again. Random
+    D2s that land near each other now and then cannot walk the compensation away and
+    lock the true temperature out. The first D2 is adopted, untrusted, if plausible.
+    """
+
+    __slots__ = ("_adopted_c", "_last_c", "d2", "trusted")
+
+    def __init__(self) -> None:
+        self.d2: int | None = None
+        self.trusted = False
+        self._last_c = math.nan  # the last temperature read, adopted or not
+        self._adopted_c = math.nan
+
+    def offer(self, d2: int, temperature_c: float) -> bool:
+        """Take one conversion; False only when the first one is implausible."""
+        plausible = TEMPERATURE_RANGE_C[0] <= temperature_c <= TEMPERATURE_RANGE_C[1]
+        last_c, self._last_c = self._last_c, temperature_c if plausible else math.nan
+        if self.d2 is None:
+            if plausible:
+                self.d2, self._adopted_c = d2, temperature_c
+            return plausible
+        if plausible and (
+            abs(temperature_c - last_c) <= TEMPERATURE_AGREE_C
+            or abs(temperature_c - self._adopted_c) <= TEMPERATURE_AGREE_C
+        ):
+            self.d2, self._adopted_c = d2, temperature_c
+            self.trusted = True
+        else:
+            self.trusted = False
+        return True
+
+
 class Bsd89:
     """The chip on an `I2CBus`: `init()` once, then `sample()`.
 
@@ -238,9 +275,7 @@ class Bsd89:
         self._cfg = cfg
         self._address = cfg.address
         self._calibration: Bsd89Calibration | None = None
-        self._d2: int | None = None
-        self._d2_last_c = math.nan  # the last raw temperature read, adopted or not
-        self._d2_trusted = False
+        self._temperature = TemperatureConfirmation()
         self._since_d2 = 0
 
     @property
@@ -290,13 +325,16 @@ class Bsd89:
         try:
             async with asyncio.timeout(self._cfg.timeout_s):
                 d1 = await self._conversion(CMD_CONVERT_D1)
-                if self._d2 is None or self._since_d2 >= self._cfg.temperature_every - 1:
+                if (
+                    self._temperature.d2 is None
+                    or self._since_d2 >= self._cfg.temperature_every - 1
+                ):
                     self._accept_d2(await self._conversion(CMD_CONVERT_D2), cal)
                 else:
                     self._since_d2 += 1
         except TimeoutError:
             raise DeviceTimeout(f"89BSD at 0x{self._address:02x}: sample timed out") from None
-        d2 = self._d2
+        d2 = self._temperature.d2
         assert d2 is not None
         full_scale = self._cfg.full_scale_bar
         p_bar, t_c = convert(d1, d2, cal, full_scale)
@@ -306,30 +344,16 @@ class Bsd89:
             d1=d1,
             d2=d2,
             over_range=p_bar > full_scale or d1 >= ADC_MAX,
-            temperature_trusted=self._d2_trusted,
+            temperature_trusted=self._temperature.trusted,
         )
 
     def _accept_d2(self, d2: int, cal: Bsd89Calibration) -> None:
         self._since_d2 = 0
-        t_new = convert(0, d2, cal)[1]
-        plausible = TEMPERATURE_RANGE_C[0] <= t_new <= TEMPERATURE_RANGE_C[1]
-        last_c, self._d2_last_c = self._d2_last_c, t_new if plausible else math.nan
-        if self._d2 is None:
-            if not plausible:
-                raise ProtocolError(
-                    f"89BSD at 0x{self._address:02x}: temperature {t_new:.1f} degC is implausible"
-                )
-            self._d2 = d2
-            return
-        adopted_c = convert(0, self._d2, cal)[1]
-        if plausible and (
-            abs(t_new - last_c) <= TEMPERATURE_AGREE_C
-            or abs(t_new - adopted_c) <= TEMPERATURE_AGREE_C
-        ):
-            self._d2 = d2
-            self._d2_trusted = True
-        else:
-            self._d2_trusted = False
+        t_c = convert(0, d2, cal)[1]
+        if not self._temperature.offer(d2, t_c):
+            raise ProtocolError(
+                f"89BSD at 0x{self._address:02x}: temperature {t_c:.1f} degC is implausible"
+            )
 
     async def _conversion(self, command: int) -> int:
         await self._write(command)

@@ -17,12 +17,11 @@ which Python's // does not (it floors), so every division goes through `cdiv`.
 from __future__ import annotations
 
 import asyncio
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from seabotd.config import PressureSensorConfig
-from seabotd.drivers.bsd89 import TEMPERATURE_AGREE_C, TEMPERATURE_RANGE_C, Bsd89Reading
+from seabotd.drivers.bsd89 import Bsd89Reading, TemperatureConfirmation
 from seabotd.drivers.i2c import I2CBus, read_exact
 from seabotd.errors import DeviceTimeout, ProtocolError
 
@@ -257,9 +256,7 @@ class Ms5837:
         self._reset_wait_s = max(cfg.reset_wait_s, RESET_TIME_S)
         self._conversion_wait_s = max(cfg.conversion_wait_s, CONVERSION_TIME_S)
         self._calibration: Ms5837Calibration | None = None
-        self._d2: int | None = None
-        self._d2_last_c = math.nan  # the last raw temperature read, adopted or not
-        self._d2_trusted = False
+        self._temperature = TemperatureConfirmation()
         self._since_d2 = 0
 
     @property
@@ -297,9 +294,9 @@ class Ms5837:
     async def sample(self) -> Bsd89Reading:
         """Convert D1 (and D2 every `temperature_every` samples) and compensate.
 
-        The D2 agreement rule is `Bsd89`'s: a D2 is adopted only when plausible and within
-        0.2 degC of the conversion before it (or of the adopted one); until two agree
-        again the readings say `temperature_trusted=False`. Raises DeviceError.
+        The D2 agreement rule is the 89BSD's (`TemperatureConfirmation`); until two
+        conversions agree again the readings say `temperature_trusted=False`. Raises
+        DeviceError.
         """
         cal = self._calibration
         if cal is None:
@@ -307,13 +304,16 @@ class Ms5837:
         try:
             async with asyncio.timeout(self._cfg.timeout_s):
                 d1 = await self._conversion(CMD_CONVERT_D1)
-                if self._d2 is None or self._since_d2 >= self._cfg.temperature_every - 1:
+                if (
+                    self._temperature.d2 is None
+                    or self._since_d2 >= self._cfg.temperature_every - 1
+                ):
                     self._accept_d2(await self._conversion(CMD_CONVERT_D2), cal)
                 else:
                     self._since_d2 += 1
         except TimeoutError:
             raise DeviceTimeout(f"{self._where()}: sample timed out") from None
-        d2 = self._d2
+        d2 = self._temperature.d2
         assert d2 is not None
         pressure_pa, t_c = convert(d1, d2, cal)
         return Bsd89Reading(
@@ -322,29 +322,14 @@ class Ms5837:
             d1=d1,
             d2=d2,
             over_range=pressure_pa > FULL_SCALE_BAR * PA_PER_BAR or d1 >= ADC_MAX,
-            temperature_trusted=self._d2_trusted,
+            temperature_trusted=self._temperature.trusted,
         )
 
     def _accept_d2(self, d2: int, cal: Ms5837Calibration) -> None:
-        # Mirrors Bsd89._accept_d2.
         self._since_d2 = 0
-        t_new = temperature_counts(d2, cal) / 100.0
-        plausible = TEMPERATURE_RANGE_C[0] <= t_new <= TEMPERATURE_RANGE_C[1]
-        last_c, self._d2_last_c = self._d2_last_c, t_new if plausible else math.nan
-        if self._d2 is None:
-            if not plausible:
-                raise ProtocolError(f"{self._where()}: temperature {t_new:.1f} degC is implausible")
-            self._d2 = d2
-            return
-        adopted_c = temperature_counts(self._d2, cal) / 100.0
-        if plausible and (
-            abs(t_new - last_c) <= TEMPERATURE_AGREE_C
-            or abs(t_new - adopted_c) <= TEMPERATURE_AGREE_C
-        ):
-            self._d2 = d2
-            self._d2_trusted = True
-        else:
-            self._d2_trusted = False
+        t_c = temperature_counts(d2, cal) / 100.0
+        if not self._temperature.offer(d2, t_c):
+            raise ProtocolError(f"{self._where()}: temperature {t_c:.1f} degC is implausible")
 
     async def _conversion(self, command: int) -> int:
         await self._i2c.write(self._address, command)
