@@ -25,21 +25,16 @@ SDK numbers messages itself, from 1).
 from __future__ import annotations
 
 import asyncio
-import copy
-import dataclasses
 import errno
-import functools
 import importlib.util
 import json
 import logging
 import os
 import time
-import types
 import typing
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, version
-from operator import attrgetter
 from pathlib import Path
 from typing import IO, Any, Protocol
 
@@ -61,6 +56,7 @@ else:
 from seabotd.bus import Bus, Subscription
 from seabotd.config import RecorderConfig
 from seabotd.messages import DeviceHealth
+from seabotd.topics import Recordable, encode, field_names, json_schema, schema_bytes, topic_name
 
 __all__ = [
     "CHUNK_SIZE_BYTES",
@@ -81,115 +77,11 @@ CHUNK_SIZE_BYTES = 256 * 1024
 """Upper bound of an MCAP chunk; `flush()` ends chunks long before on a float at 5 Hz."""
 
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
-_JSON_TYPES: dict[type, str] = {bool: "boolean", int: "integer", float: "number", str: "string"}
 
 try:
     _SEABOTD_VERSION = version("seabotd")
 except PackageNotFoundError:  # running from a source tree that was never installed
     _SEABOTD_VERSION = "0+unknown"
-
-
-class Recordable(Protocol):
-    """What the recorder needs of a message: a bus message dataclass (seabotd.messages)."""
-
-    @property
-    def time_s(self) -> float: ...
-
-
-def topic_name(float_id: str, message_type: type) -> str:
-    """The channel / key expression of a message type: ``seabot/<float_id>/<TOPIC>``."""
-    topic = getattr(message_type, "TOPIC", None)
-    if not isinstance(topic, str):
-        raise TypeError(f"{message_type.__name__} has no TOPIC: not a bus message")
-    return f"seabot/{float_id}/{topic}"
-
-
-@functools.cache
-def _field_names(message_type: type) -> tuple[str, ...]:
-    if not dataclasses.is_dataclass(message_type):
-        raise TypeError(f"{message_type.__name__} is not a message dataclass")
-    return tuple(f.name for f in dataclasses.fields(message_type))
-
-
-@functools.cache
-def _getter(message_type: type) -> Callable[[Any], tuple[Any, ...]]:
-    names = _field_names(message_type)
-    get = attrgetter(*names)
-    if len(names) == 1:
-        return lambda msg: (get(msg),)
-    return get
-
-
-def _property_schema(owner: type, name: str, annotation: Any) -> dict[str, Any]:
-    nullable = False
-    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
-        args = [a for a in typing.get_args(annotation) if a is not type(None)]
-        nullable = len(args) < len(typing.get_args(annotation))
-        if len(args) != 1:
-            raise TypeError(f"{owner.__name__}.{name}: union {annotation} has no JSON type")
-        annotation = args[0]
-    json_type = _JSON_TYPES.get(annotation)
-    if json_type is None:
-        raise TypeError(f"{owner.__name__}.{name}: type {annotation!r} has no JSON type")
-    prop: dict[str, Any] = {"type": json_type}
-    # A plain "type" (not ["number", "null"]) keeps the schema readable by Foxglove, whose
-    # JSON Schema parser takes one type per field; null is documented instead.
-    if json_type == "number":
-        prop["description"] = "null when the value is not finite (NaN or infinite)"
-    if nullable:
-        prop["description"] = "null when unknown"
-    return prop
-
-
-@functools.cache
-def _schema(message_type: type) -> dict[str, Any]:
-    hints = typing.get_type_hints(message_type)
-    properties: dict[str, Any] = {}
-    for f in dataclasses.fields(message_type):
-        prop = _property_schema(message_type, f.name, hints[f.name])
-        if f.default is not dataclasses.MISSING:
-            prop["default"] = f.default
-        properties[f.name] = prop
-    schema: dict[str, Any] = {
-        "$schema": "https://json-schema.org/draft/2020-12/schema",
-        "type": "object",
-        "title": message_type.__name__,
-        "properties": properties,
-        # Every field is written, defaulted or not.
-        "required": list(_field_names(message_type)),
-        "additionalProperties": False,
-    }
-    doc = message_type.__doc__
-    if doc and not doc.startswith(f"{message_type.__name__}("):  # dataclass's generated doc
-        schema["description"] = " ".join(doc.split())
-    return schema
-
-
-def json_schema(message_type: type) -> dict[str, Any]:
-    """The JSON Schema (draft 2020-12) of a message dataclass; derived once, then cached.
-
-    bool -> boolean, int -> integer, float -> number, str -> string; ``T | None`` is
-    written as T with null allowed by convention. Every field is required. Raises
-    TypeError for a field type that has no JSON counterpart.
-    """
-    return copy.deepcopy(_schema(message_type))
-
-
-@functools.cache
-def _schema_bytes(message_type: type) -> bytes:
-    return json.dumps(_schema(message_type), separators=(",", ":")).encode()
-
-
-def encode(msg: object) -> bytes:
-    """Compact JSON of a message's fields; NaN and infinities become null.
-
-    orjson serialises dataclasses natively, about 4x faster than the standard library
-    (the recorder encodes every bus message: ~30 per second on the float, ~30 000 per
-    second in a simulation at 1000x real time), and maps non-finite floats to null.
-    """
-    if not dataclasses.is_dataclass(msg):
-        raise TypeError(f"{type(msg).__name__} is not a message dataclass")
-    return orjson.dumps(msg)
 
 
 @dataclass(frozen=True, slots=True)
@@ -493,10 +385,10 @@ class McapRecorder:
         self.compression = self._writer.compression
 
     def _register(self, kind: type) -> _Channel:
-        _field_names(kind)  # refuses a non-dataclass before anything is written
+        field_names(kind)  # refuses a non-dataclass before anything is written
         topic = topic_name(self.float_id, kind)
         log = self._writer.add_channel(
-            topic, f"{kind.__module__}.{kind.__qualname__}", _schema_bytes(kind)
+            topic, f"{kind.__module__}.{kind.__qualname__}", schema_bytes(kind)
         )
         channel = _Channel(topic, log)
         self._channels[kind] = channel
