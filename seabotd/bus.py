@@ -122,6 +122,10 @@ class Bus:
         value: T | None = self._latest.get(kind)
         return value
 
+    def latest_all(self) -> list[object]:
+        """The newest message of every type published so far."""
+        return list(self._latest.values())
+
     def statistics(self) -> BusStatistics:
         subs = {id(s): s for s in self._all}
         for lst in self._by_type.values():

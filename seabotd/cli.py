@@ -34,9 +34,11 @@ from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING, Any, TypeVar
 
+from pydantic import ValidationError
+
 from seabotd.clock import VirtualTimeLoop
-from seabotd.config import Config, load_config
-from seabotd.errors import SeabotError
+from seabotd.config import Config, format_validation_error, load_config
+from seabotd.errors import ConfigError, SeabotError
 from seabotd.hardware import hardware_devices
 from seabotd.mission.accept import accept_mission
 from seabotd.mission.model import Mission, load_mission
@@ -44,6 +46,7 @@ from seabotd.sim.report import format_summary
 
 if TYPE_CHECKING:
     from seabotd.daemon import RunResult
+    from seabotd.net.link import CounterStore, FloatLink
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 130, 143
 
@@ -97,6 +100,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--log-dir", type=Path, default=Path("runs"), help="MCAP directory (runs/)")
     p.add_argument("--no-log", action="store_true", help="do not record MCAP")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--float-id", help="this float's id (default: the configuration's float_id)")
+    p.add_argument(
+        "--zenoh", action="store_true", help="publish telemetry and take commands over Zenoh"
+    )
+    p.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="a Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable; implies "
+        "--zenoh)",
+    )
+    p.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="a Zenoh endpoint to listen on (repeatable; implies --zenoh)",
+    )
     p.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     return p
 
@@ -193,12 +215,13 @@ def _first_error(exc: BaseException, kind: type[E]) -> E | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from seabotd.daemon import run_daemon
+    from seabotd.daemon import run_missions
     from seabotd.sim.hardware import sim_epoch
 
     mission_path = args.mission or bundled("missions/default.toml")
     try:
-        cfg: Config = load_config(args.config)
+        cfg: Config = _with_arguments(load_config(args.config), args)
+        key, counters = _command_keys(cfg)
         mission: Mission = load_mission(mission_path)
         for warning in accept_mission(mission, cfg, str(mission_path)):
             print(f"seabotd: warning: {warning}", file=sys.stderr)
@@ -217,7 +240,7 @@ def run(args: argparse.Namespace) -> int:
                 f"hardware mode needs the float's I2C bus {cfg.i2c.device}; on a laptop use --sim",
                 EXIT_FAILED,
             )
-        return _run_hardware(cfg, mission, args, logging_on)
+        return _run_hardware(cfg, mission, args, logging_on, key, counters)
     real = hardware_devices(cfg)
     if real and args.speed != 1.0:
         # A real device lives in real time: so must the simulated float around it.
@@ -229,9 +252,12 @@ def run(args: argparse.Namespace) -> int:
     if real:
         print(f"seabotd: real devices in the simulation: {', '.join(real)}", file=sys.stderr)
 
-    log_path = None
+    log_path_for = None
     if logging_on:
-        log_path = _log_path(args.log_dir, cfg.float_id, sim_epoch(cfg, mission))
+
+        def log_path_for(m: Mission) -> Path:
+            return _log_path(args.log_dir, cfg.float_id, sim_epoch(cfg, m))
+
     print(
         f"seabotd: simulating {mission_path} ({mission.duration_s / 3600:.2f} h, "
         f"{len(mission.waypoint)} waypoints) at "
@@ -246,14 +272,26 @@ def run(args: argparse.Namespace) -> int:
     def factory() -> asyncio.AbstractEventLoop:
         return VirtualTimeLoop(speed=speed)
 
-    code, result = _execute(
-        factory, lambda: run_daemon(cfg, mission, log_path=log_path, progress=progress)
+    code, results = _execute(
+        factory,
+        lambda: run_missions(
+            cfg,
+            mission,
+            log_path_for=log_path_for,
+            progress=progress,
+            key=key,
+            counters=counters,
+            link_ready=_announce_link,
+        ),
     )
     if progress is not None:
         progress.close()
-    if log_path is not None and log_path.exists():
-        print(f"mcap: {log_path}")
-    if result is not None:
+    result = None
+    for n, result in enumerate(results or ()):
+        if n:
+            print(f"seabotd: mission {n + 1}, uploaded over Zenoh", file=sys.stderr)
+        if result.mcap_path is not None and result.mcap_path.exists():
+            print(f"mcap: {result.mcap_path}")
         if result.summary is not None:
             print(format_summary(result.summary))
         print(
@@ -261,6 +299,50 @@ def run(args: argparse.Namespace) -> int:
             f"({result.sim_time_s / max(result.wall_time_s, 1e-9):.0f}x real time)"
         )
     return _failed(result, code)
+
+
+def _announce_link(link: FloatLink) -> None:
+    zc = link.cfg.zenoh
+    where = ", ".join([*(f"listen {e}" for e in zc.listen), *(f"connect {e}" for e in zc.connect)])
+    print(
+        f"seabotd: zenoh {zc.mode} as {link.prefix} ({where or 'default endpoints'}; "
+        f"multicast scouting {'on' if zc.multicast_scouting else 'off'}; commands "
+        f"{'signed with ' + str(link.cfg.commands.key_file) if link.key else 'refused: no key'})",
+        file=sys.stderr,
+    )
+
+
+def _with_arguments(cfg: Config, args: argparse.Namespace) -> Config:
+    """The configuration with the command line's overrides, validated again."""
+    data = cfg.model_dump()
+    if args.float_id is not None:
+        data["float_id"] = args.float_id
+    if args.zenoh or args.connect or args.listen:
+        data["zenoh"]["enabled"] = True
+    if args.connect:
+        data["zenoh"]["connect"] = tuple(args.connect)
+    if args.listen:
+        data["zenoh"]["listen"] = tuple(args.listen)
+    try:
+        return Config.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error("command line", exc)) from None
+
+
+def _command_keys(cfg: Config) -> tuple[bytes | None, CounterStore]:
+    """The command key and counter of `[commands]` (a KeyFileError when unreadable)."""
+    from seabotd.keys import load_key, world_readable
+    from seabotd.net.link import CounterStore
+
+    key = None
+    name, counter = cfg.commands.key_file, cfg.commands.counter_file
+    if name is not None:
+        path = Path(name)
+        key = load_key(path)
+        if world_readable(path):
+            print(f"seabotd: warning: {path}: anyone on this machine can read the key "
+                  "(chmod 600)", file=sys.stderr)
+    return key, CounterStore(Path(counter) if counter is not None else None)
 
 
 def _failed(result: RunResult | None, code: int) -> int:
@@ -310,24 +392,44 @@ def _execute(
         return _fail(str(err), EXIT_FAILED), None
 
 
-def _run_hardware(cfg: Config, mission: Mission, args: argparse.Namespace, log: bool) -> int:
-    from seabotd.daemon import run_daemon
+def _run_hardware(
+    cfg: Config,
+    mission: Mission,
+    args: argparse.Namespace,
+    log: bool,
+    key: bytes | None,
+    counters: CounterStore,
+) -> int:
+    from seabotd.daemon import run_missions
     from seabotd.hardware import float_hardware
 
     try:
         hardware = float_hardware(cfg)
     except SeabotError as exc:
         return _fail(str(exc), EXIT_FAILED)
-    log_path = _log_path(args.log_dir, cfg.float_id, datetime.now(UTC)) if log else None
     from seabotd.notify import SystemdNotifier
 
+    def log_path_for(m: Mission) -> Path | None:
+        return _log_path(args.log_dir, cfg.float_id, datetime.now(UTC)) if log else None
+
     notifier = SystemdNotifier()  # systemd's NOTIFY_SOCKET, if it started us
-    code, result = _execute(
+    code, results = _execute(
         None,
-        lambda: run_daemon(cfg, mission, hardware=hardware, log_path=log_path, notifier=notifier),
+        lambda: run_missions(
+            cfg,
+            mission,
+            hardware=hardware,
+            log_path_for=log_path_for,
+            notifier=notifier,
+            key=key,
+            counters=counters,
+            link_ready=_announce_link,
+        ),
     )
-    if log_path is not None and log_path.exists():
-        print(f"mcap: {log_path}")
+    result = None
+    for result in results or ():
+        if result.mcap_path is not None and result.mcap_path.exists():
+            print(f"mcap: {result.mcap_path}")
     return _failed(result, code)
 
 

@@ -16,7 +16,7 @@ import tomllib
 import types
 import typing
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import (
     BaseModel,
@@ -408,6 +408,41 @@ class ModemConfig(Section):
     power_gpio_line: int = Field(17, ge=0, le=511)
 
 
+_ENDPOINT = r"^[a-z0-9]+/\S+$"
+"""A Zenoh endpoint: `<protocol>/<address>`, e.g. tcp/192.168.1.10:7447."""
+
+
+class ZenohConfig(Section):
+    """The Zenoh session: telemetry out, commands in (docs/zenoh.md)."""
+
+    enabled: bool = False
+    """Off in the bundled configuration, so that a bench run stays off the network;
+    `--zenoh` or `--connect` turns it on. A float at sea enables it in its own file."""
+    mode: Literal["peer", "client"] = "peer"
+    listen: tuple[Annotated[str, Field(pattern=_ENDPOINT, max_length=255)], ...] = Field(
+        (), max_length=16
+    )
+    connect: tuple[Annotated[str, Field(pattern=_ENDPOINT, max_length=255)], ...] = Field(
+        (), max_length=16
+    )
+    multicast_scouting: bool = True
+    rate_hz: float = Field(2.0, ge=0, le=100)
+    """Each telemetry topic at most this often in wall-clock time (0: every message).
+    Events (device health, commands, log lines, set point changes) always go out."""
+    flush_period_s: float = Field(0.2, ge=0.01, le=60)
+    reopen_s: float = Field(5.0, ge=0.1, le=3600)
+    """Retry period of a session that could not open (client mode without a router)."""
+
+
+class CommandsConfig(Section):
+    """Signed commands (Zenoh now, Iridium later): without a key every command is refused."""
+
+    key_file: str | None = Field(None, min_length=1, max_length=4096)
+    counter_file: str | None = Field(None, min_length=1, max_length=4096)
+    """Where the last accepted command counter is kept across restarts (else in memory:
+    a command replayed after a restart would be accepted once more)."""
+
+
 class RecorderConfig(Section):
     """MCAP recorder."""
 
@@ -524,6 +559,8 @@ class Config(Section):
     gnss: GnssConfig = Field(default_factory=GnssConfig)
     imu: ImuConfig = Field(default_factory=ImuConfig)
     modem: ModemConfig = Field(default_factory=ModemConfig)
+    zenoh: ZenohConfig = Field(default_factory=ZenohConfig)
+    commands: CommandsConfig = Field(default_factory=CommandsConfig)
     recorder: RecorderConfig = Field(default_factory=RecorderConfig)
     sim: SimConfig = Field(default_factory=SimConfig)
 

@@ -8,6 +8,7 @@ the UTC clock.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import math
 import time
@@ -37,7 +38,8 @@ from seabotd.hardware import Hardware, SpiOpener
 from seabotd.messages import DepthEstimate, GnssFix, PistonCommand, SafetyStatus, SimTruth
 from seabotd.mission.model import Mission
 from seabotd.mission.plan import MissionPlan
-from seabotd.mission.runner import run_mission
+from seabotd.mission.runner import RECALLED, run_mission
+from seabotd.net.link import CounterStore, FloatLink
 from seabotd.notify import SystemdNotifier
 from seabotd.recorder import McapRecorder, run_recorder
 from seabotd.safety.rules import SafetyLimits, SurfacingMonitor
@@ -339,3 +341,60 @@ async def run_daemon(
         wall_time_s=time.perf_counter() - wall0,
         failure=outcome[0] if outcome else None,
     )
+
+
+async def run_missions(
+    cfg: Config,
+    mission: Mission,
+    *,
+    hardware: Hardware | None = None,
+    log_path_for: Callable[[Mission], Path | None] | None = None,
+    progress: Callable[[float], None] | None = None,
+    notifier: SystemdNotifier | None = None,
+    key: bytes | None = None,
+    counters: CounterStore | None = None,
+    link_ready: Callable[[FloatLink], None] | None = None,
+) -> list[RunResult]:
+    """Run `mission`, then every mission accepted over Zenoh while it ran (each one
+    after the last ended at the surface, as planned or on an operator's `surface`), on
+    one bus and one float (one simulated world). With `[zenoh] enabled` the float's
+    link runs for the whole time, whatever mission runs."""
+    loop = asyncio.get_running_loop()
+    bus = Bus()
+    if hardware is None:
+        from seabotd.sim.hardware import sim_hardware
+
+        hardware, _ = sim_hardware(cfg, mission, loop, bus.publish)
+    link: FloatLink | None = None
+    link_task: asyncio.Task[None] | None = None
+    if cfg.zenoh.enabled:
+        link = FloatLink(cfg, bus, hardware.utc, key, counters or CounterStore(None))
+        link_task = asyncio.create_task(link.run(), name="zenoh")
+        if link_ready is not None:
+            link_ready(link)
+    results: list[RunResult] = []
+    try:
+        current: Mission | None = mission
+        while current is not None:
+            if link is not None:
+                link.desk.current = current
+                link.desk.start = hardware.utc.now() if current.start == "now" else current.start
+            result = await run_daemon(
+                cfg,
+                current,
+                hardware=hardware,
+                log_path=log_path_for(current) if log_path_for is not None else None,
+                progress=progress if not results else None,
+                bus=bus,
+                notifier=notifier,
+            )
+            results.append(result)
+            current = None
+            if link is not None and result.failure in (None, RECALLED):
+                current = link.desk.take()
+    finally:
+        if link_task is not None:
+            link_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await link_task
+    return results

@@ -193,6 +193,23 @@ class Attitude:
 
 
 @dataclass(frozen=True, slots=True)
+class OperatorCommand:
+    """A signed command that was accepted (docs/zenoh.md), for the tasks it concerns.
+
+    `command` is surface, abort, clear-emergency or set (`key`, `value`); `source` the
+    link it came by (zenoh); `counter` its signed counter.
+    """
+
+    TOPIC: ClassVar[str] = "operator_command"
+    time_s: float
+    command: str
+    key: str
+    value: float
+    counter: int
+    source: str
+
+
+@dataclass(frozen=True, slots=True)
 class SimTruth:
     """Ground truth of the simulated float (simulation only)."""
 
@@ -217,6 +234,8 @@ Message = (
     | WaterTemperature
     | BatteryState
     | ThrusterCommand
+    | Attitude
+    | OperatorCommand
     | SimTruth
 )
 

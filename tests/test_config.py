@@ -481,7 +481,13 @@ def test_default_toml_spells_out_every_key() -> None:
             sub = getattr(section, key)
             if hasattr(type(sub), "model_fields"):  # hull.tube, hull.caps
                 continue
-            unset = {("sim", "start_utc"), ("sim", "faults"), ("hull", "cap_radius_m")}
+            unset = {
+                ("sim", "start_utc"),
+                ("sim", "faults"),
+                ("hull", "cap_radius_m"),
+                ("commands", "key_file"),
+                ("commands", "counter_file"),
+            }
             if key not in written and (name, key) not in unset:
                 missing.append(f"{name}.{key}")
     assert missing == []

@@ -8,11 +8,12 @@ from datetime import datetime
 
 from seabotd.bus import Bus
 from seabotd.clock import UtcClock
-from seabotd.messages import DepthEstimate, DepthSetpoint, SafetyStatus
+from seabotd.messages import DepthEstimate, DepthSetpoint, OperatorCommand, SafetyStatus
 from seabotd.mission.plan import MissionPlan, Target
 
 PERIOD_S = 1.0
 SURFACED_S = 10.0
+RECALLED = "surfaced on operator command"
 REACHED_M = 0.1
 """A stop is reached once a valid estimate comes within this of its depth."""
 
@@ -59,36 +60,51 @@ async def run_mission(
     emergency_up_s = 0.0
     reached: set[int] = set()
     fixed_start = plan.mission.start != "now"
-    while True:
-        elapsed = (utc.now() - start).total_seconds()
-        target = plan.target(elapsed)
-        if fixed_start and not utc.synchronised:
-            # Never start a mission scheduled in UTC on a clock that does not know UTC.
-            target = plan.target(-1.0)
-        if target != last:
-            bus.publish(setpoint_message(loop.time(), target))
-            last = target
-        if progress is not None:
-            progress(min(max(elapsed, 0.0), plan.duration_s))
-        safety = bus.latest(SafetyStatus)
-        if target.phase == "dive" and target.waypoint not in reached:
-            est = bus.latest(DepthEstimate)
-            if est is not None and est.valid and abs(est.depth_m - target.depth_m) < REACHED_M:
-                reached.add(target.waypoint)
-        if safety is not None and safety.emergency:
-            emergency_up_s = emergency_up_s + PERIOD_S if safety.surfaced else 0.0
-            if emergency_up_s >= emergency_surfaced_s:
-                if safety.confirmed_by == "deadline":
-                    return f"{safety.reason} (surfacing not confirmed before the deadline)"
-                return safety.reason
-        elif target.phase == "surfacing":
-            est = bus.latest(DepthEstimate)
-            at_surface = (est is not None and est.valid and est.depth_m < surface_depth_m) or (
-                safety is not None and safety.surfaced
-            )
-            surfaced_s = surfaced_s + PERIOD_S if at_surface else 0.0
-            if surfaced_s >= SURFACED_S:
-                return _missed(plan, reached)
-        # Wake on the next waypoint boundary if it comes before the next period.
-        boundary = plan.next_boundary_s(elapsed)
-        await asyncio.sleep(min(PERIOD_S, max(1e-3, boundary - elapsed)))
+    orders = bus.subscribe(OperatorCommand, maxsize=16)
+    recalled = False
+    try:
+        while True:
+            for order in orders.drain():
+                if order.command == "surface":
+                    recalled = True
+            elapsed = (utc.now() - start).total_seconds()
+            target = plan.target(elapsed)
+            if recalled:
+                # An operator's `surface`: the rest of the mission is given up.
+                target = plan.target(plan.duration_s + 1.0)
+            elif fixed_start and not utc.synchronised:
+                # Never start a mission scheduled in UTC on a clock that does not know UTC.
+                target = plan.target(-1.0)
+            if target != last:
+                bus.publish(setpoint_message(loop.time(), target))
+                last = target
+            if progress is not None:
+                progress(min(max(elapsed, 0.0), plan.duration_s))
+            safety = bus.latest(SafetyStatus)
+            if target.phase == "dive" and target.waypoint not in reached:
+                est = bus.latest(DepthEstimate)
+                if (
+                    est is not None
+                    and est.valid
+                    and abs(est.depth_m - target.depth_m) < REACHED_M
+                ):
+                    reached.add(target.waypoint)
+            if safety is not None and safety.emergency:
+                emergency_up_s = emergency_up_s + PERIOD_S if safety.surfaced else 0.0
+                if emergency_up_s >= emergency_surfaced_s:
+                    if safety.confirmed_by == "deadline":
+                        return f"{safety.reason} (surfacing not confirmed before the deadline)"
+                    return safety.reason
+            elif target.phase == "surfacing":
+                est = bus.latest(DepthEstimate)
+                at_surface = (
+                    est is not None and est.valid and est.depth_m < surface_depth_m
+                ) or (safety is not None and safety.surfaced)
+                surfaced_s = surfaced_s + PERIOD_S if at_surface else 0.0
+                if surfaced_s >= SURFACED_S:
+                    return RECALLED if recalled else _missed(plan, reached)
+            # Wake on the next waypoint boundary if it comes before the next period.
+            boundary = plan.next_boundary_s(elapsed)
+            await asyncio.sleep(min(PERIOD_S, max(1e-3, boundary - elapsed)))
+    finally:
+        bus.unsubscribe(orders)

@@ -4,6 +4,7 @@ when the float is known to be at the surface (`SafetyStatus.surfaced`)."""
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import logging
 from collections import deque
 from collections.abc import Callable, Iterable
@@ -14,6 +15,7 @@ from seabotd.messages import (
     DepthEstimate,
     DeviceHealth,
     InternalSample,
+    OperatorCommand,
     PistonCommand,
     PistonState,
     PressureSample,
@@ -36,6 +38,36 @@ def _confirmed(values: deque[float], worst: Callable[[Iterable[float]], float]) 
     return worst(values) if len(values) == values.maxlen else None
 
 
+OPERATOR_ABORT = "operator abort"
+_SETTABLE_LIMITS = {
+    "safety.max_humidity_pct": "max_humidity_pct",
+    "safety.min_pack_v": "min_pack_v",
+    "safety.max_internal_pressure_pa": "max_internal_pressure_pa",
+}
+
+
+def _obey(
+    order: OperatorCommand, limits: SafetyLimits, reason: str | None
+) -> tuple[SafetyLimits, str | None]:
+    """An accepted operator command's effect on the limits and the latched emergency.
+
+    `abort` latches an emergency (the piston goes fully out); `clear-emergency` unlatches
+    it (the command handler accepts it only once the float is known to be at the
+    surface); `set` changes a whitelisted limit.
+    """
+    if order.command == "abort" and reason is None:
+        _log.error("emergency ascent: %s (command %d)", OPERATOR_ABORT, order.counter)
+        return limits, OPERATOR_ABORT
+    if order.command == "clear-emergency" and reason is not None:
+        _log.warning("emergency cleared by command %d: was %s", order.counter, reason)
+        return limits, None
+    if order.command == "set" and order.key in _SETTABLE_LIMITS:
+        field = _SETTABLE_LIMITS[order.key]
+        _log.warning("%s set to %g by command %d", order.key, order.value, order.counter)
+        return dataclasses.replace(limits, **{field: order.value}), reason
+    return limits, reason
+
+
 async def run_safety(
     bus: Bus, limits: SafetyLimits, surfacing: SurfacingMonitor, confirm_samples: int = 3
 ) -> None:
@@ -44,6 +76,7 @@ async def run_safety(
     inside: Subscription[InternalSample | BatteryState] = bus.subscribe(
         InternalSample, BatteryState, maxsize=256
     )
+    orders = bus.subscribe(OperatorCommand, maxsize=64)
     humidity: deque[float] = deque(maxlen=confirm_samples)
     hull_pa: deque[float] = deque(maxlen=confirm_samples)
     best_pack: deque[float] = deque(maxlen=confirm_samples)
@@ -63,6 +96,8 @@ async def run_safety(
                     hull_pa.append(m.pressure_pa)
                 else:
                     best_pack.append(max(m.pack1_v, m.pack2_v, m.pack3_v, m.pack4_v))
+            for order in orders.drain():
+                limits, reason = _obey(order, limits, reason)
             for h in health.drain():
                 if h.device == "piston":
                     if h.healthy:
@@ -130,3 +165,4 @@ async def run_safety(
     finally:
         bus.unsubscribe(health)
         bus.unsubscribe(inside)
+        bus.unsubscribe(orders)

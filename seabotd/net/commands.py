@@ -1,0 +1,198 @@
+"""Signed commands to a float (docs/zenoh.md): the envelope, its check, and the answer.
+
+Pure: no I/O, no clock. A command travels as UTF-8 JSON ``{"body": B, "hmac": H}``
+where ``B`` is a string holding the command's own JSON and ``H`` the hex HMAC-SHA256 of
+B's UTF-8 bytes under the float's key. Signing the body's exact bytes (not a re-encoding
+of it) lets a shore tool in any language produce it. The body:
+
+    {"float_id": "seabot1", "counter": 1765980000123456, "command": "surface"}
+    {"float_id": ..., "counter": ..., "command": "set", "key": "safety.min_pack_v",
+     "value": 10.5}
+    {"float_id": ..., "counter": ..., "command": "mission", "mission": "<TOML text>"}
+
+`counter` must be greater than the last one the float accepted (a replay is refused);
+``seabotd shore`` uses microseconds since 1970, which only grow. `float_id` must be the
+receiving float's, so a command signed for one float cannot be replayed to another that
+shares its key.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import json
+import math
+from dataclasses import dataclass
+from typing import Any, Final
+
+COMMANDS: Final = ("ping", "surface", "abort", "clear-emergency", "set", "mission")
+"""What a float can be told: see docs/zenoh.md for what each does."""
+
+MAX_COMMAND_BYTES = 256 * 1024
+"""The largest envelope a float reads (a mission file is at most 1 MiB on disk, but one
+that fits a float's limits is a few kilobytes)."""
+
+MAX_COUNTER = 2**63 - 1
+
+
+@dataclass(frozen=True, slots=True)
+class Settable:
+    """A parameter an operator may change while the float runs, and its bounds."""
+
+    name: str
+    minimum: float
+    maximum: float
+    unit: str
+    what: str
+
+
+SETTABLE: Final[dict[str, Settable]] = {
+    s.name: s
+    for s in (
+        Settable("safety.max_humidity_pct", 1.0, 100.0, "%", "leak alarm threshold"),
+        Settable("safety.min_pack_v", 0.0, 60.0, "V", "lowest battery pack voltage"),
+        Settable(
+            "safety.max_internal_pressure_pa", 10_000.0, 200_000.0, "Pa", "hull pressure alarm"
+        ),
+        Settable(
+            "zenoh.rate_hz", 0.0, 100.0, "Hz", "telemetry rate of every topic (0: full rate)"
+        ),
+    )
+}
+"""The whitelist of ``set``: anything else is refused."""
+
+
+@dataclass(frozen=True, slots=True)
+class Command:
+    """A command whose signature, float id and counter were checked."""
+
+    counter: int
+    command: str
+    key: str = ""
+    value: float = math.nan
+    mission: str = ""
+
+
+class CommandRefused(Exception):
+    """Why a command is not executed; `counter` is the body's when it could be read."""
+
+    def __init__(self, reason: str, counter: int | None = None) -> None:
+        super().__init__(reason)
+        self.reason = reason
+        self.counter = counter
+
+
+def body_bytes(body: dict[str, Any]) -> bytes:
+    return json.dumps(body, separators=(",", ":"), allow_nan=False).encode()
+
+
+def sign(key: bytes, body: dict[str, Any]) -> bytes:
+    """The envelope of `body` signed with `key`."""
+    text = body_bytes(body).decode()
+    mac = hmac.new(key, text.encode(), hashlib.sha256).hexdigest()
+    return json.dumps({"body": text, "hmac": mac}, separators=(",", ":")).encode()
+
+
+def make_body(float_id: str, counter: int, command: str, **fields: Any) -> dict[str, Any]:
+    if command not in COMMANDS:
+        raise ValueError(f"unknown command {command!r} (one of {', '.join(COMMANDS)})")
+    return {"float_id": float_id, "counter": counter, "command": command, **fields}
+
+
+def _field(body: dict[str, Any], name: str, kind: type, counter: int | None) -> Any:
+    value = body.get(name)
+    if not isinstance(value, kind) or (isinstance(value, bool) and kind is not bool):
+        raise CommandRefused(f"malformed: {name!r} must be a {kind.__name__}", counter)
+    return value
+
+
+def verify(payload: bytes, key: bytes | None, float_id: str, last_counter: int) -> Command:
+    """The command in `payload`, checked; raises CommandRefused with the reason.
+
+    Checked in this order, so that nothing unauthenticated is interpreted: size,
+    envelope, signature, then the body (float id, counter, command and its fields).
+    """
+    if key is None:
+        raise CommandRefused("this float has no command key ([commands] key_file)")
+    if len(payload) > MAX_COMMAND_BYTES:
+        raise CommandRefused(f"malformed: over {MAX_COMMAND_BYTES} bytes")
+    try:
+        envelope = json.loads(payload)
+    except (ValueError, UnicodeDecodeError):
+        raise CommandRefused("malformed: not a JSON envelope") from None
+    if not isinstance(envelope, dict) or set(envelope) != {"body", "hmac"}:
+        raise CommandRefused('unsigned: expected {"body": ..., "hmac": ...}')
+    text, mac = envelope["body"], envelope["hmac"]
+    if not isinstance(text, str) or not isinstance(mac, str):
+        raise CommandRefused("malformed: body and hmac must be strings")
+    expected = hmac.new(key, text.encode(), hashlib.sha256).hexdigest()
+    if not hmac.compare_digest(expected, mac.lower()):
+        raise CommandRefused("bad signature")
+    try:
+        body = json.loads(text)
+    except ValueError:
+        raise CommandRefused("malformed: the body is not JSON") from None
+    if not isinstance(body, dict):
+        raise CommandRefused("malformed: the body is not an object")
+    raw_counter = body.get("counter")
+    counter = raw_counter if type(raw_counter) is int else None
+    if body.get("float_id") != float_id:
+        raise CommandRefused(f"signed for float {body.get('float_id')!r}, not {float_id!r}")
+    if counter is None or not 0 < counter <= MAX_COUNTER:
+        raise CommandRefused("malformed: counter must be a positive integer")
+    if counter <= last_counter:
+        raise CommandRefused(
+            f"replayed: counter {counter} is not above the last accepted ({last_counter})",
+            counter,
+        )
+    command = body.get("command")
+    if command not in COMMANDS:
+        raise CommandRefused(f"unknown command {command!r}", counter)
+    if command == "set":
+        name = _field(body, "key", str, counter)
+        raw = body.get("value")
+        if type(raw) not in (int, float) or not math.isfinite(float(raw or 0)):
+            raise CommandRefused("malformed: 'value' must be a finite number", counter)
+        value = float(raw or 0)
+        settable = SETTABLE.get(name)
+        if settable is None:
+            raise CommandRefused(
+                f"{name!r} cannot be set (settable: {', '.join(SETTABLE)})", counter
+            )
+        if not settable.minimum <= value <= settable.maximum:
+            raise CommandRefused(
+                f"{name} = {value:g} outside {settable.minimum:g}..{settable.maximum:g} "
+                f"{settable.unit}",
+                counter,
+            )
+        return Command(counter, command, key=name, value=value)
+    if command == "mission":
+        return Command(counter, command, mission=_field(body, "mission", str, counter))
+    return Command(counter, command)
+
+
+def answer(
+    float_id: str,
+    command: str,
+    accepted: bool,
+    reason: str = "",
+    counter: int | None = None,
+    **detail: Any,
+) -> bytes:
+    """The float's answer to a command, as JSON (non-finite numbers as null)."""
+    clean = {
+        k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+        for k, v in detail.items()
+    }
+    return json.dumps(
+        {
+            "float_id": float_id,
+            "command": command,
+            "counter": counter,
+            "accepted": accepted,
+            "reason": reason,
+            **clean,
+        },
+        separators=(",", ":"),
+        allow_nan=False,
+    ).encode()

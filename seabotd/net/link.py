@@ -1,0 +1,456 @@
+"""The float's Zenoh edge (docs/zenoh.md): telemetry out, queries and signed commands in.
+
+Zenoh's Python API is synchronous and calls back on its own threads. Here nothing of it
+runs on the event loop but cheap, non-blocking calls (``put`` with congestion control
+DROP, ``reply``): the session is opened in a thread (retried every `[zenoh] reopen_s`
+while it cannot be, e.g. in client mode without a router), the queryables' callbacks
+hand their query to the loop with ``call_soon_threadsafe``, and the session is closed
+explicitly at exit (it would hang the interpreter's exit otherwise). In peer mode the
+session reconnects by itself when the router or the Wi-Fi comes back.
+
+Telemetry: every bus message is published at ``seabot/<float_id>/<TOPIC>`` as JSON
+(the codec of `seabotd.topics`, the MCAP channel names), each topic at most
+`[zenoh] rate_hz` times a second of wall-clock time (the newest message wins), events
+(device health, set points, accepted commands, a change of the safety verdict) always.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import math
+import os
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import orjson
+
+from seabotd.bus import Bus, Subscription
+from seabotd.clock import UtcClock
+from seabotd.config import Config, ZenohConfig
+from seabotd.errors import MissionError, SeabotError
+from seabotd.messages import (
+    DepthSetpoint,
+    DeviceHealth,
+    OperatorCommand,
+    SafetyStatus,
+)
+from seabotd.mission.model import Mission, mission_data, parse_mission
+from seabotd.net.commands import Command, CommandRefused, answer, verify
+from seabotd.topics import encode
+
+_log = logging.getLogger("seabotd.zenoh")
+
+EVENTS: tuple[type, ...] = (DeviceHealth, DepthSetpoint, OperatorCommand)
+"""Sent whatever the rate limit: each one says something changed."""
+
+QUERYABLES = ("state", "config", "mission", "command", "mission/put")
+CLOSE_TIMEOUT_S = 5.0
+
+
+def session_config(zc: ZenohConfig) -> Any:
+    """The zenoh.Config of `[zenoh]`."""
+    import zenoh
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(zc.mode))
+    if zc.listen:
+        conf.insert_json5("listen/endpoints", json.dumps(list(zc.listen)))
+    conf.insert_json5("connect/endpoints", json.dumps(list(zc.connect)))
+    conf.insert_json5("scouting/multicast/enabled", json.dumps(zc.multicast_scouting))
+    # Never give up on a router that is not there yet (a float boots before the Wi-Fi).
+    conf.insert_json5("connect/exit_on_failure", "{peer: false, client: false}")
+    conf.insert_json5(
+        "connect/retry",
+        '{"period_init_ms": 500, "period_max_ms": 5000, "period_increase_factor": 2}',
+    )
+    return conf
+
+
+def _in_thread(loop: asyncio.AbstractEventLoop, fn: Callable[[], Any]) -> asyncio.Future[Any]:
+    """Run a blocking call in a daemon thread (never joined at exit: a hung zenoh.open
+    cannot hang the daemon's exit), its result on a loop future."""
+    future: asyncio.Future[Any] = loop.create_future()
+
+    def settle(ok: bool, value: Any) -> None:
+        if future.done():
+            return
+        if ok:
+            future.set_result(value)
+        else:
+            future.set_exception(value)
+
+    def work() -> None:
+        try:
+            result = fn()
+        except BaseException as exc:  # handed to the loop, which decides
+            ok, value = False, exc
+        else:
+            ok, value = True, result
+        try:
+            loop.call_soon_threadsafe(settle, ok, value)
+        except RuntimeError:  # the loop is closed: nobody waits any more
+            if ok and hasattr(value, "close"):
+                value.close()
+
+    threading.Thread(target=work, name="zenoh-open", daemon=True).start()
+    return future
+
+
+class CounterStore:
+    """The last accepted command counter, kept in a file when one is configured."""
+
+    def __init__(self, path: Path | None) -> None:
+        self.path = path
+        self.last = 0
+        if path is not None:
+            try:
+                self.last = int(path.read_text().strip() or 0)
+            except FileNotFoundError:
+                self.last = 0
+            except (OSError, ValueError) as exc:
+                raise SeabotError(f"{path}: cannot read the command counter: {exc}") from None
+
+    def save(self, counter: int) -> None:
+        """Remember `counter`: on disk (atomically, synced) before the command runs."""
+        if self.path is not None:
+            tmp = self.path.with_name(self.path.name + ".tmp")
+            with tmp.open("w") as f:
+                f.write(f"{counter}\n")
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, self.path)
+        self.last = counter
+
+
+@dataclass
+class MissionDesk:
+    """What the link knows of missions: the one running, and those accepted to come."""
+
+    current: Mission | None = None
+    start: datetime | None = None
+    pending: list[Mission] = field(default_factory=list)
+
+    def take(self) -> Mission | None:
+        return self.pending.pop(0) if self.pending else None
+
+
+def _hidden(data: dict[str, Any]) -> dict[str, Any]:
+    """The configuration without what leads to secrets (key files)."""
+    out = dict(data)
+    if "commands" in out:
+        out["commands"] = {
+            k: ("<hidden>" if v is not None else None) for k, v in out["commands"].items()
+        }
+    return out
+
+
+class FloatLink:
+    """The float's Zenoh session and everything it serves. `run()` is its task."""
+
+    def __init__(
+        self,
+        cfg: Config,
+        bus: Bus,
+        utc: UtcClock,
+        key: bytes | None,
+        counters: CounterStore,
+        desk: MissionDesk | None = None,
+        opener: Callable[[Any], Any] | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.bus = bus
+        self.utc = utc
+        self.key = key
+        self.counters = counters
+        self.desk = MissionDesk() if desk is None else desk
+        self.prefix = f"seabot/{cfg.float_id}"
+        self.rate_hz = cfg.zenoh.rate_hz
+        self.session: Any = None
+        self.published = 0
+        self.connected = asyncio.Event()
+        self._opener = opener
+        self._publishers: dict[str, Any] = {}
+        self._declared: list[Any] = []
+        self._answering: set[asyncio.Task[None]] = set()
+        self._sent_at: dict[type, float] = {}
+        self._last_safety: tuple[bool, str, bool] | None = None
+        self._one_command = asyncio.Lock()
+
+    # -- the session ---------------------------------------------------------------------
+
+    def _open_blocking(self) -> Any:
+        if self._opener is not None:
+            return self._opener(self.cfg.zenoh)
+        import zenoh
+
+        return zenoh.open(session_config(self.cfg.zenoh))
+
+    async def _open(self) -> None:
+        loop = asyncio.get_running_loop()
+        warned = False
+        while self.session is None:
+            try:
+                session = await _in_thread(loop, self._open_blocking)
+            except Exception as exc:  # zenoh.ZError and friends: a network condition
+                if not warned:
+                    _log.warning(
+                        "zenoh session not open (%s): retrying every %g s",
+                        " ".join(str(exc).split())[:200],
+                        self.cfg.zenoh.reopen_s,
+                    )
+                    warned = True
+                await asyncio.sleep(self.cfg.zenoh.reopen_s)
+                continue
+            self.session = session
+        self._declare(loop)
+        self.connected.set()
+        _log.info("zenoh session open as %s", self.prefix)
+
+    def _declare(self, loop: asyncio.AbstractEventLoop) -> None:
+        session = self.session
+        self._declared.append(session.liveliness().declare_token(f"{self.prefix}/alive"))
+        for name in QUERYABLES:
+
+            def callback(query: Any, name: str = name) -> None:
+                with contextlib.suppress(RuntimeError):  # the loop is gone: stopping
+                    loop.call_soon_threadsafe(self._on_query, name, query)
+
+            self._declared.append(session.declare_queryable(f"{self.prefix}/{name}", callback))
+
+    def close(self) -> None:
+        """Undeclare everything and close the session (bounded: a stuck close is left)."""
+        session, self.session = self.session, None
+        self.connected.clear()
+        if session is None:
+            return
+        for entity in self._declared:
+            with contextlib.suppress(Exception):  # already gone with the session
+                entity.undeclare()
+        self._declared.clear()
+        self._publishers.clear()
+        done = threading.Event()
+
+        def work() -> None:
+            try:
+                session.close()
+            finally:
+                done.set()
+
+        threading.Thread(target=work, name="zenoh-close", daemon=True).start()
+        if not done.wait(CLOSE_TIMEOUT_S):
+            _log.warning("zenoh session did not close within %g s", CLOSE_TIMEOUT_S)
+
+    # -- telemetry -----------------------------------------------------------------------
+
+    def put(self, topic: str, payload: bytes) -> None:
+        """Publish at ``seabot/<float_id>/<topic>``; dropped while the session is not open."""
+        session = self.session
+        if session is None:
+            return
+        pub = self._publishers.get(topic)
+        if pub is None:
+            import zenoh
+
+            pub = session.declare_publisher(
+                f"{self.prefix}/{topic}",
+                encoding=zenoh.Encoding.APPLICATION_JSON,
+                congestion_control=zenoh.CongestionControl.DROP,
+            )
+            self._publishers[topic] = pub
+        try:
+            pub.put(payload)
+        except Exception as exc:  # a closed session at exit
+            _log.debug("zenoh put on %s failed: %s", topic, exc)
+            return
+        self.published += 1
+
+    def _due(self, kind: type, msg: object, now: float) -> bool:
+        if kind in EVENTS or self.rate_hz <= 0:
+            return True
+        if isinstance(msg, SafetyStatus):
+            verdict = (msg.emergency, msg.reason, msg.surfaced)
+            if verdict != self._last_safety:
+                self._last_safety = verdict
+                return True
+        last = self._sent_at.get(kind)
+        return last is None or now - last >= 1.0 / self.rate_hz
+
+    def publish_batch(self, msgs: list[object], now: float) -> None:
+        """Publish what is due of a batch of bus messages (`now`: wall-clock seconds)."""
+        newest: dict[type, object] = {}
+        for msg in msgs:
+            kind = type(msg)
+            if kind in EVENTS or self.rate_hz <= 0:
+                self.put(msg.TOPIC, encode(msg))  # type: ignore[attr-defined]
+                continue
+            newest[kind] = msg
+        for kind, msg in newest.items():
+            if self._due(kind, msg, now):
+                self._sent_at[kind] = now
+                self.put(kind.TOPIC, encode(msg))  # type: ignore[attr-defined]
+
+    async def run(self) -> None:
+        """The link's task: open (in the background), then publish every flush period."""
+        sub: Subscription[object] = self.bus.subscribe(maxsize=100_000)
+        opener = asyncio.create_task(self._open(), name="zenoh-open")
+        try:
+            while True:
+                await asyncio.sleep(self.cfg.zenoh.flush_period_s)
+                msgs = sub.drain()
+                if self.session is not None and msgs:
+                    self.publish_batch(msgs, time.monotonic())
+        finally:
+            opener.cancel()
+            self.bus.unsubscribe(sub)
+            for task in list(self._answering):
+                task.cancel()
+            self.close()
+
+    # -- queries -------------------------------------------------------------------------
+
+    def _on_query(self, name: str, query: Any) -> None:
+        task = asyncio.get_running_loop().create_task(self._answer(name, query))
+        self._answering.add(task)
+        task.add_done_callback(self._answering.discard)
+
+    async def _answer(self, name: str, query: Any) -> None:
+        try:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            reply = await self._reply_for(name, payload)
+            query.reply(query.key_expr, reply)
+        except Exception as exc:  # a broken query must never reach the task group
+            _log.warning("zenoh query %s failed: %s", name, exc)
+        finally:
+            with contextlib.suppress(Exception):
+                query.drop()
+
+    async def _reply_for(self, name: str, payload: bytes) -> bytes:
+        if name == "state":
+            return self.state()
+        if name == "config":
+            return orjson.dumps(_hidden(self.cfg.model_dump(mode="json")))
+        if name == "mission":
+            return self.mission_status()
+        return await self.command(payload, upload=name == "mission/put")
+
+    def state(self) -> bytes:
+        """The latest message of every topic, with the float's clocks."""
+        loop_time = asyncio.get_running_loop().time()
+        topics = {type(m).TOPIC: m for m in self.bus.latest_all()}  # type: ignore[attr-defined]
+        return orjson.dumps(
+            {
+                "float_id": self.cfg.float_id,
+                "time_s": loop_time,
+                "utc": self.utc.now().isoformat().replace("+00:00", "Z"),
+                "topics": topics,
+            }
+        )
+
+    def mission_status(self) -> bytes:
+        desk = self.desk
+        sp = self.bus.latest(DepthSetpoint)
+        return orjson.dumps(
+            {
+                "float_id": self.cfg.float_id,
+                "mission": mission_data(desk.current) if desk.current is not None else None,
+                "start_utc": (
+                    desk.start.isoformat().replace("+00:00", "Z") if desk.start else None
+                ),
+                "waypoint": sp.waypoint if sp is not None else None,
+                "phase": sp.phase if sp is not None else None,
+                "pending": len(desk.pending),
+            }
+        )
+
+    # -- commands ------------------------------------------------------------------------
+
+    async def command(self, payload: bytes, upload: bool = False) -> bytes:
+        """Check, then execute or refuse, a signed command; the answer to send back."""
+        fid = self.cfg.float_id
+        async with self._one_command:  # one at a time: the counter check must not race
+            return await self._command(fid, payload, upload)
+
+    async def _command(self, fid: str, payload: bytes, upload: bool) -> bytes:
+        try:
+            cmd = verify(payload, self.key, fid, self.counters.last)
+            if upload != (cmd.command == "mission"):
+                where = "mission/put" if cmd.command == "mission" else "command"
+                raise CommandRefused(
+                    f"{cmd.command!r} goes to {self.prefix}/{where}", cmd.counter
+                )
+            detail = await self._execute(cmd)
+        except CommandRefused as refused:
+            _log.warning("command refused: %s", refused.reason)
+            what = "mission" if upload else "command"
+            return answer(fid, what, False, refused.reason, refused.counter)
+        return answer(fid, cmd.command, True, "", cmd.counter, **detail)
+
+    def _precondition(self, cmd: Command) -> str | None:
+        safety = self.bus.latest(SafetyStatus)
+        if cmd.command == "clear-emergency":
+            if safety is None or not safety.emergency:
+                return "no emergency to clear"
+            if not safety.surfaced:
+                return "the float is not known to be at the surface yet"
+        return None
+
+    async def _execute(self, cmd: Command) -> dict[str, Any]:
+        problem = self._precondition(cmd)
+        if problem is not None:
+            raise CommandRefused(problem, cmd.counter)
+        mission: Mission | None = None
+        warnings: list[str] = []
+        if cmd.command == "mission":
+            mission, warnings = await asyncio.to_thread(self._accept, cmd)
+        # Remembered before it runs: a crash now cannot let it be replayed.
+        await asyncio.to_thread(self.counters.save, cmd.counter)
+        loop_time = asyncio.get_running_loop().time()
+        _log.warning("command %d accepted: %s %s", cmd.counter, cmd.command, cmd.key)
+        if cmd.command == "ping":
+            sp = self.bus.latest(DepthSetpoint)
+            return {"time_s": loop_time, "phase": sp.phase if sp is not None else None}
+        if mission is not None:
+            self.desk.pending.append(mission)
+            return {"warnings": warnings, "waypoints": len(mission.waypoint), "queued": True}
+        if cmd.command == "set" and cmd.key == "zenoh.rate_hz":
+            self.rate_hz = cmd.value
+        self.bus.publish(
+            OperatorCommand(
+                time_s=loop_time,
+                command=cmd.command,
+                key=cmd.key,
+                value=cmd.value if cmd.command == "set" else math.nan,
+                counter=cmd.counter,
+                source="zenoh",
+            )
+        )
+        return {}
+
+    def _accept(self, cmd: Command) -> tuple[Mission, list[str]]:
+        """The uploaded mission through the same gate as a file (in a thread: the
+        envelope checks can take a second)."""
+        import tomllib
+
+        from seabotd.mission.accept import accept_mission
+
+        source = f"mission upload {cmd.counter}"
+        try:
+            data = tomllib.loads(cmd.mission)
+        except tomllib.TOMLDecodeError as exc:
+            raise CommandRefused(f"{source}: malformed TOML: {exc}", cmd.counter) from None
+        try:
+            mission = parse_mission(data, source)
+            warnings = accept_mission(mission, self.cfg, source)
+        except MissionError as exc:
+            raise CommandRefused(str(exc), cmd.counter) from None
+        except (ArithmeticError, RecursionError) as exc:
+            raise CommandRefused(f"{source}: cannot be checked ({exc})", cmd.counter) from None
+        return mission, warnings
