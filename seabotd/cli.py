@@ -5,6 +5,8 @@
     seabotd mission check MISSION.toml [--config FILE] [--json]
     seabotd probe [--config FILE] [--sim] [--json]
     seabotd calibrate imu [--config FILE] [--sim] [--duration S] [--out FILE]
+    seabotd shore router|watch|record|command|mission upload|foxglove|keygen ...
+    seabotd iridium encode-mission|encode-command|decode ...
 
 Exit status: 0 done; 1 a failure while running (a device, or the mission did not run as
 planned: ``seabotd: mission failed: <cause>`` after the log and summary); 2 bad input
@@ -489,6 +491,14 @@ def _main(argv: Sequence[str] | None) -> int:
     if argv[:1] == ["calibrate"]:
         print("seabotd: error: calibrate what? (seabotd calibrate imu)", file=sys.stderr)
         return EXIT_USAGE
+    if argv[:1] == ["iridium"]:
+        from seabotd.iridium.shore import iridium_main
+
+        return iridium_main(argv[1:])
+    if argv[:1] == ["shore"]:
+        from seabotd.shore import shore_main
+
+        return shore_main(argv[1:])
     if argv[:2] == ["mission", "check"]:
         from seabotd.design.cli import mission_check_main
 

@@ -1,7 +1,7 @@
 """Per-float secret keys: the file that authenticates commands (Zenoh) and MT messages.
 
-A key file holds the key as hexadecimal text on one line (whitespace ignored), at least
-`MIN_KEY_BYTES` bytes, e.g. written by ``seabotd shore keygen FILE``. The float and the
+A key file holds the key as hexadecimal text (whitespace anywhere, lines starting with
+`#` ignored), 16 to 64 bytes, e.g. written by ``seabotd shore keygen FILE``. The float and the
 shore hold the same file; nobody without it can command the float.
 """
 
@@ -15,6 +15,7 @@ from pathlib import Path
 from seabotd.errors import SeabotError
 
 MIN_KEY_BYTES = 16
+MAX_KEY_BYTES = 64
 KEY_BYTES = 32
 MAX_KEY_FILE_BYTES = 4096
 
@@ -23,21 +24,32 @@ class KeyFileError(SeabotError):
     """A key file is missing, unreadable or does not hold a key."""
 
 
-def parse_key(text: str, source: str = "key") -> bytes:
-    """The key held by a key file's text; raises KeyFileError with the reason."""
-    digits = "".join(text.split())
+def parse_key(text: bytes | str, source: str = "key") -> bytes:
+    """The key in the contents of a key file: hex digits (`MIN_KEY_BYTES` to
+    `MAX_KEY_BYTES` bytes), whitespace anywhere, lines starting with `#` ignored.
+    KeyFileError with a one-line message otherwise."""
+    if isinstance(text, bytes):
+        try:
+            text = text.decode("ascii")
+        except UnicodeDecodeError:
+            raise KeyFileError(f"{source}: not a text file of hex digits") from None
+    lines = text.splitlines()
+    digits = "".join("".join(line.split()) for line in lines if not line.lstrip().startswith("#"))
     if not digits:
-        raise KeyFileError(f"{source}: empty (expected the key as hexadecimal text)")
+        raise KeyFileError(f"{source}: no key in it (hex digits expected)")
     try:
         key = bytes.fromhex(digits)
     except ValueError:
-        raise KeyFileError(
-            f"{source}: not hexadecimal text (expected e.g. 64 hex digits)"
-        ) from None
+        odd = len(digits) % 2 and all(c in "0123456789abcdefABCDEF" for c in digits)
+        problem = "an odd number of hex digits" if odd else "not hex digits"
+        raise KeyFileError(f"{source}: {problem}") from None
     if len(key) < MIN_KEY_BYTES:
         raise KeyFileError(
-            f"{source}: a key of {len(key)} bytes is too short (at least {MIN_KEY_BYTES})"
+            f"{source}: a {len(key)}-byte key is too short: at least {MIN_KEY_BYTES} bytes "
+            f"({2 * MIN_KEY_BYTES} hex digits)"
         )
+    if len(key) > MAX_KEY_BYTES:
+        raise KeyFileError(f"{source}: a {len(key)}-byte key, more than {MAX_KEY_BYTES} bytes")
     return key
 
 
@@ -47,18 +59,14 @@ def load_key(path: Path) -> bytes:
         with path.open("rb") as f:
             raw = f.read(MAX_KEY_FILE_BYTES + 1)
     except FileNotFoundError:
-        raise KeyFileError(f"{path}: no such key file") from None
+        raise KeyFileError(f"{path}: no such file") from None
     except IsADirectoryError:
         raise KeyFileError(f"{path}: is a directory, not a key file") from None
     except OSError as exc:
         raise KeyFileError(f"{path}: cannot read the key file: {exc.strerror or exc}") from None
     if len(raw) > MAX_KEY_FILE_BYTES:
         raise KeyFileError(f"{path}: over {MAX_KEY_FILE_BYTES} bytes: not a key file")
-    try:
-        text = raw.decode("ascii")
-    except UnicodeDecodeError:
-        raise KeyFileError(f"{path}: not text (expected the key as hexadecimal text)") from None
-    return parse_key(text, str(path))
+    return parse_key(raw, str(path))
 
 
 def world_readable(path: Path) -> bool:

@@ -302,10 +302,18 @@ class FloatLink:
         sub: Subscription[object] = self.bus.subscribe(maxsize=100_000)
         opener = asyncio.create_task(self._open(), name="zenoh-open")
         try:
+            caught_up = False
             while True:
                 await asyncio.sleep(self.cfg.zenoh.flush_period_s)
                 msgs = sub.drain()
-                if self.session is not None and msgs:
+                if self.session is None:
+                    caught_up = False
+                    continue
+                if not caught_up:
+                    # What happened before the session opened: the latest of each topic.
+                    msgs = [*self.bus.latest_all(), *msgs]
+                    caught_up = True
+                if msgs:
                     self.publish_batch(msgs, time.monotonic())
         finally:
             opener.cancel()

@@ -1,0 +1,549 @@
+"""The shore's tools on Zenoh (docs/zenoh.md): ``seabotd shore ...``.
+
+    seabotd shore router [--listen ENDPOINT]...
+    seabotd shore watch [--connect ENDPOINT]... [--once] [--json] [--wait S]
+    seabotd shore record DIR [--connect ENDPOINT]...
+    seabotd shore command FLOAT surface|abort|clear-emergency|ping|set KEY=VALUE --key-file K
+    seabotd shore mission upload FILE --float FLOAT --key-file K
+    seabotd shore foxglove [--connect ENDPOINT]... [--port 8765]
+    seabotd shore keygen FILE
+
+With `--connect` the tool is a Zenoh client of that router or float; without, a peer that
+finds floats by multicast scouting on the local network. Exit status: 0 done (for a
+command: the float accepted it); 1 refused, or no float answered; 2 bad input; 130 on
+Ctrl-C for the tools that run until stopped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import signal
+import sys
+import threading
+import time
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+from seabotd.errors import SeabotError
+
+EXIT_OK, EXIT_REFUSED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+DEFAULT_ROUTER = "tcp/0.0.0.0:7447"
+
+
+class ShoreError(SeabotError):
+    """A shore tool cannot do what it was asked (bad input, no session)."""
+
+
+def _fail(message: str, code: int = EXIT_USAGE) -> int:
+    print(f"seabotd: error: {message}", file=sys.stderr)
+    return code
+
+
+def _endpoint(text: str) -> str:
+    proto, _, rest = text.partition("/")
+    if not proto or not rest or not proto.isalnum():
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a Zenoh endpoint (e.g. tcp/192.168.1.10:7447)"
+        )
+    return text
+
+
+def session_config(mode: str, connect: Sequence[str], listen: Sequence[str] = ()) -> Any:
+    import zenoh
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    if listen:
+        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    # With endpoints given, nothing else is looked for; without, floats on this network.
+    conf.insert_json5("scouting/multicast/enabled", json.dumps(not connect and not listen))
+    return conf
+
+
+@contextlib.contextmanager
+def open_session(connect: Sequence[str]) -> Iterator[Any]:
+    """A client session of the given endpoints (a peer with multicast scouting
+    without), closed on the way out."""
+    import zenoh
+
+    mode = "client" if connect else "peer"
+    try:
+        session = zenoh.open(session_config(mode, connect))
+    except Exception as exc:  # zenoh.ZError: nothing to connect to
+        where = ", ".join(connect)
+        raise ShoreError(f"cannot reach {where}: {' '.join(str(exc).split())[:200]}") from None
+    try:
+        yield session
+    finally:
+        session.close()  # type: ignore[no-untyped-call]
+
+
+def _wait_for_stop() -> None:
+    """Block until Ctrl-C or SIGTERM."""
+    stop = threading.Event()
+    previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    try:
+        while not stop.wait(0.2):
+            pass
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+# -- watch ---------------------------------------------------------------------------------
+
+
+def _number(value: Any) -> float | None:
+    return float(value) if isinstance(value, int | float) and math.isfinite(value) else None
+
+
+def float_row(state: dict[str, Any]) -> dict[str, Any]:
+    """One row of `watch` from a float's `state` answer (missing topics give None)."""
+    topics = state.get("topics") or {}
+
+    def get(topic: str, name: str) -> Any:
+        msg = topics.get(topic)
+        return msg.get(name) if isinstance(msg, dict) else None
+
+    now = _number(state.get("time_s"))
+    fix_time = _number(get("gnss_fix", "time_s"))
+    quality = get("gnss_fix", "fix_quality")
+    emergency = get("safety_status", "emergency")
+    return {
+        "float_id": state.get("float_id"),
+        "utc": state.get("utc"),
+        "phase": get("depth_setpoint", "phase"),
+        "waypoint": get("depth_setpoint", "waypoint"),
+        "depth_m": _number(get("depth_estimate", "depth_m")),
+        "setpoint_m": _number(get("depth_setpoint", "depth_m")),
+        "safety": (
+            None
+            if emergency is None
+            else (f"EMERGENCY: {get('safety_status', 'reason')}" if emergency else "ok")
+        ),
+        "battery_v": _number(get("battery_state", "lowest_v")),
+        "remaining_wh": _number(get("battery_state", "remaining_wh")),
+        "lat_deg": _number(get("gnss_fix", "lat_deg")) if quality else None,
+        "lon_deg": _number(get("gnss_fix", "lon_deg")) if quality else None,
+        "fix_age_s": (now - fix_time) if now is not None and fix_time is not None else None,
+    }
+
+
+def survey(session: Any, timeout_s: float) -> list[dict[str, Any]]:
+    """Every float alive (liveliness), each with its row (None fields when its state
+    did not answer in time), sorted by float id."""
+    alive: set[str] = set()
+    for reply in session.liveliness().get("seabot/*/alive", timeout=timeout_s):
+        if reply.ok is not None:
+            alive.add(str(reply.ok.key_expr).split("/")[1])
+    import zenoh
+
+    rows: dict[str, dict[str, Any]] = {}
+    replies = session.get(
+        "seabot/*/state",
+        target=zenoh.QueryTarget.ALL,  # every float's queryable, not the best match
+        consolidation=zenoh.ConsolidationMode.NONE,
+        timeout=timeout_s,
+    )
+    for reply in replies:
+        if reply.ok is None:
+            continue
+        try:
+            state = json.loads(reply.ok.payload.to_bytes())
+        except ValueError:
+            continue
+        if isinstance(state, dict) and isinstance(state.get("float_id"), str):
+            rows[state["float_id"]] = float_row(state)
+    for fid in alive - set(rows):
+        rows[fid] = float_row({"float_id": fid})
+    return [rows[k] for k in sorted(rows)]
+
+
+def _cell(value: Any, fmt: str) -> str:
+    if value is None:
+        return "-"
+    return format(value, fmt) if fmt else str(value)
+
+
+COLUMNS = (
+    ("float_id", "float", "", 12),
+    ("phase", "phase", "", 10),
+    ("waypoint", "wp", "", 4),
+    ("depth_m", "depth m", ".2f", 8),
+    ("setpoint_m", "set m", ".2f", 7),
+    ("battery_v", "batt V", ".2f", 7),
+    ("lat_deg", "lat", ".5f", 10),
+    ("lon_deg", "lon", ".5f", 10),
+    ("fix_age_s", "fix age s", ".0f", 9),
+    ("safety", "safety", "", 0),
+)
+
+
+def format_table(rows: list[dict[str, Any]]) -> str:
+    def line(cells: list[str]) -> str:
+        widths = [w for _, _, _, w in COLUMNS]
+        return " ".join(c.ljust(w) if w else c for c, w in zip(cells, widths, strict=True))
+
+    out = [line([title for _, title, _, _ in COLUMNS])]
+    for row in rows:
+        out.append(line([_cell(row.get(key), fmt) for key, _, fmt, _ in COLUMNS]))
+    if not rows:
+        out.append("(no float seen yet)")
+    return "\n".join(out)
+
+
+def watch_main(args: argparse.Namespace) -> int:
+    with open_session(args.connect) as session:
+        if args.once:
+            rows = survey(session, args.wait)
+            print(json.dumps(rows) if args.json else format_table(rows))
+            return EXIT_OK
+        tty = sys.stdout.isatty()
+        try:
+            while True:
+                rows = survey(session, min(args.wait, 1.0))
+                text = json.dumps(rows) if args.json else format_table(rows)
+                if tty and not args.json:
+                    sys.stdout.write("\x1b[H\x1b[J")  # refreshed in place
+                print(text, flush=True)
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            return EXIT_INTERRUPTED
+
+
+# -- commands ------------------------------------------------------------------------------
+
+
+def _counter(args: argparse.Namespace) -> int:
+    """The command counter: `--counter`, else microseconds since 1970 (which only grow)."""
+    return int(args.counter) if args.counter is not None else time.time_ns() // 1000
+
+
+def send(
+    session: Any, float_id: str, where: str, payload: bytes, timeout_s: float
+) -> dict[str, Any] | None:
+    """Send a signed envelope to a float's `command` or `mission/put`; its answer."""
+    for reply in session.get(f"seabot/{float_id}/{where}", payload=payload, timeout=timeout_s):
+        if reply.ok is None:
+            continue
+        try:
+            data = json.loads(reply.ok.payload.to_bytes())
+        except ValueError:
+            continue
+        if isinstance(data, dict):
+            return data
+    return None
+
+
+def _print_answer(answer: dict[str, Any] | None, float_id: str, timeout_s: float) -> int:
+    if answer is None:
+        return _fail(f"no answer from float {float_id!r} within {timeout_s:g} s", EXIT_REFUSED)
+    print(json.dumps(answer))
+    if not answer.get("accepted"):
+        print(f"seabotd: refused by {float_id}: {answer.get('reason')}", file=sys.stderr)
+        return EXIT_REFUSED
+    return EXIT_OK
+
+
+def _load_key(path: Path) -> bytes:
+    from seabotd.keys import load_key
+
+    return load_key(path)
+
+
+def command_main(args: argparse.Namespace) -> int:
+    from seabotd.net.commands import SETTABLE, make_body, sign
+
+    key = _load_key(args.key_file)
+    fields: dict[str, Any] = {}
+    if args.verb == "set":
+        if args.assignment is None or "=" not in args.assignment:
+            return _fail("set needs KEY=VALUE, e.g. set safety.min_pack_v=10.5")
+        name, _, text = args.assignment.partition("=")
+        if name not in SETTABLE:
+            return _fail(f"{name!r} cannot be set (settable: {', '.join(SETTABLE)})")
+        try:
+            value = float(text)
+        except ValueError:
+            return _fail(f"{text!r} is not a number")
+        if not math.isfinite(value):
+            return _fail(f"{text!r} is not a finite number")
+        fields = {"key": name, "value": value}
+    elif args.assignment is not None:
+        return _fail(f"{args.verb} takes no argument (got {args.assignment!r})")
+    body = make_body(args.float, _counter(args), args.verb, **fields)
+    with open_session(args.connect) as session:
+        answer = send(session, args.float, "command", sign(key, body), args.timeout)
+    return _print_answer(answer, args.float, args.timeout)
+
+
+def upload_main(args: argparse.Namespace) -> int:
+    from seabotd.mission.model import load_mission
+    from seabotd.net.commands import MAX_COMMAND_BYTES, make_body, sign
+
+    load_mission(args.file)  # refuse locally what the float would refuse as malformed
+    text = args.file.read_text()
+    key = _load_key(args.key_file)
+    payload = sign(key, make_body(args.float, _counter(args), "mission", mission=text))
+    if len(payload) > MAX_COMMAND_BYTES:
+        return _fail(f"{args.file}: over {MAX_COMMAND_BYTES} bytes once signed")
+    with open_session(args.connect) as session:
+        answer = send(session, args.float, "mission/put", payload, args.timeout)
+    return _print_answer(answer, args.float, args.timeout)
+
+
+# -- router, record, foxglove, keygen ------------------------------------------------------
+
+
+def router_main(args: argparse.Namespace) -> int:
+    import zenoh
+
+    listen = args.listen or [DEFAULT_ROUTER]
+    try:
+        session = zenoh.open(session_config("router", args.connect, listen))
+    except Exception as exc:
+        return _fail(f"cannot listen on {', '.join(listen)}: {' '.join(str(exc).split())[:200]}")
+    print(f"seabotd shore: router listening on {', '.join(listen)}", file=sys.stderr, flush=True)
+    try:
+        _wait_for_stop()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        session.close()  # type: ignore[no-untyped-call]
+    return EXIT_OK
+
+
+def _message_types() -> dict[str, type]:
+    import dataclasses
+
+    from seabotd import messages
+
+    kinds: dict[str, type] = {}
+    for value in vars(messages).values():
+        if isinstance(value, type) and dataclasses.is_dataclass(value):
+            topic = getattr(value, "TOPIC", None)
+            if isinstance(topic, str):
+                kinds[topic] = value
+    return kinds
+
+
+def record_main(args: argparse.Namespace) -> int:
+    """Everything received under ``seabot/**`` into one MCAP file in DIR."""
+    from mcap.writer import CompressionType, Writer
+
+    from seabotd.topics import schema_bytes
+
+    args.dir.mkdir(parents=True, exist_ok=True)
+    path = args.dir / f"shore-{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}.mcap"
+    kinds = _message_types()
+    lock = threading.Lock()
+    channels: dict[str, int] = {}
+    counts = [0]
+    with path.open("wb") as f:
+        writer = Writer(f, compression=CompressionType.ZSTD, chunk_size=256 * 1024)
+        writer.start(profile="", library="seabotd shore record")
+
+        def on_sample(sample: Any) -> None:
+            key = str(sample.key_expr)
+            data = sample.payload.to_bytes()
+            now = time.time_ns()
+            with lock:
+                channel = channels.get(key)
+                if channel is None:
+                    kind = kinds.get(key.split("/", 2)[2]) if key.count("/") >= 2 else None
+                    schema = 0
+                    if kind is not None:
+                        name = f"{kind.__module__}.{kind.__qualname__}"
+                        schema = writer.register_schema(name, "jsonschema", schema_bytes(kind))
+                    channel = writer.register_channel(key, "json", schema)
+                    channels[key] = channel
+                writer.add_message(channel, now, data, now)
+                counts[0] += 1
+
+        with open_session(args.connect) as session:
+            sub = session.declare_subscriber("seabot/**", on_sample)
+            print(f"seabotd shore: recording seabot/** into {path}", file=sys.stderr, flush=True)
+            try:
+                _wait_for_stop()
+            except KeyboardInterrupt:
+                pass
+            finally:
+                sub.undeclare()
+        with lock:
+            writer.finish()  # type: ignore[no-untyped-call]
+    print(f"mcap: {path} ({counts[0]} messages)")
+    return EXIT_OK
+
+
+def foxglove_main(args: argparse.Namespace) -> int:
+    """A Foxglove WebSocket server fed from Zenoh: every float's topics, live."""
+    try:
+        import foxglove
+        from foxglove.channels import LocationFixChannel
+        from foxglove.messages import LocationFix
+    except ImportError:
+        return _fail("foxglove-sdk is not installed here (pip install foxglove-sdk)")
+    from seabotd.topics import json_schema
+
+    kinds = _message_types()
+    lock = threading.Lock()
+    channels: dict[str, Any] = {}
+    server = foxglove.start_server(name="seabotd shore", host=args.host, port=args.port)
+
+    def channel_for(key: str) -> Any:
+        channel = channels.get(key)
+        if channel is None:
+            kind = kinds.get(key.split("/", 2)[2]) if key.count("/") >= 2 else None
+            schema = json_schema(kind) if kind is not None else None
+            channel = foxglove.Channel(key, schema=schema, message_encoding="json")
+            channels[key] = channel
+        return channel
+
+    def on_sample(sample: Any) -> None:
+        key = str(sample.key_expr)
+        data = sample.payload.to_bytes()
+        with lock:
+            channel_for(key).log(data)
+            if key.endswith("/gnss_fix"):
+                try:
+                    fix = json.loads(data)
+                except ValueError:
+                    return
+                if fix.get("fix_quality"):
+                    where = key.rsplit("/", 1)[0] + "/location"
+                    loc = channels.get(where)
+                    if loc is None:
+                        loc = channels[where] = LocationFixChannel(where)
+                    loc.log(LocationFix(latitude=fix["lat_deg"], longitude=fix["lon_deg"]))
+
+    with open_session(args.connect) as session:
+        sub = session.declare_subscriber("seabot/**", on_sample)
+        print(
+            f"seabotd shore: Foxglove WebSocket on ws://{args.host}:{server.port}",
+            file=sys.stderr,
+            flush=True,
+        )
+        try:
+            _wait_for_stop()
+        except KeyboardInterrupt:
+            pass
+        finally:
+            sub.undeclare()
+            server.stop()
+    return EXIT_OK
+
+
+def keygen_main(args: argparse.Namespace) -> int:
+    from seabotd.keys import write_new_key
+
+    write_new_key(args.file)
+    print(f"seabotd shore: new key in {args.file} (mode 0600): copy it to the float's "
+          "[commands] key_file", file=sys.stderr)
+    return EXIT_OK
+
+
+# -- the command line ----------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="seabotd shore", description="Shore tools over Zenoh.")
+    sub = p.add_subparsers(dest="tool", required=True)
+
+    def connectable(q: argparse.ArgumentParser) -> None:
+        q.add_argument(
+            "--connect",
+            action="append",
+            default=[],
+            type=_endpoint,
+            metavar="ENDPOINT",
+            help="a router or float, e.g. tcp/192.168.1.10:7447 (repeatable); "
+            "default: find floats by multicast scouting",
+        )
+
+    def signing(q: argparse.ArgumentParser) -> None:
+        q.add_argument("--key-file", type=Path, required=True, help="the float's key file")
+        q.add_argument("--counter", type=_positive_int, help="default: microseconds since 1970")
+        q.add_argument("--timeout", type=_seconds, default=10.0, help="answer wait (10 s)")
+
+    q = sub.add_parser("router", help="a Zenoh router in this process")
+    q.add_argument(
+        "--listen", action="append", default=[], type=_endpoint, metavar="ENDPOINT",
+        help=f"default {DEFAULT_ROUTER}",
+    )
+    q.add_argument("--connect", action="append", default=[], type=_endpoint, metavar="ENDPOINT")
+    q.set_defaults(main=router_main)
+
+    q = sub.add_parser("watch", help="a live table of every float")
+    connectable(q)
+    q.add_argument("--once", action="store_true", help="print once and exit")
+    q.add_argument("--json", action="store_true", help="a JSON list of rows")
+    q.add_argument("--wait", type=_seconds, default=2.0, help="answer wait per survey (2 s)")
+    q.set_defaults(main=watch_main)
+
+    q = sub.add_parser("record", help="everything received, into MCAP")
+    q.add_argument("dir", type=Path)
+    connectable(q)
+    q.set_defaults(main=record_main)
+
+    q = sub.add_parser("command", help="a signed command to one float")
+    q.add_argument("float", help="the float's id")
+    q.add_argument("verb", choices=("surface", "abort", "clear-emergency", "ping", "set"))
+    q.add_argument("assignment", nargs="?", help="for set: KEY=VALUE")
+    connectable(q)
+    signing(q)
+    q.set_defaults(main=command_main)
+
+    q = sub.add_parser("mission", help="mission upload FILE --float ID")
+    msub = q.add_subparsers(dest="action", required=True)
+    u = msub.add_parser("upload", help="upload a mission file to a float (signed)")
+    u.add_argument("file", type=Path)
+    u.add_argument("--float", required=True, help="the float's id")
+    connectable(u)
+    signing(u)
+    u.set_defaults(main=upload_main)
+
+    q = sub.add_parser("foxglove", help="a live Foxglove WebSocket server fed from Zenoh")
+    connectable(q)
+    q.add_argument("--host", default="127.0.0.1")
+    q.add_argument("--port", type=int, default=8765)
+    q.set_defaults(main=foxglove_main)
+
+    q = sub.add_parser("keygen", help="write a new random key file (mode 0600)")
+    q.add_argument("file", type=Path)
+    q.set_defaults(main=keygen_main)
+    return p
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 0 < value < 2**63:
+        raise argparse.ArgumentTypeError(f"{text!r} is not within 1..2^63-1")
+    return value
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not (math.isfinite(value) and 0 < value <= 3600):
+        raise argparse.ArgumentTypeError(f"{text!r}: seconds must be within 0..3600")
+    return value
+
+
+def shore_main(argv: Sequence[str]) -> int:
+    args = build_parser().parse_args(list(argv))
+    try:
+        code: int = args.main(args)
+    except SeabotError as exc:
+        return _fail(str(exc))
+    except KeyboardInterrupt:
+        return EXIT_INTERRUPTED
+    return code
