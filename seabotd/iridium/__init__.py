@@ -1,4 +1,6 @@
-"""Iridium SBD link (AT codec, MO telemetry, MT missions): not built yet.
+"""Iridium SBD link (docs/iridium.md).
 
-The layout reserves its place; docs/hardware.md lists the modem it will drive.
+`codec` turns the MO telemetry and the authenticated MT commands and missions into bytes
+and back (pure: no I/O, no clock); `shore` is the shore's command line,
+`seabotd iridium`. The package's other modules run the modem's sessions.
 """
