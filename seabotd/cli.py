@@ -7,6 +7,8 @@
     seabotd calibrate imu [--config FILE] [--sim] [--duration S] [--out FILE]
     seabotd shore router|watch|record|command|mission upload|foxglove|keygen ...
     seabotd iridium encode-mission|encode-command|decode ...
+    seabotd log summary|plot|export|track FILE.mcap ...
+    seabotd mission import FILE.xml [-o FILE.toml]
 
 Exit status: 0 done; 1 a failure while running (a device, or the mission did not run as
 planned: ``seabotd: mission failed: <cause>`` after the log and summary); 2 bad input
@@ -495,10 +497,18 @@ def _main(argv: Sequence[str] | None) -> int:
         from seabotd.iridium.shore import iridium_main
 
         return iridium_main(argv[1:])
+    if argv[:1] == ["log"]:
+        from seabotd.logtools import log_main
+
+        return log_main(argv[1:])
     if argv[:1] == ["shore"]:
         from seabotd.shore import shore_main
 
         return shore_main(argv[1:])
+    if argv[:2] == ["mission", "import"]:
+        from seabotd.mission.import_cli import mission_import_main
+
+        return mission_import_main(argv[2:])
     if argv[:2] == ["mission", "check"]:
         from seabotd.design.cli import mission_check_main
 

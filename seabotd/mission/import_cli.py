@@ -1,0 +1,139 @@
+"""`seabotd mission import FILE.xml [-o FILE.toml]`: a SeaBot XML mission as a seabotd
+TOML mission (docs/mission.md, "Importing SeaBot XML missions").
+
+The TOML goes to standard output, or into `-o FILE` (written only once the conversion
+succeeded). Each element the TOML format cannot express yet is named on standard error,
+``seabotd: warning: FILE:LINE: ...``, and in the file's header comment; the rest is
+converted. Exit status 0 (warnings or not), 2 for a file that cannot be converted: one
+line ``seabotd: error: FILE[:LINE]: ...``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import TextIO
+
+from seabotd.errors import MissionError
+from seabotd.mission.xml_import import (
+    DIALECTS,
+    MAX_XML_BYTES,
+    XmlImportError,
+    convert,
+    format_conversion,
+    parse_utc_offset,
+)
+
+EXIT_OK = 0
+EXIT_ERROR = 2
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="seabotd mission import",
+        description="Convert a SeaBot XML mission (the first SeaBot's ROS 1 software, or "
+        "its ROS 2 successor) to a seabotd TOML mission. What the TOML format cannot "
+        "express yet (GNSS targets, temperature modes, thrusters) is named on standard "
+        "error and left out.",
+    )
+    parser.add_argument("xml", type=Path, metavar="FILE.xml", help="the SeaBot XML mission")
+    parser.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        metavar="FILE.toml",
+        help="write the mission here (default: standard output)",
+    )
+    parser.add_argument(
+        "--dialect",
+        choices=("auto", *DIALECTS),
+        default="auto",
+        help="seabot1 (ROS 1) or seabot2 (ROS 2); default: detected from the elements",
+    )
+    parser.add_argument(
+        "--utc-offset",
+        default="+00:00",
+        metavar="+HH:MM",
+        help="the file's start_time_utc is local time at this offset from UTC "
+        "(default: it is UTC, as its name says)",
+    )
+    return parser
+
+
+def _read(path: Path) -> str:
+    """The file's text: at most 1 MiB of UTF-8."""
+    try:
+        with path.open("rb") as f:
+            data = f.read(MAX_XML_BYTES + 1)
+    except FileNotFoundError:
+        raise XmlImportError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise XmlImportError(f"{path}: a directory, not an XML file") from None
+    except OSError as exc:
+        raise XmlImportError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    if len(data) > MAX_XML_BYTES:
+        raise XmlImportError(f"{path}: larger than {MAX_XML_BYTES // 1024} KiB: refused")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise XmlImportError(f"{path}:{line}: not UTF-8 text (byte {exc.start})") from None
+
+
+def _write(path: Path, text: str) -> None:
+    """`text` into `path`, whole or not at all (a temporary file renamed over it)."""
+    directory = path.parent if str(path.parent) else Path(".")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    except OSError as exc:
+        raise MissionError(f"{path}: cannot write: {exc.strerror or exc}") from None
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise MissionError(f"{path}: cannot write: {exc.strerror or exc}") from None
+
+
+def mission_import_main(
+    argv: list[str], stdout: TextIO | None = None, stderr: TextIO | None = None
+) -> int:
+    """`seabotd mission import FILE.xml [-o FILE.toml] [--dialect D] [--utc-offset O]`."""
+    out = stdout if stdout is not None else sys.stdout
+    err = stderr if stderr is not None else sys.stderr
+    parser = _parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, or a usage error (already printed)
+        return exc.code if isinstance(exc.code, int) else EXIT_ERROR
+    try:
+        offset = parse_utc_offset(args.utc_offset)
+    except ValueError as exc:
+        print(f"seabotd: error: --utc-offset: {exc}", file=err)
+        return EXIT_ERROR
+    if args.output is not None and args.output.resolve() == args.xml.resolve():
+        print(f"seabotd: error: {args.output}: would overwrite the XML mission", file=err)
+        return EXIT_ERROR
+    try:
+        text = _read(args.xml)
+        conversion = convert(
+            text,
+            str(args.xml),
+            dialect=None if args.dialect == "auto" else args.dialect,
+            utc_offset=offset,
+        )
+        toml = format_conversion(conversion)
+        for warning in conversion.warnings:
+            print(f"seabotd: warning: {warning}", file=err)
+        if args.output is None:
+            out.write(toml)
+        else:
+            _write(args.output, toml)
+    except MissionError as exc:
+        print(f"seabotd: error: {exc}", file=err)
+        return EXIT_ERROR
+    return EXIT_OK
