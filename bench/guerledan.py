@@ -10,7 +10,10 @@ Prints, all measured in this one run:
 - the per-stop bounds met by the daemon's run.
 
     python bench/guerledan.py [--mission FILE] [--config FILE] [--garbage-at S]
-                              [--bare-runs N] [--table]
+                              [--bare-runs N] [--table] [--zenoh]
+
+`--zenoh` runs the daemon with its Zenoh link on (default rates, a peer on 127.0.0.1,
+multicast scouting off, nobody listening).
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from pathlib import Path
 
 from seabotd.clock import VirtualTimeLoop
 from seabotd.config import Config, FaultConfig, load_config
-from seabotd.daemon import run_daemon
+from seabotd.daemon import run_missions
 from seabotd.mission.model import load_mission
 from seabotd.sim.bare import run_bare
 from seabotd.sim.report import MissionSummary, format_summary
@@ -53,6 +56,7 @@ def main() -> int:
     p.add_argument("--garbage-at", type=float, help="inject 10 s of garbage pressure at S")
     p.add_argument("--table", action="store_true", help="print the per-stop table")
     p.add_argument("--bare-runs", type=int, default=3, help="bare-loop repeats (median)")
+    p.add_argument("--zenoh", action="store_true", help="publish over Zenoh too")
     args = p.parse_args()
     cfg: Config = load_config(args.config)
     if args.garbage_at is not None:
@@ -61,12 +65,17 @@ def main() -> int:
         )
         cfg = cfg.model_copy(update={"sim": cfg.sim.model_copy(update={"faults": (fault,)})})
     mission = load_mission(args.mission)
+    if args.zenoh:
+        zenoh = cfg.zenoh.model_copy(
+            update={"enabled": True, "multicast_scouting": False, "listen": ("tcp/127.0.0.1:0",)}
+        )
+        cfg = cfg.model_copy(update={"zenoh": zenoh})
 
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "bench.mcap"
         with asyncio.Runner(loop_factory=VirtualTimeLoop) as runner:
             t0, c0 = time.perf_counter(), time.process_time()
-            result = runner.run(run_daemon(cfg, mission, log_path=log))
+            (result,) = runner.run(run_missions(cfg, mission, log_path_for=lambda _: log))
             daemon_s = time.perf_counter() - t0
             daemon_cpu = time.process_time() - c0
         mcap_mb = log.stat().st_size / 1e6
@@ -85,7 +94,8 @@ def main() -> int:
         print(format_summary(result.summary))
     print(f"mission: {args.mission.name}, {result.sim_time_s / 3600:.2f} h simulated")
     print(
-        f"daemon (recording on): {daemon_s:.1f} s wall ({daemon_cpu:.1f} s CPU) -> "
+        f"daemon (recording on{', zenoh on' if args.zenoh else ''}): {daemon_s:.1f} s wall "
+        f"({daemon_cpu:.1f} s CPU) -> "
         f"{result.sim_time_s / daemon_s:.0f}x real time; MCAP {mcap_mb:.1f} MB"
     )
     print(f"peak RSS: {rss_mb:.0f} MB")

@@ -133,14 +133,12 @@ def _fail(message: str, code: int) -> int:
 
 
 def _log_path(log_dir: Path, float_id: str, when: datetime) -> Path:
+    """The first file of a new run's log, ``<float_id>-<UTC>-0001.mcap`` (the recorder
+    rotates into ``-0002``...: `seabotd.logfiles`)."""
+    from seabotd.logfiles import new_run_path
+
     log_dir.mkdir(parents=True, exist_ok=True)
-    stem = f"{float_id}-{when.strftime('%Y%m%dT%H%M%SZ')}"
-    path = log_dir / f"{stem}.mcap"
-    n = 1
-    while path.exists():
-        path = log_dir / f"{stem}-{n}.mcap"
-        n += 1
-    return path
+    return new_run_path(log_dir, float_id, when)
 
 
 def _log_dir_problem(log_dir: Path) -> str | None:
@@ -225,7 +223,8 @@ def run(args: argparse.Namespace) -> int:
     mission_path = args.mission or bundled("missions/default.toml")
     try:
         cfg: Config = _with_arguments(load_config(args.config), args)
-        key, counters = _command_keys(cfg)
+        key, counters = _key_and_counter(cfg.commands.key_file, cfg.commands.counter_file)
+        mt_key, mt_counters = _key_and_counter(cfg.iridium.key_file, cfg.iridium.counter_file)
         mission: Mission = load_mission(mission_path)
         for warning in accept_mission(mission, cfg, str(mission_path)):
             print(f"seabotd: warning: {warning}", file=sys.stderr)
@@ -244,7 +243,7 @@ def run(args: argparse.Namespace) -> int:
                 f"hardware mode needs the float's I2C bus {cfg.i2c.device}; on a laptop use --sim",
                 EXIT_FAILED,
             )
-        return _run_hardware(cfg, mission, args, logging_on, key, counters)
+        return _run_hardware(cfg, mission, args, logging_on, (key, counters, mt_key, mt_counters))
     real = hardware_devices(cfg)
     if real and args.speed != 1.0:
         # A real device lives in real time: so must the simulated float around it.
@@ -257,10 +256,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"seabotd: real devices in the simulation: {', '.join(real)}", file=sys.stderr)
 
     log_path_for = None
+    logs: list[Path] = []
     if logging_on:
 
         def log_path_for(m: Mission) -> Path:
-            return _log_path(args.log_dir, cfg.float_id, sim_epoch(cfg, m))
+            logs.append(_log_path(args.log_dir, cfg.float_id, sim_epoch(cfg, m)))
+            return logs[-1]
 
     print(
         f"seabotd: simulating {mission_path} ({mission.duration_s / 3600:.2f} h, "
@@ -285,17 +286,18 @@ def run(args: argparse.Namespace) -> int:
             progress=progress,
             key=key,
             counters=counters,
+            iridium_key=mt_key,
+            iridium_counters=mt_counters,
             link_ready=_announce_link,
         ),
     )
     if progress is not None:
         progress.close()
     result = None
+    _print_logs(logs)
     for n, result in enumerate(results or ()):
         if n:
-            print(f"seabotd: mission {n + 1}, uploaded over Zenoh", file=sys.stderr)
-        if result.mcap_path is not None and result.mcap_path.exists():
-            print(f"mcap: {result.mcap_path}")
+            print(f"seabotd: mission {n + 1}, received while mission {n} ran", file=sys.stderr)
         if result.summary is not None:
             print(format_summary(result.summary))
         print(
@@ -333,20 +335,23 @@ def _with_arguments(cfg: Config, args: argparse.Namespace) -> Config:
         raise ConfigError(format_validation_error("command line", exc)) from None
 
 
-def _command_keys(cfg: Config) -> tuple[bytes | None, CounterStore]:
-    """The command key and counter of `[commands]` (a KeyFileError when unreadable)."""
+def _key_and_counter(
+    key_file: str | None, counter_file: str | None
+) -> tuple[bytes | None, CounterStore]:
+    """A key file and its counter file (a KeyFileError when the key is unreadable)."""
     from seabotd.keys import load_key, world_readable
     from seabotd.net.link import CounterStore
 
     key = None
-    name, counter = cfg.commands.key_file, cfg.commands.counter_file
-    if name is not None:
-        path = Path(name)
+    if key_file is not None:
+        path = Path(key_file)
         key = load_key(path)
         if world_readable(path):
-            print(f"seabotd: warning: {path}: anyone on this machine can read the key "
-                  "(chmod 600)", file=sys.stderr)
-    return key, CounterStore(Path(counter) if counter is not None else None)
+            print(
+                f"seabotd: warning: {path}: anyone on this machine can read the key (chmod 600)",
+                file=sys.stderr,
+            )
+    return key, CounterStore(Path(counter_file) if counter_file is not None else None)
 
 
 def _failed(result: RunResult | None, code: int) -> int:
@@ -401,8 +406,7 @@ def _run_hardware(
     mission: Mission,
     args: argparse.Namespace,
     log: bool,
-    key: bytes | None,
-    counters: CounterStore,
+    keys: tuple[bytes | None, CounterStore, bytes | None, CounterStore],
 ) -> int:
     from seabotd.daemon import run_missions
     from seabotd.hardware import float_hardware
@@ -413,8 +417,13 @@ def _run_hardware(
         return _fail(str(exc), EXIT_FAILED)
     from seabotd.notify import SystemdNotifier
 
+    logs: list[Path] = []
+
     def log_path_for(m: Mission) -> Path | None:
-        return _log_path(args.log_dir, cfg.float_id, datetime.now(UTC)) if log else None
+        if not log:
+            return None
+        logs.append(_log_path(args.log_dir, cfg.float_id, datetime.now(UTC)))
+        return logs[-1]
 
     notifier = SystemdNotifier()  # systemd's NOTIFY_SOCKET, if it started us
     code, results = _execute(
@@ -425,16 +434,24 @@ def _run_hardware(
             hardware=hardware,
             log_path_for=log_path_for,
             notifier=notifier,
-            key=key,
-            counters=counters,
+            key=keys[0],
+            counters=keys[1],
+            iridium_key=keys[2],
+            iridium_counters=keys[3],
             link_ready=_announce_link,
         ),
     )
-    result = None
-    for result in results or ():
-        if result.mcap_path is not None and result.mcap_path.exists():
-            print(f"mcap: {result.mcap_path}")
-    return _failed(result, code)
+    _print_logs(logs)
+    return _failed(results[-1] if results else None, code)
+
+
+def _print_logs(logs: list[Path]) -> None:
+    """Every MCAP file written (a run rotates into several), whatever stopped it."""
+    from seabotd.logfiles import run_files
+
+    for first in logs:
+        for path in run_files(first):
+            print(f"mcap: {path}")
 
 
 class _Terminated(BaseException):

@@ -434,6 +434,43 @@ class ZenohConfig(Section):
     """Retry period of a session that could not open (client mode without a router)."""
 
 
+class IridiumConfig(Section):
+    """Iridium SBD sessions (docs/iridium.md): telemetry out, missions and commands in."""
+
+    enabled: bool = True
+    key_file: str | None = Field(None, min_length=1, max_length=4096)
+    """The float's MT key (the format of `[commands] key_file`); without it every MT
+    message is refused (and named so in the next MO)."""
+    counter_file: str | None = Field(None, min_length=1, max_length=4096)
+    """Where the last accepted MT counter is kept across restarts (else in memory)."""
+    session_budget_s: float = Field(600.0, ge=30, le=7200)
+    """The longest one session may take (a surface leg's own end comes first)."""
+    idle_period_s: int = Field(3600, ge=60, le=86_400)
+    """At the surface after an emergency, a session at least this often."""
+    fix_wait_s: float = Field(120.0, ge=0, le=3600)
+    """Before the MO is written, a fresh GNSS fix is awaited this long at most (its
+    position goes in the MO; without one the MO says "no fix")."""
+    min_signal: int = Field(2, ge=0, le=5)
+    signal_wait_s: float = Field(60.0, ge=0, le=3600)
+    backoff_initial_s: float = Field(5.0, gt=0, le=600)
+    backoff_max_s: float = Field(60.0, gt=0, le=3600)
+    sbdix_timeout_s: float = Field(90.0, ge=10, le=600)
+
+
+class SimIridiumConfig(Section):
+    """The simulated Iridium modem and sky."""
+
+    sbdix_s: float = Field(8.0, ge=0, le=600)
+    """How long an SBDIX takes (a slow sky: 20 s or more)."""
+    failure_probability: float = Field(0.0, ge=0, le=1)
+    """A flaky sky: the chance an SBDIX with service fails anyway."""
+    corrupt_mt_probability: float = Field(0.0, ge=0, le=1)
+    no_service: bool = False
+    """No sky at all (status 32 at every attempt)."""
+    ring_in_reply: bool = False
+    csq: int = Field(5, ge=0, le=5)
+
+
 class CommandsConfig(Section):
     """Signed commands (Zenoh now, Iridium later): without a key every command is refused."""
 
@@ -444,11 +481,44 @@ class CommandsConfig(Section):
 
 
 class RecorderConfig(Section):
-    """MCAP recorder."""
+    """MCAP recorder (docs/telemetry.md): flushes, rotation, room, recovery, log lines."""
 
     enabled: bool = True
-    flush_period_s: float = Field(2.0, ge=0.05, le=3600)
+    flush_period_s: float = Field(1.0, ge=0.05, le=3600)
+    """Chunks ended and fsynced this often (wall clock): what a power cut loses."""
     queue_size: int = Field(100_000, ge=100, le=10_000_000)
+    rotate_bytes: int = Field(64 * 2**20, ge=0, le=2**40)
+    """A new file once the current one holds this much (0: never; else >= 64 KiB)."""
+    rotate_s: float = Field(3600.0, ge=0, le=7 * 86_400)
+    """A new file after this long of wall-clock time (0: never; else >= 1 s)."""
+    max_dir_bytes: int = Field(2 * 2**30, ge=0, le=2**50)
+    """The oldest logs removed past this much in the log directory (0: never; else
+    >= 1 MiB)."""
+    recover_s: float = Field(30.0, ge=0, le=3600)
+    """At most this long recovering unfinished logs at start (0: not at all)."""
+    log_level: Literal["debug", "info", "warning", "error", "off"] = "warning"
+    """The ``seabotd`` loggers' lines recorded from this level up (off: none)."""
+
+    @field_validator("rotate_bytes")
+    @classmethod
+    def _rotate_bytes(cls, value: int) -> int:
+        if 0 < value < 64 * 1024:
+            raise ValueError("0 (never) or at least 65536 bytes")
+        return value
+
+    @field_validator("rotate_s")
+    @classmethod
+    def _rotate_s(cls, value: float) -> float:
+        if 0 < value < 1.0:
+            raise ValueError("0 (never) or at least 1 s")
+        return value
+
+    @field_validator("max_dir_bytes")
+    @classmethod
+    def _max_dir_bytes(cls, value: int) -> int:
+        if 0 < value < 2**20:
+            raise ValueError("0 (no limit) or at least 1048576 bytes (1 MiB)")
+        return value
 
 
 class FaultConfig(Section):
@@ -522,6 +592,7 @@ class SimConfig(Section):
     wave_tilt_deg: float = Field(2.0, ge=0, le=45)
     thruster_speed_m_s: float = Field(0.5, ge=0, le=5)
     thruster_turn_rate_deg_s: float = Field(20.0, ge=0, le=360)
+    iridium: SimIridiumConfig = Field(default_factory=SimIridiumConfig)
     faults: tuple[FaultConfig, ...] = ()
 
     @field_validator("start_utc")
@@ -561,6 +632,7 @@ class Config(Section):
     modem: ModemConfig = Field(default_factory=ModemConfig)
     zenoh: ZenohConfig = Field(default_factory=ZenohConfig)
     commands: CommandsConfig = Field(default_factory=CommandsConfig)
+    iridium: IridiumConfig = Field(default_factory=IridiumConfig)
     recorder: RecorderConfig = Field(default_factory=RecorderConfig)
     sim: SimConfig = Field(default_factory=SimConfig)
 

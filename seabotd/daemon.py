@@ -16,6 +16,7 @@ from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from seabotd.bus import Bus
 from seabotd.clock import GnssUtcClock, parse_utc
@@ -38,10 +39,13 @@ from seabotd.hardware import Hardware, SpiOpener
 from seabotd.messages import DepthEstimate, GnssFix, PistonCommand, SafetyStatus, SimTruth
 from seabotd.mission.model import Mission
 from seabotd.mission.plan import MissionPlan
-from seabotd.mission.runner import RECALLED, run_mission
-from seabotd.net.link import CounterStore, FloatLink
+from seabotd.mission.runner import RECALLED, REPLACED, run_mission
+from seabotd.net.link import CounterStore, FloatLink, MissionDesk
 from seabotd.notify import SystemdNotifier
-from seabotd.recorder import McapRecorder, run_recorder
+
+if TYPE_CHECKING:
+    from seabotd.iridium.task import IridiumTask
+from seabotd.recorder import open_recorder, run_recorder
 from seabotd.safety.rules import SafetyLimits, SurfacingMonitor
 from seabotd.safety.watchdog import run_safety
 from seabotd.sim.report import MissionReport, MissionSummary
@@ -220,6 +224,8 @@ async def run_daemon(
     progress: Callable[[float], None] | None = None,
     bus: Bus | None = None,
     notifier: SystemdNotifier | None = None,
+    desk: MissionDesk | None = None,
+    iridium: IridiumTask | None = None,
 ) -> RunResult:
     """Run `mission` to its end on `hardware`: the simulated float when None (on the
     running loop's clock, virtual when it is a `VirtualTimeLoop`). `notifier` tells
@@ -271,7 +277,9 @@ async def run_daemon(
     report = MissionReport(plan, cfg.float, start_s=start_loop) if simulated else None
     recorder = None
     if log_path is not None and cfg.recorder.enabled:
-        recorder = McapRecorder(log_path, cfg.float_id, utc.utc_ns, durable=not simulated)
+        recorder = open_recorder(
+            log_path, cfg.float_id, cfg.recorder, utc.utc_ns, durable=not simulated, clock=loop.time
+        )
     limits, surfacing = safety_rules(cfg, mission)
     outcome: list[str | None] = []
 
@@ -285,6 +293,7 @@ async def run_daemon(
                 cfg.control.surface_depth_m,
                 progress,
                 emergency_surfaced_s=cfg.safety.surfaced_s,
+                replacement=(lambda: bool(desk.pending)) if desk is not None else None,
             )
         )
         raise _MissionOver
@@ -328,6 +337,13 @@ async def run_daemon(
                 run_safety(bus, limits, surfacing, cfg.safety.confirm_samples), name="safety"
             )
             tg.create_task(mission_task(), name="mission")
+            if iridium is not None:
+
+                def surface_left_s(waypoint: int) -> float:
+                    end = plan.waypoint_start_s(waypoint) + mission.waypoint[waypoint].duration_s
+                    return end - (utc.now() - start).total_seconds()
+
+                tg.create_task(iridium.run(surface_left_s), name="iridium")
     except* _MissionOver:
         pass
     finally:
@@ -343,6 +359,22 @@ async def run_daemon(
     )
 
 
+def _with_overrides(cfg: Config, overrides: dict[str, float]) -> Config:
+    """`cfg` with the parameters set by command (`section.key`: value), validated."""
+    if not overrides:
+        return cfg
+    data = cfg.model_dump()
+    for name, value in overrides.items():
+        section, key = name.split(".", 1)
+        current = data[section][key]
+        data[section][key] = round(value) if isinstance(current, int) else value
+    try:
+        return Config.model_validate(data)
+    except ValueError as exc:
+        _log.error("parameters set by command refused for the next mission: %s", exc)
+        return cfg
+
+
 async def run_missions(
     cfg: Config,
     mission: Mission,
@@ -353,45 +385,64 @@ async def run_missions(
     notifier: SystemdNotifier | None = None,
     key: bytes | None = None,
     counters: CounterStore | None = None,
+    iridium_key: bytes | None = None,
+    iridium_counters: CounterStore | None = None,
     link_ready: Callable[[FloatLink], None] | None = None,
+    bus: Bus | None = None,
 ) -> list[RunResult]:
-    """Run `mission`, then every mission accepted over Zenoh while it ran (each one
-    after the last ended at the surface, as planned or on an operator's `surface`), on
-    one bus and one float (one simulated world). With `[zenoh] enabled` the float's
-    link runs for the whole time, whatever mission runs."""
+    """Run `mission`, then every mission accepted (over Zenoh or Iridium) while it ran,
+    each one once the last was at a safe point (the surface), on one bus and one float
+    (one simulated world). With `[zenoh] enabled` the float's link runs for the whole
+    time, whatever mission runs; with `[iridium] enabled` a session closes each mission
+    that ends at the surface. `bus` and `hardware` (when given, built on that bus) let a
+    caller watch the float and its simulated world."""
     loop = asyncio.get_running_loop()
-    bus = Bus()
+    bus = Bus() if bus is None else bus
     if hardware is None:
         from seabotd.sim.hardware import sim_hardware
 
         hardware, _ = sim_hardware(cfg, mission, loop, bus.publish)
+    desk = MissionDesk()
     link: FloatLink | None = None
     link_task: asyncio.Task[None] | None = None
     if cfg.zenoh.enabled:
-        link = FloatLink(cfg, bus, hardware.utc, key, counters or CounterStore(None))
+        link = FloatLink(cfg, bus, hardware.utc, key, counters or CounterStore(None), desk)
         link_task = asyncio.create_task(link.run(), name="zenoh")
         if link_ready is not None:
             link_ready(link)
+    iridium = None
+    if cfg.iridium.enabled:
+        from seabotd.iridium.task import IridiumTask
+
+        iridium = IridiumTask(
+            cfg, bus, hardware, desk, iridium_key, iridium_counters or CounterStore(None)
+        )
     results: list[RunResult] = []
     try:
         current: Mission | None = mission
+        run_cfg = cfg
         while current is not None:
-            if link is not None:
-                link.desk.current = current
-                link.desk.start = hardware.utc.now() if current.start == "now" else current.start
+            desk.current = current
+            desk.start = hardware.utc.now() if current.start == "now" else current.start
             result = await run_daemon(
-                cfg,
+                run_cfg,
                 current,
                 hardware=hardware,
                 log_path=log_path_for(current) if log_path_for is not None else None,
                 progress=progress if not results else None,
                 bus=bus,
                 notifier=notifier,
+                desk=desk,
+                iridium=iridium,
             )
             results.append(result)
             current = None
-            if link is not None and result.failure in (None, RECALLED):
-                current = link.desk.take()
+            if iridium is not None and result.failure != REPLACED and iridium.at_surface():
+                # After a replacement the surface waypoint's session just took place.
+                await iridium.final_session()
+            if result.failure in (None, RECALLED, REPLACED):
+                current = desk.take()
+                run_cfg = _with_overrides(cfg, desk.overrides)
     finally:
         if link_task is not None:
             link_task.cancel()

@@ -56,6 +56,7 @@ DEVICES: tuple[DeviceSpec, ...] = (
     ),
     DeviceSpec("imu", "imu", "IMU", "spi", False, COMMON_FAULTS | {"identity"}),
     DeviceSpec("gnss", "gnss", "GNSS receiver", "serial", False, COMMON_FAULTS | {"no_fix"}),
+    DeviceSpec("modem", "modem", "Iridium modem", "serial", False, COMMON_FAULTS | {"hang"}),
 )  # fmt: skip
 
 BY_ID: dict[str, DeviceSpec] = {d.id: d for d in DEVICES}

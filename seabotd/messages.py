@@ -210,6 +210,27 @@ class OperatorCommand:
 
 
 @dataclass(frozen=True, slots=True)
+class IridiumSession:
+    """One Iridium SBD session (docs/iridium.md): why it opened, the MO and whether it
+    got through (`momsn` -1: not), the SBDIX attempts and the last MO status (-1: none
+    answered), the last signal (0-5, -1: none read), the MT messages read, how it ended."""
+
+    TOPIC: ClassVar[str] = "iridium_session"
+    time_s: float
+    why: str
+    mo_bytes: int
+    mo_sent: bool
+    momsn: int
+    attempts: int
+    mo_status: int
+    signal: int
+    mt_received: int
+    duration_s: float
+    end: str
+    detail: str
+
+
+@dataclass(frozen=True, slots=True)
 class SimTruth:
     """Ground truth of the simulated float (simulation only)."""
 
@@ -236,6 +257,7 @@ Message = (
     | ThrusterCommand
     | Attitude
     | OperatorCommand
+    | IridiumSession
     | SimTruth
 )
 

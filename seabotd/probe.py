@@ -74,6 +74,10 @@ def _hex(address: int) -> str:
     return f"0x{address:02x}"
 
 
+MODEM_BOOT_S = 10.0
+"""The modem answers `AT` about a second after it is powered; it is given this long."""
+
+
 async def probe_devices(
     cfg: Config,
     hardware: Hardware,
@@ -193,6 +197,20 @@ async def probe_devices(
         finally:
             await stream.close()
 
+    async def modem() -> tuple[str, str, str]:
+        from seabotd.drivers.iridium import IridiumModem
+
+        line = hardware.gpio["modem_power"]()
+        stream = await hardware.serial["modem"]()
+        driver = IridiumModem(stream, timeout_s=cfg.modem.timeout_s)
+        try:
+            await driver.power_on(line, MODEM_BOOT_S)
+            bars = await driver.signal_quality(fast=True)
+            return "Iridium SBD (AT)", f"signal {bars}/5", ""
+        finally:
+            driver.power_off(line)
+            await stream.close()
+
     checks: dict[str, tuple[float, Check]] = {
         "pressure": (cfg.pressure_sensor.timeout_s + 0.5, pressure),
         "piston": (cfg.piston.timeout_s * 4, piston),
@@ -202,6 +220,7 @@ async def probe_devices(
         "thrusters": (cfg.thrusters.timeout_s * 2, thrusters),
         "imu": (cfg.imu.timeout_s + INIT_WAITS_S + IMU_TRIES * cfg.imu.period_s + 1.0, imu),
         "gnss": (GNSS_LISTEN_S + 2.0, gnss),
+        "modem": (MODEM_BOOT_S + 2 * cfg.modem.timeout_s + 1.0, modem),
     }
     rows = []
     for spec in DEVICES:

@@ -4,14 +4,19 @@ Channels are named ``seabot/<float_id>/<TOPIC>`` (the same key expressions the Z
 publisher uses), carry ``json`` messages and a ``jsonschema`` schema derived from the
 message dataclass. ``log_time`` and ``publish_time`` are nanoseconds of UTC (simulated
 UTC in simulation), mapped from the message's loop-clock ``time_s`` by the injected
-``utc_ns`` function. Non-finite floats are written as ``null``.
+``utc_ns`` function. Non-finite floats are written as ``null``. Two channels carry
+schemas Foxglove knows (`seabotd.topics.channel_specs`): ``gnss/location``, every GNSS
+fix with a position as foxglove.LocationFix, and ``log``, the daemon's log lines
+(`RecorderLogHandler`) as foxglove.Log.
 
 `run_recorder` wakes once per ``flush_period_s``: it drains its subscription, writes,
-ends the current chunk and fsyncs, so a crash loses at most one flush period (plus
-whatever the bus queue held). A write error (a full disk) stops the recording, never
-the float: it is published as an unhealthy ``recorder`` device and the file is left
-unfinished but readable. `read_messages` reads a finished file through its index
-and an unfinished one (crash, power cut) by scanning it up to the first torn record.
+ends the current chunk and fsyncs, so a crash loses about one flush period (plus
+whatever the bus queue held). It rotates the run's files by size and by time and
+keeps the log directory within ``max_dir_bytes`` (`seabotd.logfiles`). A write error
+(a full disk) stops the recording, never the float: it is published as an unhealthy
+``recorder`` device and the file is left unfinished but readable. `open_recorder`
+(the daemon's) first recovers the files a crash left unfinished. Reading:
+`seabotd.logread` (`read_messages`, re-exported here).
 
 Two MCAP writers, one file format: the Rust writer of foxglove-sdk when it imports
 (about 1.5 µs a message on a PC, compression included), else the pure-Python ``mcap``
@@ -27,22 +32,19 @@ from __future__ import annotations
 import asyncio
 import errno
 import importlib.util
-import json
 import logging
 import os
+import threading
 import time
 import typing
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections import deque
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import IO, Any, Protocol
 
 import orjson
-from mcap.exceptions import McapError
-from mcap.reader import SeekingReader
-from mcap.records import Channel, Chunk, Message, Schema
-from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 try:  # the Rust MCAP writer; foxglove-sdk has no wheel for 32-bit ARM (a Raspberry Pi OS armhf)
@@ -55,18 +57,34 @@ else:
 
 from seabotd.bus import Bus, Subscription
 from seabotd.config import RecorderConfig
+from seabotd.logfiles import _fsync_dir, enforce_dir_limit, lock, part_path, recover_directory
+from seabotd.logread import read_messages
 from seabotd.messages import DeviceHealth
-from seabotd.topics import Recordable, encode, field_names, json_schema, schema_bytes, topic_name
+from seabotd.topics import (
+    ChannelSpec,
+    LogLine,
+    Recordable,
+    channel_specs,
+    encode,
+    field_names,
+    foxglove_level,
+    json_schema,
+    topic_name,
+)
 
 __all__ = [
     "CHUNK_SIZE_BYTES",
     "BackendName",
+    "LogLine",
     "McapRecorder",
+    "RecorderLogHandler",
     "RecorderStatistics",
     "available_backends",
     "encode",
     "json_schema",
+    "open_recorder",
     "read_messages",
+    "recorder_busy",
     "run_recorder",
     "topic_name",
 ]
@@ -76,8 +94,6 @@ logger = logging.getLogger("seabotd.recorder")
 CHUNK_SIZE_BYTES = 256 * 1024
 """Upper bound of an MCAP chunk; `flush()` ends chunks long before on a float at 5 Hz."""
 
-_MCAP_MAGIC = b"\x89MCAP0\r\n"
-
 try:
     _SEABOTD_VERSION = version("seabotd")
 except PackageNotFoundError:  # running from a source tree that was never installed
@@ -86,14 +102,18 @@ except PackageNotFoundError:  # running from a source tree that was never instal
 
 @dataclass(frozen=True, slots=True)
 class RecorderStatistics:
-    """Counters of a recorder. `bytes` counts JSON payloads; `file_bytes` what reached the
-    file (the chunk in progress is not there until the next flush)."""
+    """Counters of a recorder. `messages` counts the messages written, `bytes` their JSON
+    payloads (derived channels' included), `per_topic` each channel's messages, over
+    every file of the run; `file_bytes` what reached the file being written (the chunk
+    in progress is not there until the next flush)."""
 
     messages: int
     bytes: int
     file_bytes: int
     flushes: int
     per_topic: Mapping[str, int]
+    files: tuple[Path, ...] = ()
+    """Every file written so far, in order (the last one is being written)."""
 
 
 BackendName = typing.Literal["auto", "foxglove", "python"]
@@ -322,12 +342,29 @@ class _FoxgloveBackend:
 
 
 class _Channel:
-    __slots__ = ("count", "log", "topic")
+    """A channel of the current file: its topic, its ``log(data, time_ns)``, its encoder
+    (None: the message's own fields) and the channels derived from the same messages."""
 
-    def __init__(self, topic: str, log: Callable[[bytes, int], None]) -> None:
+    __slots__ = ("count", "derived", "encoder", "log", "registered", "spec", "topic")
+
+    def __init__(
+        self,
+        topic: str,
+        spec: ChannelSpec,
+        log: Callable[[bytes, int], None] | None,
+        derived: tuple[_Channel, ...] = (),
+    ) -> None:
         self.topic = topic
-        self.log = log
-        self.count = 0
+        self.spec = spec
+        self.encoder = spec.encoder
+        self.registered = log is not None  # False: a derived channel, until its first message
+        self.log: Callable[[bytes, int], None] = log or _unregistered
+        self.derived = derived
+        self.count = 0  # messages in this file
+
+
+def _unregistered(data: bytes, t_ns: int) -> None:
+    raise AssertionError("a channel written before it was registered")
 
 
 def _compression() -> CompressionType:
@@ -339,8 +376,33 @@ def _compression() -> CompressionType:
     return CompressionType.NONE
 
 
+_state = threading.local()
+
+
+class _Busy:
+    """Marks the recorder's own file I/O on this thread: what it logs meanwhile is not
+    recorded (`RecorderLogHandler`), so no log line of the recorder can feed itself."""
+
+    __slots__ = ()
+
+    def __enter__(self) -> None:
+        _state.depth = getattr(_state, "depth", 0) + 1
+
+    def __exit__(self, *exc_info: object) -> None:
+        _state.depth -= 1
+
+
+_BUSY = _Busy()
+
+
+def recorder_busy() -> bool:
+    """This thread is inside the recorder's writing (`McapRecorder`'s write, flush,
+    rotate or close)."""
+    return getattr(_state, "depth", 0) > 0
+
+
 class McapRecorder:
-    """Writes bus messages to one MCAP file.
+    """Writes bus messages to an MCAP file, then the next one of its run on `rotate`.
 
     ``utc_ns`` maps a loop-clock time (``msg.time_s``) to nanoseconds of UTC, e.g.
     ``UtcClock.utc_ns``. With ``durable`` (the default) `flush` fsyncs the file; a
@@ -349,6 +411,14 @@ class McapRecorder:
     writer), ``"foxglove"`` or ``"python"``; `backend` tells which one writes.
     Synchronous: `write` and `flush` do blocking file I/O and are meant to be called
     in batches, once per flush period (see `run_recorder`).
+
+    Each message goes on its own channel and on any Foxglove channel derived from it
+    (`seabotd.topics.channel_specs`: a GNSS fix also as foxglove.LocationFix); a
+    `LogLine` goes on the foxglove.Log channel. `path` is the file being written, the
+    first of them (`paths`) the one given; `rotate` finishes it and goes on in the next
+    (`seabotd.logfiles.part_path`). The file being written is locked (`flock`), which
+    tells recovery and clean-up to leave it alone. `log_handler`, if set (see
+    `open_recorder`), is installed by `run_recorder` while it runs.
     """
 
     def __init__(
@@ -363,34 +433,59 @@ class McapRecorder:
     ) -> None:
         self.backend = _backend_name(backend)
         self.path = Path(path)
+        self.paths: list[Path] = []
         self.float_id = float_id
         self.durable = durable
+        self.profile = profile
+        self.log_handler: RecorderLogHandler | None = None
         self._utc_ns = utc_ns
         self._channels: dict[type, _Channel] = {}
+        self._counts: dict[str, int] = {}
         self._messages = 0
         self._bytes = 0
         self._flushes = 0
         self._closed = False
+        self._open_file = False
         self._failure: OSError | None = None
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 (closed by close())
-        self._out = _GuardedFile(self._file)
-        metadata = {"float_id": float_id, "time": "log_time and publish_time are ns of UTC"}
+        self._open(self.path)
+        self.compression = self._writer.compression
+
+    def _open(self, path: Path) -> None:
+        """Start writing `path` (header, metadata): the next file of the run."""
+        path.parent.mkdir(parents=True, exist_ok=True)
+        file: IO[bytes] = open(path, "wb")  # noqa: SIM115 (closed by _finish_file())
+        lock(file)
+        out = _GuardedFile(file)
+        part = len(self.paths) + 1
+        metadata = {
+            "float_id": self.float_id,
+            "time": "log_time and publish_time are ns of UTC",
+            "part": str(part),
+            "first_file": (self.paths[0] if self.paths else path).name,
+        }
         try:
             backend_class = _FoxgloveBackend if self.backend == "foxglove" else _PythonBackend
-            self._writer: _Backend = backend_class(self._out, profile, metadata)
+            writer: _Backend = backend_class(out, self.profile, metadata)
         except BaseException:
-            self._file.close()
+            file.close()
             raise
-        self.compression = self._writer.compression
+        self.path, self._file, self._out, self._writer = path, file, out, writer
+        self.paths.append(path)
+        self._counts = self._per_topic()
+        self._channels = {}  # each file registers its own channels
+        self._open_file = True
+        if self.durable:
+            _fsync_dir(path.parent)  # the new file's name survives a power cut too
 
     def _register(self, kind: type) -> _Channel:
         field_names(kind)  # refuses a non-dataclass before anything is written
-        topic = topic_name(self.float_id, kind)
-        log = self._writer.add_channel(
-            topic, f"{kind.__module__}.{kind.__qualname__}", schema_bytes(kind)
+        own, *others = channel_specs(kind)
+        add = self._writer.add_channel
+        prefix = f"seabot/{self.float_id}/"
+        derived = tuple(_Channel(prefix + s.topic, s, None) for s in others)
+        channel = _Channel(
+            prefix + own.topic, own, add(prefix + own.topic, own.schema_name, own.schema), derived
         )
-        channel = _Channel(topic, log)
         self._channels[kind] = channel
         return channel
 
@@ -413,29 +508,53 @@ class McapRecorder:
         dumps = orjson.dumps  # the message type was checked when its channel was registered
         count = 0
         size = 0
-        try:
-            for msg in msgs:
-                channel = channels.get(type(msg))
-                if channel is None:
-                    channel = self._register(type(msg))
-                data = dumps(msg)
-                channel.log(data, utc_ns(msg.time_s))
-                if out.error is not None:  # a chunk was due and could not be written, and
-                    raise out.error  # the writer only logged it (foxglove-sdk does)
-                channel.count += 1
-                count += 1
-                size += len(data)
-        except OSError as exc:  # a chunk reached CHUNK_SIZE_BYTES and could not be written
-            self._failure = exc
-            raise
-        except RuntimeError as exc:  # the same, from a writer that wraps the file's error
-            if out.error is None:
+        with _BUSY:
+            try:
+                for msg in msgs:
+                    channel = channels.get(type(msg))
+                    if channel is None:
+                        channel = self._register(type(msg))
+                    t_ns = utc_ns(msg.time_s)
+                    encoder = channel.encoder
+                    data = dumps(msg) if encoder is None else encoder(msg, t_ns)
+                    if data is not None:
+                        channel.log(data, t_ns)
+                        if out.error is not None:  # a chunk was due and could not be
+                            raise out.error  # written, and the writer only logged it
+                        channel.count += 1
+                        size += len(data)
+                    if channel.derived:
+                        size += self._write_derived(channel.derived, msg, t_ns)
+                    count += 1
+            except OSError as exc:  # a chunk reached CHUNK_SIZE_BYTES and could not be written
+                self._failure = exc
                 raise
-            self._failure = out.error
-            raise out.error from exc
-        finally:
-            self._messages += count
-            self._bytes += size
+            except RuntimeError as exc:  # the same, from a writer that wraps the file's error
+                if out.error is None:
+                    raise
+                self._failure = out.error
+                raise out.error from exc
+            finally:
+                self._messages += count
+                self._bytes += size
+
+    def _write_derived(self, derived: tuple[_Channel, ...], msg: Recordable, t_ns: int) -> int:
+        size = 0
+        for channel in derived:
+            assert channel.encoder is not None  # a derived channel has its own encoding
+            data = channel.encoder(msg, t_ns)
+            if data is None:
+                continue
+            if not channel.registered:  # registered on its first message in this file
+                spec = channel.spec
+                channel.log = self._writer.add_channel(channel.topic, spec.schema_name, spec.schema)
+                channel.registered = True
+            channel.log(data, t_ns)
+            if self._out.error is not None:
+                raise self._out.error
+            channel.count += 1
+            size += len(data)
+        return size
 
     def flush(self) -> None:
         """Make everything written so far durable: end the chunk, flush, fsync.
@@ -444,26 +563,52 @@ class McapRecorder:
         """
         if self._closed or self._failure is not None:
             return
-        try:
-            self._writer.flush()
-            if self._out.error is not None:
-                raise self._out.error
-            if self.durable:
-                os.fsync(self._file.fileno())
-        except OSError as exc:
-            self._failure = exc
-            raise
+        with _BUSY:
+            try:
+                self._writer.flush()
+                if self._out.error is not None:
+                    raise self._out.error
+                if self.durable:
+                    os.fsync(self._file.fileno())
+            except OSError as exc:
+                self._failure = exc
+                raise
         self._flushes += 1
 
-    def close(self) -> None:
-        """Finish the file (summary, footer, trailing magic) and close it. Idempotent.
+    def rotate(self) -> Path:
+        """Finish the file being written and go on in the next file of the run.
 
-        Never raises OSError: after a write error (see `failure`) the file is closed
-        unfinished, and `read_messages` reads it up to its last complete chunk.
+        Returns the new file. An OSError (a full disk) is raised once and stops the
+        recorder: see `failure` (the finished file stays finished; a new one that could
+        not be started is left unfinished, for recovery at the next start).
         """
         if self._closed:
+            raise ValueError(f"recorder {self.path} is closed")
+        if self._failure is not None:
+            raise ValueError(f"recorder {self.path} stopped writing: {self._failure}")
+        with _BUSY:
+            self._finish_file()
+            if self._failure is not None:
+                raise self._failure
+            n = len(self.paths) + 1
+            path = part_path(self.paths[0], n)
+            while path.exists():  # never over another file (a run that reused a name)
+                n += 1
+                path = part_path(self.paths[0], n)
+            try:
+                self._open(path)
+            except OSError as exc:
+                self._failure = exc
+                raise
+        logger.info("recorder: %s finished, going on in %s", self.paths[-2].name, path.name)
+        return path
+
+    def _finish_file(self) -> None:
+        """Finish the file being written (summary, footer) and close it; never raises
+        OSError: after a write error (see `failure`) the file is closed unfinished."""
+        if not self._open_file:
             return
-        self._closed = True
+        self._open_file = False
         try:
             if self._failure is None:
                 self._writer.finish()
@@ -487,6 +632,18 @@ class McapRecorder:
                         self._failure = exc
                         logger.warning("%s: cannot close the file: %s", self.path, exc)
 
+    def close(self) -> None:
+        """Finish the file (summary, footer, trailing magic) and close it. Idempotent.
+
+        Never raises OSError: after a write error (see `failure`) the file is closed
+        unfinished, and `read_messages` reads it up to its last complete chunk.
+        """
+        if self._closed:
+            return
+        self._closed = True
+        with _BUSY:
+            self._finish_file()
+
     @property
     def closed(self) -> bool:
         return self._closed
@@ -500,6 +657,25 @@ class McapRecorder:
         """
         return self._failure
 
+    @property
+    def file_bytes(self) -> int:
+        """Bytes of the file being written that reached it (not the chunk in progress)."""
+        if self._open_file:
+            return self._file.tell()
+        try:
+            return self.path.stat().st_size
+        except OSError:
+            return 0
+
+    def _per_topic(self) -> dict[str, int]:
+        """Messages per channel over every file: the files before, then this one's."""
+        counts = dict(self._counts)
+        for channel in self._channels.values():
+            for c in (channel, *channel.derived):
+                if c.count:
+                    counts[c.topic] = counts.get(c.topic, 0) + c.count
+        return counts
+
     def __enter__(self) -> McapRecorder:
         return self
 
@@ -510,14 +686,110 @@ class McapRecorder:
         return RecorderStatistics(
             messages=self._messages,
             bytes=self._bytes,
-            file_bytes=self.path.stat().st_size if self._closed else self._file.tell(),
+            file_bytes=self.file_bytes,
             flushes=self._flushes,
-            per_topic={c.topic: c.count for c in self._channels.values()},
+            per_topic=self._per_topic(),
+            files=tuple(self.paths),
         )
+
+
+# -- the daemon's log lines ------------------------------------------------------------
+
+MAX_LOG_MESSAGE_CHARS = 16_384
+"""A log line's text is cut beyond this (a traceback included)."""
+
+LOG_LEVELS: dict[str, int] = {
+    "debug": logging.DEBUG,
+    "info": logging.INFO,
+    "warning": logging.WARNING,
+    "error": logging.ERROR,
+}
+
+
+class RecorderLogHandler(logging.Handler):
+    """Puts `logging` records into the recorder: queued as `LogLine`, written by
+    `run_recorder` at its next wake-up on ``seabot/<float_id>/log`` (foxglove.Log).
+
+    Never blocks and never does I/O: `emit` appends to a bounded queue (the oldest
+    lines are dropped past `maxlen`, and a line says how many at the next `drain`).
+    Thread-safe. A record logged by the recorder itself while it writes (`recorder_busy`
+    on that thread) is not queued, so a log line can never cause the next. `clock` is
+    the loop clock (each line's ``time_s``, mapped to UTC like every message's).
+    """
+
+    def __init__(
+        self, clock: Callable[[], float], level: int = logging.WARNING, maxlen: int = 1000
+    ) -> None:
+        super().__init__(level)
+        self._clock = clock
+        self._lines: deque[LogLine] = deque(maxlen=maxlen)
+        self.dropped = 0
+        self._reported = 0
+        self._formatter = logging.Formatter()
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if recorder_busy():
+            return
+        try:
+            text = record.getMessage()
+            if record.exc_info:
+                text = f"{text}\n{self._formatter.formatException(record.exc_info)}"
+            if len(text) > MAX_LOG_MESSAGE_CHARS:
+                text = text[: MAX_LOG_MESSAGE_CHARS - 1] + "…"
+            line = LogLine(
+                self._clock(),
+                foxglove_level(record.levelno),
+                text,
+                record.name,
+                record.pathname or "",
+                record.lineno or 0,
+            )
+        except Exception:
+            self.handleError(record)  # prints to stderr; logs nothing
+            return
+        lines = self._lines
+        if len(lines) == lines.maxlen:
+            self.dropped += 1
+        lines.append(line)
+
+    def drain(self) -> list[LogLine]:
+        """Every line queued so far (oldest first), and the queue emptied."""
+        lines: list[LogLine] = []
+        pop = self._lines.popleft
+        while True:
+            try:
+                lines.append(pop())
+            except IndexError:
+                break
+        dropped = self.dropped - self._reported
+        if dropped > 0:
+            self._reported += dropped
+            lines.append(
+                LogLine(
+                    self._clock(),
+                    foxglove_level(logging.WARNING),
+                    f"{dropped} log lines not recorded: more than {self._lines.maxlen} "
+                    "between two wake-ups of the recorder",
+                    logger.name,
+                    __file__,
+                    0,
+                )
+            )
+        return lines
+
+
+# -- the recording task ----------------------------------------------------------------
+
+FLUSH_SLACK = 0.9
+"""A wake-up flushes once this fraction of ``flush_period_s`` of wall-clock time has
+passed since the last flush: on the float, where wake-ups come a period apart in both
+clocks, every one of them (a wake-up a hair early must not wait a whole period more)."""
 
 
 def _write_all(recorder: McapRecorder, sub: Subscription[Any], warned: bool) -> bool:
     recorder.write_many(sub.drain())
+    if recorder.log_handler is not None:
+        recorder.write_many(recorder.log_handler.drain())
     if sub.dropped and not warned:
         logger.warning(
             "recorder queue overflowed (queue_size=%d): %d messages dropped so far; "
@@ -539,12 +811,18 @@ async def run_recorder(
 
     Wakes once per ``cfg.flush_period_s`` of loop time (never per message) and drains
     the subscription into the file. The file is flushed (chunk ended, fsynced) once
-    ``cfg.flush_period_s`` of *wall-clock* time has passed since the last flush: a
-    crash or power cut loses at most that much real time of records, and a simulation
-    at 1000x real time does not pay a chunk every two simulated seconds. On the float
-    the two clocks agree. On cancellation or error the remaining messages are written
-    and the file is closed. Whether to run at all (``cfg.enabled``) is the caller's
-    decision.
+    about ``cfg.flush_period_s`` of *wall-clock* time (`FLUSH_SLACK` of it) has passed
+    since the last flush: a crash or power cut loses about that much real time of
+    records, and a simulation at 1000x real time does not pay a chunk every simulated
+    second. On the float the two clocks agree: every wake-up flushes. On cancellation
+    or error the remaining messages are written and the file is closed. Whether to run
+    at all (``cfg.enabled``) is the caller's decision.
+
+    At a flush, once the file holds ``cfg.rotate_bytes`` or has been written for
+    ``cfg.rotate_s`` of wall-clock time, it is finished and the run goes on in its next
+    file; then the oldest logs of the directory are removed past ``cfg.max_dir_bytes``.
+    While it runs, the recorder's `log_handler` (if any) records the ``seabotd``
+    loggers' lines.
 
     A write error (OSError: a full disk, an I/O error) never leaves this task: it is
     logged once and published as ``DeviceHealth(device="recorder", healthy=False)``,
@@ -552,27 +830,44 @@ async def run_recorder(
     carries on unrecorded. The file stays readable up to its last complete chunk.
     """
     sub: Subscription[Any] = bus.subscribe(maxsize=cfg.queue_size)
+    handler = recorder.log_handler
+    tree = logging.getLogger("seabotd")
+    if handler is not None:
+        tree.addHandler(handler)
     warned = False
     lost = 0
-    last_flush = wall_clock()
+    last_flush = file_started = wall_clock()
 
     def fault(exc: OSError) -> None:
         logger.error("recorder %s: recording stopped, the mission goes on: %s", recorder.path, exc)
         reason = f"write error: {exc.strerror or exc}"
         bus.publish(DeviceHealth(asyncio.get_running_loop().time(), "recorder", False, reason))
 
+    def rotation_due(now: float) -> bool:
+        return (cfg.rotate_bytes > 0 and recorder.file_bytes >= cfg.rotate_bytes) or (
+            cfg.rotate_s > 0 and now - file_started >= cfg.rotate_s
+        )
+
     try:
         while True:
             await asyncio.sleep(cfg.flush_period_s)
             if recorder.failure is not None:
                 lost += len(sub.drain())
+                if handler is not None:
+                    handler.drain()
                 continue
             try:
                 warned = _write_all(recorder, sub, warned)
                 now = wall_clock()
-                if now - last_flush >= cfg.flush_period_s * (1.0 - 1e-9):
+                if now - last_flush >= cfg.flush_period_s * FLUSH_SLACK:
                     recorder.flush()
                     last_flush = now
+                    if rotation_due(now):
+                        recorder.rotate()
+                        file_started = now
+                        enforce_dir_limit(
+                            recorder.path.parent, cfg.max_dir_bytes, keep=(recorder.path,)
+                        )
             except OSError as exc:
                 fault(exc)
     finally:
@@ -585,6 +880,8 @@ async def run_recorder(
                     fault(exc)
             lost += len(sub.drain())
         finally:
+            if handler is not None:
+                tree.removeHandler(handler)
             recorder.close()
             if sub.dropped or lost:
                 logger.info(
@@ -595,73 +892,39 @@ async def run_recorder(
                 )
 
 
-def _has_footer(f: IO[bytes]) -> bool:
-    size = f.seek(0, os.SEEK_END)
-    if size < 2 * len(_MCAP_MAGIC):
-        return False
-    f.seek(-len(_MCAP_MAGIC), os.SEEK_END)
-    tail = f.read(len(_MCAP_MAGIC))
-    f.seek(0)
-    return tail == _MCAP_MAGIC
+def open_recorder(
+    path: Path,
+    float_id: str,
+    cfg: RecorderConfig,
+    utc_ns: Callable[[float], int],
+    *,
+    durable: bool = True,
+    clock: Callable[[], float] = time.monotonic,
+    backend: BackendName = "auto",
+) -> McapRecorder:
+    """The daemon's recorder, writing the run that starts at `path`.
 
-
-def _scan(f: IO[bytes], path: Path) -> list[tuple[str, int, bytes]]:
-    """Messages of a file with no footer, in file order, up to the first torn record."""
-    schemas: set[int] = set()
-    channels: dict[int, str] = {}
-    found: list[tuple[str, int, bytes]] = []
-
-    def take(record: object) -> None:
-        if isinstance(record, Schema):
-            schemas.add(record.id)
-        elif isinstance(record, Channel):
-            channels[record.id] = record.topic
-        elif isinstance(record, Message):
-            found.append((channels[record.channel_id], record.log_time, record.data))
-
-    try:
-        for record in StreamReader(f, emit_chunks=True).records:
-            if isinstance(record, Chunk):
-                # Decode the whole chunk before taking any of it: a torn chunk is all lost.
-                for inner in breakup_chunk(record, validate_crc=True):
-                    take(inner)
-            else:
-                take(record)
-    except Exception as exc:
-        # The file ends in a record cut short (crash mid-write, or simply not finished):
-        # depending on where it was cut that fails in the framing, the decompressor or the
-        # CRC check. Whichever, the readable part of the file ends there.
-        logger.warning(
-            "%s is unfinished (%s: %s); recovered %d messages",
-            path,
-            type(exc).__name__,
-            exc or "end of file",
-            len(found),
-        )
-    return found
-
-
-def read_messages(path: Path) -> Iterator[tuple[str, int, dict[str, Any]]]:
-    """Yield (topic, log_time_ns, fields) of every message of an MCAP log, in log-time order.
-
-    A finished file is read through its index; one whose writer never finished (crash,
-    power cut, still being written) is scanned, and yields every flushed chunk.
+    Before the first file is opened, the unfinished files of the log directory (a
+    crash) are recovered, for at most ``cfg.recover_s`` (`seabotd.logfiles`); after,
+    the oldest logs are removed past ``cfg.max_dir_bytes``. Unless ``cfg.log_level``
+    is "off", the recorder gets a `RecorderLogHandler` on `clock` (the loop clock),
+    which `run_recorder` installs on the ``seabotd`` logger; what recovery and
+    clean-up logged is already in it, so the new file says what was recovered.
+    OSError if the first file cannot be started (as `McapRecorder`).
     """
-    with open(path, "rb") as f:
-        records: Iterator[tuple[str, int, bytes]] | None = None
-        if _has_footer(f):
-            reader = SeekingReader(f)
-            try:
-                reader.get_summary()
-            except (McapError, ValueError):
-                logger.warning("%s: unreadable footer or summary; scanning the file", path)
-                f.seek(0)
-            else:
-                records = (
-                    (channel.topic, message.log_time, message.data)
-                    for _, channel, message in reader.iter_messages(log_time_order=True)
-                )
-        if records is None:
-            records = iter(sorted(_scan(f, path), key=lambda m: m[1]))  # stable: file order
-        for topic, log_time, data in records:
-            yield topic, log_time, json.loads(data)
+    path = Path(path)
+    handler = None
+    if cfg.log_level != "off":
+        handler = RecorderLogHandler(clock, LOG_LEVELS[cfg.log_level])
+    tree = logging.getLogger("seabotd")
+    if handler is not None:
+        tree.addHandler(handler)
+    try:
+        recover_directory(path.parent, cfg.recover_s)
+        recorder = McapRecorder(path, float_id, utc_ns, durable=durable, backend=backend)
+        enforce_dir_limit(path.parent, cfg.max_dir_bytes, keep=(recorder.path,))
+    finally:
+        if handler is not None:
+            tree.removeHandler(handler)
+    recorder.log_handler = handler
+    return recorder

@@ -12,13 +12,32 @@ import copy
 import dataclasses
 import functools
 import json
+import math
 import types
 import typing
+from collections.abc import Callable
 from typing import Any, Protocol
 
 import orjson
 
-__all__ = ["Recordable", "encode", "field_names", "json_schema", "schema_bytes", "topic_name"]
+from seabotd.messages import GnssFix
+
+__all__ = [
+    "LOCATION_TOPIC",
+    "LOG_TOPIC",
+    "ChannelSpec",
+    "LogLine",
+    "Recordable",
+    "channel_specs",
+    "encode",
+    "encode_location_fix",
+    "encode_log",
+    "field_names",
+    "foxglove_level",
+    "json_schema",
+    "schema_bytes",
+    "topic_name",
+]
 
 _JSON_TYPES: dict[type, str] = {bool: "boolean", int: "integer", float: "number", str: "string"}
 
@@ -115,3 +134,209 @@ def encode(msg: object) -> bytes:
     if not dataclasses.is_dataclass(msg):
         raise TypeError(f"{type(msg).__name__} is not a message dataclass")
     return orjson.dumps(msg)
+
+
+# -- Foxglove's well-known schemas ---------------------------------------------------------
+#
+# Besides its own channel, a message may be written on a channel with a schema Foxglove
+# recognises (its Map panel plots foxglove.LocationFix, its Log panel lists foxglove.Log),
+# JSON-encoded like every other channel. Sent on Zenoh, the same bytes.
+
+LOCATION_TOPIC = "gnss/location"
+"""``seabot/<float_id>/gnss/location``: the GNSS fixes as foxglove.LocationFix."""
+LOG_TOPIC = "log"
+"""``seabot/<float_id>/log``: the daemon's log lines as foxglove.Log."""
+GNSS_UERE_M = 3.0
+"""The user equivalent range error assumed for the receiver: horizontal sigma = HDOP
+times this (a typical single-frequency receiver with a clear sky)."""
+
+_TIME_SCHEMA: dict[str, Any] = {
+    "type": "object",
+    "title": "time",
+    "properties": {
+        "sec": {"type": "integer", "minimum": 0},
+        "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999},
+    },
+}
+
+LOCATION_FIX_SCHEMA: dict[str, Any] = {
+    "title": "foxglove.LocationFix",
+    "description": "A navigation satellite fix for any Global Navigation Satellite System",
+    "type": "object",
+    "properties": {
+        "timestamp": {**_TIME_SCHEMA, "description": "Timestamp of the message"},
+        "frame_id": {"type": "string", "description": "Frame for the sensor"},
+        "latitude": {"type": "number", "description": "Latitude in degrees"},
+        "longitude": {"type": "number", "description": "Longitude in degrees"},
+        "altitude": {
+            "type": "number",
+            "description": "Altitude in meters (0: the float is at the sea surface)",
+        },
+        "position_covariance": {
+            "type": "array",
+            "items": {"type": "number"},
+            "minItems": 9,
+            "maxItems": 9,
+            "description": "Position covariance (m^2), East, North, Up, row-major",
+        },
+        "position_covariance_type": {
+            "title": "foxglove.PositionCovarianceType",
+            "description": "0 unknown, 1 approximated, 2 diagonal known, 3 known",
+            "oneOf": [
+                {"title": "UNKNOWN", "const": 0},
+                {"title": "APPROXIMATED", "const": 1},
+                {"title": "DIAGONAL_KNOWN", "const": 2},
+                {"title": "KNOWN", "const": 3},
+            ],
+        },
+    },
+    "required": [
+        "timestamp",
+        "frame_id",
+        "latitude",
+        "longitude",
+        "altitude",
+        "position_covariance",
+        "position_covariance_type",
+    ],
+}
+
+LOG_SCHEMA: dict[str, Any] = {
+    "title": "foxglove.Log",
+    "description": "A log message",
+    "type": "object",
+    "properties": {
+        "timestamp": {**_TIME_SCHEMA, "description": "Timestamp of log message"},
+        "level": {
+            "title": "foxglove.LogLevel",
+            "description": "Log level: 1 DEBUG, 2 INFO, 3 WARNING, 4 ERROR, 5 FATAL",
+            "oneOf": [
+                {"title": "UNKNOWN", "const": 0},
+                {"title": "DEBUG", "const": 1},
+                {"title": "INFO", "const": 2},
+                {"title": "WARNING", "const": 3},
+                {"title": "ERROR", "const": 4},
+                {"title": "FATAL", "const": 5},
+            ],
+        },
+        "message": {"type": "string", "description": "Log message"},
+        "name": {"type": "string", "description": "Process or node name (the logger)"},
+        "file": {"type": "string", "description": "Filename"},
+        "line": {"type": "integer", "minimum": 0, "description": "Line number in the file"},
+    },
+    "required": ["timestamp", "level", "message", "name", "file", "line"],
+}
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class LogLine:
+    """One record of Python `logging`, as recorded on ``seabot/<float_id>/log``
+    (foxglove.Log). `level` is Foxglove's (`foxglove_level`); `time_s` the loop clock
+    when it was logged, like every bus message's."""
+
+    TOPIC: typing.ClassVar[str] = LOG_TOPIC
+    time_s: float
+    level: int
+    message: str
+    name: str
+    file: str
+    line: int
+
+
+def foxglove_level(levelno: int) -> int:
+    """A `logging` level as foxglove.LogLevel: DEBUG 1, INFO 2, WARNING 3, ERROR 4,
+    CRITICAL (FATAL) 5; a level in between as the one below it."""
+    return min(5, max(1, levelno // 10))
+
+
+def _timestamp(t_ns: int) -> dict[str, int]:
+    sec, nsec = divmod(max(t_ns, 0), 1_000_000_000)
+    return {"sec": sec, "nsec": nsec}
+
+
+def encode_log(line: LogLine, t_ns: int) -> bytes:
+    """A log line as foxglove.Log JSON, stamped `t_ns` (ns of UTC)."""
+    return orjson.dumps(
+        {
+            "timestamp": _timestamp(t_ns),
+            "level": line.level,
+            "message": line.message,
+            "name": line.name,
+            "file": line.file,
+            "line": max(line.line, 0),
+        }
+    )
+
+
+def encode_location_fix(fix: GnssFix, t_ns: int) -> bytes | None:
+    """A `GnssFix` as foxglove.LocationFix JSON stamped `t_ns`, or None without a
+    position (no fix: nothing to put on a map).
+
+    The receiver gives no covariance: it is approximated (type 1) from the HDOP,
+    sigma = HDOP x `GNSS_UERE_M` east and north, twice that up; unknown (type 0, zeros)
+    without an HDOP. The altitude is 0: the float is at the surface when it has a fix.
+    """
+    lat, lon = fix.lat_deg, fix.lon_deg
+    if fix.fix_quality <= 0 or not (math.isfinite(lat) and math.isfinite(lon)):
+        return None
+    hdop = fix.hdop
+    if math.isfinite(hdop) and hdop > 0:
+        var = (hdop * GNSS_UERE_M) ** 2
+        covariance = [var, 0.0, 0.0, 0.0, var, 0.0, 0.0, 0.0, 4.0 * var]
+        kind = 1
+    else:
+        covariance, kind = [0.0] * 9, 0
+    return orjson.dumps(
+        {
+            "timestamp": _timestamp(t_ns),
+            "frame_id": "gnss",
+            "latitude": lat,
+            "longitude": lon,
+            "altitude": 0.0,
+            "position_covariance": covariance,
+            "position_covariance_type": kind,
+        }
+    )
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class ChannelSpec:
+    """One channel a message type is written on: ``seabot/<float_id>/<topic>``, its
+    schema (JSON Schema, by name and bytes) and its encoder ``(msg, log_time_ns) ->
+    JSON`` (None: `encode`, the message's own fields; returning None: not this one)."""
+
+    topic: str
+    schema_name: str
+    schema: bytes
+    encoder: Callable[[Any, int], bytes | None] | None = None
+
+
+@functools.cache
+def channel_specs(message_type: type) -> tuple[ChannelSpec, ...]:
+    """Every channel a message of `message_type` goes on, its own first.
+
+    A bus message: its own (``TOPIC``, the schema of its dataclass, `encode`), then any
+    Foxglove channel derived from it (a `GnssFix` also on `LOCATION_TOPIC` as
+    foxglove.LocationFix). A `LogLine`: foxglove.Log on `LOG_TOPIC` only.
+    """
+    if message_type is LogLine:
+        return (ChannelSpec(LOG_TOPIC, "foxglove.Log", _compact(LOG_SCHEMA), encode_log),)
+    topic = getattr(message_type, "TOPIC", None)
+    if not isinstance(topic, str):
+        raise TypeError(f"{message_type.__name__} has no TOPIC: not a bus message")
+    own = ChannelSpec(
+        topic, f"{message_type.__module__}.{message_type.__qualname__}", schema_bytes(message_type)
+    )
+    if message_type is GnssFix:
+        location = ChannelSpec(
+            LOCATION_TOPIC,
+            "foxglove.LocationFix",
+            _compact(LOCATION_FIX_SCHEMA),
+            encode_location_fix,
+        )
+        return (own, location)
+    return (own,)
+
+
+def _compact(schema: dict[str, Any]) -> bytes:
+    return json.dumps(schema, separators=(",", ":")).encode()

@@ -487,6 +487,8 @@ def test_default_toml_spells_out_every_key() -> None:
                 ("hull", "cap_radius_m"),
                 ("commands", "key_file"),
                 ("commands", "counter_file"),
+                ("iridium", "key_file"),
+                ("iridium", "counter_file"),
             }
             if key not in written and (name, key) not in unset:
                 missing.append(f"{name}.{key}")

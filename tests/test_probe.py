@@ -27,6 +27,7 @@ DEVICES = {
     "thrusters",
     "imu",
     "gnss",
+    "modem",
 }
 
 

@@ -54,6 +54,7 @@ from seabotd.recorder import (
     run_recorder,
     topic_name,
 )
+from seabotd.topics import encode_location_fix
 
 EPOCH = datetime(2019, 10, 10, 15, 6, tzinfo=UTC)
 EPOCH_NS = 1570719960 * 1_000_000_000
@@ -99,6 +100,15 @@ def samples(t: float = 12.4) -> list[Any]:
         ThrusterCommand(t, 0.5, -0.25),
         SimTruth(t, 5.0, 0.04, 7.9e-5, 12.5),
     ]
+
+
+DERIVED_TOPICS = ("/gnss/location", "/log")
+"""The Foxglove channels: GNSS fixes as foxglove.LocationFix, log lines as foxglove.Log."""
+
+
+def own_topics(topic: str) -> bool:
+    """The bus messages' own channels, not the Foxglove channels derived from them."""
+    return not topic.endswith(DERIVED_TOPICS)
 
 
 def as_dict(msg: Any) -> dict[str, Any]:
@@ -185,10 +195,17 @@ def test_round_trip_of_every_message_type(tmp_path: Path, backend: BackendName) 
             rec.write(msg)
         stats = rec.statistics()
     assert stats.messages == len(written)
-    assert stats.bytes == sum(len(encode(m)) for m in written)
-    assert stats.per_topic == {topic_name(FLOAT_ID, type(m)): 3 for m in samples()}
+    fixes = [m for m in written if isinstance(m, GnssFix)]
+    location = [encode_location_fix(m, utc_ns(m.time_s)) for m in fixes]
+    assert stats.bytes == sum(len(encode(m)) for m in written) + sum(
+        len(b or b"") for b in location
+    )
+    assert stats.per_topic == {
+        **{topic_name(FLOAT_ID, type(m)): 3 for m in samples()},
+        f"seabot/{FLOAT_ID}/gnss/location": 3,
+    }
 
-    got = list(read_messages(path))
+    got = list(read_messages(path, own_topics))
     assert [(t, ns) for t, ns, _ in got] == [
         (topic_name(FLOAT_ID, type(m)), utc_ns(m.time_s)) for m in written
     ]
@@ -206,8 +223,9 @@ def test_file_is_a_complete_mcap(tmp_path: Path, backend: BackendName) -> None:
         assert reader.get_header().profile == "seabot"
         summary = reader.get_summary()
         assert summary is not None and summary.statistics is not None
-        assert summary.statistics.message_count == 2 * len(ALL_MESSAGES)
-        assert len(summary.channels) == len(ALL_MESSAGES)
+        # Every type's channel, and the GNSS fixes' foxglove.LocationFix one.
+        assert summary.statistics.message_count == 2 * (len(ALL_MESSAGES) + 1)
+        assert len(summary.channels) == len(ALL_MESSAGES) + 1
         for schema in summary.schemas.values():
             assert schema.encoding == "jsonschema"
             assert json.loads(schema.data)["required"]
@@ -267,7 +285,7 @@ def test_read_messages_is_in_log_time_order(tmp_path: Path, backend: BackendName
         rec.write(PressureSample(5.0, 1e5, 15.0))
         rec.flush()  # second chunk holds an earlier message
         rec.write(PressureSample(4.0, 1e5, 15.0))
-    times = [ns for _, ns, _ in read_messages(path)]
+    times = [ns for _, ns, _ in read_messages(path, own_topics)]
     assert times == [utc_ns(4.0), utc_ns(5.0)]
 
 
@@ -281,10 +299,10 @@ def test_unfinished_file_yields_what_was_flushed(tmp_path: Path, backend: Backen
     for msg in samples(1.4):  # in the chunk in progress: lost in a crash
         rec.write(msg)
     # The writer is never finished: no summary, no footer, as after a crash.
-    got = list(read_messages(path))
+    got = list(read_messages(path, own_topics))
     assert [d for _, _, d in got] == [as_dict(m) for m in flushed]
     rec.flush()
-    assert len(list(read_messages(path))) == 3 * len(ALL_MESSAGES)
+    assert len(list(read_messages(path, own_topics))) == 3 * len(ALL_MESSAGES)
     rec.close()
 
 
@@ -308,7 +326,7 @@ def test_torn_file_yields_the_complete_chunks(
     with open(torn, "r+b") as f:
         f.truncate(size_two_chunks + 40)
     with caplog.at_level(logging.WARNING, logger="seabotd.recorder"):
-        got = list(read_messages(torn))
+        got = list(read_messages(torn, own_topics))
     assert len(got) == 3 * len(ALL_MESSAGES)
     assert max(ns for _, ns, _ in got) == utc_ns(2.0)
     assert "unfinished" in caplog.text
@@ -344,7 +362,7 @@ async def test_run_recorder_flushes_periodically_and_closes_on_cancel(
         bus.publish(msg)
     await asyncio.sleep(0.25)
     assert not rec.closed
-    assert [d for _, _, d in read_messages(path)] == [as_dict(m) for m in first]
+    assert [d for _, _, d in read_messages(path, own_topics)] == [as_dict(m) for m in first]
     last = samples(2.0)
     for msg in last:
         bus.publish(msg)
@@ -356,8 +374,8 @@ async def test_run_recorder_flushes_periodically_and_closes_on_cancel(
     with open(path, "rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None and summary.statistics is not None
-    assert summary.statistics.message_count == 2 * len(ALL_MESSAGES)
-    assert [d for _, _, d in read_messages(path)] == [as_dict(m) for m in first + last]
+    assert summary.statistics.message_count == 2 * (len(ALL_MESSAGES) + 1)
+    assert [d for _, _, d in read_messages(path, own_topics)] == [as_dict(m) for m in first + last]
 
 
 class CountingRecorder(McapRecorder):
@@ -396,7 +414,7 @@ def test_run_recorder_wakes_once_per_flush_period_on_virtual_time(
     path = tmp_path / "virtual.mcap"
     rec = _run_virtual(path, None, backend)  # wall clock = loop clock, as on the float
     assert 49 <= rec.flush_count <= 50
-    got = list(read_messages(path))
+    got = list(read_messages(path, own_topics))
     assert len(got) == 500
     assert got[-1][1] == EPOCH_NS + 100_000_000_000
     assert all(b[1] - a[1] == 200_000_000 for a, b in itertools.pairwise(got))
@@ -410,7 +428,17 @@ def test_run_recorder_flushes_on_wall_clock_time_not_simulated_time(
     rec = _run_virtual(path, lambda: next(wall), backend)
     # 50 wake-ups over 100 simulated seconds but only 15 s of wall time: 7 flushes.
     assert 6 <= rec.flush_count <= 8
-    assert len(list(read_messages(path))) == 500
+    assert len(list(read_messages(path, own_topics))) == 500
+
+
+def test_a_wake_up_a_hair_early_still_flushes(tmp_path: Path, backend: BackendName) -> None:
+    """On the float a wake-up comes one period after the last in both clocks, give or
+    take the timer's jitter: one that comes 1 ms early flushes all the same, not a whole
+    period later (that would double what a crash loses)."""
+    path = tmp_path / "jitter.mcap"
+    wall = iter(float(i) * 1.999 for i in range(10_000))  # 2 s periods, each 1 ms short
+    rec = _run_virtual(path, lambda: next(wall), backend)
+    assert 49 <= rec.flush_count <= 50
 
 
 async def test_run_recorder_warns_once_about_drops(
@@ -432,7 +460,7 @@ async def test_run_recorder_warns_once_about_drops(
             await task
     warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
     assert len(warnings) == 1 and "dropped" in warnings[0].getMessage()
-    got = list(read_messages(path))
+    got = list(read_messages(path, own_topics))
     assert len(got) == 200  # the newest 100 of each burst
     assert got[0][2]["time_s"] == pytest.approx(5.0)
 
@@ -484,7 +512,7 @@ def test_a_full_disk_stops_the_recorder_and_keeps_the_file_readable(
         rec.write(SafetyStatus(1.6, False, ""))
     rec.close()  # does not raise on the full disk either
     assert rec.closed
-    assert [d for _, _, d in read_messages(path)] == [as_dict(m) for m in before]
+    assert [d for _, _, d in read_messages(path, own_topics)] == [as_dict(m) for m in before]
 
 
 def test_closing_on_a_full_disk_does_not_raise(
@@ -504,7 +532,7 @@ def test_closing_on_a_full_disk_does_not_raise(
     assert rec.closed
     assert rec.failure is not None and rec.failure.errno == errno.ENOSPC
     assert "cannot finish" in caplog.text
-    assert [d for _, _, d in read_messages(path)] == [as_dict(m) for m in before]
+    assert [d for _, _, d in read_messages(path, own_topics)] == [as_dict(m) for m in before]
 
 
 async def test_run_recorder_survives_a_full_disk(
@@ -524,7 +552,7 @@ async def test_run_recorder_survives_a_full_disk(
         for msg in before:
             bus.publish(msg)
         await asyncio.sleep(0.25)  # written and flushed
-        assert [d for _, _, d in read_messages(path)] == [as_dict(m) for m in before]
+        assert [d for _, _, d in read_messages(path, own_topics)] == [as_dict(m) for m in before]
         limit[0] = path.stat().st_size + 100  # the disk fills up
         for burst in range(6):
             for i in range(60):  # more than queue_size over the whole test
@@ -542,4 +570,4 @@ async def test_run_recorder_survives_a_full_disk(
     assert len(errors) == 1 and "recording stopped" in errors[0].getMessage()
     assert bus.statistics().dropped == 0  # drained all along: the queue never overflowed
     assert rec.closed and rec.failure is not None
-    assert [d for _, _, d in read_messages(path)] == [as_dict(m) for m in before]
+    assert [d for _, _, d in read_messages(path, own_topics)] == [as_dict(m) for m in before]

@@ -37,6 +37,7 @@ from tests.test_recorder import (
     FLOAT_ID,
     as_dict,
     fill_disk_at,
+    own_topics,
     samples,
     utc_ns,
 )
@@ -71,7 +72,8 @@ def dicts(msgs: list[Any]) -> list[dict[str, Any]]:
 
 
 def read(path: Path) -> list[dict[str, Any]]:
-    return [d for _, _, d in read_messages(path)]
+    """The bus messages of a file (not the Foxglove channels derived from them)."""
+    return [d for _, _, d in read_messages(path, own_topics)]
 
 
 # -- the same file from both writers ------------------------------------------------------
@@ -96,7 +98,11 @@ def _describe(path: Path) -> dict[str, Any]:
                 (c.topic, c.message_encoding, summary.schemas[c.schema_id].name, c.metadata)
                 for c in summary.channels.values()
             ),
-            "metadata": [(m.name, m.metadata) for m in reader.iter_metadata()],
+            # Less the run's first file, which names this one (the two have other names).
+            "metadata": [
+                (m.name, {k: v for k, v in m.metadata.items() if k != "first_file"})
+                for m in reader.iter_metadata()
+            ],
             "compression": {c.compression for c in summary.chunk_indexes},
             "chunks": len(summary.chunk_indexes),
             "counts": {topics[i]: n for i, n in summary.statistics.channel_message_counts.items()},

@@ -249,6 +249,10 @@ class MtRefusal(IntEnum):
     UNKNOWN_PARAMETER = 8
     OUT_OF_BOUNDS = 9
     """A parameter value outside its bounds (or not an integer where one is needed)."""
+    NO_KEY = 10
+    """The float has no MT key (`[iridium] key_file`): it can authenticate nothing."""
+    UNSUPPORTED = 11
+    """Authentic and well formed, but this float cannot do it (yet)."""
     OTHER = 255
 
     @classmethod

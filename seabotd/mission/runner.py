@@ -14,6 +14,7 @@ from seabotd.mission.plan import MissionPlan, Target
 PERIOD_S = 1.0
 SURFACED_S = 10.0
 RECALLED = "surfaced on operator command"
+REPLACED = "replaced at the surface by a new mission"
 REACHED_M = 0.1
 """A stop is reached once a valid estimate comes within this of its depth."""
 
@@ -45,6 +46,7 @@ async def run_mission(
     surface_depth_m: float,
     progress: Callable[[float], None] | None = None,
     emergency_surfaced_s: float = 60.0,
+    replacement: Callable[[], bool] | None = None,
 ) -> str | None:
     """Publish the active target until the run is over; return None when the mission ran
     as planned, else why it ended (an emergency).
@@ -52,7 +54,9 @@ async def run_mission(
     As planned: after the last waypoint, once the float has been at the surface for
     `SURFACED_S` (a valid estimate near the surface, or the piston out long enough to
     have risen, `SafetyStatus.surfaced`). After an emergency: once safety has known the
-    float to be at the surface for `emergency_surfaced_s`.
+    float to be at the surface for `emergency_surfaced_s`. Replaced (`REPLACED`): when
+    `replacement()` says a new mission waits and the float is at a safe point (before
+    the start, on a surface waypoint, or back at the surface at the end).
     """
     loop = asyncio.get_running_loop()
     last: Target | None = None
@@ -81,6 +85,13 @@ async def run_mission(
             if progress is not None:
                 progress(min(max(elapsed, 0.0), plan.duration_s))
             safety = bus.latest(SafetyStatus)
+            if (
+                replacement is not None
+                and target.phase in ("waiting", "surface")
+                and not (safety is not None and safety.emergency)
+                and replacement()
+            ):
+                return REPLACED
             if target.phase == "dive" and target.waypoint not in reached:
                 est = bus.latest(DepthEstimate)
                 if (
@@ -102,6 +113,8 @@ async def run_mission(
                 ) or (safety is not None and safety.surfaced)
                 surfaced_s = surfaced_s + PERIOD_S if at_surface else 0.0
                 if surfaced_s >= SURFACED_S:
+                    if replacement is not None and replacement():
+                        return REPLACED
                     return RECALLED if recalled else _missed(plan, reached)
             # Wake on the next waypoint boundary if it comes before the next period.
             boundary = plan.next_boundary_s(elapsed)

@@ -137,6 +137,8 @@ class MissionDesk:
     current: Mission | None = None
     start: datetime | None = None
     pending: list[Mission] = field(default_factory=list)
+    overrides: dict[str, float] = field(default_factory=dict)
+    """Parameters set by command that take effect from the next mission."""
 
     def take(self) -> Mission | None:
         return self.pending.pop(0) if self.pending else None

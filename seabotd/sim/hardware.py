@@ -9,6 +9,7 @@ any real device must run in real time (`Hardware.real_devices` says which).
 from __future__ import annotations
 
 import asyncio
+import math
 import time
 from collections.abc import Callable
 from datetime import datetime, timedelta
@@ -31,7 +32,9 @@ from seabotd.hardware import (
 )
 from seabotd.messages import SimTruth
 from seabotd.mission.model import Mission
+from seabotd.sim.faults import FaultSchedule
 from seabotd.sim.gpio import EmulatedGpioLine
+from seabotd.sim.iridium import IridiumEmulator, IridiumSimConfig
 from seabotd.sim.world import SimWorld
 
 
@@ -55,6 +58,30 @@ def _i2c(cfg: Config, world: SimWorld, real: tuple[str, ...]) -> I2CBus:
     bus = Smbus2Bus(cfg.i2c.device)
     routes: dict[int, I2CBus] = {getattr(cfg, d.section).address: bus for d in real_i2c}
     return I2CRouter(routes, world.i2c)
+
+
+def _modem(
+    cfg: Config, world: SimWorld, power: EmulatedGpioLine, now: Callable[[], float]
+) -> IridiumEmulator:
+    """The emulated Iridium modem, its sky (no service under water) and its gateway."""
+    sky = cfg.sim.iridium
+    outages = ((0.0, math.inf),) if sky.no_service else ()
+    config = IridiumSimConfig(
+        sbdix_s=sky.sbdix_s,
+        failure_probability=sky.failure_probability,
+        corrupt_mt_probability=sky.corrupt_mt_probability,
+        ring_in_reply=sky.ring_in_reply,
+        csq=sky.csq,
+        outages=outages,
+        seed=cfg.sim.seed + 11,
+    )
+    return IridiumEmulator(
+        now,
+        config=config,
+        above_water=world.antenna_out_of_water,
+        power=power,
+        faults=FaultSchedule(cfg.sim.faults, "modem"),
+    )
 
 
 def sim_hardware(
@@ -86,6 +113,16 @@ def sim_hardware(
         else emulated_imu
     )
     modem_power = EmulatedGpioLine(loop.time)
+    emulator = world.modem = _modem(cfg, world, modem_power, loop.time)
+
+    async def emulated_modem() -> ByteStream:
+        return emulator
+
+    modem: StreamOpener = (
+        serial_opener(cfg.modem.port, cfg.modem.baud, "Iridium modem")
+        if "modem" in real
+        else emulated_modem
+    )
 
     def power_line() -> GpioLine:
         return modem_power
@@ -100,7 +137,7 @@ def sim_hardware(
     hardware = Hardware(
         i2c=_i2c(cfg, world, real),
         utc=utc,
-        serial={"gnss": gnss},
+        serial={"gnss": gnss, "modem": modem},
         spi={"imu": spi},
         gpio={"modem_power": power_line},
         where=where,

@@ -19,6 +19,7 @@ import math
 import random
 from collections.abc import Callable
 from datetime import UTC, datetime
+from typing import TYPE_CHECKING
 
 from seabotd.config import Config
 from seabotd.messages import SimTruth
@@ -36,6 +37,9 @@ from seabotd.sim.power import BatteryModel, PowerBoardEmulator
 from seabotd.sim.spi import EmulatedSpiDevice
 from seabotd.sim.thrusters import ThrusterBoardEmulator
 from seabotd.sim.tsys01 import Tsys01Emulator, water_temperature_profile
+
+if TYPE_CHECKING:
+    from seabotd.sim.iridium import IridiumEmulator
 
 SLOW_STEP_S = 1.0
 """Simulated seconds between steps of the slow models (hull air, batteries, drift)."""
@@ -129,6 +133,8 @@ class SimWorld:
         self.thrusters = ThrusterBoardEmulator(
             now, FaultSchedule(sim.faults, "thrusters"), rng=random.Random(sim.seed + 6)
         )
+        self.modem: IridiumEmulator | None = None
+        """The Iridium modem and its gateway, set by `sim_hardware`."""
         self.gnss = GnssEmulator(
             now, self._gnss_state, random.Random(sim.seed + 7), FaultSchedule(sim.faults, "gnss")
         )
@@ -189,11 +195,15 @@ class SimWorld:
             temperature_c=self.air.temperature_c,
         )
 
-    def _gnss_state(self) -> GnssState:
+    def antenna_out_of_water(self) -> bool:
+        """The GNSS and Iridium antennas are on top of the hull: out of the water while
+        the hull floats up."""
         self.advance()
+        return self.physics.z < 0.0
+
+    def _gnss_state(self) -> GnssState:
+        antenna_out = self.antenna_out_of_water()
         d = self.drift
-        # The antenna is on top of the hull: out of the water while the hull floats up.
-        antenna_out = self.physics.z < 0.0
         return (self._utc(), d.lat_deg, d.lon_deg, antenna_out, d.speed_m_s, d.course_deg)
 
     def _slow_step(self, dt: float) -> None:

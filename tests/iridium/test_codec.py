@@ -208,7 +208,7 @@ def test_time_is_truncated_to_the_second_and_lasts_until_2136() -> None:
         ({"last_mt_counter": 2**32}, "last_mt_counter"),
         ({"pack_v": (12.0, 12.0, 12.0)}, "not 4"),
         ({"phase": 7}, "not a Phase code"),
-        ({"last_mt_refusal": 10}, "not a MtRefusal code"),
+        ({"last_mt_refusal": 12}, "not a MtRefusal code"),
     ],
 )
 def test_what_cannot_be_out_of_range_is_refused(changes: dict[str, Any], match: str) -> None:
@@ -733,9 +733,8 @@ def test_parameter_ids_and_names_are_unique() -> None:
 @pytest.mark.parametrize("parameter", PARAMETERS, ids=lambda p: p.name)
 def test_parameter_bounds_are_within_the_configuration(parameter: Any) -> None:
     section, key = parameter.name.split(".")
-    if section not in Config.model_fields:
-        pytest.skip(f"no [{section}] section in the configuration yet")
-    for value in (parameter.low, parameter.high):
+    for bound in (parameter.low, parameter.high):
+        value = int(bound) if parameter.integer else bound
         cfg = Config.model_validate({section: {key: value}})
         assert getattr(getattr(cfg, section), key) == value
 

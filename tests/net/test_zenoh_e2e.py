@@ -148,7 +148,10 @@ def test_every_topic_arrives_as_valid_json_and_the_queryables_answer(shore: Shor
     shore.float("f1")
     kinds = _message_types()
     expected = {
-        f"seabot/f1/{t}" for t in kinds if t not in ("operator_command", "thruster_command")
+        f"seabot/f1/{t}"
+        for t in kinds
+        # Not in a bench run: commands, thrusters (at sea only), Iridium (surface legs).
+        if t not in ("operator_command", "thruster_command", "iridium_session")
     }
     wait_for(lambda: expected <= set(received), 30, "every topic")
     for key, payloads in received.items():
@@ -239,7 +242,7 @@ def test_an_uploaded_mission_runs_after_the_current_one(shore: Shore, tmp_path: 
     )
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=30)
-    assert "mission 2, uploaded over Zenoh" in err or proc.returncode == 143
+    assert proc.returncode == 143 and "seabotd: terminated" in err, err
 
 
 def test_ten_floats_through_one_router_are_all_watched(shore: Shore) -> None:

@@ -1,0 +1,273 @@
+"""The daemon's Iridium sessions end to end on the simulated float: MOs at the gateway
+that decode into the float's true positions, MT missions and commands, refusals named in
+the next MO, no sky, a ring in a reply, corrupted MTs, and a modem on a real pty."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from seabotd.bus import Bus
+from seabotd.config import Config
+from seabotd.daemon import RunResult, run_missions
+from seabotd.iridium.codec import (
+    MtRefusal,
+    NewMission,
+    Phase,
+    SetParameters,
+    Surface,
+    decode_telemetry,
+    encode_mt,
+)
+from seabotd.iridium.shore import iridium_main
+from seabotd.messages import IridiumSession, OperatorCommand
+from seabotd.mission.model import Mission, parse_mission
+from seabotd.mission.runner import REPLACED
+from seabotd.net.link import CounterStore
+from seabotd.sim.hardware import sim_hardware
+from seabotd.sim.world import SimWorld
+from tests.conftest import RunVirtual
+from tests.iridium.pty_modem import PtyModem
+
+KEY = bytes(range(32))
+EARTH_M_PER_DEG = 111_195.0
+
+
+def mission(*legs: tuple[float, float]) -> Mission:
+    return parse_mission(
+        {
+            "version": 1,
+            "start": "now",
+            "waypoint": [{"depth_m": d, "duration_s": t} for d, t in legs],
+        }
+    )
+
+
+THREE_LEGS = mission((0.0, 300), (2.0, 600), (0.0, 300), (2.0, 600), (0.0, 300))
+NEXT = mission((3.0, 700))
+
+
+def distance_m(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
+    dy = (lat1 - lat2) * EARTH_M_PER_DEG
+    dx = (lon1 - lon2) * EARTH_M_PER_DEG * math.cos(math.radians(lat1))
+    return math.hypot(dx, dy)
+
+
+@dataclass
+class Run:
+    results: list[RunResult]
+    world: SimWorld
+    track: list[tuple[float, float, float]]
+    sessions: list[IridiumSession]
+    orders: list[OperatorCommand]
+
+
+def run(
+    run_virtual: RunVirtual,
+    plan: Mission,
+    cfg: Config | None = None,
+    before: Callable[[SimWorld], None] | None = None,
+    key: bytes | None = KEY,
+    speed: float | None = None,
+) -> Run:
+    cfg = cfg or Config()
+
+    async def scenario() -> Run:
+        loop = asyncio.get_running_loop()
+        bus = Bus()
+        hardware, world = sim_hardware(cfg, plan, loop, bus.publish)
+        if before is not None:
+            before(world)
+        track: list[tuple[float, float, float]] = []
+        sub = bus.subscribe(IridiumSession, OperatorCommand, maxsize=1000)
+
+        async def follow() -> None:
+            while True:
+                world.advance()
+                track.append((loop.time(), world.drift.lat_deg, world.drift.lon_deg))
+                await asyncio.sleep(0.5)
+
+        follower = asyncio.create_task(follow())
+        try:
+            results = await run_missions(
+                cfg,
+                plan,
+                hardware=hardware,
+                bus=bus,
+                iridium_key=key,
+                iridium_counters=CounterStore(None),
+            )
+        finally:
+            follower.cancel()
+        msgs = sub.drain()
+        return Run(
+            results,
+            world,
+            track,
+            [m for m in msgs if isinstance(m, IridiumSession)],
+            [m for m in msgs if isinstance(m, OperatorCommand)],
+        )
+
+    return run_virtual(scenario(), speed=speed)
+
+
+def truth_at(track: list[tuple[float, float, float]], t: float) -> tuple[float, float]:
+    _, lat, lon = min(track, key=lambda p: abs(p[0] - t))
+    return lat, lon
+
+
+def test_three_surface_legs_leave_three_mos_with_the_true_positions(
+    run_virtual: RunVirtual,
+) -> None:
+    r = run(run_virtual, THREE_LEGS)
+    assert r.results[-1].failure is None
+    assert r.world.modem is not None
+    mos = r.world.modem.gateway.mo
+    assert len(mos) == 4  # three surface waypoints and the end of the mission
+    assert [m.momsn for m in mos] == [1, 2, 3, 4]
+    for mo in mos:
+        t = decode_telemetry(mo.payload)
+        lat, lon = truth_at(r.track, mo.time_s)
+        assert distance_m(t.lat_deg, t.lon_deg, lat, lon) < 2.0
+        assert t.fix_quality > 0 and t.safety.name == "NOMINAL"
+        assert all(10.0 < v < 13.0 for v in t.pack_v)
+    phases = [decode_telemetry(m.payload).phase for m in mos]
+    assert phases[:3] == [Phase.SURFACE] * 3
+    assert decode_telemetry(mos[1].payload).stops_done == 1
+    assert decode_telemetry(mos[1].payload).max_depth_m == pytest.approx(2.0, abs=0.05)
+    assert [s.mo_sent for s in r.sessions] == [True] * 4
+
+
+def test_an_mt_mission_replaces_the_current_one_at_the_next_surfacing(
+    run_virtual: RunVirtual,
+) -> None:
+    mt = encode_mt(NewMission(NEXT), KEY, 7)
+
+    def queue(world: SimWorld) -> None:
+        assert world.modem is not None
+        world.modem.gateway.queue_mt(mt)
+
+    r = run(run_virtual, THREE_LEGS, before=queue)
+    first, second = r.results
+    assert first.failure == REPLACED
+    assert second.failure is None
+    assert second.summary is not None
+    dives = [s for s in second.summary.stops if not s.surface]
+    assert len(dives) == 1 and dives[0].depth_m == 3.0
+    assert r.world.modem is not None
+    last = decode_telemetry(r.world.modem.gateway.mo[-1].payload)
+    assert last.last_mt_counter == 7 and last.last_mt_refusal == MtRefusal.NONE
+
+
+def test_a_forged_and_a_replayed_mt_are_refused_and_named_in_the_next_mo(
+    run_virtual: RunVirtual,
+) -> None:
+    def queue(world: SimWorld) -> None:
+        assert world.modem is not None
+        gateway = world.modem.gateway
+        gateway.queue_mt(encode_mt(SetParameters((("safety.min_pack_v", 9.0),)), KEY, 5))
+        gateway.queue_mt(encode_mt(Surface(), b"\x01" * 32, 6))  # another key
+        gateway.queue_mt(encode_mt(Surface(), KEY, 5))  # replayed counter
+
+    r = run(run_virtual, THREE_LEGS, before=queue)
+    assert r.results[-1].failure is None  # neither surface command was obeyed
+    assert [(o.command, o.key, o.value) for o in r.orders] == [("set", "safety.min_pack_v", 9.0)]
+    assert r.world.modem is not None
+    second = decode_telemetry(r.world.modem.gateway.mo[1].payload)
+    assert second.last_mt_counter == 5
+    assert second.last_mt_refusal == MtRefusal.REPLAYED  # the last of the two refused
+
+
+def test_without_a_key_every_mt_is_refused(run_virtual: RunVirtual) -> None:
+    def queue(world: SimWorld) -> None:
+        assert world.modem is not None
+        world.modem.gateway.queue_mt(encode_mt(Surface(), KEY, 1))
+
+    r = run(run_virtual, THREE_LEGS, before=queue, key=None)
+    assert r.results[-1].failure is None and r.orders == []
+    assert r.world.modem is not None
+    assert decode_telemetry(r.world.modem.gateway.mo[1].payload).last_mt_refusal == (
+        MtRefusal.NO_KEY
+    )
+
+
+def test_with_no_sky_the_float_retries_within_its_budget_and_goes_on(
+    run_virtual: RunVirtual,
+) -> None:
+    cfg = Config.model_validate({"sim": {"iridium": {"no_service": True}}})
+    r = run(run_virtual, THREE_LEGS, cfg)
+    assert r.results[-1].failure is None
+    assert r.world.modem is not None and r.world.modem.gateway.mo == []
+    assert len(r.sessions) == 4
+    for s in r.sessions:
+        assert not s.mo_sent and s.attempts >= 2 and s.mo_status == 32
+    # Each surface session stays within what its 300 s waypoint had left.
+    assert all(s.duration_s <= 300.0 for s in r.sessions[:3])
+    assert r.sessions[-1].duration_s <= Config().iridium.session_budget_s + 15.0
+
+
+def test_a_ring_in_a_reply_and_corrupted_mts_are_survived(run_virtual: RunVirtual) -> None:
+    cfg = Config.model_validate(
+        {"sim": {"iridium": {"ring_in_reply": True, "corrupt_mt_probability": 1.0}}}
+    )
+
+    def queue(world: SimWorld) -> None:
+        assert world.modem is not None
+        world.modem.gateway.queue_mt(encode_mt(Surface(), KEY, 1))
+
+    r = run(run_virtual, THREE_LEGS, cfg, before=queue)
+    assert r.results[-1].failure is None and r.orders == []
+    assert all(s.mo_sent for s in r.sessions)
+
+
+def test_an_mt_surface_ends_the_mission_at_once(run_virtual: RunVirtual) -> None:
+    def queue(world: SimWorld) -> None:
+        assert world.modem is not None
+        world.modem.gateway.queue_mt(encode_mt(Surface(), KEY, 3))
+
+    r = run(run_virtual, THREE_LEGS, before=queue)
+    assert r.results[-1].failure == "surfaced on operator command"
+    assert [o.command for o in r.orders] == ["surface"]
+
+
+def test_a_modem_on_a_pty_as_a_real_one_on_a_serial_port(
+    run_virtual: RunVirtual, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The project's driver through the real serial backend against an emulator written
+    apart from the project; the MT made by `seabotd iridium encode-mission`."""
+    key_file = tmp_path / "k.key"
+    key_file.write_text(KEY.hex() + "\n")
+    next_file = tmp_path / "next.toml"
+    next_file.write_text(
+        'version = 1\nstart = "now"\n[[waypoint]]\ndepth_m = 1.5\nduration_s = 500\n'
+    )
+    assert iridium_main(
+        ["encode-mission", str(next_file), "--key-file", str(key_file), "--counter", "9",
+         "--out", str(tmp_path / "next.sbd")]
+    ) == 0
+    capsys.readouterr()
+    short = mission((0.0, 120), (1.0, 500), (0.0, 120))
+    with PtyModem() as modem:
+        modem.queue_mt((tmp_path / "next.sbd").read_bytes())
+        cfg = Config.model_validate({"modem": {"backend": "hardware", "port": modem.port}})
+        r = run(run_virtual, short, cfg, speed=40.0)
+        received = list(modem.received_mo)
+    first, second = r.results
+    assert first.failure == REPLACED and second.failure is None
+    assert second.summary is not None
+    assert [s.depth_m for s in second.summary.stops if not s.surface] == [1.5]
+    assert len(received) >= 2
+    for _, payload in received:
+        assert iridium_main(["decode", payload.hex(), "--json"]) == 0
+        decoded: dict[str, Any] = json.loads(capsys.readouterr().out)
+        t = decode_telemetry(payload)
+        assert decoded["lat_deg"] == pytest.approx(t.lat_deg)
+        assert math.isfinite(t.lat_deg)
+    assert decode_telemetry(received[-1][1]).last_mt_counter == 9

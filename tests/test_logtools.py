@@ -1,0 +1,389 @@
+"""`seabotd log summary | plot | export | track` (`seabotd.logtools.log_main`)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import shutil
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from seabotd.config import Config
+from seabotd.daemon import run_daemon
+from seabotd.logtools import log_main
+from seabotd.messages import DepthEstimate, DepthSetpoint, GnssFix, PistonState, SimTruth
+from seabotd.mission.model import parse_mission
+from seabotd.recorder import McapRecorder
+from tests.conftest import RunVirtual
+from tests.test_recorder import utc_ns
+
+FLOAT = "seabot-7"
+
+
+def estimate(t: float, z: float) -> DepthEstimate:
+    return DepthEstimate(t, z, 0.0, 1.5e-4, 2e-6, True, 1e-4, 1e-6, 1e-12, 1e-14, 0.0, 0)
+
+
+def depth_at(t: float) -> float:
+    """Down to 2 m past it (2.10 at 40 s), holding 2.05 m; up to 0.98 m for the 1 m stop;
+    then surfacing, and a 5 m stop never reached."""
+    if t < 40:
+        return 2.1 * t / 40
+    if t < 100:
+        return 2.05
+    if t < 160:
+        return 0.98
+    return 1.0
+
+
+def stops() -> list[tuple[float, float, int, float, str]]:
+    """(start, end, waypoint, target, phase)"""
+    return [
+        (0, 100, 0, 2.0, "dive"),
+        (100, 160, 1, 1.0, "dive"),
+        (160, 200, -1, 0.0, "surfacing"),
+        (200, 260, 2, 5.0, "dive"),
+    ]
+
+
+def messages(truth: bool = True) -> list[Any]:
+    out: list[Any] = []
+    for k in range(0, 260 * 5):
+        t = k / 5
+        if k % 5 == 0:
+            _, _, wp, target, phase = next(s for s in stops() if s[0] <= t < s[1])
+            out.append(DepthSetpoint(t, target, 0.04, wp, phase))
+            out.append(PistonState(t, 1200, -1.2e-4 + t * 1e-7, 1200, False, False, "reg", False))
+        out.append(estimate(t, depth_at(t)))
+        if truth:
+            out.append(SimTruth(t, depth_at(t) + 0.01, 0.0, 3e-5, 0.0))
+    for i in range(10):  # two surfacings, far apart
+        out.append(GnssFix(i * 1.0, "", 48.0 + i * 1e-4, -3.0 - i * 1e-4, 1, 8, 1.0, 0.1, 90.0))
+        out.append(GnssFix(200.0 + i, "", 48.01, -3.01 + i * 1e-4, 1, 8, 1.0, 0.1, 90.0))
+    out.append(GnssFix(5.5, "", float("nan"), float("nan"), 0, 0, float("nan"), 0, 0))
+    return sorted(out, key=lambda m: m.time_s)
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("logs") / "run-0001.mcap"
+    with McapRecorder(path, FLOAT, utc_ns, backend="python") as rec:
+        rec.write_many(messages())
+    return path
+
+
+def run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    code = log_main(argv)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def one_error(err: str, *parts: str) -> None:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("seabotd: error: "), err
+    for part in parts:
+        assert part in lines[0], err
+    assert "Traceback" not in err
+
+
+# -- summary ---------------------------------------------------------------------------
+
+
+def test_summary_json_measures_each_stop(log: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, err = run(["summary", str(log), "--json"], capsys)
+    assert code == 0, err
+    data = json.loads(out)
+    rows = data["stops"]
+    assert [r["waypoint"] for r in rows] == [0, 1, 2]  # surfacing (-1) is no stop
+    assert [r["target_depth_m"] for r in rows] == [2.0, 1.0, 5.0]
+    # The last one until the log ends (its last message, at 259.8 s).
+    assert [r["duration_s"] for r in rows] == pytest.approx([100.0, 60.0, 59.8])
+    assert [r["start_s"] for r in rows] == pytest.approx([0.0, 100.0, 200.0])
+    assert [r["reached"] for r in rows] == [True, True, False]
+    first, second, third = rows
+    # Over the last half of each stop: 2.05 m for 2 m (past it on the way down), 0.98 m
+    # for 1 m (past it on the way up), 1 m for 5 m (short of it: no overshoot).
+    assert first["mean_abs_error_m"] == pytest.approx(0.05)
+    assert first["max_overshoot_m"] == pytest.approx(0.05)
+    assert second["mean_abs_error_m"] == pytest.approx(0.02)
+    assert second["max_overshoot_m"] == pytest.approx(0.02)
+    assert third["mean_abs_error_m"] == pytest.approx(4.0)
+    assert third["max_overshoot_m"] == 0.0
+    # The truth is 1 cm deeper than the estimate.
+    assert first["true_mean_abs_error_m"] == pytest.approx(0.06)
+    assert second["true_max_overshoot_m"] == pytest.approx(0.01)
+    assert data["truth"] is True and data["unfinished"] == []
+    assert data["duration_s"] == pytest.approx(259.8)
+
+
+def test_summary_table(log: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run(["summary", str(log)], capsys)
+    assert code == 0
+    lines = out.splitlines()
+    assert "mean_err_cm" in lines[1] and "true_err_cm" in lines[1]
+    rows = [line.split() for line in lines[2:]]
+    assert [r[:3] for r in rows] == [
+        ["0", "dive", "2.00"],
+        ["1", "dive", "1.00"],
+        ["2", "dive", "5.00"],
+    ]
+    assert [r[5] for r in rows] == ["yes", "yes", "no"]
+    assert rows[0][6:8] == ["5.00", "5.00"]
+
+
+def test_summary_without_truth_says_so(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "float.mcap"
+    with McapRecorder(path, FLOAT, utc_ns, backend="python") as rec:
+        rec.write_many(messages(truth=False))
+    code, out, _ = run(["summary", str(path), "--json"], capsys)
+    assert code == 0
+    data = json.loads(out)
+    assert data["truth"] is False
+    assert all(r["true_mean_abs_error_m"] is None for r in data["stops"])  # strict JSON
+    code, out, _ = run(["summary", str(path)], capsys)
+    assert "no sim/truth" in out.splitlines()[0]
+
+
+def crashed_copy(log_dir: Path, cut_last_chunk: bool) -> tuple[Path, int]:
+    """A log as kill -9 (or a power cut mid-write) leaves it: flushed every 20 s, never
+    finished; returns it and how many of its depth estimates were flushed whole."""
+    path = log_dir / "crash-0001.mcap"
+    rec = McapRecorder(path, FLOAT, utc_ns, backend="python")
+    msgs = [m for m in messages() if m.time_s < 150]
+    flushed = 0
+    sizes = []
+    for k in range(0, 150, 20):
+        batch = [m for m in msgs if k <= m.time_s < k + 20]
+        rec.write_many(batch)
+        rec.flush()
+        flushed = sum(isinstance(m, DepthEstimate) for m in msgs if m.time_s < k + 20)
+        sizes.append(rec.statistics().file_bytes)
+    copy = log_dir / "copy.bin"
+    shutil.copy(path, copy)
+    rec.close()
+    shutil.move(copy, path)
+    if cut_last_chunk:
+        with open(path, "r+b") as f:
+            f.truncate(sizes[-2] + 40)  # inside the last chunk: its 10 s are lost
+        flushed -= 10 * 5
+    return path, flushed
+
+
+@pytest.mark.parametrize("cut", [False, True], ids=["killed", "torn"])
+def test_every_tool_reads_a_file_left_by_a_crash(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], cut: bool
+) -> None:
+    path, flushed = crashed_copy(tmp_path, cut)
+    code, out, err = run(["summary", str(path), "--json"], capsys)
+    assert code == 0, err
+    assert "unfinished" in err and err.startswith("seabotd: note: ")
+    data = json.loads(out)
+    assert data["unfinished"] == [str(path)]
+    assert [r["waypoint"] for r in data["stops"]] == [0, 1]
+    code, out, err = run(["export", str(path), "--topic", "depth_estimate"], capsys)
+    assert code == 0, err
+    assert len(out.splitlines()) == 1 + flushed
+    code, out, _ = run(["track", str(path)], capsys)
+    assert code == 0 and json.loads(out)["type"] == "FeatureCollection"
+
+
+def test_the_files_of_a_run_are_read_together(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    first = tmp_path / "run-0001.mcap"
+    rec = McapRecorder(first, FLOAT, utc_ns, backend="python")
+    msgs = messages()
+    rec.write_many(m for m in msgs if m.time_s < 130)
+    second = rec.rotate()
+    rec.write_many(m for m in msgs if m.time_s >= 130)
+    rec.close()
+    code, out, err = run(["summary", str(second), str(first), "--json"], capsys)
+    assert code == 0, err
+    rows = json.loads(out)["stops"]
+    assert [r["waypoint"] for r in rows] == [0, 1, 2]
+    assert rows[1]["duration_s"] == pytest.approx(60.0)  # across the two files
+
+
+# -- export ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "topic", ["depth_estimate", "depth/estimate", f"seabot/{FLOAT}/depth_estimate"]
+)
+def test_export_writes_one_csv_row_per_message(
+    log: Path, capsys: pytest.CaptureFixture[str], topic: str
+) -> None:
+    code, out, err = run(["export", str(log), "--topic", topic], capsys)
+    assert code == 0, err
+    rows = list(csv.reader(io.StringIO(out)))
+    assert rows[0] == [
+        "log_time",
+        "time_s",
+        "depth_m",
+        "velocity_m_s",
+        "v0_m3",
+        "chi_m2",
+        "valid",
+        "depth_var_m2",
+        "velocity_var_m2_s2",
+        "v0_var_m6",
+        "chi_var_m4",
+        "innovation_m",
+        "rejected",
+    ]
+    assert len(rows) == 1 + 260 * 5
+    assert rows[1][0] == str(utc_ns(0.0)) and rows[1][6] == "true"
+    assert float(rows[201][2]) == pytest.approx(depth_at(40.0))
+    times = [int(r[0]) for r in rows[1:]]
+    assert times == sorted(times)
+
+
+def test_export_flattens_the_foxglove_channels(
+    log: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, out, _ = run(["export", str(log), "--topic", "gnss/location"], capsys)
+    assert code == 0
+    rows = list(csv.reader(io.StringIO(out)))
+    assert rows[0][:4] == ["log_time", "timestamp.sec", "timestamp.nsec", "frame_id"]
+    assert len(rows) == 1 + 20  # the fix without a position is not a location
+    cov = rows[0].index("position_covariance")
+    assert json.loads(rows[1][cov])[0] == pytest.approx(9.0)
+
+
+def test_an_unknown_topic_lists_the_topics(log: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, err = run(["export", str(log), "--topic", "depth_truth"], capsys)
+    assert code == 2 and out == ""
+    one_error(
+        err, "no topic 'depth_truth'", f"seabot/{FLOAT}/depth_estimate", f"seabot/{FLOAT}/sim/truth"
+    )
+
+
+# -- track -----------------------------------------------------------------------------
+
+
+def test_track_is_geojson_of_lon_lat(log: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, err = run(["track", str(log)], capsys)
+    assert code == 0, err
+    geo = json.loads(out)
+    assert geo["type"] == "FeatureCollection"
+    (line,) = [f for f in geo["features"] if f["geometry"]["type"] == "LineString"]
+    coords = line["geometry"]["coordinates"]
+    assert len(coords) == 20  # every fix with a position, in time order
+    assert coords[0] == [-3.0, 48.0]  # [lon, lat]
+    assert coords[1] == pytest.approx([-3.0001, 48.0001])
+    assert line["properties"]["float_id"] == FLOAT
+    points = [f for f in geo["features"] if f["geometry"]["type"] == "Point"]
+    assert [p["properties"].get("surfacing") for p in points] == [1, 2, None]
+    assert points[1]["geometry"]["coordinates"] == [-3.01, 48.01]
+    assert points[-1]["properties"]["last"] is True
+
+
+def test_track_without_a_fix_is_an_empty_collection(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "deep.mcap"
+    with McapRecorder(path, FLOAT, utc_ns, backend="python") as rec:
+        rec.write(estimate(1.0, 3.0))
+    code, out, err = run(["track", str(path)], capsys)
+    assert code == 0
+    assert json.loads(out) == {"type": "FeatureCollection", "features": []}
+    assert "no GNSS fix" in err
+
+
+# -- plot ------------------------------------------------------------------------------
+
+
+def test_plot_writes_an_image(
+    log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pytest.importorskip("matplotlib")
+    out_png = tmp_path / "run.png"
+    code, out, err = run(["plot", str(log), "-o", str(out_png)], capsys)
+    assert code == 0, err
+    assert out_png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert out_png.stat().st_size > 20_000  # two axes of curves, not an empty canvas
+    assert f"plot: {out_png}" in out
+
+
+def test_plot_without_matplotlib_says_how_to_get_it(
+    log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    monkeypatch.setitem(sys.modules, "matplotlib.figure", None)
+    code, _, err = run(["plot", str(log), "-o", str(tmp_path / "x.png")], capsys)
+    assert code == 2
+    one_error(err, "matplotlib", "pip install 'seabotd[plot]'")
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_plot_into_a_missing_directory_is_one_line(
+    log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pytest.importorskip("matplotlib")
+    code, _, err = run(["plot", str(log), "-o", str(tmp_path / "no" / "x.png")], capsys)
+    assert code == 2
+    one_error(err, "cannot write")
+
+
+# -- bad input -------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("tool", ["summary", "plot", "export", "track"])
+def test_bad_files_are_one_line_and_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], tool: str
+) -> None:
+    extra = ["--topic", "x"] if tool == "export" else []
+    missing = tmp_path / "nope.mcap"
+    code, _, err = run([tool, str(missing), *extra], capsys)
+    assert code == 2
+    one_error(err, str(missing), "no such file")
+    text = tmp_path / "notes.mcap"
+    text.write_text("a mission report, not a log\n")
+    code, _, err = run([tool, str(text), *extra], capsys)
+    assert code == 2
+    one_error(err, str(text), "not an MCAP file")
+    code, _, err = run([tool, str(tmp_path), *extra], capsys)
+    assert code == 2
+    one_error(err, "directory")
+
+
+def test_usage_errors_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
+    assert log_main([]) == 2
+    assert log_main(["export", "x.mcap"]) == 2  # --topic is required
+    assert log_main(["frobnicate", "x.mcap"]) == 2
+    assert log_main(["--help"]) == 0
+    capsys.readouterr()
+
+
+# -- a real run ------------------------------------------------------------------------
+
+
+def test_the_tools_on_a_simulated_run(
+    tmp_path: Path, run_virtual: RunVirtual, capsys: pytest.CaptureFixture[str]
+) -> None:
+    mission = parse_mission(
+        {"version": 1, "start": "now", "waypoint": [{"depth_m": 1.0, "duration_s": 400}]}
+    )
+    path = tmp_path / "seabot1-20191010T150000Z-0001.mcap"
+    run_virtual(run_daemon(Config(), mission, log_path=path))
+    code, out, err = run(["summary", str(path), "--json"], capsys)
+    assert code == 0, err
+    (stop,) = json.loads(out)["stops"]
+    assert stop["reached"] is True and stop["target_depth_m"] == 1.0
+    assert stop["duration_s"] == pytest.approx(400.0, abs=2.0)
+    assert stop["true_mean_abs_error_m"] < 0.05  # the float holds its depth
+    assert abs(stop["mean_abs_error_m"] - stop["true_mean_abs_error_m"]) < 0.01
+    if "matplotlib" in sys.modules or _has_matplotlib():
+        code, _, err = run(["plot", str(path), "-o", str(tmp_path / "p.png")], capsys)
+        assert code == 0, err
+
+
+def _has_matplotlib() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("matplotlib") is not None
