@@ -74,6 +74,11 @@ def format_mission_check(check: MissionCheck, mission_path: Path, source: str) -
         f"of {check.battery_capacity_wh:g} Wh",
     ]
     lines.append(_arrivals_line(check))
+    if check.iridium_sessions:
+        lines.append(
+            f"Iridium: {check.iridium_sessions} sessions (each surface waypoint and the end), "
+            f"{check.iridium_credits} credits of MO telemetry (MT messages received cost more)"
+        )
     lines.extend(check.violations)
     lines.extend(f"warning: {w}" for w in check.warnings)
     n, w = len(check.violations), len(check.warnings)

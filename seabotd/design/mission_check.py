@@ -81,6 +81,11 @@ class MissionCheck:
     battery_capacity_wh: float
     depth_limit_m: float
     waypoints: tuple[WaypointArrival, ...] = ()
+    iridium_sessions: int = 0
+    """Sessions the mission opens: one per surface waypoint long enough, one at the end."""
+    iridium_credits: int = 0
+    """What their MO messages cost (50-byte credits), when each gets through once;
+    MT messages received cost more (one credit per 50 bytes)."""
 
     @property
     def violations(self) -> tuple[str, ...]:
@@ -107,6 +112,8 @@ class MissionCheck:
             "electronics_energy_wh": num(self.electronics_energy_wh),
             "battery_capacity_wh": self.battery_capacity_wh,
             "depth_limit_m": num(self.depth_limit_m),
+            "iridium_sessions": self.iridium_sessions,
+            "iridium_credits": self.iridium_credits,
             "violations": list(self.violations),
             "warnings": list(self.warnings),
             "findings": [f.to_json() for f in self.findings],
@@ -131,6 +138,21 @@ def _limit(cfg: Config) -> tuple[float, str]:
         (physical, "the depth where the piston can no longer compensate compressibility"),
     ]
     return min(limits, key=lambda limit: limit[0])
+
+
+def iridium_sessions(mission: Mission, cfg: Config) -> tuple[int, int]:
+    """The Iridium sessions a mission opens (seabotd.iridium.task: each surface waypoint
+    with at least `MIN_BUDGET_S`, and the end of the mission) and the credits of their
+    MO messages; (0, 0) with `[iridium] enabled = false`."""
+    from seabotd.iridium.codec import MO_CREDIT_BYTES, TELEMETRY_BYTES
+    from seabotd.iridium.task import MIN_BUDGET_S
+
+    if not cfg.iridium.enabled:
+        return 0, 0
+    z_f = cfg.control.transition_depth_m
+    legs = sum(1 for w in mission.waypoint if w.depth_m < z_f and w.duration_s >= MIN_BUDGET_S)
+    sessions = legs + 1
+    return sessions, sessions * -(-TELEMETRY_BYTES // MO_CREDIT_BYTES)
 
 
 def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
@@ -253,7 +275,10 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
                 f"needed, capacity {capacity:g} Wh",
             )
         )
+    sessions, credits = iridium_sessions(mission, cfg)
     return MissionCheck(
+        iridium_sessions=sessions,
+        iridium_credits=credits,
         findings=tuple(findings),
         predicted_duration_s=duration_s,
         predicted_energy_wh=total_wh,

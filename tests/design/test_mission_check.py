@@ -582,3 +582,22 @@ def test_a_stop_too_short_at_any_velocity() -> None:
         check.violations
     )
     assert check.waypoints[2].sinking_s == pytest.approx(127.8, abs=0.1)
+
+
+def test_the_iridium_sessions_and_their_credits_are_counted() -> None:
+    from seabotd.mission.model import parse_mission
+
+    legs = [(0.0, 300), (2.0, 600), (0.0, 20), (2.0, 600), (0.0, 300)]
+    mission = parse_mission(
+        {
+            "version": 1,
+            "start": "now",
+            "waypoint": [{"depth_m": d, "duration_s": t} for d, t in legs],
+        }
+    )
+    check = check_mission(mission, Config())
+    # Two surface waypoints long enough for a session (20 s is not), and the end.
+    assert (check.iridium_sessions, check.iridium_credits) == (3, 3)
+    assert check.to_json()["iridium_sessions"] == 3
+    off = Config.model_validate({"iridium": {"enabled": False}})
+    assert check_mission(mission, off).iridium_sessions == 0
