@@ -35,7 +35,17 @@ DEFAULT_ROUTER = "tcp/0.0.0.0:7447"
 
 
 class ShoreError(SeabotError):
-    """A shore tool cannot do what it was asked (bad input, no session)."""
+    """A shore tool cannot do what it was asked (bad input): exit 2."""
+
+
+class Unreachable(ShoreError):
+    """No session could be opened with the given endpoints: exit 1."""
+
+
+def _zenoh_reason(exc: BaseException) -> str:
+    """Zenoh's message, without the Rust source location it appends."""
+    text = " ".join(str(exc).split())
+    return text.split(" at /", 1)[0][:200]
 
 
 def _fail(message: str, code: int = EXIT_USAGE) -> int:
@@ -76,7 +86,7 @@ def open_session(connect: Sequence[str]) -> Iterator[Any]:
         session = zenoh.open(session_config(mode, connect))
     except Exception as exc:  # zenoh.ZError: nothing to connect to
         where = ", ".join(connect)
-        raise ShoreError(f"cannot reach {where}: {' '.join(str(exc).split())[:200]}") from None
+        raise Unreachable(f"cannot reach {where}: {_zenoh_reason(exc)}") from None
     try:
         yield session
     finally:
@@ -306,7 +316,7 @@ def router_main(args: argparse.Namespace) -> int:
     try:
         session = zenoh.open(session_config("router", args.connect, listen))
     except Exception as exc:
-        return _fail(f"cannot listen on {', '.join(listen)}: {' '.join(str(exc).split())[:200]}")
+        return _fail(f"cannot listen on {', '.join(listen)}: {_zenoh_reason(exc)}")
     print(f"seabotd shore: router listening on {', '.join(listen)}", file=sys.stderr, flush=True)
     try:
         _wait_for_stop()
@@ -542,6 +552,8 @@ def shore_main(argv: Sequence[str]) -> int:
     args = build_parser().parse_args(list(argv))
     try:
         code: int = args.main(args)
+    except Unreachable as exc:
+        return _fail(str(exc), EXIT_REFUSED)
     except SeabotError as exc:
         return _fail(str(exc))
     except KeyboardInterrupt:

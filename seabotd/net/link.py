@@ -205,7 +205,7 @@ class FloatLink:
                 if not warned:
                     _log.warning(
                         "zenoh session not open (%s): retrying every %g s",
-                        " ".join(str(exc).split())[:200],
+                        " ".join(str(exc).split()).split(" at /", 1)[0][:200],
                         self.cfg.zenoh.reopen_s,
                     )
                     warned = True

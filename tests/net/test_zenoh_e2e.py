@@ -211,6 +211,29 @@ def test_signed_surface_brings_the_float_up_and_forgeries_change_nothing(shore: 
     assert (shore.tmp / "counter").read_text().strip() == "101"
 
 
+def test_abort_latches_an_emergency_that_clears_only_at_the_surface(shore: Shore) -> None:
+    shore.float("f1")
+
+    def safety() -> dict[str, Any]:
+        state = shore.state("f1")
+        assert state is not None
+        result: dict[str, Any] = state["topics"]["safety_status"]
+        return result
+
+    wait_for(lambda: shore.state("f1"), 30, "the float")
+    early = shore.command("f1", shore.signed("f1", 1, "clear-emergency"))
+    assert early["accepted"] is False and early["reason"] == "no emergency to clear"
+    assert shore.command("f1", shore.signed("f1", 2, "abort"))["accepted"] is True
+    wait_for(lambda: safety()["emergency"], 10, "the emergency")
+    assert safety()["reason"] == "operator abort"
+    if not safety()["surfaced"]:
+        too_soon = shore.command("f1", shore.signed("f1", 3, "clear-emergency"))
+        assert too_soon["accepted"] is False and "surface" in too_soon["reason"]
+    wait_for(lambda: safety()["surfaced"], 60, "the float known at the surface")
+    assert shore.command("f1", shore.signed("f1", 4, "clear-emergency"))["accepted"] is True
+    wait_for(lambda: not safety()["emergency"], 10, "the emergency cleared")
+
+
 def test_an_uploaded_mission_runs_after_the_current_one(shore: Shore, tmp_path: Path) -> None:
     upload = tmp_path / "next.toml"
     upload.write_text(

@@ -1,0 +1,97 @@
+"""The shore tools' bad input, unreachable endpoints, and the watch table's rows."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from seabotd.keys import write_new_key
+from seabotd.shore import float_row, format_table, shore_main
+
+
+def one_error(capsys: pytest.CaptureFixture[str]) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert "Traceback" not in err[0]
+    return err[0]
+
+
+@pytest.fixture
+def key(tmp_path: Path) -> Path:
+    path = tmp_path / "k.key"
+    write_new_key(path)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["command", "f1", "set", "piston.mode=1"], "'piston.mode' cannot be set"),
+        (["command", "f1", "set", "safety.min_pack_v=nan"], "not a finite number"),
+        (["command", "f1", "set", "safety.min_pack_v=ten"], "not a number"),
+        (["command", "f1", "set"], "set needs KEY=VALUE"),
+        (["command", "f1", "ping", "extra"], "ping takes no argument"),
+    ],
+)
+def test_bad_commands_are_one_line_and_exit_2(
+    argv: list[str], message: str, key: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert shore_main([*argv, "--key-file", str(key)]) == 2
+    assert message in one_error(capsys)
+
+
+def test_a_missing_key_file_and_a_bad_mission_are_exit_2(
+    tmp_path: Path, key: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert shore_main(["command", "f1", "ping", "--key-file", str(tmp_path / "nope")]) == 2
+    assert "no such file" in one_error(capsys)
+    bad = tmp_path / "m.toml"
+    bad.write_text("version = 1\n[[waypoint]]\ndepth_m = -3\nduration_s = 60\n")
+    assert shore_main(["mission", "upload", str(bad), "--float", "f1", "--key-file", str(key)]) == 2
+    assert "depth_m" in one_error(capsys)
+
+
+def test_keygen_never_overwrites(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "new.key"
+    assert shore_main(["keygen", str(path)]) == 0
+    first = path.read_text()
+    capsys.readouterr()
+    assert shore_main(["keygen", str(path)]) == 2
+    assert "exists already" in one_error(capsys)
+    assert path.read_text() == first
+
+
+def test_an_unreachable_router_is_exit_1(key: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["command", "f1", "ping", "--key-file", str(key), "--connect", "tcp/127.0.0.1:1"]
+    assert shore_main(argv) == 1
+    line = one_error(capsys)
+    assert line.startswith("seabotd: error: cannot reach tcp/127.0.0.1:1")
+    assert ".rs:" not in line  # zenoh's source location is left out
+
+
+def test_a_row_from_a_state_and_from_nothing() -> None:
+    state = {
+        "float_id": "f1",
+        "time_s": 100.0,
+        "utc": "2026-12-17T06:00:00Z",
+        "topics": {
+            "depth_estimate": {"depth_m": 4.2},
+            "depth_setpoint": {"depth_m": 5.0, "phase": "dive", "waypoint": 1},
+            "safety_status": {"emergency": True, "reason": "leak: humidity 80 %"},
+            "battery_state": {"lowest_v": 11.9, "remaining_wh": 100.0},
+            "gnss_fix": {"time_s": 40.0, "fix_quality": 1, "lat_deg": 48.2, "lon_deg": -3.0},
+        },
+    }
+    row = float_row(state)
+    assert row["depth_m"] == 4.2 and row["phase"] == "dive" and row["waypoint"] == 1
+    assert row["safety"] == "EMERGENCY: leak: humidity 80 %"
+    assert row["fix_age_s"] == 60.0 and row["lat_deg"] == 48.2
+    empty = float_row({"float_id": "f2"})
+    assert empty["depth_m"] is None and empty["safety"] is None
+    nan = float_row({"float_id": "f3", "topics": {"depth_estimate": {"depth_m": math.nan}}})
+    assert nan["depth_m"] is None
+    table = format_table([row, empty]).splitlines()
+    assert table[0].startswith("float") and table[1].startswith("f1") and "4.20" in table[1]
+    assert format_table([]).endswith("(no float seen yet)")
