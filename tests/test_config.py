@@ -498,3 +498,11 @@ def test_default_toml_spells_out_every_key() -> None:
 def test_a_config_nested_too_deeply_is_one_line(tmp_path: Path) -> None:
     path = write(tmp_path, "a = " + "[" * 5000 + "]" * 5000 + "\n")
     assert refusal(path) == f"{path}: malformed TOML: nested too deeply to read"
+
+
+def test_the_float_configuration_loads_and_enables_the_links() -> None:
+    cfg = load_config(REPO / "config" / "float.toml")
+    assert cfg.zenoh.enabled and cfg.zenoh.listen == ("tcp/0.0.0.0:7447",)
+    assert cfg.commands.key_file == "/etc/seabotd/command.key"
+    assert cfg.iridium.key_file == "/etc/seabotd/iridium.key"
+    assert cfg.commands.counter_file != cfg.iridium.counter_file
