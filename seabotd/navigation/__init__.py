@@ -1,0 +1,1 @@
+"""Surface navigation: the two thrusters steer the float to a GNSS target (docs/navigation.md)."""
