@@ -32,6 +32,7 @@ import tempfile
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from importlib import resources
 from pathlib import Path
@@ -45,8 +46,9 @@ from seabotd.config import Config, format_validation_error, load_config
 from seabotd.errors import ConfigError, SeabotError
 from seabotd.hardware import hardware_devices
 from seabotd.mission.accept import accept_mission
-from seabotd.mission.model import Mission, load_mission
+from seabotd.mission.model import Mission, format_mission, load_mission
 from seabotd.sim.report import format_summary
+from seabotd.state import FloatState, StateFile
 
 if TYPE_CHECKING:
     from seabotd.daemon import RunResult
@@ -103,6 +105,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--log-dir", type=Path, default=Path("runs"), help="MCAP directory (runs/)")
     p.add_argument("--no-log", action="store_true", help="do not record MCAP")
+    p.add_argument(
+        "--state-dir",
+        type=Path,
+        help="keep the float's progress here: a restart resumes the unfinished mission "
+        "(on the float: /var/lib/seabotd; in simulation: none unless given)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--float-id", help="this float's id (default: the configuration's float_id)")
     p.add_argument(
@@ -232,6 +240,16 @@ def run(args: argparse.Namespace) -> int:
         return _fail(str(exc), EXIT_USAGE)
     except ArithmeticError as exc:  # the envelope's rules overflow at extreme values
         return _fail(f"{mission_path}: the mission check cannot be computed ({exc})", EXIT_USAGE)
+    try:
+        kept = _state(args, mission, mission_path)
+    except SeabotError as exc:
+        return _fail(str(exc), EXIT_USAGE)
+    if kept.already_done:
+        return EXIT_OK
+    state_file, resume, latched, mission = kept.file, kept.resume, kept.latched, kept.mission
+    if resume is not None and resume.world and args.sim:
+        # The simulated clock goes on from the checkpoint, as the float's world does.
+        cfg = cfg.model_copy(update={"sim": cfg.sim.model_copy(update={"start_utc": resume.utc})})
     logging_on = not args.no_log and cfg.recorder.enabled
     if logging_on:
         problem = _log_dir_problem(args.log_dir)
@@ -243,7 +261,9 @@ def run(args: argparse.Namespace) -> int:
                 f"hardware mode needs the float's I2C bus {cfg.i2c.device}; on a laptop use --sim",
                 EXIT_FAILED,
             )
-        return _run_hardware(cfg, mission, args, logging_on, (key, counters, mt_key, mt_counters))
+        return _run_hardware(
+            cfg, mission, args, logging_on, (key, counters, mt_key, mt_counters), kept
+        )
     real = hardware_devices(cfg)
     if real and args.speed != 1.0:
         # A real device lives in real time: so must the simulated float around it.
@@ -289,6 +309,9 @@ def run(args: argparse.Namespace) -> int:
             iridium_key=mt_key,
             iridium_counters=mt_counters,
             link_ready=_announce_link,
+            state=state_file,
+            resume=resume,
+            latched=latched,
         ),
     )
     if progress is not None:
@@ -305,6 +328,54 @@ def run(args: argparse.Namespace) -> int:
             f"({result.sim_time_s / max(result.wall_time_s, 1e-9):.0f}x real time)"
         )
     return _failed(result, code)
+
+
+@dataclass(frozen=True)
+class _Kept:
+    """What the state directory says of this start (`seabotd.state`)."""
+
+    file: StateFile | None
+    mission: Mission
+    resume: FloatState | None = None
+    latched: str = ""
+    already_done: bool = False
+
+
+def _state(args: argparse.Namespace, mission: Mission, mission_path: Path) -> _Kept:
+    """Read `--state-dir`: an unfinished mission is resumed (whatever `--mission` says),
+    the mission given is not dived again when the state says it ran to its end, and a
+    latched emergency is carried into whatever runs."""
+    from seabotd.state import StateFile, mission_digest
+
+    if args.state_dir is None:
+        return _Kept(None, mission)
+    file = StateFile(args.state_dir)
+    problem = file.problem()
+    if problem is not None:
+        raise ConfigError(problem)
+    previous = file.load()
+    if previous is None or not previous.mission_toml:
+        return _Kept(file, mission, latched=previous.emergency if previous else "")
+    if not previous.done:
+        import tomllib
+
+        from seabotd.mission.model import parse_mission
+
+        resumed = parse_mission(tomllib.loads(previous.mission_toml), f"{file.path}: mission")
+        print(
+            f"seabotd: resuming the unfinished mission of {file.path} (waypoint "
+            f"{previous.waypoint}, {previous.phase or 'starting'}, started {previous.start_utc})",
+            file=sys.stderr,
+        )
+        return _Kept(file, resumed, resume=previous, latched=previous.emergency)
+    if previous.origin_sha256 == mission_digest(format_mission(mission)):
+        print(
+            f"seabotd: {mission_path} was run to its end already ({file.path}, "
+            f"{previous.utc}): not diving it again (remove that file to run it again)",
+            file=sys.stderr,
+        )
+        return _Kept(file, mission, already_done=True)
+    return _Kept(file, mission, latched=previous.emergency)
 
 
 def _announce_link(link: FloatLink) -> None:
@@ -407,6 +478,7 @@ def _run_hardware(
     args: argparse.Namespace,
     log: bool,
     keys: tuple[bytes | None, CounterStore, bytes | None, CounterStore],
+    kept: _Kept,
 ) -> int:
     from seabotd.daemon import run_missions
     from seabotd.hardware import float_hardware
@@ -439,6 +511,9 @@ def _run_hardware(
             iridium_key=keys[2],
             iridium_counters=keys[3],
             link_ready=_announce_link,
+            state=kept.file,
+            resume=kept.resume,
+            latched=kept.latched,
         ),
     )
     _print_logs(logs)

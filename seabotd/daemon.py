@@ -16,7 +16,7 @@ from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from seabotd.bus import Bus
 from seabotd.clock import GnssUtcClock, parse_utc
@@ -37,7 +37,7 @@ from seabotd.drivers.thrusters import run_thrusters
 from seabotd.drivers.tsys01 import run_water_temperature
 from seabotd.hardware import Hardware, SpiOpener
 from seabotd.messages import DepthEstimate, GnssFix, PistonCommand, SafetyStatus, SimTruth
-from seabotd.mission.model import Mission
+from seabotd.mission.model import Mission, format_mission
 from seabotd.mission.plan import MissionPlan
 from seabotd.mission.runner import RECALLED, REPLACED, run_mission
 from seabotd.net.link import CounterStore, FloatLink, MissionDesk
@@ -49,6 +49,7 @@ from seabotd.recorder import open_recorder, run_recorder
 from seabotd.safety.rules import SafetyLimits, SurfacingMonitor
 from seabotd.safety.watchdog import run_safety
 from seabotd.sim.report import MissionReport, MissionSummary
+from seabotd.state import FloatState, StateFile, StateKeeper, mission_digest
 
 
 @dataclass(frozen=True, slots=True)
@@ -59,6 +60,8 @@ class RunResult:
     wall_time_s: float
     failure: str | None = None
     """Why the mission did not run as planned (an emergency, a device, a rule): exit 1."""
+    failure_is_preflight: bool = False
+    """The float refused to dive (the preflight checks): the mission never started."""
 
 
 _log = logging.getLogger("seabotd.daemon")
@@ -226,6 +229,7 @@ async def run_daemon(
     notifier: SystemdNotifier | None = None,
     desk: MissionDesk | None = None,
     iridium: IridiumTask | None = None,
+    keeper: StateKeeper | None = None,
 ) -> RunResult:
     """Run `mission` to its end on `hardware`: the simulated float when None (on the
     running loop's clock, virtual when it is a `VirtualTimeLoop`). `notifier` tells
@@ -263,6 +267,7 @@ async def run_daemon(
             sim_time_s=loop.time() - t0,
             wall_time_s=time.perf_counter() - wall0,
             failure=refused,
+            failure_is_preflight=True,
         )
 
     def submerged() -> bool:
@@ -314,6 +319,7 @@ async def run_daemon(
                     cfg.piston,
                     cfg.float.piston_tick_volume_m3,
                     stroke_ticks=cfg.float.piston_stroke_ticks,
+                    resume_ticks=keeper.resume_ticks() if keeper is not None else None,
                 ),
                 name="piston",
             )
@@ -332,10 +338,16 @@ async def run_daemon(
             tg.create_task(_imu(bus, cfg, hardware.spi["imu"], submerged), name="imu")
             if isinstance(utc, GnssUtcClock):
                 tg.create_task(_learn_utc(bus, utc), name="utc")
-            tg.create_task(run_depth_control(bus, cfg), name="depth_control")
+            resume_pa = keeper.resume_surface_pa() if keeper is not None else math.nan
+            tg.create_task(run_depth_control(bus, cfg, resume_pa), name="depth_control")
+            latched = keeper.state.emergency if keeper is not None else ""
             tg.create_task(
-                run_safety(bus, limits, surfacing, cfg.safety.confirm_samples), name="safety"
+                run_safety(bus, limits, surfacing, cfg.safety.confirm_samples, latched),
+                name="safety",
             )
+            if keeper is not None:
+                keeper.resumed()
+                tg.create_task(keeper.run(bus), name="state")
             tg.create_task(mission_task(), name="mission")
             if iridium is not None:
 
@@ -357,6 +369,21 @@ async def run_daemon(
         wall_time_s=time.perf_counter() - wall0,
         failure=outcome[0] if outcome else None,
     )
+
+
+def _warm(cfg: Config, resume: FloatState | None) -> Config:
+    """`cfg` with the EKF's priors taken from the estimates saved before a restart."""
+    if resume is None or not resume.warm:
+        return cfg
+    estimation = cfg.estimation.model_copy(
+        update={
+            "v0_prior_m3": resume.v0_m3,
+            "chi_prior_m2": resume.chi_m2,
+            "v0_sigma_m3": math.sqrt(resume.v0_var_m6),
+            "chi_sigma_m2": math.sqrt(resume.chi_var_m4),
+        }
+    )
+    return cfg.model_copy(update={"estimation": estimation})
 
 
 def _with_overrides(cfg: Config, overrides: dict[str, float]) -> Config:
@@ -389,19 +416,35 @@ async def run_missions(
     iridium_counters: CounterStore | None = None,
     link_ready: Callable[[FloatLink], None] | None = None,
     bus: Bus | None = None,
+    state: StateFile | None = None,
+    resume: FloatState | None = None,
+    latched: str = "",
 ) -> list[RunResult]:
     """Run `mission`, then every mission accepted (over Zenoh or Iridium) while it ran,
     each one once the last was at a safe point (the surface), on one bus and one float
     (one simulated world). With `[zenoh] enabled` the float's link runs for the whole
     time, whatever mission runs; with `[iridium] enabled` a session closes each mission
     that ends at the surface. `bus` and `hardware` (when given, built on that bus) let a
-    caller watch the float and its simulated world."""
+    caller watch the float and its simulated world. With `state`, progress is kept in
+    it (`seabotd.state`); `resume` is the state of an unfinished run of `mission` to take
+    up again: its UTC start, its warm EKF, its latched emergency, its simulated world;
+    `latched` an emergency latched before a restart, when a new mission is asked."""
     loop = asyncio.get_running_loop()
     bus = Bus() if bus is None else bus
     if hardware is None:
         from seabotd.sim.hardware import sim_hardware
 
-        hardware, _ = sim_hardware(cfg, mission, loop, bus.publish)
+        hardware, world = sim_hardware(cfg, mission, loop, bus.publish)
+        if resume is not None and resume.world:
+            world.restore(resume.world)
+        snapshot: Callable[[], dict[str, Any]] | None = world.snapshot
+    else:
+        snapshot = None
+    keeper = None
+    if state is not None:
+        kept = resume or FloatState(emergency=latched)
+        rho_g = cfg.float.water_density_kg_m3 * cfg.float.gravity_m_s2
+        keeper = StateKeeper(state, kept, hardware.utc.now, snapshot, rho_g)
     desk = MissionDesk()
     link: FloatLink | None = None
     link_task: asyncio.Task[None] | None = None
@@ -420,10 +463,21 @@ async def run_missions(
     results: list[RunResult] = []
     try:
         current: Mission | None = mission
-        run_cfg = cfg
+        run_cfg = _warm(cfg, resume)
         while current is not None:
             desk.current = current
-            desk.start = hardware.utc.now() if current.start == "now" else current.start
+            resuming = resume is not None and resume.mission_toml and not results
+            origin = (
+                resume.origin_sha256
+                if resume is not None and resuming
+                else mission_digest(format_mission(current))
+            )
+            start = hardware.utc.now() if current.start == "now" else current.start
+            assert isinstance(start, datetime)
+            desk.start = start
+            current = current.model_copy(update={"start": start})
+            if keeper is not None:
+                keeper.begin(origin, format_mission(current), start)
             result = await run_daemon(
                 run_cfg,
                 current,
@@ -434,8 +488,11 @@ async def run_missions(
                 notifier=notifier,
                 desk=desk,
                 iridium=iridium,
+                keeper=keeper,
             )
             results.append(result)
+            if keeper is not None and not result.failure_is_preflight:
+                keeper.finish()
             current = None
             if iridium is not None and result.failure != REPLACED and iridium.at_surface():
                 # After a replacement the surface waypoint's session just took place.

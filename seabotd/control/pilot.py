@@ -28,6 +28,26 @@ class DepthPilot:
         self._surface_since = -math.inf  # the float is assumed at rest at the surface at start
         self._last_reading_s = -math.inf
 
+    def resume(self, time_s: float, surface_pa: float, pressure_pa: float, v_m: float) -> float:
+        """Take up a dive after a restart: the surface pressure measured before it, the
+        float where `pressure_pa` says, the piston where it is (`v_m`). Below the
+        transition depth the controller regulates at once; shallower, it goes on
+        descending; at the surface nothing changes. Returns the depth."""
+        ref = self.surface_ref
+        ref.pressure_pa, ref.measured, ref.settled = surface_pa, True, True
+        z = depth_m(pressure_pa, surface_pa, self.rho_g)
+        if z < self.ctl.surface_depth_m:
+            return z
+        self.ekf.start_at(z)
+        ctl = self.controller
+        ctl.mode = "control" if z >= self.ctl.transition_depth_m else "descend"
+        ctl.volume_m3 = v_m
+        ctl.setpoint_ticks = round(-v_m / ctl.tick)
+        self._surface_since = math.nan
+        self._last_reading_s = time_s
+        self._last_t = time_s
+        return z
+
     def step(
         self, time_s: float, pressure_pa: float | None, v_m: float, target: Target
     ) -> tuple[DepthEstimate, PistonCommand]:

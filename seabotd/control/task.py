@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import logging
+import math
+
 from seabotd.bus import Bus
 from seabotd.config import Config
 from seabotd.control.pilot import DepthPilot
@@ -17,18 +20,23 @@ from seabotd.mission.plan import Target
 _WAITING = Target("waiting", -1, 0.0, 0.0)
 
 
+_log = logging.getLogger("seabotd.control")
+
+
 def target_of(sp: DepthSetpoint | None) -> Target:
     if sp is None:
         return _WAITING
     return Target(sp.phase, sp.waypoint, sp.depth_m, sp.limit_velocity_m_s)  # type: ignore[arg-type]
 
 
-async def run_depth_control(bus: Bus, cfg: Config) -> None:
+async def run_depth_control(bus: Bus, cfg: Config, resume_surface_pa: float = math.nan) -> None:
     """Feed each pressure reading to the pilot; publish its estimate and piston command.
 
     The pressure task publishes a sample every period, an invalid one when the sensor
     did not answer, on which the EKF predicts alone. Safety outranks the mission:
-    after an emergency the command is the piston fully out.
+    after an emergency the command is the piston fully out. `resume_surface_pa` (a
+    restart mid-dive, `seabotd.state`): the surface pressure measured before it; the
+    pilot takes up the dive from the first reading and piston state.
     """
     pilot = DepthPilot(cfg.float, cfg.estimation, cfg.control)
     samples = bus.subscribe(PressureSample, maxsize=16)
@@ -38,6 +46,10 @@ async def run_depth_control(bus: Bus, cfg: Config) -> None:
             sample = await samples.get()
             pressure = sample.pressure_pa if sample.valid else None
             piston = bus.latest(PistonState)
+            if math.isfinite(resume_surface_pa) and pressure is not None and piston is not None:
+                z = pilot.resume(sample.time_s, resume_surface_pa, pressure, piston.volume_m3)
+                _log.warning("resumed at %.2f m (surface pressure %.0f Pa)", z, resume_surface_pa)
+                resume_surface_pa = math.nan
             v_m = piston.volume_m3 if piston is not None else 0.0
             safety = bus.latest(SafetyStatus)
             if safety is not None and safety.emergency:

@@ -112,8 +112,6 @@ class MissionCheck:
             "electronics_energy_wh": num(self.electronics_energy_wh),
             "battery_capacity_wh": self.battery_capacity_wh,
             "depth_limit_m": num(self.depth_limit_m),
-            "iridium_sessions": self.iridium_sessions,
-            "iridium_credits": self.iridium_credits,
             "violations": list(self.violations),
             "warnings": list(self.warnings),
             "findings": [f.to_json() for f in self.findings],
@@ -121,6 +119,8 @@ class MissionCheck:
                 {k: num(v) if isinstance(v, float) else v for k, v in w.to_json().items()}
                 for w in self.waypoints
             ],
+            "iridium_sessions": self.iridium_sessions,
+            "iridium_credits": self.iridium_credits,
         }
 
 

@@ -434,8 +434,42 @@ def _implausible_unreferenced(state: PistonBoardState, stroke_ticks: int) -> str
     return ""
 
 
+RESUME_TOLERANCE_TICKS = 20
+"""A board whose count is this close to the one saved before a restart kept its reference."""
+
+
+async def _kept_reference(board: PistonBoard, resume_ticks: int) -> bool:
+    """After a restart of the daemon under water: the board (which runs on its own) still
+    counts from the reference of its last reset, where the state saved it. A board that
+    was itself power-cycled counts from wherever it woke up and must be reset."""
+    try:
+        state = await board.read_state()
+    except DeviceError as exc:
+        _log.warning("piston: cannot read the board to resume (%s): reset", exc)
+        return False
+    kept = (
+        state.mode == "regulation"
+        and not (state.switch_in and state.switch_out)
+        and abs(state.position_ticks - resume_ticks) <= RESUME_TOLERANCE_TICKS
+    )
+    if kept:
+        _log.warning("piston: the board kept its reference (%d ticks): no reset", resume_ticks)
+    else:
+        _log.warning(
+            "piston: the board counts %d ticks (mode %s), %d were saved: reset",
+            state.position_ticks,
+            state.mode,
+            resume_ticks,
+        )
+    return kept
+
+
 async def _start(
-    board: PistonBoard, health: HealthReporter, cfg: PistonConfig, stroke_ticks: int
+    board: PistonBoard,
+    health: HealthReporter,
+    cfg: PistonConfig,
+    stroke_ticks: int,
+    resume_ticks: int | None = None,
 ) -> None:
     """Version check, motor on, reset, and wait for the board to be referenced at tick 0.
 
@@ -459,6 +493,10 @@ async def _start(
                             FIRMWARE_VERSION,
                         )
                     await board.motor(True)
+                    if resume_ticks is not None and await _kept_reference(board, resume_ticks):
+                        health.up(loop.time())
+                        return
+                    resume_ticks = None
                     await board.reset()
                     health.up(loop.time())
                     break
@@ -523,6 +561,7 @@ async def run_piston(
     tick_volume_m3: float,
     *,
     stroke_ticks: int = 2400,
+    resume_ticks: int | None = None,
 ) -> None:
     """Drive the piston from the newest `PistonCommand` and publish `PistonState` forever.
 
@@ -536,13 +575,15 @@ async def run_piston(
     Each block is judged by a `PistonMonitor` (`stroke_ticks`: `FloatConfig`'s): garbage
     and stuck blocks are not published, a jam is; each fault is reported through
     `DeviceHealth` once down and once back. On exit the piston is sent out.
+    `resume_ticks` (a restart under water, `seabotd.state`): the count saved before it;
+    a board that still counts there is not reset (a reset drives the piston out).
     """
     loop = asyncio.get_running_loop()
     board = PistonBoard(i2c, cfg)
     health = HealthReporter(bus, "piston", _log)
     commands = bus.subscribe(PistonCommand, maxsize=8)
     try:
-        await _start(board, health, cfg, stroke_ticks)
+        await _start(board, health, cfg, stroke_ticks, resume_ticks)
         # Commands sent during the reset are not lost: the newest one is on the bus.
         latest = bus.latest(PistonCommand)
         commanded_at = loop.time() if latest is None else latest.time_s

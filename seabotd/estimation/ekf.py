@@ -107,6 +107,11 @@ class DepthEkf:
         self._since_update_s = math.inf
         self._candidates.clear()
 
+    def start_at(self, z: float, dz: float = 0.0, var_dz: float = 1e-4) -> None:
+        """Start from a known depth (a restart under water), keeping V0 and chi."""
+        self._pin(dz, z, var_dz)
+        self._last_z = z
+
     @property
     def valid(self) -> bool:
         c = self.cfg

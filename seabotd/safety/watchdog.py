@@ -69,8 +69,14 @@ def _obey(
 
 
 async def run_safety(
-    bus: Bus, limits: SafetyLimits, surfacing: SurfacingMonitor, confirm_samples: int = 3
+    bus: Bus,
+    limits: SafetyLimits,
+    surfacing: SurfacingMonitor,
+    confirm_samples: int = 3,
+    latched: str = "",
 ) -> None:
+    """`latched`: an emergency raised before a restart (the state), latched from the
+    start until a command clears it."""
     loop = asyncio.get_running_loop()
     health = bus.subscribe(DeviceHealth, maxsize=64)
     inside: Subscription[InternalSample | BatteryState] = bus.subscribe(
@@ -86,7 +92,9 @@ async def run_safety(
     in_range_since = now
     piston_fault = ""
     piston_bad_since = now
-    reason: str | None = None
+    reason: str | None = latched or None
+    if reason is not None:
+        _log.error("emergency still latched from before the restart: %s", reason)
     try:
         while True:
             now = loop.time()

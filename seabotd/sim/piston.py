@@ -131,6 +131,21 @@ class PistonBoardEmulator(I2CDevice):
         self._since_write_s = 0.0
         self._watchdog_emergency = False
 
+    def checkpoint(self) -> dict[str, float]:
+        """What the board keeps through a restart of the Pi (it runs on its own)."""
+        return {
+            "position_ticks": self.position_exact,
+            "offset_ticks": self._offset,
+            "setpoint_ticks": float(self._setpoint),
+            "motor_time_s": self.motor_time_s,
+        }
+
+    def restore(self, saved: dict[str, float]) -> None:
+        self.position_exact = min(max(float(saved["position_ticks"]), 0.0), self._stroke)
+        self._offset = float(saved["offset_ticks"])
+        self._setpoint = int(saved["setpoint_ticks"])
+        self.motor_time_s = float(saved["motor_time_s"])
+
     # ------------------------------------------------------------ observation
 
     @property

@@ -87,6 +87,15 @@ class BatteryModel:
     def remaining_wh(self) -> float:
         return sum(self._energy)
 
+    @property
+    def pack_energy_wh(self) -> tuple[float, ...]:
+        return tuple(self._energy)
+
+    def restore(self, pack_energy_wh: list[float]) -> None:
+        if len(pack_energy_wh) != PACKS:
+            raise ValueError(f"{PACKS} packs expected")
+        self._energy = [min(max(float(e), 0.0), self._pack_wh) for e in pack_energy_wh]
+
     def soc(self) -> tuple[float, ...]:
         return tuple(e / self._pack_wh for e in self._energy)
 

@@ -19,7 +19,7 @@ import math
 import random
 from collections.abc import Callable
 from datetime import UTC, datetime
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from seabotd.config import Config
 from seabotd.messages import SimTruth
@@ -194,6 +194,32 @@ class SimWorld:
             yaw_rate_deg_s=d.yaw_rate_deg_s,
             temperature_c=self.air.temperature_c,
         )
+
+    def snapshot(self) -> dict[str, object]:
+        """The world's state now (`restore` takes it back): the float's depth, velocity,
+        piston, position, heading and batteries."""
+        self.advance()
+        d = self.drift
+        return {
+            "time_s": self.time_s,
+            "z_m": self.physics.z,
+            "dz_m_s": self.physics.dz,
+            "piston": self.piston.checkpoint(),
+            "lat_deg": d.lat_deg,
+            "lon_deg": d.lon_deg,
+            "heading_deg": d.heading_deg,
+            "battery_wh": list(self.battery.pack_energy_wh),
+        }
+
+    def restore(self, saved: dict[str, Any]) -> None:
+        """Put the float back where `snapshot` saw it (the world's clock is the loop's)."""
+        self.physics.z = float(saved["z_m"])
+        self.physics.dz = float(saved["dz_m_s"])
+        self.piston.restore(saved["piston"])
+        d = self.drift
+        d.lat_deg, d.lon_deg = float(saved["lat_deg"]), float(saved["lon_deg"])
+        d.heading_deg = float(saved["heading_deg"]) % 360.0
+        self.battery.restore(saved["battery_wh"])
 
     def antenna_out_of_water(self) -> bool:
         """The GNSS and Iridium antennas are on top of the hull: out of the water while

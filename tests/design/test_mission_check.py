@@ -510,6 +510,8 @@ def test_json_keeps_its_keys_and_adds_the_waypoints() -> None:
         "warnings",
         "findings",
         "waypoints",
+        "iridium_sessions",
+        "iridium_credits",
     ]
     assert data["violations"] == list(check.violations)
     assert all(isinstance(v, str) for v in data["violations"])

@@ -1,0 +1,295 @@
+"""The float's persisted progress (`--state-dir`, docs/architecture.md "State").
+
+One JSON file, `state.json`, rewritten atomically (a temporary file beside it, fsync,
+rename, fsync of the directory) so that a power cut leaves either the old or the new
+state, never half of one. It holds the mission being run (its text and its hash), its
+UTC start, whether it is done, the EKF's V0 and chi with their variances, the latched
+emergency and, in simulation, the simulated world. After a crash, `kill -9` or a power
+cut, the daemon started again with the same mission resumes it on its UTC schedule with
+a warm EKF; a mission marked done is not dived again; a latched emergency survives any
+restart until an authenticated command clears it.
+
+`encode`/`decode` are pure; `StateFile` does the I/O.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import hashlib
+import json
+import logging
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+from seabotd.bus import Bus
+from seabotd.errors import SeabotError
+from seabotd.messages import (
+    DepthEstimate,
+    DepthSetpoint,
+    PistonState,
+    PressureSample,
+    SafetyStatus,
+)
+
+_log = logging.getLogger("seabotd.state")
+
+STATE_VERSION = 1
+STATE_FILE = "state.json"
+MAX_STATE_BYTES = 4 * 1024 * 1024
+
+
+class StateError(SeabotError):
+    """The state file cannot be read or written."""
+
+
+def mission_digest(text: str) -> str:
+    """The hash that tells whether a restart runs the same mission."""
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+@dataclass(frozen=True)
+class FloatState:
+    origin_sha256: str = ""
+    """The hash of the mission as it was given (`mission_digest(format_mission(m))`,
+    before its start was resolved): how a restart knows it is asked the same mission."""
+    mission_sha256: str = ""
+    mission_toml: str = ""
+    start_utc: str = ""
+    """The mission's UTC start, resolved (a mission starting "now" started then)."""
+    done: bool = False
+    waypoint: int = -1
+    phase: str = ""
+    utc: str = ""
+    """When this state was written (simulated UTC in simulation)."""
+    v0_m3: float = math.nan
+    chi_m2: float = math.nan
+    v0_var_m6: float = math.nan
+    chi_var_m4: float = math.nan
+    emergency: str = ""
+    """The latched emergency's reason ('' when none)."""
+    piston_ticks: int = -1
+    """The piston board's count (-1: unknown)."""
+    surface_pa: float = math.nan
+    """The surface pressure the depth is measured from (a restart under water cannot
+    measure it again)."""
+    world: dict[str, Any] = field(default_factory=dict)
+    """The simulated world at `utc` (empty on the float)."""
+
+    @property
+    def warm(self) -> bool:
+        """The EKF's estimates are there to start from."""
+        values = (self.v0_m3, self.chi_m2, self.v0_var_m6, self.chi_var_m4)
+        return all(math.isfinite(v) for v in values) and self.v0_var_m6 > 0 < self.chi_var_m4
+
+    def with_(self, **changes: Any) -> FloatState:
+        return replace(self, **changes)
+
+
+def encode(state: FloatState) -> bytes:
+    data = {"version": STATE_VERSION, **asdict(state)}
+    clean = {
+        k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in data.items()
+    }
+    return json.dumps(clean, indent=1, allow_nan=False).encode()
+
+
+def decode(raw: bytes, source: str) -> FloatState:
+    try:
+        data = json.loads(raw)
+    except (ValueError, UnicodeDecodeError):
+        raise StateError(f"{source}: not JSON: the state is damaged") from None
+    if not isinstance(data, dict) or data.get("version") != STATE_VERSION:
+        raise StateError(f"{source}: not a state file of version {STATE_VERSION}")
+    kwargs: dict[str, Any] = {}
+    defaults = FloatState()
+    for name in asdict(defaults):
+        if name not in data:
+            continue
+        value, default = data[name], getattr(defaults, name)
+        if isinstance(default, float):
+            if value is None:
+                value = math.nan
+            if type(value) not in (int, float):
+                raise StateError(f"{source}: {name} is not a number")
+            value = float(value)
+        elif type(value) is not type(default):
+            raise StateError(f"{source}: {name} is not a {type(default).__name__}")
+        kwargs[name] = value
+    return FloatState(**kwargs)
+
+
+class StateFile:
+    """`state.json` in a state directory."""
+
+    def __init__(self, directory: Path) -> None:
+        self.directory = directory
+        self.path = directory / STATE_FILE
+
+    def problem(self) -> str | None:
+        """Why the directory cannot hold the state, or None."""
+        if self.directory.exists() and not self.directory.is_dir():
+            return f"--state-dir {self.directory}: not a directory"
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            return f"--state-dir {self.directory}: cannot create it: {exc.strerror or exc}"
+        if not self.directory.is_dir():
+            return f"--state-dir {self.directory}: not a directory"
+        if not os.access(self.directory, os.W_OK | os.X_OK):
+            return f"--state-dir {self.directory}: not writable"
+        return None
+
+    def load(self) -> FloatState | None:
+        """The state, None when there is none yet; StateError when it is damaged."""
+        try:
+            with self.path.open("rb") as f:
+                raw = f.read(MAX_STATE_BYTES + 1)
+        except FileNotFoundError:
+            return None
+        except OSError as exc:
+            raise StateError(f"{self.path}: cannot read: {exc.strerror or exc}") from None
+        if len(raw) > MAX_STATE_BYTES:
+            raise StateError(f"{self.path}: over {MAX_STATE_BYTES} bytes: not a state file")
+        return decode(raw, str(self.path))
+
+    def save(self, state: FloatState) -> None:
+        """Replace the state atomically (synced before and after the rename)."""
+        tmp = self.path.with_name(STATE_FILE + ".tmp")
+        try:
+            with tmp.open("wb") as f:
+                f.write(encode(state))
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, self.path)
+            fd = os.open(self.directory, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+        except OSError as exc:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+            raise StateError(f"{self.path}: cannot write: {exc.strerror or exc}") from None
+
+
+CHECKPOINT_S = 1.0
+"""The state is written about this often in loop time..."""
+CHECKPOINT_WALL_S = 0.2
+"""...and never more often than this in wall time (a simulation at --speed max)."""
+
+
+class StateKeeper:
+    """Keeps `state.json` current while missions run."""
+
+    def __init__(
+        self,
+        file: StateFile,
+        state: FloatState,
+        utc_now: Callable[[], datetime],
+        snapshot: Callable[[], dict[str, Any]] | None = None,
+        rho_g: float = 1025.0 * 9.81,
+    ) -> None:
+        self.rho_g = rho_g
+        self._resuming = bool(state.mission_toml) and not state.done
+        self.file = file
+        self.state = state
+        self._utc_now = utc_now
+        self._snapshot = snapshot
+        self.saves = 0
+
+    def _utc(self) -> str:
+        return self._utc_now().isoformat().replace("+00:00", "Z")
+
+    def save(self, **changes: Any) -> None:
+        world = self._snapshot() if self._snapshot is not None else {}
+        self.state = self.state.with_(utc=self._utc(), world=world, **changes)
+        self.file.save(self.state)
+        self.saves += 1
+
+    def begin(self, origin_sha256: str, mission_toml: str, start: datetime) -> None:
+        """A mission starts (or resumes): written before it dives."""
+        self.save(
+            origin_sha256=origin_sha256,
+            mission_sha256=mission_digest(mission_toml),
+            mission_toml=mission_toml,
+            start_utc=start.isoformat().replace("+00:00", "Z"),
+            done=False,
+        )
+
+    def resume_surface_pa(self) -> float:
+        """The surface pressure to take a dive up with (NaN: not a resumed dive)."""
+        return self.state.surface_pa if self._resuming else math.nan
+
+    def resume_ticks(self) -> int | None:
+        """The piston count to find the board at (None: not a resumed dive)."""
+        ticks = self.state.piston_ticks
+        return ticks if self._resuming and ticks >= 0 else None
+
+    def resumed(self) -> None:
+        """The resumed mission has started: a later mission starts afresh."""
+        self._resuming = False
+
+    def finish(self) -> None:
+        """The mission ended (as planned, recalled, replaced or by an emergency)."""
+        self.save(done=True)
+
+    def observe(
+        self,
+        estimate: DepthEstimate | None,
+        safety: SafetyStatus | None,
+        setpoint: DepthSetpoint | None,
+        sample: PressureSample | None = None,
+        piston: PistonState | None = None,
+    ) -> dict[str, Any]:
+        """The changes the latest messages bring (pure)."""
+        changes: dict[str, Any] = {}
+        if estimate is not None and estimate.valid:
+            if sample is not None and sample.valid and abs(sample.time_s - estimate.time_s) < 0.5:
+                changes["surface_pa"] = sample.pressure_pa - self.rho_g * estimate.depth_m
+            changes.update(
+                v0_m3=estimate.v0_m3,
+                chi_m2=estimate.chi_m2,
+                v0_var_m6=estimate.v0_var_m6,
+                chi_var_m4=estimate.chi_var_m4,
+            )
+        if safety is not None:
+            changes["emergency"] = safety.reason if safety.emergency else ""
+        if setpoint is not None:
+            changes.update(waypoint=setpoint.waypoint, phase=setpoint.phase)
+        if piston is not None:
+            changes["piston_ticks"] = piston.position_ticks
+        return changes
+
+    async def run(self, bus: Bus) -> None:
+        """Write the state every `CHECKPOINT_S` (at most every `CHECKPOINT_WALL_S` of
+        wall time); a write that fails is logged once per failure, never fatal."""
+        last_wall = -math.inf
+        failing = False
+        while True:
+            await asyncio.sleep(CHECKPOINT_S)
+            wall = time.monotonic()
+            if wall - last_wall < CHECKPOINT_WALL_S:
+                continue
+            last_wall = wall
+            changes = self.observe(
+                bus.latest(DepthEstimate),
+                bus.latest(SafetyStatus),
+                bus.latest(DepthSetpoint),
+                bus.latest(PressureSample),
+                bus.latest(PistonState),
+            )
+            try:
+                self.save(**changes)
+            except StateError as exc:
+                if not failing:
+                    _log.error("%s", exc)
+                failing = True
+            else:
+                failing = False

@@ -1,0 +1,132 @@
+"""kill -9 mid-stop and a restart with the same --state-dir: the same waypoint on its UTC
+schedule, the simulated float where it was, the stops still held; a finished mission
+is not dived again; a latched emergency survives the restart."""
+
+from __future__ import annotations
+
+import json
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from seabotd.logfiles import run_files
+from seabotd.recorder import read_messages
+
+MISSION = """version = 1
+start = "now"
+[[waypoint]]
+depth_m = 2.0
+duration_s = 600
+[[waypoint]]
+depth_m = 4.0
+duration_s = 600
+"""
+SEABOTD = [sys.executable, "-m", "seabotd.cli", "--sim", "--no-progress"]
+
+
+def runs(log_dir: Path) -> list[list[tuple[int, float]]]:
+    """(UTC ns, true depth) of each run in `log_dir` (its files in order), run by run."""
+    out = []
+    for first in sorted(log_dir.glob("*-0001.mcap")):
+        run: list[tuple[int, float]] = []
+        for path in run_files(first):
+            for topic, t_ns, msg in read_messages(path):
+                if topic.endswith("/sim/truth"):
+                    run.append((t_ns, msg["depth_m"]))
+        out.append(sorted(run))
+    return out
+
+
+def truth(log_dir: Path) -> list[tuple[int, float]]:
+    return sorted(p for run in runs(log_dir) for p in run)
+
+
+def test_kill_9_mid_stop_resumes_the_same_waypoint(tmp_path: Path) -> None:
+    mission, state_dir, logs = tmp_path / "m.toml", tmp_path / "state", tmp_path / "logs"
+    mission.write_text(MISSION)
+    argv = [*SEABOTD, "--speed", "20", "--mission", str(mission), "--state-dir", str(state_dir),
+            "--log-dir", str(logs)]
+    first = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 90
+    state: dict[str, object] = {}
+    while time.monotonic() < deadline:  # until it holds the first stop for a while
+        time.sleep(0.5)
+        path = state_dir / "state.json"
+        if path.exists():
+            state = json.loads(path.read_text())
+            world = state.get("world") or {}
+            if state.get("waypoint") == 0 and abs(float(world.get("z_m", 0.0)) - 2.0) < 0.05:
+                break
+    time.sleep(3.0)
+    first.send_signal(signal.SIGKILL)
+    first.wait(timeout=10)
+    killed = json.loads((state_dir / "state.json").read_text())
+    assert killed["done"] is False and killed["waypoint"] == 0
+    assert abs(killed["world"]["z_m"] - 2.0) < 0.05
+
+    second = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+    assert second.returncode == 0, second.stderr
+    assert "resuming the unfinished mission" in second.stderr
+    assert "the board kept its reference" in second.stderr
+    assert re.search(r"resumed at (1\.9\d|2\.0\d) m", second.stderr), second.stderr
+    # Continuous across the restart: the killed run's last recorded depth (its log is
+    # recovered at the second start) and the resumed run's first, and no dip in between.
+    killed_run, resumed_run = runs(logs)
+    (t_last, z_last), (t_first, z_first) = killed_run[-1], resumed_run[0]
+    # The simulated world goes on from its last checkpoint (written every second of
+    # simulated time, at most every 0.2 s of wall time: 4 s at --speed 20), which may be
+    # a little older than the last message the killed run's log kept.
+    assert -5e9 < t_first - t_last < 60e9
+    assert abs(z_first - z_last) < 0.5
+    assert min(d for _, d in resumed_run[:100]) > 1.5
+    # Every stop, the one cut by the restart too, still held (overshoot, RMS, max in cm).
+    rows = [line.split() for line in second.stdout.splitlines() if re.match(r"\s+\d+\s+\d", line)]
+    assert [r[1] for r in rows] == ["2.00", "4.00"]
+    for row in rows:
+        overshoot_cm, rms_cm = float(row[3]), float(row[4])
+        assert overshoot_cm <= 1.0 and rms_cm <= 0.5, row
+    done = json.loads((state_dir / "state.json").read_text())
+    assert done["done"] is True
+
+    third = subprocess.run(argv, capture_output=True, text=True, timeout=60)
+    assert third.returncode == 0
+    assert "run to its end already" in third.stderr and "mcap:" not in third.stdout
+
+
+def test_a_latched_emergency_survives_a_restart(tmp_path: Path) -> None:
+    state_dir, logs = tmp_path / "state", tmp_path / "logs"
+    state_dir.mkdir()
+    (state_dir / "state.json").write_text(
+        json.dumps({"version": 1, "done": True, "emergency": "leak: humidity 81 % above 70 %"})
+    )
+    mission = tmp_path / "m.toml"
+    mission.write_text(MISSION)
+    out = subprocess.run(
+        [*SEABOTD, "--speed", "max", "--mission", str(mission), "--state-dir", str(state_dir),
+         "--log-dir", str(logs)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 1
+    assert "emergency still latched from before the restart" in out.stderr
+    assert "mission failed: leak: humidity 81 %" in out.stderr
+    assert max(d for _, d in truth(logs)) < 0.3  # it never dived
+    assert json.loads((state_dir / "state.json").read_text())["emergency"].startswith("leak")
+
+
+def test_a_damaged_state_is_one_line_and_exit_2(tmp_path: Path) -> None:
+    (tmp_path / "state.json").write_text("{half a state")
+    out = subprocess.run(
+        [*SEABOTD, "--speed", "max", "--no-log", "--state-dir", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 2
+    assert out.stderr.strip().splitlines() == [
+        f"seabotd: error: {tmp_path / 'state.json'}: not JSON: the state is damaged"
+    ]

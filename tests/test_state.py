@@ -1,0 +1,104 @@
+"""The persisted state: its file format, its atomic rewrite, what it takes from the bus."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from datetime import datetime
+from pathlib import Path
+
+import pytest
+
+from seabotd.messages import (
+    DepthEstimate,
+    DepthSetpoint,
+    PistonState,
+    PressureSample,
+    SafetyStatus,
+)
+from seabotd.state import FloatState, StateError, StateFile, StateKeeper, decode, encode
+
+
+def test_a_state_survives_its_file(tmp_path: Path) -> None:
+    state = FloatState(
+        mission_sha256="ab" * 32,
+        mission_toml='version = 1\nstart = "2026-12-17T06:00:00Z"\n',
+        start_utc="2026-12-17T06:00:00Z",
+        waypoint=3,
+        phase="dive",
+        v0_m3=1.5e-4,
+        chi_m2=2e-6,
+        v0_var_m6=1e-12,
+        chi_var_m4=1e-14,
+        emergency="leak: humidity 81 % above 70 %",
+        piston_ticks=2042,
+        surface_pa=101_300.0,
+        world={"z_m": 4.0, "piston": {"position_ticks": 2042.0}},
+    )
+    file = StateFile(tmp_path)
+    file.save(state)
+    assert file.load() == state
+    assert not (tmp_path / "state.json.tmp").exists()
+    assert state.warm and not FloatState().warm
+
+
+def test_unknown_numbers_are_null_and_come_back_as_nan() -> None:
+    raw = encode(FloatState())
+    assert json.loads(raw)["v0_m3"] is None
+    assert math.isnan(decode(raw, "s").v0_m3)
+
+
+@pytest.mark.parametrize(
+    ("raw", "match"),
+    [
+        (b"{not json", "not JSON"),
+        (b"[]", "not a state file"),
+        (b'{"version": 99}', "not a state file of version 1"),
+        (b'{"version": 1, "done": "yes"}', "done is not a bool"),
+        (b'{"version": 1, "v0_m3": "x"}', "v0_m3 is not a number"),
+        (b'{"version": 1, "waypoint": 1.5}', "waypoint is not a int"),
+    ],
+)
+def test_a_damaged_state_is_refused_by_name(tmp_path: Path, raw: bytes, match: str) -> None:
+    (tmp_path / "state.json").write_bytes(raw)
+    with pytest.raises(StateError, match=match):
+        StateFile(tmp_path).load()
+
+
+def test_a_state_directory_that_cannot_be_one_is_named(tmp_path: Path) -> None:
+    (tmp_path / "file").write_text("")
+    assert "not a directory" in (StateFile(tmp_path / "file").problem() or "")
+    assert StateFile(tmp_path / "new" / "dir").problem() is None
+
+
+def test_the_keeper_takes_the_estimates_the_emergency_and_the_surface_pressure(
+    tmp_path: Path,
+) -> None:
+    keeper = StateKeeper(StateFile(tmp_path), FloatState(), datetime.now, None, rho_g=10_000.0)
+    est = DepthEstimate(
+        time_s=10.0,
+        depth_m=2.0,
+        velocity_m_s=0.0,
+        v0_m3=1.5e-4,
+        chi_m2=2e-6,
+        valid=True,
+        depth_var_m2=1e-6,
+        velocity_var_m2_s2=1e-6,
+        v0_var_m6=1e-12,
+        chi_var_m4=1e-14,
+        innovation_m=0.0,
+        rejected=0,
+    )
+    sample = PressureSample(time_s=10.0, pressure_pa=121_300.0, temperature_c=15.0)
+    safety = SafetyStatus(time_s=10.0, emergency=True, reason="operator abort")
+    sp = DepthSetpoint(time_s=1.0, depth_m=2.0, limit_velocity_m_s=0.03, waypoint=1, phase="dive")
+    piston = PistonState(10.0, 2042, -1e-4, 2042, False, False, "regulation", True)
+    changes = keeper.observe(est, safety, sp, sample, piston)
+    assert changes["surface_pa"] == pytest.approx(101_300.0)
+    assert changes["emergency"] == "operator abort"
+    assert (changes["waypoint"], changes["piston_ticks"]) == (1, 2042)
+    cleared = keeper.observe(None, SafetyStatus(11.0, emergency=False, reason=""), None)
+    assert cleared == {"emergency": ""}
+    invalid = dataclasses.replace(est, valid=False)
+    assert keeper.observe(invalid, None, None, sample) == {}
