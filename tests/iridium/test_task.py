@@ -9,6 +9,7 @@ import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +66,7 @@ class Run:
     results: list[RunResult]
     world: SimWorld
     track: list[tuple[float, float, float]]
+    utc_track: list[tuple[datetime, float, float]]
     sessions: list[IridiumSession]
     orders: list[OperatorCommand]
 
@@ -86,12 +88,15 @@ def run(
         if before is not None:
             before(world)
         track: list[tuple[float, float, float]] = []
+        utc_track: list[tuple[datetime, float, float]] = []
         sub = bus.subscribe(IridiumSession, OperatorCommand, maxsize=1000)
 
         async def follow() -> None:
             while True:
                 world.advance()
-                track.append((loop.time(), world.drift.lat_deg, world.drift.lon_deg))
+                lat, lon = world.drift.lat_deg, world.drift.lon_deg
+                track.append((loop.time(), lat, lon))
+                utc_track.append((hardware.utc.now(), lat, lon))
                 await asyncio.sleep(0.5)
 
         follower = asyncio.create_task(follow())
@@ -111,6 +116,7 @@ def run(
             results,
             world,
             track,
+            utc_track,
             [m for m in msgs if isinstance(m, IridiumSession)],
             [m for m in msgs if isinstance(m, OperatorCommand)],
         )
@@ -271,3 +277,29 @@ def test_a_modem_on_a_pty_as_a_real_one_on_a_serial_port(
         assert decoded["lat_deg"] == pytest.approx(t.lat_deg)
         assert math.isfinite(t.lat_deg)
     assert decode_telemetry(received[-1][1]).last_mt_counter == 9
+
+
+def test_three_surface_legs_through_a_pty_modem_decode_to_the_true_positions(
+    run_virtual: RunVirtual, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """As a real modem on a serial port: every MO the independent emulator received is
+    decoded by `seabotd iridium decode --json` into where the float truly was and how it
+    was; a ring in the middle of a reply is survived."""
+    legs = mission((0.0, 60), (1.0, 400), (0.0, 60), (1.0, 400), (0.0, 60))
+    with PtyModem(ring_mid_reply=True) as modem:
+        cfg = Config.model_validate({"modem": {"backend": "hardware", "port": modem.port}})
+        r = run(run_virtual, legs, cfg, speed=40.0)
+        received = list(modem.received_mo)
+    assert r.results[-1].failure is None
+    assert [n for n, _ in received] == [1, 2, 3, 4]  # three surface legs and the end
+    capsys.readouterr()
+    for n, (_, payload) in enumerate(received):
+        assert iridium_main(["decode", payload.hex(), "--json"]) == 0
+        decoded: dict[str, Any] = json.loads(capsys.readouterr().out)
+        when = datetime.fromisoformat(decoded["time"].replace("Z", "+00:00"))
+        _, lat, lon = min(r.utc_track, key=lambda p: abs((p[0] - when).total_seconds()))
+        assert distance_m(decoded["lat_deg"], decoded["lon_deg"], lat, lon) < 2.0
+        assert decoded["safety"] == "nominal" and decoded["emergency_cause"] == "none"
+        assert decoded["phase"] == ("surface" if n < 3 else "surfacing")
+        assert all(10.0 < v < 13.0 for v in decoded["pack_v"])
+        assert decoded["stops_done"] == [0, 1, 1, 0][n]  # dived since the last MO
