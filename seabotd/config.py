@@ -434,6 +434,25 @@ class ZenohConfig(Section):
     """Retry period of a session that could not open (client mode without a router)."""
 
 
+class NavigationConfig(Section):
+    """Surface navigation to a waypoint's `goto` (docs/navigation.md)."""
+
+    law: Literal["tanh_sawtooth", "heading_pd"] = "tanh_sawtooth"
+    period_s: float = Field(0.5, ge=0.05, le=10)
+    forward_effort: float = Field(1.0, ge=0, le=1)
+    heading_gain_per_deg: float = Field(0.02, ge=0, le=1)
+    sawtooth_gain: float = Field(3.6, ge=0, le=180)
+    rate_gain_s_per_deg: float = Field(0.04, ge=0, le=1)
+    approach_distance_m: float = Field(10.0, ge=0.1, le=10_000)
+    hysteresis_factor: float = Field(1.5, ge=1, le=10)
+    station_keeping: bool = True
+    fix_timeout_s: float = Field(3.0, ge=0.1, le=60)
+    heading_timeout_s: float = Field(1.0, ge=0.05, le=60)
+    course_min_speed_m_s: float = Field(0.2, ge=0, le=10)
+    course_forward_effort: float = Field(0.6, ge=0, le=1)
+    depth_timeout_s: float = Field(2.0, ge=0.1, le=60)
+
+
 class IridiumConfig(Section):
     """Iridium SBD sessions (docs/iridium.md): telemetry out, missions and commands in."""
 
@@ -633,6 +652,7 @@ class Config(Section):
     zenoh: ZenohConfig = Field(default_factory=ZenohConfig)
     commands: CommandsConfig = Field(default_factory=CommandsConfig)
     iridium: IridiumConfig = Field(default_factory=IridiumConfig)
+    navigation: NavigationConfig = Field(default_factory=NavigationConfig)
     recorder: RecorderConfig = Field(default_factory=RecorderConfig)
     sim: SimConfig = Field(default_factory=SimConfig)
 

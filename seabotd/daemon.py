@@ -36,7 +36,15 @@ from seabotd.drivers.spi import SpiDevice
 from seabotd.drivers.thrusters import run_thrusters
 from seabotd.drivers.tsys01 import run_water_temperature
 from seabotd.hardware import Hardware, SpiOpener
-from seabotd.messages import DepthEstimate, GnssFix, PistonCommand, SafetyStatus, SimTruth
+from seabotd.messages import (
+    DepthEstimate,
+    DepthSetpoint,
+    GnssFix,
+    NavigationResult,
+    PistonCommand,
+    SafetyStatus,
+    SimTruth,
+)
 from seabotd.mission.model import Mission, format_mission
 from seabotd.mission.plan import MissionPlan
 from seabotd.mission.runner import RECALLED, REPLACED, run_mission
@@ -168,6 +176,66 @@ async def _feed_systemd(notifier: SystemdNotifier, alive: Callable[[], bool]) ->
         if alive():
             notifier.watchdog()
         await asyncio.sleep(period / 2.0)
+
+
+async def _navigate(
+    bus: Bus, cfg: Config, mission: Mission, left_s: Callable[[int], float]
+) -> None:
+    """At each surface waypoint with a `goto`: drive the thrusters there
+    (`seabotd.navigation`) until it is reached, the time limit, or the waypoint's end,
+    and publish how it ended (`NavigationResult`)."""
+    from seabotd.navigation.law import NavigationSettings, NavTarget
+    from seabotd.navigation.task import run_navigation
+
+    settings = NavigationSettings(**cfg.navigation.model_dump())
+    setpoints = bus.subscribe(DepthSetpoint, maxsize=16)
+    loop = asyncio.get_running_loop()
+    # The mission may have published its first set point before this task ran.
+    first = bus.latest(DepthSetpoint)
+    try:
+        while True:
+            sp = first if first is not None else await setpoints.get()
+            first = None
+            if sp.phase != "surface" or not 0 <= sp.waypoint < len(mission.waypoint):
+                continue
+            goto = mission.waypoint[sp.waypoint].goto
+            if goto is None:
+                continue
+            left = left_s(sp.waypoint)
+            limit = min(goto.time_limit_s or left, left)
+            if limit <= 0:
+                continue
+            target = NavTarget(goto.lat_deg, goto.lon_deg, goto.radius_m, limit, goto.hold_s)
+            started = loop.time()
+            nav = asyncio.create_task(
+                run_navigation(bus, settings, target, surface_depth_m=cfg.control.surface_depth_m)
+            )
+            try:
+                # The waypoint's end cuts it short (the thrusters are stopped on the way out).
+                result = await asyncio.wait_for(asyncio.shield(nav), timeout=left)
+            except TimeoutError:
+                nav.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await nav
+                bus.publish(
+                    NavigationResult(
+                        loop.time(), sp.waypoint, False, "waypoint_end", math.nan,
+                        loop.time() - started, math.nan,
+                    )
+                )
+                continue
+            _log.warning(
+                "goto of waypoint %d: %s, %.1f m from the target after %.0f s",
+                sp.waypoint, result.end, result.distance_m, result.elapsed_s,
+            )
+            bus.publish(
+                NavigationResult(
+                    loop.time(), sp.waypoint, result.reached, result.end, result.distance_m,
+                    result.elapsed_s, result.time_to_reach_s,
+                )
+            )
+    finally:
+        bus.unsubscribe(setpoints)
 
 
 async def _learn_utc(bus: Bus, clock: GnssUtcClock) -> None:
@@ -349,13 +417,14 @@ async def run_daemon(
                 keeper.resumed()
                 tg.create_task(keeper.run(bus), name="state")
             tg.create_task(mission_task(), name="mission")
+            def surface_left_s(waypoint: int) -> float:
+                end = plan.waypoint_start_s(waypoint) + mission.waypoint[waypoint].duration_s
+                return end - (utc.now() - start).total_seconds()
+
             if iridium is not None:
-
-                def surface_left_s(waypoint: int) -> float:
-                    end = plan.waypoint_start_s(waypoint) + mission.waypoint[waypoint].duration_s
-                    return end - (utc.now() - start).total_seconds()
-
                 tg.create_task(iridium.run(surface_left_s), name="iridium")
+            if any(w.goto is not None for w in mission.waypoint):
+                tg.create_task(_navigate(bus, cfg, mission, surface_left_s), name="navigation")
     except* _MissionOver:
         pass
     finally:

@@ -231,6 +231,22 @@ class IridiumSession:
 
 
 @dataclass(frozen=True, slots=True)
+class NavigationResult:
+    """How a surface waypoint's `goto` ended (docs/navigation.md): `end` arrived,
+    timeout (a miss: the mission goes on), emergency or waypoint_end; `distance_m` left
+    (NaN: never a fix); `time_to_reach_s` (NaN: not reached)."""
+
+    TOPIC: ClassVar[str] = "navigation"
+    time_s: float
+    waypoint: int
+    reached: bool
+    end: str
+    distance_m: float
+    elapsed_s: float
+    time_to_reach_s: float
+
+
+@dataclass(frozen=True, slots=True)
 class SimTruth:
     """Ground truth of the simulated float (simulation only)."""
 
@@ -258,6 +274,7 @@ Message = (
     | Attitude
     | OperatorCommand
     | IridiumSession
+    | NavigationResult
     | SimTruth
 )
 

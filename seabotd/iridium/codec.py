@@ -584,6 +584,11 @@ def _read_start(r: _Reader) -> str:
 
 
 def _put_waypoint(out: bytearray, w: Waypoint | WaypointStep, where: str) -> None:
+    if w.goto is not None:
+        raise IridiumError(
+            f"{where}.goto: a GNSS target cannot be sent over Iridium yet (layout 1 has no "
+            "field for it): upload that mission over Zenoh"
+        )
     flags = 0
     if w.limit_velocity_m_s is not None:
         flags |= _WP_LIMIT

@@ -23,6 +23,22 @@ def accept_mission(mission: Mission, cfg: Config, source: str) -> list[str]:
             f"{source}: waypoint {landing[0]}: seafloor = true (landing on the bottom) is not "
             "supported by this seabotd yet"
         )
+    z_f = cfg.control.transition_depth_m
+    for i, w in enumerate(mission.waypoint):
+        if w.goto is None:
+            continue
+        if w.depth_m >= z_f:
+            raise MissionError(
+                f"{source}: waypoint {i}: goto at {w.depth_m:g} m: the thrusters work only at "
+                f"the surface (a waypoint shallower than [control] transition_depth_m, "
+                f"{z_f:g} m)"
+            )
+        limit = w.goto.time_limit_s
+        if limit is not None and limit > w.duration_s:
+            raise MissionError(
+                f"{source}: waypoint {i}: goto.time_limit_s = {limit:g} s is longer than the "
+                f"waypoint ({w.duration_s:g} s)"
+            )
     result = check_mission(mission, cfg)
     if not result.ok:
         raise MissionError(f"{source}: " + "; ".join(result.violations))

@@ -190,6 +190,18 @@ Start = Annotated[
 # -- the expanded waypoint and the version-2 steps -----------------------------------------
 
 
+class Goto(Section):
+    """A GNSS target for a surface waypoint: the thrusters drive the float there
+    (docs/navigation.md) within `time_limit_s` (default: the waypoint's duration), it is
+    reached within `radius_m`, and the float keeps station there for `hold_s`."""
+
+    lat_deg: float = Field(ge=-90, le=90, allow_inf_nan=False)
+    lon_deg: float = Field(ge=-180, le=180, allow_inf_nan=False)
+    radius_m: float = Field(5.0, ge=1, le=10_000, allow_inf_nan=False)
+    time_limit_s: float | None = Field(None, gt=0, le=MAX_WAYPOINT_DURATION_S)
+    hold_s: float = Field(0.0, ge=0, le=MAX_WAYPOINT_DURATION_S)
+
+
 class Waypoint(Section):
     """One depth stop: reach `depth_m`, hold it until `duration_s` after the stop began.
 
@@ -201,6 +213,8 @@ class Waypoint(Section):
     limit_velocity_m_s: Velocity | None = None
     approach_velocity_m_s: Velocity | None = None
     seafloor: bool = False
+    goto: Goto | None = None
+    """At a surface waypoint only: where the thrusters take the float."""
 
 
 class WaypointStep(Section):
@@ -213,6 +227,7 @@ class WaypointStep(Section):
     limit_velocity_m_s: Velocity | None = None
     approach_velocity_m_s: Velocity | None = None
     seafloor: bool = False
+    goto: Goto | None = None
 
     @model_validator(mode="after")
     def _one_end(self) -> WaypointStep:
@@ -382,7 +397,7 @@ def expand_steps(steps: tuple[Step, ...]) -> tuple[Waypoint, ...]:
             f"{MAX_WAYPOINTS} (docs/mission.md)",
         )
     waypoints: list[Waypoint] = []
-    made: dict[tuple[float, float, float | None, float | None, bool], Waypoint] = {}
+    made: dict[tuple[float, float, float | None, float | None, bool, Goto | None], Waypoint] = {}
     end = 0.0  # as MissionPlan adds up the durations
     for s, loc, reps, offset in _walk(steps, ("step",), (), 0.0):
         depth = s.depth_m
@@ -417,7 +432,7 @@ def expand_steps(steps: tuple[Step, ...]) -> tuple[Waypoint, ...]:
             assert s.duration_s is not None  # WaypointStep._one_end
             duration = s.duration_s
         end += duration
-        key = (depth, duration, s.limit_velocity_m_s, s.approach_velocity_m_s, s.seafloor)
+        key = (depth, duration, s.limit_velocity_m_s, s.approach_velocity_m_s, s.seafloor, s.goto)
         wp = made.get(key)
         if wp is None:
             wp = made[key] = Waypoint(
@@ -426,6 +441,7 @@ def expand_steps(steps: tuple[Step, ...]) -> tuple[Waypoint, ...]:
                 limit_velocity_m_s=s.limit_velocity_m_s,
                 approach_velocity_m_s=s.approach_velocity_m_s,
                 seafloor=s.seafloor,
+                goto=s.goto,
             )
         waypoints.append(wp)
     legs = distinct_legs(tuple(waypoints))
@@ -651,6 +667,8 @@ def _toml_value(value: object) -> str:
         return repr(value)  # finite: shortest round trip, valid TOML ("1e-05", "1200.0")
     if isinstance(value, str):
         return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, dict):  # an inline table: `goto = { lat_deg = 48.2, ... }`
+        return "{ " + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + " }"
     raise TypeError(f"cannot write {value!r} in a mission file")
 
 
