@@ -29,6 +29,7 @@ from pydantic import (
 )
 
 from seabotd.errors import ConfigError
+from seabotd.files import read_capped
 
 CONFIG_VERSION = 1
 MAX_CHI_M2 = 1e-4
@@ -722,15 +723,7 @@ def read_toml(path: Path, error: type[Exception]) -> dict[str, Any]:
     At most `MAX_FILE_BYTES` are accepted: a larger file, or an endless one such as
     /dev/zero, is refused after reading one byte more than that.
     """
-    try:
-        with path.open("rb") as f:
-            text = f.read(MAX_FILE_BYTES + 1)
-    except FileNotFoundError:
-        raise error(f"{path}: no such file") from None
-    except OSError as exc:
-        raise error(f"{path}: cannot read: {exc.strerror or exc}") from None
-    if len(text) > MAX_FILE_BYTES:
-        raise error(f"{path}: larger than {MAX_FILE_BYTES // 1024} KiB: not a TOML file to read")
+    text = read_capped(path, MAX_FILE_BYTES, "a TOML file to read", error)
     try:
         return tomllib.loads(text.decode("utf-8"))
     except RecursionError:

@@ -13,6 +13,7 @@ import stat
 from pathlib import Path
 
 from seabotd.errors import SeabotError
+from seabotd.files import read_capped
 
 MIN_KEY_BYTES = 16
 MAX_KEY_BYTES = 64
@@ -55,17 +56,7 @@ def parse_key(text: bytes | str, source: str = "key") -> bytes:
 
 def load_key(path: Path) -> bytes:
     """Read a key file; raises KeyFileError naming the file and the reason."""
-    try:
-        with path.open("rb") as f:
-            raw = f.read(MAX_KEY_FILE_BYTES + 1)
-    except FileNotFoundError:
-        raise KeyFileError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise KeyFileError(f"{path}: is a directory, not a key file") from None
-    except OSError as exc:
-        raise KeyFileError(f"{path}: cannot read the key file: {exc.strerror or exc}") from None
-    if len(raw) > MAX_KEY_FILE_BYTES:
-        raise KeyFileError(f"{path}: over {MAX_KEY_FILE_BYTES} bytes: not a key file")
+    raw = read_capped(path, MAX_KEY_FILE_BYTES, "a key file", KeyFileError)
     return parse_key(raw, str(path))
 
 

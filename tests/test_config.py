@@ -340,7 +340,7 @@ def test_a_fifo_is_read(tmp_path: Path) -> None:
 
 
 def test_a_directory_is_refused_on_one_line(tmp_path: Path) -> None:
-    assert refusal(tmp_path).startswith(f"{tmp_path}: cannot read: ")
+    assert refusal(tmp_path) == f"{tmp_path}: a directory, not a TOML file to read"
 
 
 # -- partial hull materials ----------------------------------------------------------------

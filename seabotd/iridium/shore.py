@@ -34,6 +34,7 @@ from typing import Any, Literal, NoReturn
 from seabotd.clock import parse_utc
 from seabotd.config import load_config
 from seabotd.errors import SeabotError
+from seabotd.files import read_capped
 from seabotd.iridium.codec import (
     COUNTER_MAX,
     MO_MAX_BYTES,
@@ -81,18 +82,7 @@ class _Parser(argparse.ArgumentParser):
 def _read(path: Path, limit: int, what: str) -> bytes:
     """At most `limit` bytes of `path`; IridiumError (one line) when it cannot be read or
     is larger."""
-    try:
-        with path.open("rb") as f:
-            data = f.read(limit + 1)
-    except FileNotFoundError:
-        raise IridiumError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise IridiumError(f"{path}: a directory, not {what}") from None
-    except OSError as exc:
-        raise IridiumError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    if len(data) > limit:
-        raise IridiumError(f"{path}: larger than {limit} bytes: not {what}")
-    return data
+    return read_capped(path, limit, what, IridiumError)
 
 
 def _write_atomically(path: Path, data: bytes) -> None:

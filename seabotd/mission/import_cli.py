@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import TextIO
 
 from seabotd.errors import MissionError
+from seabotd.files import read_capped
 from seabotd.mission.xml_import import (
     DIALECTS,
     MAX_XML_BYTES,
@@ -65,17 +66,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _read(path: Path) -> str:
     """The file's text: at most 1 MiB of UTF-8."""
-    try:
-        with path.open("rb") as f:
-            data = f.read(MAX_XML_BYTES + 1)
-    except FileNotFoundError:
-        raise XmlImportError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise XmlImportError(f"{path}: a directory, not an XML file") from None
-    except OSError as exc:
-        raise XmlImportError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    if len(data) > MAX_XML_BYTES:
-        raise XmlImportError(f"{path}: larger than {MAX_XML_BYTES // 1024} KiB: refused")
+    data = read_capped(path, MAX_XML_BYTES, "an XML mission", XmlImportError)
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:

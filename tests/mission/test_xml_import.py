@@ -589,7 +589,7 @@ def test_a_file_over_1_mib(tmp_path: Path) -> None:
     path.write_text(mission_xml(" " * (1024 * 1024)), encoding="utf-8")
     code, _, err = run([str(path)])
     assert code == 2
-    assert err == f"seabotd: error: {path}: larger than 1024 KiB: refused\n"
+    assert err == f"seabotd: error: {path}: larger than 1024 KiB: not an XML mission\n"
     with pytest.raises(XmlImportError, match="larger than 1024 KiB"):
         convert(path.read_text(encoding="utf-8"), str(path))
 

@@ -12,19 +12,9 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import pytest
 from mcap.reader import make_reader
 
 from tests.net.test_zenoh_e2e import SEABOTD, Shore, free_port, wait_for
-
-
-@pytest.fixture
-def shore(tmp_path: Path) -> Iterator[Shore]:
-    s = Shore(tmp_path)
-    try:
-        yield s
-    finally:
-        s.close()
 
 
 def test_record_writes_everything_received_into_a_valid_mcap(shore: Shore, tmp_path: Path) -> None:

@@ -9,12 +9,11 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import jsonschema
-import pytest
 
 from seabotd.keys import write_new_key
 from seabotd.net.commands import make_body, sign
@@ -130,15 +129,6 @@ class Shore:
                 proc.wait()
 
 
-@pytest.fixture
-def shore(tmp_path: Path) -> Iterator[Shore]:
-    s = Shore(tmp_path)
-    try:
-        yield s
-    finally:
-        s.close()
-
-
 def test_every_topic_arrives_as_valid_json_and_the_queryables_answer(shore: Shore) -> None:
     received: dict[str, list[bytes]] = {}
     sub = shore.session.declare_subscriber(
@@ -150,8 +140,9 @@ def test_every_topic_arrives_as_valid_json_and_the_queryables_answer(shore: Shor
     expected = {
         f"seabot/f1/{t}"
         for t in kinds
-        # Not in a bench run: commands, thrusters (at sea only), Iridium (surface legs).
-        if t not in ("operator_command", "thruster_command", "iridium_session")
+        # Not in this mission: commands, thrusters and navigation (a goto), Iridium
+        # (surface waypoints).
+        if t not in ("operator_command", "thruster_command", "iridium_session", "navigation")
     }
     wait_for(lambda: expected <= set(received), 30, "every topic")
     for key, payloads in received.items():
