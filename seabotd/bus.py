@@ -122,6 +122,10 @@ class Bus:
         value: T | None = self._latest.get(kind)
         return value
 
+    def forget(self) -> None:
+        """Forget the latest messages (a new mission's tasks start from nothing)."""
+        self._latest.clear()
+
     def latest_all(self) -> list[object]:
         """The newest message of every type published so far."""
         return list(self._latest.values())

@@ -52,6 +52,7 @@ from seabotd.state import FloatState, StateFile
 
 if TYPE_CHECKING:
     from seabotd.daemon import RunResult
+    from seabotd.mission.spool import Spool
     from seabotd.net.link import CounterStore, FloatLink
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 130, 143
@@ -105,6 +106,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--log-dir", type=Path, default=Path("runs"), help="MCAP directory (runs/)")
     p.add_argument("--no-log", action="store_true", help="do not record MCAP")
+    p.add_argument(
+        "--serve",
+        action="store_true",
+        help="stay alive at the surface after the mission (or from the start, without "
+        "--mission), taking missions from the spool, Zenoh and Iridium",
+    )
     p.add_argument(
         "--state-dir",
         type=Path,
@@ -229,6 +236,7 @@ def run(args: argparse.Namespace) -> int:
     from seabotd.sim.hardware import sim_epoch
 
     mission_path = args.mission or bundled("missions/default.toml")
+    first_mission = not args.serve or args.mission is not None
     try:
         cfg: Config = _with_arguments(load_config(args.config), args)
         key, counters = _key_and_counter(cfg.commands.key_file, cfg.commands.counter_file)
@@ -244,9 +252,25 @@ def run(args: argparse.Namespace) -> int:
         kept = _state(args, mission, mission_path)
     except SeabotError as exc:
         return _fail(str(exc), EXIT_USAGE)
-    if kept.already_done:
+    if kept.already_done and not args.serve:
         return EXIT_OK
+    if kept.already_done:
+        first_mission = False
     state_file, resume, latched, mission = kept.file, kept.resume, kept.latched, kept.mission
+    spool = None
+    spool_dir = cfg.mission.spool_dir or (
+        str(args.state_dir / "spool") if args.serve and args.state_dir else None
+    )
+    if spool_dir is not None:
+        from seabotd.mission.spool import Spool
+        from seabotd.net.link import MissionDesk
+
+        spool = Spool(Path(spool_dir), cfg, MissionDesk())
+        problem = spool.problem()
+        if problem is not None:
+            return _fail(problem, EXIT_USAGE)
+        print(f"seabotd: missions dropped in {spool_dir} are run", file=sys.stderr)
+    first: Mission | None = mission if first_mission or resume is not None else None
     if resume is not None and resume.world and args.sim:
         # The simulated clock goes on from the checkpoint, as the float's world does.
         cfg = cfg.model_copy(update={"sim": cfg.sim.model_copy(update={"start_utc": resume.utc})})
@@ -262,7 +286,7 @@ def run(args: argparse.Namespace) -> int:
                 EXIT_FAILED,
             )
         return _run_hardware(
-            cfg, mission, args, logging_on, (key, counters, mt_key, mt_counters), kept
+            cfg, first, args, logging_on, (key, counters, mt_key, mt_counters), kept, spool
         )
     real = hardware_devices(cfg)
     if real and args.speed != 1.0:
@@ -283,15 +307,19 @@ def run(args: argparse.Namespace) -> int:
             logs.append(_log_path(args.log_dir, cfg.float_id, sim_epoch(cfg, m)))
             return logs[-1]
 
-    print(
-        f"seabotd: simulating {mission_path} ({mission.duration_s / 3600:.2f} h, "
-        f"{len(mission.waypoint)} waypoints) at "
-        f"{'max speed' if args.speed is None else f'{args.speed:g}x real time'}",
-        file=sys.stderr,
-    )
+    pace = "max speed" if args.speed is None else f"{args.speed:g}x real time"
+    if first is None:
+        print(f"seabotd: serving at {pace}: at the surface, waiting for missions", file=sys.stderr)
+    else:
+        print(
+            f"seabotd: simulating {mission_path} ({first.duration_s / 3600:.2f} h, "
+            f"{len(first.waypoint)} waypoints) at {pace}"
+            + (", then serving" if args.serve else ""),
+            file=sys.stderr,
+        )
     progress = None
-    if args.speed is None and not args.no_progress:
-        progress = _Progress(mission.duration_s)
+    if args.speed is None and not args.no_progress and first is not None:
+        progress = _Progress(first.duration_s)
     speed = args.speed
 
     def factory() -> asyncio.AbstractEventLoop:
@@ -301,7 +329,7 @@ def run(args: argparse.Namespace) -> int:
         factory,
         lambda: run_missions(
             cfg,
-            mission,
+            first,
             log_path_for=log_path_for,
             progress=progress,
             key=key,
@@ -312,6 +340,8 @@ def run(args: argparse.Namespace) -> int:
             state=state_file,
             resume=resume,
             latched=latched,
+            spool=spool,
+            serve=args.serve,
         ),
     )
     if progress is not None:
@@ -474,11 +504,12 @@ def _execute(
 
 def _run_hardware(
     cfg: Config,
-    mission: Mission,
+    mission: Mission | None,
     args: argparse.Namespace,
     log: bool,
     keys: tuple[bytes | None, CounterStore, bytes | None, CounterStore],
     kept: _Kept,
+    spool: Spool | None,
 ) -> int:
     from seabotd.daemon import run_missions
     from seabotd.hardware import float_hardware
@@ -514,6 +545,8 @@ def _run_hardware(
             state=kept.file,
             resume=kept.resume,
             latched=kept.latched,
+            spool=spool,
+            serve=args.serve,
         ),
     )
     _print_logs(logs)

@@ -284,6 +284,9 @@ class MissionLimits(Section):
     max_depth_m: float = Field(50.0, gt=0, le=11_000)
     max_limit_velocity_m_s: float = Field(0.3, gt=0, le=1)
     max_surface_wait_s: float = Field(600.0, gt=0, le=86_400)
+    spool_dir: str | None = Field(None, min_length=1, max_length=4096)
+    """Missions dropped here are run (docs/mission.md "The spool"); with `--serve` and
+    `--state-dir` it defaults to `<state-dir>/spool`."""
 
 
 class SafetyConfig(Section):

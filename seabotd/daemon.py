@@ -29,7 +29,7 @@ from seabotd.drivers.bsd89 import run_pressure_sensor
 from seabotd.drivers.gnss import run_gnss
 from seabotd.drivers.i2c import HealthReporter, init_until_ready
 from seabotd.drivers.icm20948 import run_imu
-from seabotd.drivers.piston import run_piston
+from seabotd.drivers.piston import KEEP_REFERENCE, run_piston
 from seabotd.drivers.power import run_power
 from seabotd.drivers.serial import ByteStream
 from seabotd.drivers.spi import SpiDevice
@@ -42,6 +42,8 @@ from seabotd.messages import (
     GnssFix,
     NavigationResult,
     PistonCommand,
+    PistonState,
+    PressureSample,
     SafetyStatus,
     SimTruth,
 )
@@ -53,6 +55,7 @@ from seabotd.notify import SystemdNotifier
 
 if TYPE_CHECKING:
     from seabotd.iridium.task import IridiumTask
+    from seabotd.mission.spool import Spool
 from seabotd.recorder import open_recorder, run_recorder
 from seabotd.safety.rules import SafetyLimits, SurfacingMonitor
 from seabotd.safety.watchdog import run_safety
@@ -298,6 +301,9 @@ async def run_daemon(
     desk: MissionDesk | None = None,
     iridium: IridiumTask | None = None,
     keeper: StateKeeper | None = None,
+    idle: bool = False,
+    piston_ticks: int | None = None,
+    surface_pa: float = math.nan,
 ) -> RunResult:
     """Run `mission` to its end on `hardware`: the simulated float when None (on the
     running loop's clock, virtual when it is a `VirtualTimeLoop`). `notifier` tells
@@ -318,9 +324,10 @@ async def run_daemon(
         """Control and safety are still publishing: the power board's watchdog may be fed."""
         now = loop.time()
         cmd, status = bus.latest(PistonCommand), bus.latest(SafetyStatus)
-        # Before their first message they are starting (each start is bounded).
-        return (cmd is None or now - cmd.time_s <= LOOPS_ALIVE_S) and (
-            status is None or now - status.time_s <= LOOPS_ALIVE_S
+        # Before their first message of this run they are starting (each start is
+        # bounded); a message of the mission before says nothing of these loops.
+        return (cmd is None or cmd.time_s < t0 or now - cmd.time_s <= LOOPS_ALIVE_S) and (
+            status is None or status.time_s < t0 or now - status.time_s <= LOOPS_ALIVE_S
         )
 
     notifier = SystemdNotifier({}) if notifier is None else notifier
@@ -365,7 +372,8 @@ async def run_daemon(
                 utc,
                 cfg.control.surface_depth_m,
                 progress,
-                emergency_surfaced_s=cfg.safety.surfaced_s,
+                # Idle, an emergency does not end the period: the float stays up, latched.
+                emergency_surfaced_s=math.inf if idle else cfg.safety.surfaced_s,
                 replacement=(lambda: bool(desk.pending)) if desk is not None else None,
             )
         )
@@ -387,7 +395,11 @@ async def run_daemon(
                     cfg.piston,
                     cfg.float.piston_tick_volume_m3,
                     stroke_ticks=cfg.float.piston_stroke_ticks,
-                    resume_ticks=keeper.resume_ticks() if keeper is not None else None,
+                    resume_ticks=(
+                        keeper.resume_ticks()
+                        if keeper is not None and keeper.resume_ticks() is not None
+                        else piston_ticks
+                    ),
                 ),
                 name="piston",
             )
@@ -406,7 +418,9 @@ async def run_daemon(
             tg.create_task(_imu(bus, cfg, hardware.spi["imu"], submerged), name="imu")
             if isinstance(utc, GnssUtcClock):
                 tg.create_task(_learn_utc(bus, utc), name="utc")
-            resume_pa = keeper.resume_surface_pa() if keeper is not None else math.nan
+            resume_pa = surface_pa
+            if keeper is not None and math.isfinite(keeper.resume_surface_pa()):
+                resume_pa = keeper.resume_surface_pa()
             tg.create_task(run_depth_control(bus, cfg, resume_pa), name="depth_control")
             latched = keeper.state.emergency if keeper is not None else ""
             tg.create_task(
@@ -438,6 +452,24 @@ async def run_daemon(
         wall_time_s=time.perf_counter() - wall0,
         failure=outcome[0] if outcome else None,
     )
+
+
+def _surface_pressure(bus: Bus, cfg: Config) -> float:
+    """The surface pressure the last mission measured depth from (NaN: unknown), for the
+    next one to start from instead of waiting at the surface to measure it again."""
+    est, sample = bus.latest(DepthEstimate), bus.latest(PressureSample)
+    if est is None or sample is None or not (est.valid and sample.valid):
+        return math.nan
+    return sample.pressure_pa - cfg.float.water_density_kg_m3 * cfg.float.gravity_m_s2 * est.depth_m
+
+
+def idle_mission(cfg: Config) -> Mission:
+    """What a serving float does between missions: stay at the surface one idle period."""
+    from seabotd.mission.model import parse_mission
+
+    data = {"version": 1, "start": "now", "waypoint": [{"depth_m": 0.0, "duration_s": 0.0}]}
+    data["waypoint"][0]["duration_s"] = float(cfg.iridium.idle_period_s)  # type: ignore[index]
+    return parse_mission(data, "idle")
 
 
 def _warm(cfg: Config, resume: FloatState | None) -> Config:
@@ -473,7 +505,7 @@ def _with_overrides(cfg: Config, overrides: dict[str, float]) -> Config:
 
 async def run_missions(
     cfg: Config,
-    mission: Mission,
+    mission: Mission | None,
     *,
     hardware: Hardware | None = None,
     log_path_for: Callable[[Mission], Path | None] | None = None,
@@ -488,6 +520,8 @@ async def run_missions(
     state: StateFile | None = None,
     resume: FloatState | None = None,
     latched: str = "",
+    spool: Spool | None = None,
+    serve: bool = False,
 ) -> list[RunResult]:
     """Run `mission`, then every mission accepted (over Zenoh or Iridium) while it ran,
     each one once the last was at a safe point (the surface), on one bus and one float
@@ -497,7 +531,10 @@ async def run_missions(
     caller watch the float and its simulated world. With `state`, progress is kept in
     it (`seabotd.state`); `resume` is the state of an unfinished run of `mission` to take
     up again: its UTC start, its warm EKF, its latched emergency, its simulated world;
-    `latched` an emergency latched before a restart, when a new mission is asked."""
+    `latched` an emergency latched before a restart, when a new mission is asked.
+    `spool` queues the missions dropped in its directory; with `serve` the float stays
+    alive at the surface after its missions, waiting for the next (`mission` may then
+    be None: it starts idle)."""
     loop = asyncio.get_running_loop()
     bus = Bus() if bus is None else bus
     if hardware is None:
@@ -514,7 +551,11 @@ async def run_missions(
         kept = resume or FloatState(emergency=latched)
         rho_g = cfg.float.water_density_kg_m3 * cfg.float.gravity_m_s2
         keeper = StateKeeper(state, kept, hardware.utc.now, snapshot, rho_g)
-    desk = MissionDesk()
+    desk = MissionDesk() if spool is None else spool.desk
+    spool_task = None
+    if spool is not None:
+        spool.finish_interrupted(resumed=resume is not None and bool(resume.mission_toml))
+        spool_task = asyncio.create_task(spool.run(), name="spool")
     link: FloatLink | None = None
     link_task: asyncio.Task[None] | None = None
     if cfg.zenoh.enabled:
@@ -533,8 +574,19 @@ async def run_missions(
     try:
         current: Mission | None = mission
         run_cfg = _warm(cfg, resume)
-        while current is not None:
-            desk.current = current
+        idle = False
+        idle_runs = 0
+        while True:
+            if current is None:
+                if not serve:
+                    break
+                # Idle at the surface: one waypoint of `idle_period_s`, an Iridium session
+                # at its start, replaced as soon as a mission arrives.
+                current, idle = idle_mission(cfg), True
+            else:
+                idle = False
+            original = current
+            desk.current = None if idle else current
             resuming = resume is not None and resume.mission_toml and not results
             origin = (
                 resume.origin_sha256
@@ -545,8 +597,17 @@ async def run_missions(
             assert isinstance(start, datetime)
             desk.start = start
             current = current.model_copy(update={"start": start})
-            if keeper is not None:
+            if keeper is not None and not idle:
                 keeper.begin(origin, format_mission(current), start)
+            if spool is not None:
+                spool.started(original)
+            piston = bus.latest(PistonState)
+            surface_pa = _surface_pressure(bus, cfg) if results or idle_runs else math.nan
+            if results or idle_runs:
+                # The mission before left its latest messages: the new tasks must not take
+                # them for their own (a stale piston state is an outage, a stale estimate
+                # a lie). The piston board kept its count: it is not reset again.
+                bus.forget()
             result = await run_daemon(
                 run_cfg,
                 current,
@@ -558,20 +619,40 @@ async def run_missions(
                 desk=desk,
                 iridium=iridium,
                 keeper=keeper,
+                idle=idle,
+                piston_ticks=KEEP_REFERENCE if piston is not None else None,
+                surface_pa=surface_pa,
             )
-            results.append(result)
-            if keeper is not None and not result.failure_is_preflight:
+            idle_runs += idle
+            if not idle:
+                results.append(result)
+            if keeper is not None and not idle and not result.failure_is_preflight:
                 keeper.finish()
+            if spool is not None and not result.failure_is_preflight:
+                spool.ended(original)
             current = None
-            if iridium is not None and result.failure != REPLACED and iridium.at_surface():
+            if (
+                iridium is not None
+                and not idle
+                and result.failure != REPLACED
+                and iridium.at_surface()
+            ):
                 # After a replacement the surface waypoint's session just took place.
                 await iridium.final_session()
             if result.failure in (None, RECALLED, REPLACED):
                 current = desk.take()
                 run_cfg = _with_overrides(cfg, desk.overrides)
+            elif result.failure_is_preflight or not serve:
+                if idle:
+                    results.append(result)
+                break
+            # Else an emergency while serving: idle at the surface, latched (an idle
+            # period does not end on it, and no mission replaces it) until a signed
+            # clear-emergency; Iridium sessions go on every idle period.
     finally:
-        if link_task is not None:
-            link_task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await link_task
+        for task in (link_task, spool_task):
+            if task is not None:
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await task
     return results

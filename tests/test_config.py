@@ -489,6 +489,7 @@ def test_default_toml_spells_out_every_key() -> None:
                 ("commands", "counter_file"),
                 ("iridium", "key_file"),
                 ("iridium", "counter_file"),
+                ("mission", "spool_dir"),
             }
             if key not in written and (name, key) not in unset:
                 missing.append(f"{name}.{key}")

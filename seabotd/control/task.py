@@ -48,7 +48,12 @@ async def run_depth_control(bus: Bus, cfg: Config, resume_surface_pa: float = ma
             piston = bus.latest(PistonState)
             if math.isfinite(resume_surface_pa) and pressure is not None and piston is not None:
                 z = pilot.resume(sample.time_s, resume_surface_pa, pressure, piston.volume_m3)
-                _log.warning("resumed at %.2f m (surface pressure %.0f Pa)", z, resume_surface_pa)
+                _log.log(
+                    logging.WARNING if z >= cfg.control.surface_depth_m else logging.INFO,
+                    "resumed at %.2f m (surface pressure %.0f Pa)",
+                    z,
+                    resume_surface_pa,
+                )
                 resume_surface_pa = math.nan
             v_m = piston.volume_m3 if piston is not None else 0.0
             safety = bus.latest(SafetyStatus)

@@ -434,6 +434,8 @@ def _implausible_unreferenced(state: PistonBoardState, stroke_ticks: int) -> str
     return ""
 
 
+KEEP_REFERENCE = -1
+"""`resume_ticks` for a board this daemon referenced itself (a mission after another)."""
 RESUME_TOLERANCE_TICKS = 20
 """A board whose count is this close to the one saved before a restart kept its reference."""
 
@@ -441,7 +443,9 @@ RESUME_TOLERANCE_TICKS = 20
 async def _kept_reference(board: PistonBoard, resume_ticks: int) -> bool:
     """After a restart of the daemon under water: the board (which runs on its own) still
     counts from the reference of its last reset, where the state saved it. A board that
-    was itself power-cycled counts from wherever it woke up and must be reset."""
+    was itself power-cycled counts from wherever it woke up and must be reset.
+    `resume_ticks` < 0 (`KEEP_REFERENCE`): the daemon referenced the board itself and
+    never stopped (a next mission): only its mode is checked (it moved meanwhile)."""
     try:
         state = await board.read_state()
     except DeviceError as exc:
@@ -450,10 +454,14 @@ async def _kept_reference(board: PistonBoard, resume_ticks: int) -> bool:
     kept = (
         state.mode == "regulation"
         and not (state.switch_in and state.switch_out)
-        and abs(state.position_ticks - resume_ticks) <= RESUME_TOLERANCE_TICKS
+        and (resume_ticks < 0 or abs(state.position_ticks - resume_ticks) <= RESUME_TOLERANCE_TICKS)
     )
     if kept:
-        _log.warning("piston: the board kept its reference (%d ticks): no reset", resume_ticks)
+        _log.log(
+            logging.INFO if resume_ticks < 0 else logging.WARNING,
+            "piston: the board kept its reference (%d ticks): no reset",
+            state.position_ticks,
+        )
     else:
         _log.warning(
             "piston: the board counts %d ticks (mode %s), %d were saved: reset",

@@ -150,6 +150,8 @@ class IridiumTask:
         self.idle_period_s = float(cfg.iridium.idle_period_s)
         self.records: list[SessionRecord] = []
         self._lock = asyncio.Lock()
+        self._last_emergency_session = -math.inf
+        """Kept across missions: a serving float in an emergency calls once a period."""
         self._line: GpioLine | None = None
         self._modem: IridiumModem | None = None
         ic = cfg.iridium
@@ -175,7 +177,6 @@ class IridiumTask:
         `surface_left_s(waypoint)` is how long the surface waypoint has left."""
         loop = asyncio.get_running_loop()
         done_waypoints: set[int] = set()
-        last_emergency_session = -math.inf
         dived: set[int] = set()
         while True:
             await asyncio.sleep(PERIOD_S)
@@ -192,8 +193,8 @@ class IridiumTask:
                 continue
             now = loop.time()
             if safety is not None and safety.emergency:
-                if now - last_emergency_session >= self.idle_period_s:
-                    last_emergency_session = now
+                if now - self._last_emergency_session >= self.idle_period_s:
+                    self._last_emergency_session = now
                     await self.session(self.cfg.iridium.session_budget_s, "emergency")
                 continue
             if sp is not None and sp.phase == "surface" and sp.waypoint not in done_waypoints:

@@ -117,6 +117,12 @@ class GnssEmulator:
         self._closed.set()
         self._pending = b""
 
+    def reopen(self) -> None:
+        """The port opened again (by the next mission): the receiver never stopped."""
+        if self._closed.is_set():
+            self._closed = asyncio.Event()
+            self._next = max(self._next, self._now())
+
     def _produce(self, t: float) -> bytes:
         kind = self._faults.active(t) if self._faults is not None else None
         if kind == "nack":

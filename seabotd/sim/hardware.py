@@ -97,6 +97,7 @@ def sim_hardware(
     real = hardware_devices(cfg)
 
     async def emulated_gnss() -> ByteStream:
+        world.gnss.reopen()  # a later mission opens the port its predecessor closed
         return world.gnss
 
     gnss: StreamOpener = (

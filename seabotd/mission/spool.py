@@ -1,0 +1,148 @@
+"""The mission spool (docs/mission.md "The spool"): missions dropped in a directory.
+
+A mission is a `*.toml` file moved into the spool directory atomically (written
+elsewhere, or as a dotfile or `*.tmp`, then renamed: those are ignored). Within a second
+the daemon checks it with the same acceptance as `seabotd mission check` and answers with
+`<name>.result.json` beside it: `{"accepted": true, "warnings": [...], ...}` or
+`{"accepted": false, "errors": [...]}`. An accepted mission is queued: it replaces the
+current one at the next safe point (the surface). When it starts it moves to `running/`,
+when it has ended to `done/` (its result file with it), so a restart never dives it
+again (an unfinished one is resumed from the state directory, `seabotd.state`).
+A refused one stays where it is, with its answer, and is not read again.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import os
+from pathlib import Path
+from typing import Any
+
+from seabotd.config import Config, read_toml
+from seabotd.errors import MissionError, SeabotError
+from seabotd.mission.model import Mission, parse_mission
+from seabotd.net.link import MissionDesk
+
+_log = logging.getLogger("seabotd.spool")
+SCAN_S = 1.0
+RESULT_SUFFIX = ".result.json"
+
+
+def _write_json(path: Path, data: dict[str, Any]) -> None:
+    tmp = path.with_name("." + path.name + ".tmp")
+    with tmp.open("w") as f:
+        json.dump(data, f, indent=1)
+        f.write("\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+class Spool:
+    def __init__(self, directory: Path, cfg: Config, desk: MissionDesk) -> None:
+        self.directory = directory
+        self.cfg = cfg
+        self.desk = desk
+        self.running_dir = directory / "running"
+        self.done_dir = directory / "done"
+        self._files: dict[int, Path] = {}
+        self._queued: set[str] = set()
+
+    def problem(self) -> str | None:
+        """Why the spool cannot be used, or None (it is created when missing)."""
+        try:
+            for d in (self.directory, self.running_dir, self.done_dir):
+                d.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            return f"spool {self.directory}: cannot create it: {exc.strerror or exc}"
+        if not os.access(self.directory, os.W_OK | os.X_OK):
+            return f"spool {self.directory}: not writable"
+        return None
+
+    def finish_interrupted(self, resumed: bool) -> None:
+        """At start: a mission left in `running/` by a crash is resumed from the state
+        (`resumed`) or was over: then it goes to `done/`, never dived again."""
+        if resumed:
+            return
+        for path in sorted(self.running_dir.glob("*.toml")):
+            self._move(path, self.done_dir)
+
+    def _move(self, path: Path, to: Path) -> Path:
+        target = to / path.name
+        with contextlib.suppress(FileNotFoundError):
+            os.replace(path, target)
+        result = path.with_name(path.name + RESULT_SUFFIX)
+        with contextlib.suppress(FileNotFoundError):
+            os.replace(result, to / result.name)
+        return target
+
+    def _check(self, path: Path) -> tuple[Mission | None, dict[str, Any]]:
+        from seabotd.mission.accept import accept_mission
+
+        try:
+            mission = parse_mission(read_toml(path, MissionError), str(path))
+            warnings = accept_mission(mission, self.cfg, path.name)
+        except SeabotError as exc:
+            return None, {"file": path.name, "accepted": False, "errors": str(exc).split("; ")}
+        except (ArithmeticError, RecursionError) as exc:
+            reason = f"{path.name}: cannot be checked ({exc})"
+            return None, {"file": path.name, "accepted": False, "errors": [reason]}
+        return mission, {
+            "file": path.name,
+            "accepted": True,
+            "warnings": warnings,
+            "waypoints": len(mission.waypoint),
+            "duration_s": mission.duration_s,
+        }
+
+    def scan(self) -> None:
+        """Answer every new mission file; queue the accepted ones (blocking: a thread)."""
+        for path in sorted(self.directory.glob("*.toml")):
+            name = path.name
+            if name.startswith(".") or name in self._queued:
+                continue
+            result_path = path.with_name(name + RESULT_SUFFIX)
+            if result_path.exists():
+                try:
+                    answered = json.loads(result_path.read_text())
+                except (OSError, ValueError):
+                    answered = {}
+                if not answered.get("accepted"):
+                    continue  # refused: not read again
+            mission, result = self._check(path)
+            try:
+                _write_json(result_path, result)
+            except OSError as exc:
+                _log.error("spool: cannot answer %s: %s", name, exc)
+                continue
+            self._queued.add(name)
+            if mission is None:
+                _log.warning("spool: %s refused: %s", name, "; ".join(result["errors"]))
+                continue
+            _log.warning("spool: %s accepted (%d waypoints)", name, len(mission.waypoint))
+            self._files[id(mission)] = path
+            self.desk.pending.append(mission)
+
+    def started(self, mission: Mission) -> None:
+        path = self._files.get(id(mission))
+        if path is not None:
+            self._files[id(mission)] = self._move(path, self.running_dir)
+
+    def ended(self, mission: Mission) -> None:
+        path = self._files.pop(id(mission), None)
+        if path is not None:
+            self._move(path, self.done_dir)
+
+    def owns(self, mission: Mission) -> bool:
+        return id(mission) in self._files
+
+    async def run(self) -> None:
+        while True:
+            try:
+                await asyncio.to_thread(self.scan)
+            except OSError as exc:
+                _log.error("spool %s: %s", self.directory, exc)
+            await asyncio.sleep(SCAN_S)

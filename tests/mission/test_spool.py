@@ -1,0 +1,82 @@
+"""The spool: missions dropped in a directory run once, refused ones are answered."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+from pathlib import Path
+
+from seabotd.bus import Bus
+from seabotd.config import Config
+from seabotd.daemon import RunResult, run_missions
+from seabotd.mission.spool import Spool
+from seabotd.net.link import MissionDesk
+from seabotd.sim.hardware import sim_hardware
+from tests.conftest import RunVirtual
+
+GOOD = 'version = 1\nstart = "now"\n[[waypoint]]\ndepth_m = 2.0\nduration_s = 600\n'
+BAD = 'version = 1\nstart = "now"\n[[waypoint]]\ndepth_m = 900.0\nduration_s = 600\n'
+
+
+def serve(run_virtual: RunVirtual, spool_dir: Path, until: str) -> list[RunResult]:
+    """Serve (starting idle) until `until` is in done/, then stop the daemon."""
+    cfg = Config.model_validate({"iridium": {"idle_period_s": 600}})
+
+    async def scenario() -> list[RunResult]:
+        bus = Bus()
+        hardware, _ = sim_hardware(cfg, None, asyncio.get_running_loop(), bus.publish)
+        spool = Spool(spool_dir, cfg, MissionDesk())
+        assert spool.problem() is None
+        results: list[RunResult] = []
+
+        async def daemon() -> None:
+            results.extend(
+                await run_missions(cfg, None, hardware=hardware, bus=bus, spool=spool, serve=True)
+            )
+
+        task = asyncio.create_task(daemon())
+        for _ in range(2000):
+            await asyncio.sleep(5.0)
+            if (spool_dir / "done" / until).exists():
+                break
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+        return results
+
+    return run_virtual(scenario())
+
+
+def test_a_dropped_mission_runs_once_and_a_refused_one_is_answered(
+    run_virtual: RunVirtual, tmp_path: Path
+) -> None:
+    spool = tmp_path / "spool"
+    spool.mkdir()
+    (spool / "m1.toml").write_text(GOOD)
+    (spool / "bad.toml").write_text(BAD)
+    (spool / ".half-written.toml").write_text("version = ")  # not moved in yet: ignored
+    serve(run_virtual, spool, until="m1.toml")
+    done = json.loads((spool / "done" / "m1.toml.result.json").read_text())
+    assert done["accepted"] is True and done["waypoints"] == 1
+    refused = json.loads((spool / "bad.toml.result.json").read_text())
+    assert refused["accepted"] is False
+    assert "beyond the configured limit" in refused["errors"][0]
+    assert (spool / "bad.toml").exists() and not (spool / "m1.toml").exists()
+    assert not (spool / ".half-written.toml.result.json").exists()
+
+    # A restart of the daemon over the same spool dives nothing again.
+    desk = MissionDesk()
+    again = Spool(spool, Config(), desk)
+    again.scan()
+    assert desk.pending == []
+
+
+def test_a_mission_left_running_by_a_crash_is_done_unless_resumed(tmp_path: Path) -> None:
+    spool = Spool(tmp_path, Config(), MissionDesk())
+    assert spool.problem() is None
+    (tmp_path / "running" / "m.toml").write_text(GOOD)
+    spool.finish_interrupted(resumed=True)
+    assert (tmp_path / "running" / "m.toml").exists()
+    spool.finish_interrupted(resumed=False)
+    assert (tmp_path / "done" / "m.toml").exists()
