@@ -311,8 +311,9 @@ def run(args: argparse.Namespace) -> int:
     if first is None:
         print(f"seabotd: serving at {pace}: at the surface, waiting for missions", file=sys.stderr)
     else:
+        what = "the mission of the state" if resume is not None else mission_path
         print(
-            f"seabotd: simulating {mission_path} ({first.duration_s / 3600:.2f} h, "
+            f"seabotd: simulating {what} ({first.duration_s / 3600:.2f} h, "
             f"{len(first.waypoint)} waypoints) at {pace}"
             + (", then serving" if args.serve else ""),
             file=sys.stderr,

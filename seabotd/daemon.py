@@ -630,6 +630,10 @@ async def run_missions(
                 keeper.finish()
             if spool is not None and not result.failure_is_preflight:
                 spool.ended(original)
+                if resuming:
+                    # The resumed mission came from the state: if it was a spooled one,
+                    # it waits in running/, and is over now.
+                    spool.finish_interrupted(resumed=False)
             current = None
             if (
                 iridium is not None

@@ -132,3 +132,51 @@ def test_a_damaged_state_is_one_line_and_exit_2(tmp_path: Path) -> None:
     assert out.stderr.strip().splitlines() == [
         f"seabotd: error: {tmp_path / 'state.json'}: not JSON: the state is damaged"
     ]
+
+
+def test_a_spooled_mission_killed_mid_dive_is_resumed_once_then_done(tmp_path: Path) -> None:
+    state_dir, logs = tmp_path / "state", tmp_path / "logs"
+    spool = state_dir / "spool"
+    argv = [*SEABOTD, "--speed", "50", "--serve", "--state-dir", str(state_dir),
+            "--log-dir", str(logs)]
+    first = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 30
+        while not spool.is_dir() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        staged = tmp_path / "m1.toml"
+        staged.write_text(MISSION)
+        staged.rename(spool / "m1.toml")  # moved in atomically
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline:
+            time.sleep(0.5)
+            path = state_dir / "state.json"
+            if (spool / "running" / "m1.toml").exists() and path.exists():
+                state = json.loads(path.read_text())
+                if state.get("phase") == "dive" and float(state["world"]["z_m"]) > 1.0:
+                    break
+        else:
+            raise AssertionError("the spooled mission never dived")
+    finally:
+        first.send_signal(signal.SIGKILL)
+        first.wait(timeout=10)
+    second = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not (spool / "done" / "m1.toml").exists():
+            assert time.monotonic() < deadline, "the resumed mission never ended"
+            time.sleep(0.5)
+    finally:
+        second.send_signal(signal.SIGTERM)
+        _, err = second.communicate(timeout=30)
+    assert "resuming the unfinished mission" in err
+    assert second.returncode == 143
+    assert not (spool / "running" / "m1.toml").exists()
+    assert json.loads((spool / "done" / "m1.toml.result.json").read_text())["accepted"]
+    # Taken up where it was (one run starts deep: the resumed one) and never dived
+    # again: every run after it stays at the surface.
+    logged = [r for r in runs(logs) if r]
+    starts = [r[0][1] for r in logged]
+    assert sum(z > 1.0 for z in starts) == 1, starts
+    resumed = next(i for i, z in enumerate(starts) if z > 1.0)
+    assert all(max(z for _, z in r) < 0.5 for r in logged[resumed + 1 :])
