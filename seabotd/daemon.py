@@ -304,6 +304,7 @@ async def run_daemon(
     idle: bool = False,
     piston_ticks: int | None = None,
     surface_pa: float = math.nan,
+    say_stopping: bool = True,
 ) -> RunResult:
     """Run `mission` to its end on `hardware`: the simulated float when None (on the
     running loop's clock, virtual when it is a `VirtualTimeLoop`). `notifier` tells
@@ -377,6 +378,11 @@ async def run_daemon(
                 replacement=(lambda: bool(desk.pending)) if desk is not None else None,
             )
         )
+        if iridium is not None and not idle and outcome[0] != REPLACED and iridium.at_surface():
+            # The end of mission's session, while every task still runs (control keeps
+            # the piston out, safety watches, systemd's watchdog is fed). After a
+            # replacement the surface waypoint's session just took place.
+            await iridium.final_session()
         raise _MissionOver
 
     notifier.ready(f"running mission: {len(mission.waypoint)} waypoints")
@@ -442,7 +448,8 @@ async def run_daemon(
     except* _MissionOver:
         pass
     finally:
-        notifier.stopping()
+        if say_stopping:
+            notifier.stopping()
         if recorder is not None and not recorder.closed:
             recorder.close()
     return RunResult(
@@ -622,6 +629,7 @@ async def run_missions(
                 idle=idle,
                 piston_ticks=KEEP_REFERENCE if piston is not None else None,
                 surface_pa=surface_pa,
+                say_stopping=False,
             )
             idle_runs += idle
             if not idle:
@@ -635,14 +643,6 @@ async def run_missions(
                     # it waits in running/, and is over now.
                     spool.finish_interrupted(resumed=False)
             current = None
-            if (
-                iridium is not None
-                and not idle
-                and result.failure != REPLACED
-                and iridium.at_surface()
-            ):
-                # After a replacement the surface waypoint's session just took place.
-                await iridium.final_session()
             if result.failure in (None, RECALLED, REPLACED):
                 current = desk.take()
                 run_cfg = _with_overrides(cfg, desk.overrides)
@@ -654,6 +654,8 @@ async def run_missions(
             # period does not end on it, and no mission replaces it) until a signed
             # clear-emergency; Iridium sessions go on every idle period.
     finally:
+        if notifier is not None:
+            notifier.stopping()
         for task in (link_task, spool_task):
             if task is not None:
                 task.cancel()

@@ -141,3 +141,38 @@ def test_no_watchdog_while_the_loops_are_stalled(
 
     run_virtual(scenario())
     assert received(sock) == ["WATCHDOG=1"] * 10
+
+
+def test_missions_one_after_another_say_stopping_once_and_feed_through_the_last_session(
+    run_virtual: RunVirtual, listener: tuple[str, socket.socket]
+) -> None:
+    """A float that runs missions back to back (or serves) is one service: READY once it
+    first is, STOPPING only when it stops, and the watchdog fed through the Iridium
+    session that ends a mission (the tasks still run then)."""
+    from seabotd.daemon import run_missions
+
+    path, sock = listener
+    notifier = SystemdNotifier({"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "10000000"})
+    messages: list[str] = []
+    surface_then_dive = parse_mission(
+        {
+            "version": 1,
+            "start": "now",
+            "waypoint": [{"depth_m": 0.0, "duration_s": 300}, {"depth_m": 2.0, "duration_s": 600}],
+        }
+    )
+
+    async def scenario() -> list[RunResult]:
+        reader = asyncio.create_task(drain(sock, messages))
+        try:
+            return await run_missions(Config(), surface_then_dive, notifier=notifier)
+        finally:
+            reader.cancel()
+
+    (result,) = run_virtual(scenario())
+    assert result.failure is None
+    messages += received(sock)
+    assert messages.count("STOPPING=1") == 1 and messages[-1] == "STOPPING=1"
+    feeds = [m for m in messages if m == "WATCHDOG=1"]
+    # The end of mission's session (about 20 s) is inside the run: fed all along.
+    assert len(feeds) == pytest.approx(result.sim_time_s / 5.0, abs=2)
