@@ -211,18 +211,23 @@ class OperatorCommand:
 
 @dataclass(frozen=True, slots=True)
 class IridiumSession:
-    """One Iridium SBD session (docs/iridium.md): why it opened, the MO and whether it
-    got through (`momsn` -1: not), the SBDIX attempts and the last MO status (-1: none
-    answered), the last signal (0-5, -1: none read), the MT messages read, how it ended."""
+    """One Iridium SBD session (docs/iridium.md): why it opened, the MO (its bytes in
+    hex) and whether it got through (`momsn` -1: not), the SBDIX attempts with all their
+    codes and the last MO status (-1: none answered), the last signal (0-5, -1: none
+    read), the MT messages read, how it ended."""
 
     TOPIC: ClassVar[str] = "iridium_session"
     time_s: float
     why: str
     mo_bytes: int
+    mo_hex: str
     mo_sent: bool
     momsn: int
     attempts: int
     mo_status: int
+    sbdix: str
+    """Every SBDIX's six codes, `mo,momsn,mt,mtmsn,mt_length,mt_queued` separated by
+    `;` (`-` for one the modem did not answer)."""
     signal: int
     mt_received: int
     duration_s: float

@@ -273,10 +273,27 @@ class IridiumTask:
                 time_s=asyncio.get_running_loop().time(),
                 why=why,
                 mo_bytes=len(mo),
+                mo_hex=mo.hex(),
                 mo_sent=record.mo_sent,
                 momsn=record.momsn if record.momsn is not None else -1,
                 attempts=len(record.attempts),
                 mo_status=last.mo_status if last is not None else -1,
+                sbdix=";".join(
+                    "-"
+                    if a.result is None
+                    else ",".join(
+                        str(c)
+                        for c in (
+                            a.result.mo_status,
+                            a.result.momsn,
+                            a.result.mt_status,
+                            a.result.mtmsn,
+                            a.result.mt_length,
+                            a.result.mt_queued,
+                        )
+                    )
+                    for a in record.attempts
+                ),
                 signal=record.signal[-1] if record.signal else -1,
                 mt_received=len(record.mt),
                 duration_s=record.duration_s,

@@ -149,6 +149,7 @@ def test_three_surface_legs_leave_three_mos_with_the_true_positions(
     assert decode_telemetry(mos[1].payload).stops_done == 1
     assert decode_telemetry(mos[1].payload).max_depth_m == pytest.approx(2.0, abs=0.05)
     assert [s.mo_sent for s in r.sessions] == [True] * 4
+    assert [s.mo_hex for s in r.sessions] == [m.payload.hex() for m in mos]
 
 
 def test_an_mt_mission_replaces_the_current_one_at_the_next_surfacing(
@@ -214,6 +215,8 @@ def test_with_no_sky_the_float_retries_within_its_budget_and_goes_on(
     assert len(r.sessions) == 4
     for s in r.sessions:
         assert not s.mo_sent and s.attempts >= 2 and s.mo_status == 32
+        codes = s.sbdix.split(";")
+        assert len(codes) == s.attempts and all(c.startswith("32,") for c in codes)
     # Each surface session stays within what its 300 s waypoint had left.
     assert all(s.duration_s <= 300.0 for s in r.sessions[:3])
     assert r.sessions[-1].duration_s <= Config().iridium.session_budget_s + 15.0
