@@ -486,18 +486,50 @@ class _Converter:
         landing = kids.get("seafloor_landing") if "seafloor_landing" in known else None
         if landing is not None and self.boolean(landing):
             step["seafloor"] = True
+        thrusters: bool | None = None
         if "enable_thrusters" in kids and "enable_thrusters" in known:
-            on = self.boolean(kids["enable_thrusters"])
-            self.warn(
-                kids["enable_thrusters"].line,
-                f"<enable_thrusters> {'true' if on else 'false'} (the surface thrusters) "
-                "cannot be expressed yet: not converted",
-                loc,
-            )
-        self.target(element, kids, loc, reader=self.dialect == "seabot1")
+            thrusters = self.boolean(kids["enable_thrusters"])
+        goto = self.goto(element, kids, step["depth_m"], thrusters)
+        if goto is not None:
+            step["goto"] = goto
+        else:
+            if thrusters:  # false is what a waypoint without `goto` does anyway
+                self.warn(
+                    kids["enable_thrusters"].line,
+                    "<enable_thrusters> true (the surface thrusters) without a GNSS target "
+                    "on a surface waypoint: not converted",
+                    loc,
+                )
+            self.target(element, kids, loc, reader=self.dialect == "seabot1")
         if "since_start_s" in step or "approach_velocity_m_s" in step or "seafloor" in step:
             self.version_2 = True
         return step
+
+    def goto(
+        self,
+        element: _Element,
+        kids: dict[str, _Element],
+        depth_m: float,
+        thrusters: bool | None,
+    ) -> dict[str, float] | None:
+        """The first SeaBot's GNSS target of a surface waypoint (thrusters not switched
+        off) as a `goto` (docs/navigation.md), in WGS84; None when it is not one (then
+        `target` warns what is lost)."""
+        if self.dialect != "seabot1" or thrusters is False or depth_m != 0.0:
+            return None
+        if "east" not in kids or "north" not in kids:
+            return None
+        east = self.number(kids["east"], "m")
+        north = self.number(kids["north"], "m")
+        try:
+            transform, (west, south, east_bound, north_bound) = _lambert93()
+        except ImportError:  # no pyproj on this machine (32-bit ARM): warned by `target`
+            return None
+        lon, lat = transform(east, north)
+        inside = west <= lon <= east_bound and south <= lat <= north_bound
+        if not (math.isfinite(lat) and math.isfinite(lon) and inside):
+            return None  # `target` says why
+        return {"lat_deg": round(lat, 7), "lon_deg": round(lon, 7)}
 
     def target(
         self, element: _Element, kids: dict[str, _Element], loc: Loc | None, *, reader: bool

@@ -192,36 +192,44 @@ def test_seabot1_warnings_name_each_element_and_line() -> None:
         (w.line, w.message[: len('attribute id="3" of <mission> is not read by')])
         for w in conversion.warnings
     }
-    assert (line_of(SEABOT1, "<north>6805702"), "step.0") in got
     assert (line_of(SEABOT1, "<depth>6.0"), "step.1.step.0") in got
-    assert (line_of(SEABOT1, "<enable_thrusters>"), "step.2") in got
-    assert (line_of(SEABOT1, "<east>253310"), "step.3") in got
-    assert len(conversion.warnings) == 6  # and the <paths type="0"> attribute
+    # The GNSS targets of the surface waypoints became `goto`s, and <enable_thrusters>
+    # false is what a waypoint without one does: nothing lost, nothing warned.
+    assert len(conversion.warnings) == 3  # and the <paths type="0"> attribute
     for w in conversion.warnings:
         assert str(w) == f"{SEABOT1}:{w.line}: {w.message}"
 
 
-def test_seabot1_gnss_targets_in_the_warnings_with_wgs84() -> None:
+def test_seabot1_gnss_targets_of_surface_waypoints_become_gotos_in_wgs84() -> None:
     conversion = convert(SEABOT1.read_text(encoding="utf-8"), str(SEABOT1))
-    targets = [w for w in conversion.warnings if "GNSS target" in w.message]
-    assert len(targets) == 2
-    for w, (east, north) in zip(targets, [(253250, 6805702), (253310, 6805655)], strict=True):
+    assert not [w for w in conversion.warnings if "GNSS target" in w.message]
+    gotos = [w.goto for w in conversion.mission.waypoint if w.goto is not None]
+    assert len(gotos) == 2
+    for goto, (east, north) in zip(gotos, [(253250, 6805702), (253310, 6805655)], strict=True):
         lat, lon = snyder_lambert93(east, north)
-        assert f"east={east}, north={north}" in w.message
-        assert f"(lat {lat:.6f}, lon {lon:.6f})" in w.message
-        assert "cannot be expressed yet" in w.message
+        assert abs(goto.lat_deg - lat) < 2e-7 and abs(goto.lon_deg - lon) < 2e-7
         assert 48.19 < lat < 48.21 and -3.03 < lon < -3.00  # on Guerledan lake
+
+
+def test_a_target_on_a_deep_waypoint_or_with_the_thrusters_off_is_warned() -> None:
+    xml = SEABOT1.read_text(encoding="utf-8").replace(
+        "<depth>0</depth>", "<depth>0</depth>\n<enable_thrusters>false</enable_thrusters>", 1
+    )
+    conversion = convert(xml, str(SEABOT1))
+    targets = [w for w in conversion.warnings if "GNSS target" in w.message]
+    assert len(targets) == 1 and "cannot be expressed yet" in targets[0].message
+    assert conversion.mission.waypoint[0].goto is None
 
 
 def test_seabot1_cli_prints_one_warning_line_per_element() -> None:
     code, out, err = run([str(SEABOT1)])
     assert code == 0
     lines = err.splitlines()
-    assert len(lines) == 6
+    assert len(lines) == 3
     assert all(re.match(rf"seabotd: warning: {re.escape(str(SEABOT1))}:\d+: ", x) for x in lines)
     assert f"{SEABOT1}:{line_of(SEABOT1, '<depth>6.0')}: step.1.step.0: <depth> given twice" in err
     # the TOML keeps them too, as comments
-    assert out.count("# warning: line ") == 6
+    assert out.count("# warning: line ") == 3
     assert "[[step.step]]" in out
 
 
@@ -443,11 +451,12 @@ def test_east_and_north_are_not_swapped(order: str) -> None:
     xml = mission_xml(
         waypoint("<duration>60</duration><depth>0</depth>" + order.format(e=east, n=north))
     )
-    (w,) = convert(xml, "p.xml").warnings
-    assert "east=148000, north=6836000 (lat 48.389213, lon -4.467382)" in w.message
+    (w,) = convert(xml, "p.xml").mission.waypoint
+    assert w.goto is not None
+    assert abs(w.goto.lat_deg - 48.389213) < 1e-6 and abs(w.goto.lon_deg + 4.467382) < 1e-6
     # what the swapped reading would give is nowhere near
     swapped_lat, swapped_lon = lambert93_to_wgs84(north, east)
-    assert f"{swapped_lat:.6f}" not in w.message and f"{swapped_lon:.6f}" not in w.message
+    assert abs(w.goto.lat_deg - swapped_lat) > 1.0 or abs(w.goto.lon_deg - swapped_lon) > 1.0
 
 
 def test_a_position_outside_france_is_flagged(tmp_path: Path) -> None:
