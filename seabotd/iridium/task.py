@@ -170,7 +170,9 @@ class IridiumTask:
         est = self.bus.latest(DepthEstimate)
         safety = self.bus.latest(SafetyStatus)
         up = est is not None and est.valid and est.depth_m < self.cfg.control.surface_depth_m
-        return up or (safety is not None and safety.surfaced)
+        # Surfaced by the deadline alone is a guess: no session is opened on it.
+        known = safety is not None and safety.surfaced and safety.confirmed_by != "deadline"
+        return up or known
 
     async def run(self, surface_left_s: Callable[[int], float]) -> None:
         """Watch the mission for surface waypoints and emergencies; open the sessions.

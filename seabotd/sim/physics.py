@@ -13,6 +13,9 @@ from __future__ import annotations
 
 from seabotd.config import FloatConfig, SimConfig
 
+DEEPEST_M = 11_000.0
+"""The deepest a simulated float can sink (the Challenger Deep)."""
+
 
 class FloatPhysics:
     __slots__ = ("a", "b", "chi", "chi2", "damping", "dz", "rho_g", "wl", "z")
@@ -35,9 +38,14 @@ class FloatPhysics:
         return -self.a * (v_p + self.wl * z) - self.b * abs(dz) * dz - self.damping * dz
 
     def step(self, dt: float, v_p: float) -> None:
-        """Semi-implicit Euler step of `dt` seconds with piston volume `v_p` (m3)."""
+        """Semi-implicit Euler step of `dt` seconds with piston volume `v_p` (m3).
+
+        A float lost to the deep stops at `DEEPEST_M` (the ocean's floor): a float that
+        sinks for hours must not overflow the quadratic compressibility into NaN."""
         self.dz += self.acceleration(self.z, self.dz, v_p) * dt
         self.z += self.dz * dt
+        if not self.z < DEEPEST_M:  # NaN too
+            self.z, self.dz = DEEPEST_M, 0.0
 
     def surface_rest_depth(self, v_p: float) -> float:
         """Where a buoyant float floats (z < 0), or 0 when it would sink."""
