@@ -35,6 +35,7 @@ from seabotd.drivers.serial import ByteStream
 from seabotd.drivers.spi import SpiDevice
 from seabotd.drivers.thrusters import run_thrusters
 from seabotd.drivers.tsys01 import run_water_temperature
+from seabotd.estimation.depth import surface_pressure_pa
 from seabotd.hardware import Hardware, SpiOpener
 from seabotd.messages import (
     DepthEstimate,
@@ -467,7 +468,8 @@ def _surface_pressure(bus: Bus, cfg: Config) -> float:
     est, sample = bus.latest(DepthEstimate), bus.latest(PressureSample)
     if est is None or sample is None or not (est.valid and sample.valid):
         return math.nan
-    return sample.pressure_pa - cfg.float.water_density_kg_m3 * cfg.float.gravity_m_s2 * est.depth_m
+    rho_g = cfg.float.water_density_kg_m3 * cfg.float.gravity_m_s2
+    return surface_pressure_pa(sample.pressure_pa, est.depth_m, rho_g)
 
 
 def idle_mission(cfg: Config) -> Mission:

@@ -63,16 +63,10 @@ def _endpoint(text: str) -> str:
 
 
 def session_config(mode: str, connect: Sequence[str], listen: Sequence[str] = ()) -> Any:
-    import zenoh
+    """With endpoints given, nothing else is looked for; without, floats on this network."""
+    from seabotd.net.link import zenoh_config
 
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps(mode))
-    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    if listen:
-        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
-    # With endpoints given, nothing else is looked for; without, floats on this network.
-    conf.insert_json5("scouting/multicast/enabled", json.dumps(not connect and not listen))
-    return conf
+    return zenoh_config(mode, listen, connect, multicast_scouting=not connect and not listen)
 
 
 @contextlib.contextmanager

@@ -30,6 +30,7 @@ from typing import Any
 
 from seabotd.bus import Bus
 from seabotd.errors import SeabotError
+from seabotd.estimation.depth import surface_pressure_pa
 from seabotd.messages import (
     DepthEstimate,
     DepthSetpoint,
@@ -252,7 +253,9 @@ class StateKeeper:
         changes: dict[str, Any] = {}
         if estimate is not None and estimate.valid:
             if sample is not None and sample.valid and abs(sample.time_s - estimate.time_s) < 0.5:
-                changes["surface_pa"] = sample.pressure_pa - self.rho_g * estimate.depth_m
+                changes["surface_pa"] = surface_pressure_pa(
+                    sample.pressure_pa, estimate.depth_m, self.rho_g
+                )
             changes.update(
                 v0_m3=estimate.v0_m3,
                 chi_m2=estimate.chi_m2,

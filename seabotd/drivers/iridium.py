@@ -31,16 +31,21 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from dataclasses import dataclass
 
 from seabotd.drivers.gpio import GpioLine
 from seabotd.drivers.serial import ByteStream
 from seabotd.errors import DeviceError, DeviceIOError, DeviceTimeout, ProtocolError
+from seabotd.iridium.at import (
+    MO_MAX_BYTES,
+    MT_MAX_BYTES,
+    RING,
+    WRITE_RESULTS,
+    SbdixResult,
+    parse_csq,
+    parse_sbdix,
+    sbd_checksum,
+)
 
-MO_MAX_BYTES = 340
-"""The largest MO message (`AT+SBDWB`) of a 9602/9603."""
-MT_MAX_BYTES = 270
-"""The largest MT message a 9602/9603 receives."""
 COMMAND_TIMEOUT_S = 5.0
 SBDIX_TIMEOUT_S = 90.0
 BOOT_TIMEOUT_S = 10.0
@@ -49,17 +54,6 @@ BOOT_POLL_S = 0.5
 """How long each `AT` of `wait_ready` waits for its `OK`."""
 POWER_OFF_S = 2.5
 """A power cycle keeps the modem off this long: it needs more than 2 s to reset."""
-MO_SUCCESS = range(0, 5)
-"""MO status codes 0-4: the MO message (if any) was transferred."""
-MO_NO_SERVICE = 32
-MT_NONE, MT_RECEIVED, MT_ERROR = 0, 1, 2
-WRITE_RESULTS = {
-    0: "written",
-    1: "payload not received in time",
-    2: "bad checksum",
-    3: "bad size",
-}
-RING = "SBDRING"
 _MAX_BUFFER = 4096
 """Bytes kept without a line end before the reader drops them (garbage on the line)."""
 
@@ -98,59 +92,6 @@ class SbdWriteError(IridiumError, ProtocolError):
 
 class CorruptMtError(IridiumError, ProtocolError):
     """`AT+SBDRB` gave a frame whose length or checksum is wrong."""
-
-
-@dataclass(frozen=True, slots=True)
-class SbdixResult:
-    """One `+SBDIX:` line."""
-
-    mo_status: int
-    momsn: int
-    mt_status: int
-    mtmsn: int
-    mt_length: int
-    mt_queued: int
-
-    @property
-    def mo_ok(self) -> bool:
-        """The MO message, if any, reached the gateway (status 0-4)."""
-        return self.mo_status in MO_SUCCESS
-
-    @property
-    def no_service(self) -> bool:
-        return self.mo_status == MO_NO_SERVICE
-
-    @property
-    def mt_received(self) -> bool:
-        """An MT message is now in the modem's MT buffer (read it with `read_mt`)."""
-        return self.mt_status == MT_RECEIVED
-
-
-def sbd_checksum(data: bytes) -> bytes:
-    """The SBD checksum of `data`: the low 16 bits of its byte sum, high byte first."""
-    return (sum(data) & 0xFFFF).to_bytes(2, "big")
-
-
-def parse_sbdix(line: str) -> SbdixResult:
-    """`+SBDIX: 0, 12, 1, 3, 40, 0` as an `SbdixResult`; ValueError otherwise."""
-    head, sep, rest = line.partition(":")
-    if not sep or head.strip().upper() != "+SBDIX":
-        raise ValueError(f"not an +SBDIX line: {line!r}")
-    fields = [f.strip() for f in rest.split(",")]
-    if len(fields) != 6 or not all(f.isdigit() for f in fields):
-        raise ValueError(f"+SBDIX needs 6 numbers: {line!r}")
-    return SbdixResult(*(int(f) for f in fields))
-
-
-def parse_csq(line: str) -> int:
-    """`+CSQ:4` (or `+CSQF:4`) as 4; ValueError otherwise."""
-    head, sep, rest = line.partition(":")
-    if not sep or head.strip().upper() not in ("+CSQ", "+CSQF"):
-        raise ValueError(f"not a +CSQ line: {line!r}")
-    value = rest.strip()
-    if not value.isdigit() or not 0 <= int(value) <= 5:
-        raise ValueError(f"signal quality must be 0-5: {line!r}")
-    return int(value)
 
 
 def _printable(data: bytes | bytearray) -> str:

@@ -57,3 +57,9 @@ class SurfaceReference:
 def depth_m(pressure_pa: float, surface_pa: float, rho_g: float) -> float:
     """Hydrostatic depth P = P_surface + rho g z (paper section 2)."""
     return (pressure_pa - surface_pa) / rho_g
+
+
+def surface_pressure_pa(pressure_pa: float, depth_m_: float, rho_g: float) -> float:
+    """The surface pressure a reading at a known depth was measured from (`depth_m`'s
+    inverse): what a later start needs to measure depths again without surfacing."""
+    return pressure_pa - rho_g * depth_m_

@@ -34,7 +34,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from enum import StrEnum
 
-from seabotd.drivers.iridium import MO_MAX_BYTES, SbdixResult
+from seabotd.iridium.at import MO_MAX_BYTES, SbdixResult
 
 # -- the steps (actions) ---------------------------------------------------------------
 

@@ -24,7 +24,7 @@ import math
 import os
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -55,23 +55,37 @@ QUERYABLES = ("state", "config", "mission", "command", "mission/put")
 CLOSE_TIMEOUT_S = 5.0
 
 
-def session_config(zc: ZenohConfig) -> Any:
-    """The zenoh.Config of `[zenoh]`."""
+def zenoh_config(
+    mode: str,
+    listen: Sequence[str],
+    connect: Sequence[str],
+    multicast_scouting: bool,
+    *,
+    retry: bool = False,
+) -> Any:
+    """A zenoh.Config: `mode`, the endpoints, multicast scouting on or off; with `retry`
+    a peer or client that never gives up on a router that is not there yet (a float
+    boots before its Wi-Fi)."""
     import zenoh
 
     conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps(zc.mode))
-    if zc.listen:
-        conf.insert_json5("listen/endpoints", json.dumps(list(zc.listen)))
-    conf.insert_json5("connect/endpoints", json.dumps(list(zc.connect)))
-    conf.insert_json5("scouting/multicast/enabled", json.dumps(zc.multicast_scouting))
-    # Never give up on a router that is not there yet (a float boots before the Wi-Fi).
-    conf.insert_json5("connect/exit_on_failure", "{peer: false, client: false}")
-    conf.insert_json5(
-        "connect/retry",
-        '{"period_init_ms": 500, "period_max_ms": 5000, "period_increase_factor": 2}',
-    )
+    conf.insert_json5("mode", json.dumps(mode))
+    if listen:
+        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    conf.insert_json5("scouting/multicast/enabled", json.dumps(multicast_scouting))
+    if retry:
+        conf.insert_json5("connect/exit_on_failure", "{peer: false, client: false}")
+        conf.insert_json5(
+            "connect/retry",
+            '{"period_init_ms": 500, "period_max_ms": 5000, "period_increase_factor": 2}',
+        )
     return conf
+
+
+def session_config(zc: ZenohConfig) -> Any:
+    """The zenoh.Config of `[zenoh]`."""
+    return zenoh_config(zc.mode, zc.listen, zc.connect, zc.multicast_scouting, retry=True)
 
 
 def _in_thread(loop: asyncio.AbstractEventLoop, fn: Callable[[], Any]) -> asyncio.Future[Any]:

@@ -38,7 +38,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from seabotd.drivers.iridium import MO_MAX_BYTES, MT_MAX_BYTES, sbd_checksum
+from seabotd.iridium.at import MO_MAX_BYTES, MT_MAX_BYTES, sbd_checksum
 from seabotd.sim.faults import FaultSource
 from seabotd.sim.gpio import EmulatedGpioLine
 

@@ -12,20 +12,16 @@ from typing import Any
 import pytest
 
 from seabotd.drivers.iridium import (
-    MT_MAX_BYTES,
     CorruptMtError,
     IridiumError,
     IridiumModem,
     ModemCommandError,
     ModemTimeout,
-    SbdixResult,
     SbdWriteError,
-    parse_csq,
-    parse_sbdix,
-    sbd_checksum,
 )
 from seabotd.errors import DeviceError, DeviceIOError, DeviceTimeout, ProtocolError
 from seabotd.hardware import serial_opener
+from seabotd.iridium.at import MT_MAX_BYTES, SbdixResult, parse_csq, parse_sbdix, sbd_checksum
 from seabotd.sim.gpio import EmulatedGpioLine
 from seabotd.sim.iridium import IridiumEmulator, IridiumSimConfig
 from tests.conftest import RunVirtual

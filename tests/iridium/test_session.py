@@ -10,7 +10,7 @@ from typing import TypeVar
 
 import pytest
 
-from seabotd.drivers.iridium import SbdixResult
+from seabotd.iridium.at import SbdixResult
 from seabotd.iridium.session import (
     Action,
     CheckSignal,

@@ -10,8 +10,8 @@ from typing import Any
 
 import pytest
 
-from seabotd.drivers.iridium import sbd_checksum
 from seabotd.drivers.serial import ByteStream
+from seabotd.iridium.at import sbd_checksum
 from seabotd.sim.gpio import EmulatedGpioLine
 from seabotd.sim.iridium import IridiumEmulator, IridiumSimConfig, MoMessage, SbdGateway
 from tests.conftest import RunVirtual, Windows
