@@ -547,16 +547,30 @@ class RecorderConfig(Section):
 class FaultConfig(Section):
     """One injected fault: on `device`, of `kind`, from `start_s` for `duration_s` (sim time;
     omitted: for good). The devices and the kinds each can suffer are `seabotd.devices`'s;
-    "off" is the same fault as "nack" (the device does not answer)."""
+    "off" is the same fault as "nack" (the device does not answer).
+
+    Three kinds take parameters (`seabotd.devices.FAULT_PARAMETERS`), which every other
+    kind refuses (unless at their defaults): "wrong" (readings value * `scale` + `bias`,
+    in the unit of the quantity the device measures; at least one of the two must change
+    it), "slow" (every transfer takes `latency_s` longer, required) and "intermittent"
+    (each transfer fails with `drop_probability`, required)."""
 
     device: str = Field(max_length=64)
     kind: str = Field(max_length=64)
     start_s: float = Field(ge=0)
     duration_s: float | None = Field(None, gt=0)
+    bias: float = Field(0.0, ge=-1e6, le=1e6)
+    """"wrong": added to the reading (Pa, %RH, degC or V) after `scale`."""
+    scale: float = Field(1.0, gt=0, le=100)
+    """"wrong": the reading's gain."""
+    latency_s: float | None = Field(None, gt=0, le=30)
+    """"slow": how much longer every transfer takes."""
+    drop_probability: float | None = Field(None, gt=0, le=1)
+    """"intermittent": the chance that a transfer fails."""
 
     @model_validator(mode="after")
     def _kind_of_device(self) -> FaultConfig:
-        from seabotd.devices import BY_ID
+        from seabotd.devices import BY_ID, FAULT_PARAMETERS
 
         spec = BY_ID.get(self.device)
         if spec is None:
@@ -565,6 +579,32 @@ class FaultConfig(Section):
             raise ValueError(
                 f"the {spec.title} cannot suffer {self.kind!r} "
                 f"(it can: {', '.join(sorted(spec.faults))})"
+            )
+        takes = FAULT_PARAMETERS.get(self.kind, ())
+        # A parameter at its default is no parameter: a configuration dumped and validated
+        # again (the command line's overrides) writes every field out.
+        given = {
+            "bias": self.bias != 0.0,
+            "scale": self.scale != 1.0,
+            "latency_s": self.latency_s is not None,
+            "drop_probability": self.drop_probability is not None,
+        }
+        for name, value_given in given.items():
+            if value_given and name not in takes:
+                owner = next(k for k, names in FAULT_PARAMETERS.items() if name in names)
+                raise ValueError(
+                    f"{name} is not a parameter of kind {self.kind!r}: only {owner!r} takes it"
+                )
+        if self.kind == "wrong" and self.bias == 0.0 and self.scale == 1.0:
+            raise ValueError(
+                "kind 'wrong' needs bias != 0 or scale != 1 (the reading becomes "
+                "value * scale + bias; as given it would be right)"
+            )
+        if self.kind == "slow" and self.latency_s is None:
+            raise ValueError("kind 'slow' needs latency_s (seconds added to every transfer)")
+        if self.kind == "intermittent" and self.drop_probability is None:
+            raise ValueError(
+                "kind 'intermittent' needs drop_probability (the chance a transfer fails)"
             )
         if self.kind == "off":
             object.__setattr__(self, "kind", "nack")
@@ -602,6 +642,13 @@ class SimConfig(Section):
     leak_m3_s: float = Field(0.0, ge=0, le=1e-4)
     leak_start_s: float = Field(0.0, ge=0, le=1e7)
     battery_soc: float = Field(1.0, ge=0, le=1)
+    battery_drain_w: float = Field(0.0, ge=0, le=1000)
+    """An extra constant electrical load (a short, a stuck heater) on the batteries, in W,
+    from `battery_drain_start_s`."""
+    battery_drain_start_s: float = Field(0.0, ge=0, le=1e7)
+    seafloor_depth_m: float | None = Field(None, gt=0, le=11_000)
+    """The bottom (None: none): the hull rests on it while it is heavy, and lifts off as
+    soon as it is buoyant."""
     start_heading_deg: float = Field(0.0, ge=0, lt=360)
     magnetic_field_ut: float = Field(48.0, gt=0, le=100)
     magnetic_inclination_deg: float = Field(64.0, ge=-90, le=90)

@@ -13,9 +13,24 @@ from typing import Literal
 
 BusKind = Literal["i2c", "serial", "spi"]
 
-COMMON_FAULTS = frozenset({"off", "nack", "garbage", "stuck"})
+COMMON_FAULTS = frozenset({"off", "nack", "garbage", "stuck", "slow"})
 """What every device can do wrong: stop answering ("off" and its I2C name "nack"),
-answer garbage, or freeze on its last answer."""
+answer garbage, freeze on its last answer, or answer late ("slow": every transfer takes
+`latency_s` longer)."""
+INTERMITTENT = frozenset({"intermittent"})
+"""Each transfer fails (a NACK; a dropped sentence on the GNSS) with `drop_probability`:
+every I2C device, the IMU and the GNSS receiver."""
+WRONG = frozenset({"wrong"})
+"""Plausible but wrong readings (value * `scale` + `bias`): the devices that measure one
+quantity it makes sense to offset (pressure in Pa, humidity in %, water temperature in
+degC, the packs' voltages in V)."""
+FAULT_PARAMETERS: dict[str, tuple[str, ...]] = {
+    "wrong": ("bias", "scale"),
+    "slow": ("latency_s",),
+    "intermittent": ("drop_probability",),
+}
+"""The `[[sim.faults]]` keys beyond device, kind, start_s and duration_s, per kind that
+takes them (every other kind refuses them)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -35,27 +50,31 @@ class DeviceSpec:
 DEVICES: tuple[DeviceSpec, ...] = (
     DeviceSpec(
         "pressure", "pressure_sensor", "external pressure sensor", "i2c", True,
-        COMMON_FAULTS | {"identity"},
+        COMMON_FAULTS | INTERMITTENT | WRONG | {"identity"},
     ),
     DeviceSpec(
-        "piston", "piston", "piston board", "i2c", True, COMMON_FAULTS | {"jam", "identity"}
+        "piston", "piston", "piston board", "i2c", True,
+        COMMON_FAULTS | INTERMITTENT | {"jam", "identity", "switch_in"},
     ),
     DeviceSpec(
-        "power", "power", "power board", "i2c", True, COMMON_FAULTS | {"identity", "drop"}
+        "power", "power", "power board", "i2c", True,
+        COMMON_FAULTS | INTERMITTENT | WRONG | {"identity", "drop"},
     ),
     DeviceSpec(
         "internal_sensor", "internal_sensor", "internal sensor", "i2c", False,
-        COMMON_FAULTS | {"identity"},
+        COMMON_FAULTS | INTERMITTENT | WRONG | {"identity"},
     ),
     DeviceSpec(
         "water_temperature", "water_temperature", "water temperature", "i2c", False,
-        COMMON_FAULTS,
+        COMMON_FAULTS | INTERMITTENT | WRONG,
     ),
     DeviceSpec(
-        "thrusters", "thrusters", "thruster board", "i2c", False, COMMON_FAULTS
+        "thrusters", "thrusters", "thruster board", "i2c", False, COMMON_FAULTS | INTERMITTENT
     ),
-    DeviceSpec("imu", "imu", "IMU", "spi", False, COMMON_FAULTS | {"identity"}),
-    DeviceSpec("gnss", "gnss", "GNSS receiver", "serial", False, COMMON_FAULTS | {"no_fix"}),
+    DeviceSpec("imu", "imu", "IMU", "spi", False, COMMON_FAULTS | INTERMITTENT | {"identity"}),
+    DeviceSpec(
+        "gnss", "gnss", "GNSS receiver", "serial", False, COMMON_FAULTS | INTERMITTENT | {"no_fix"}
+    ),
     DeviceSpec("modem", "modem", "Iridium modem", "serial", False, COMMON_FAULTS | {"hang"}),
 )  # fmt: skip
 

@@ -483,6 +483,7 @@ def test_default_toml_spells_out_every_key() -> None:
                 continue
             unset = {
                 ("sim", "start_utc"),
+                ("sim", "seafloor_depth_m"),
                 ("sim", "faults"),
                 ("hull", "cap_radius_m"),
                 ("commands", "key_file"),

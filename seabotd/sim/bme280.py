@@ -46,14 +46,8 @@ from seabotd.drivers.bme280 import (
     encode_data,
     measurement_time_s,
 )
-from seabotd.sim.faults import FaultSource
-from seabotd.sim.i2c import I2CDevice, NackError, sized_reply
-
-
-class NoFaults:
-    def active(self, t: float) -> str | None:
-        return None
-
+from seabotd.sim.faults import FaultGate, FaultSource
+from seabotd.sim.i2c import I2CDevice, sized_reply
 
 _OVERSAMPLING = (0, 1, 2, 4, 8, 16, 16, 16)  # register code -> factor (0: skipped)
 NVM_COPY_S = 0.0015
@@ -76,9 +70,12 @@ class Bme280Emulator(I2CDevice):
     next write of ctrl_meas, a soft reset clears the control registers and the data.
     Normal mode is modeled as a fresh result at every data read.
 
-    Faults, checked at every transfer: "nack" NACKs everything, "garbage" makes every
-    read return random bytes (a corrupted bus), "stuck" freezes the data registers at
-    the results of when it began.
+    Faults, checked at every transfer: "nack" NACKs everything, "intermittent" NACKs
+    each transfer with its probability, "garbage" makes every read return random bytes (a
+    corrupted bus), "stuck" freezes the data registers at the results of when it began,
+    "wrong" measures the relative humidity (%RH, noise included) as humidity * scale +
+    bias, the humidity only (the leak detector's quantity; pressure and temperature stay
+    right; the chip's compensation clamps the result to 0..100 %).
     """
 
     __slots__ = (
@@ -91,8 +88,8 @@ class Bme280Emulator(I2CDevice):
         "_ctrl_meas",
         "_data",
         "_done_s",
-        "_faults",
         "_garbage",
+        "_gate",
         "_noise",
         "_now",
         "_osrs_h",
@@ -117,12 +114,12 @@ class Bme280Emulator(I2CDevice):
         """Without an `rng` the emulator is noiseless (for exact round trips)."""
         self._source = source
         self._now = now
-        self._faults: FaultSource = faults if faults is not None else NoFaults()
         self._cal = calibration
         self._calib_tp, self._calib_h = encode_calibration(calibration)
         self._chip_id = chip_id
         self._rng = rng
         self._garbage = rng if rng is not None else random.Random(0x280)
+        self._gate: FaultGate[bytes] = FaultGate(faults, "BME280", self._snapshot, self._garbage)
         self._noise = noise
         self._stuck: bytes | None = None
         self.measurements = 0
@@ -141,19 +138,14 @@ class Bme280Emulator(I2CDevice):
 
     # ------------------------------------------------------------ faults
 
+    def _snapshot(self) -> bytes:
+        """The data registers now (what a "stuck" fault freezes)."""
+        self._update()
+        return self._data
+
     def _fault(self) -> str | None:
-        fault = self._faults.active(self._now())
-        if fault is None:
-            self._stuck = None
-            return None
-        if fault == "nack":
-            raise NackError("BME280: injected NACK")
-        if fault == "stuck":
-            if self._stuck is None:
-                self._update()
-                self._stuck = self._data
-        else:
-            self._stuck = None
+        fault = self._gate.check(self._now())
+        self._stuck = self._gate.frozen
         return fault
 
     # ------------------------------------------------------------ measurement
@@ -176,6 +168,8 @@ class Bme280Emulator(I2CDevice):
             pressure_pa += self._rng.gauss(0.0, noise_pa)
             t_c += self._rng.gauss(0.0, noise_c)
             h_pct += self._rng.gauss(0.0, noise_pct)
+        if self._gate.wrong is not None:
+            h_pct = self._gate.distort(h_pct)
         adc_p, adc_t, adc_h = self.raw_for(pressure_pa, t_c, h_pct)
         osrs_t = _OVERSAMPLING[self._ctrl_meas >> 5]
         osrs_p = _OVERSAMPLING[(self._ctrl_meas >> 2) & 0b111]

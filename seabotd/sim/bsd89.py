@@ -32,8 +32,10 @@ class Bsd89Emulator(I2CDevice):
     """The 89BSD at its address on an `EmulatedI2CBus`.
 
     `source()` gives the true (absolute pressure Pa, temperature degC) now; `now()` the sim
-    time. Faults, checked at every transfer: "nack" NACKs everything, "garbage" makes ADC
-    reads uniformly random, "stuck" repeats the D1 and D2 results of when it began.
+    time. Faults, checked at every transfer: "nack" NACKs everything, "intermittent" NACKs
+    each transfer with its probability, "garbage" makes ADC reads uniformly random,
+    "stuck" repeats the D1 and D2 results of when it began, "wrong" converts the absolute
+    pressure (Pa, noise included) as pressure * scale + bias (the temperature stays right).
     """
 
     __slots__ = (
@@ -84,7 +86,9 @@ class Bsd89Emulator(I2CDevice):
         self._started_s = -math.inf
         self._last = {CMD_CONVERT_D1: 0, CMD_CONVERT_D2: 0}
         self._stuck: dict[int, int] | None = None
-        self._gate: FaultGate[dict[int, int]] = FaultGate(faults, "89BSD", lambda: dict(self._last))
+        self._gate: FaultGate[dict[int, int]] = FaultGate(
+            faults, "89BSD", lambda: dict(self._last), rng
+        )
         self._t_cache = (math.nan, 0)
         self.conversions = 0
 
@@ -103,11 +107,13 @@ class Bsd89Emulator(I2CDevice):
         return d2
 
     def write(self, register: int, data: bytes) -> None:
-        self._fault()
+        fault = self._fault()
         if register == CMD_CONVERT_D1:
             pressure_pa, t_c = self._source()
             if self._noise_pa:
                 pressure_pa += self._rng.gauss(0.0, self._noise_pa)
+            if fault == "wrong":
+                pressure_pa = self._gate.distort(pressure_pa)
             value = d1_for_pressure(
                 pressure_pa / PA_PER_BAR, self._d2(t_c), self._cal, self._full_scale_bar
             )

@@ -11,7 +11,10 @@ GSA fix type 1.
 Faults (like `sim/faults.py`'s `FaultSchedule`, `faults.active(t)`): 'nack' makes the
 receiver silent, 'garbage' sends random bytes in place of a burst, 'stuck' repeats the
 last burst byte for byte, 'no_fix' keeps it talking without a fix (a broken antenna
-cable: no satellite heard).
+cable: no satellite heard), 'intermittent' drops each sentence (and UBX frame) of a
+burst with its `drop_probability` (seeded), 'slow' delivers every read `latency_s` late
+(the receiver's output latency: each `receive()` takes that much longer, so the
+sentences arrive late, and not at all within a reader's timeout shorter than it).
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from collections.abc import Callable
 from datetime import datetime
 
 from seabotd.drivers.nmea import KNOT_M_S, nmea_checksum, ubx_checksum
-from seabotd.sim.faults import FaultSource
+from seabotd.sim.faults import FaultSource, fault_config, latency_now
 
 GnssState = tuple[datetime, float, float, bool, float, float]
 """(utc, lat_deg, lon_deg, antenna_out_of_water, speed_m_s, course_deg)."""
@@ -78,6 +81,7 @@ class GnssEmulator:
         self._state = state
         self._rng = rng
         self._faults = faults
+        self._latency = latency_now(faults, now)
         self._ubx_p = ubx_probability
         self._corrupt_p = corrupt_probability
         self._satellites = satellites
@@ -88,6 +92,8 @@ class GnssEmulator:
         self.bursts = 0
         self.ubx_frames = 0
         self.corrupted = 0
+        self.dropped = 0
+        """Sentences and frames an "intermittent" fault dropped."""
         self.sent: list[bytes] = []
 
     async def receive(self, max_bytes: int = 4096) -> bytes:
@@ -107,10 +113,24 @@ class GnssEmulator:
             if self._next <= self._now():  # the reader was away: skip missed epochs
                 self._next = math.floor(self._now()) + PERIOD_S
             self._pending = self._produce(due)
+        if self._latency is not None:
+            await self._late(self._latency)
+            if self._closed.is_set():
+                return b""
         out, self._pending = self._pending[:max_bytes], self._pending[max_bytes:]
         return out
 
+    async def _late(self, latency: Callable[[], float]) -> None:
+        """Wait out a "slow" fault's latency now (a close cuts it short)."""
+        delay = latency()
+        if delay > 0.0:
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout(delay):
+                    await self._closed.wait()
+
     async def send(self, data: bytes) -> None:
+        if self._latency is not None:
+            await self._late(self._latency)
         self.sent.append(bytes(data))
 
     async def close(self) -> None:
@@ -131,13 +151,20 @@ class GnssEmulator:
             return self._last_burst
         if kind == "garbage":
             return self._rng.randbytes(len(self._last_burst) or 300)
-        burst = self.burst(no_fix=kind == "no_fix")
+        drop = 0.0
+        if kind == "intermittent":
+            fault = fault_config(self._faults, t)
+            if fault is None or fault.drop_probability is None:
+                raise TypeError("GNSS: an 'intermittent' fault needs a FaultSchedule")
+            drop = fault.drop_probability
+        burst = self.burst(no_fix=kind == "no_fix", drop_probability=drop)
         self._last_burst = burst
         return burst
 
-    def burst(self, no_fix: bool = False) -> bytes:
+    def burst(self, no_fix: bool = False, drop_probability: float = 0.0) -> bytes:
         """One epoch's bytes from `state()` now (random draws from the seeded rng);
-        `no_fix`: the receiver hears no satellite (a broken antenna cable)."""
+        `no_fix`: the receiver hears no satellite (a broken antenna cable);
+        `drop_probability`: each sentence or frame is lost with it (a flaky line)."""
         utc, lat, lon, antenna_out, speed_m_s, course_deg = self._state()
         antenna_out = antenna_out and not no_fix
         self.bursts += 1
@@ -178,6 +205,10 @@ class GnssEmulator:
             pvt = self._nav_pvt(utc, lat, lon, fix, sats, speed_m_s)
             lines.insert(rng.randrange(len(lines) + 1), pvt)
             self.ubx_frames += 1
+        if drop_probability:
+            kept = [line for line in lines if rng.random() >= drop_probability]
+            self.dropped += len(lines) - len(kept)
+            lines = kept
         return b"".join(lines)
 
     def _corrupt(self, line: bytes) -> bytes:

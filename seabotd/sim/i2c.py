@@ -2,11 +2,15 @@
 
 An emulator answers byte for byte and NACKs by raising `NackError` (the errno Linux
 i2c-dev gives for a NACK). The bus never sleeps: it sits on the hot path of a simulation
-running far faster than real time, so a transfer costs a dict lookup and one call.
+running far faster than real time, so a transfer costs a dict lookup and one call. The
+one exception is a device given a `latency` (a "slow" fault, `seabotd.sim.faults`): its
+transfers wait that long on the loop clock before the device answers, which a driver's
+`asyncio.timeout` sees as a device that answers late (or, beyond it, not at all).
 """
 
 from __future__ import annotations
 
+import asyncio
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Protocol
@@ -52,20 +56,37 @@ class I2CStatistics:
 
 
 class EmulatedI2CBus:
-    """`I2CBus` over emulators. `before_transfer` lets the simulator catch physics up first."""
+    """`I2CBus` over emulators. `before_transfer` lets the simulator catch physics up first.
 
-    __slots__ = ("_before", "_devices", "_nacks", "_reads", "_writes")
+    `latency[address]()`, when given, is how long (s) a transfer to that address takes
+    now: the transfer waits it out before the device is asked (so an expired timeout
+    leaves the device untouched, as an aborted transfer). Without it, nothing waits.
+    """
+
+    __slots__ = ("_before", "_devices", "_latency", "_nacks", "_reads", "_writes", "delayed")
 
     def __init__(
         self,
         devices: Mapping[int, I2CDevice],
         before_transfer: Callable[[], None] | None = None,
+        latency: Mapping[int, Callable[[], float]] | None = None,
     ) -> None:
         self._devices = dict(devices)
         self._before = before_transfer
+        self._latency = dict(latency) if latency else None
         self._writes = 0
         self._reads = 0
         self._nacks = 0
+        self.delayed = 0
+        """Transfers that waited for a latency."""
+
+    async def _wait(self, address: int) -> None:
+        latency = self._latency.get(address) if self._latency is not None else None
+        if latency is not None:
+            delay = latency()
+            if delay > 0.0:
+                self.delayed += 1
+                await asyncio.sleep(delay)
 
     def _device(self, address: int) -> I2CDevice:
         if self._before is not None:
@@ -82,6 +103,8 @@ class EmulatedI2CBus:
 
     async def write(self, address: int, register: int, data: bytes = b"") -> None:
         self._writes += 1
+        if self._latency is not None:
+            await self._wait(address)
         device = self._device(address)
         try:
             device.write(register, data)
@@ -90,6 +113,8 @@ class EmulatedI2CBus:
 
     async def read(self, address: int, register: int, length: int) -> bytes:
         self._reads += 1
+        if self._latency is not None:
+            await self._wait(address)
         device = self._device(address)
         try:
             data = device.read(register, length)

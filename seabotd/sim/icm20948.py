@@ -31,7 +31,8 @@ reversed. Gyro = body rates (p, -q, -r). With an `rng`, gaussian noise is added 
 (rounded, saturated). Samples are taken at the time of the SPI read that fetches them.
 
 Faults, checked at every transfer (`FaultGate`): "nack"/"off" raise NackError (the SPI
-wrapper turns that into a floating MISO: zeros), "garbage" makes reads of the data
+wrapper turns that into a floating MISO: zeros), and so does "intermittent" for each
+transfer with its probability, "garbage" makes reads of the data
 registers random, "stuck" serves the data registers frozen as they were when it began,
 "identity" answers WHO_AM_I 0x71 (an MPU-9250), at 0x00 and at the MPU's 0x75.
 """
@@ -256,7 +257,10 @@ class Icm20948Emulator:
         self._ak_t0 = 0.0
         self._ak_consumed = 0
         self._gate: FaultGate[bytes] = FaultGate(
-            faults, "ICM-20948", lambda: bytes(self._banks[0][DATA_FIRST:DATA_END])
+            faults,
+            "ICM-20948",
+            lambda: bytes(self._banks[0][DATA_FIRST:DATA_END]),
+            self._garbage,
         )
         self.samples = 0
         """How many times the chip sampled its sensors for a read."""

@@ -26,7 +26,8 @@ be corrupted on the way to the serial port (`queue_mt(corrupt=True)` or
 
 Faults (`FaultSource`, `seabotd.sim.faults`): "off"/"nack" make the modem deaf and mute
 while they last, "hang" hangs it until power-cycled, "garbage" replaces its replies by
-random bytes, "stuck" answers every command with its previous reply.
+random bytes, "stuck" answers every command with its previous reply, "slow" makes
+every `receive()` and `send()` take `latency_s` longer (a congested serial link).
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from seabotd.iridium.at import MO_MAX_BYTES, MT_MAX_BYTES, sbd_checksum
-from seabotd.sim.faults import FaultSource
+from seabotd.sim.faults import FaultSource, latency_now
 from seabotd.sim.gpio import EmulatedGpioLine
 
 if TYPE_CHECKING:
@@ -181,6 +182,7 @@ class IridiumEmulator:
         self.gateway = gateway if gateway is not None else SbdGateway()
         self._above_water = above_water
         self._faults = faults
+        self._latency = latency_now(faults, now)
         self._rng = random.Random(self.config.seed)
         self._hangs = sorted(self.config.hang_at_s)
         self.momsn = momsn & 0xFFFF
@@ -273,19 +275,37 @@ class IridiumEmulator:
     async def receive(self, max_bytes: int = 4096) -> bytes:
         if max_bytes < 1:
             raise ValueError("max_bytes must be positive")
-        while not self._out:
+        while True:
+            while not self._out:
+                if self._closed:
+                    return b""
+                self._readable.clear()
+                await self._readable.wait()
+            if self._latency is None or not await self._late(self._latency):
+                break
             if self._closed:
                 return b""
-            self._readable.clear()
-            await self._readable.wait()
+            if self._out:  # still there after the wait (a power cycle clears it)
+                break
         out = bytes(self._out[:max_bytes])
         del self._out[:max_bytes]
         return out
 
     async def send(self, data: bytes) -> None:
+        if self._latency is not None:
+            await self._late(self._latency)
         if self._closed:
             return
         self._feed(bytes(data))
+
+    @staticmethod
+    async def _late(latency: Callable[[], float]) -> bool:
+        """Wait out a "slow" fault's latency now; whether there was one."""
+        delay = latency()
+        if delay <= 0.0:
+            return False
+        await asyncio.sleep(delay)
+        return True
 
     async def close(self) -> None:
         self._closed = True

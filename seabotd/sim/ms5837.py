@@ -40,8 +40,10 @@ class Ms5837Emulator(I2CDevice):
     """The MS5837-30BA at its address on an `EmulatedI2CBus`.
 
     `source()` gives the true (absolute pressure Pa, temperature degC) now; `now()` the sim
-    time. Faults, checked at every transfer: "nack" NACKs everything, "garbage" makes ADC
-    reads uniformly random, "stuck" repeats the D1 and D2 results of when it began. Every
+    time. Faults, checked at every transfer: "nack" NACKs everything, "intermittent" NACKs
+    each transfer with its probability, "garbage" makes ADC reads uniformly random,
+    "stuck" repeats the D1 and D2 results of when it began, "wrong" converts the absolute
+    pressure (Pa, noise included) as pressure * scale + bias. Every
     OSR is accepted, with its datasheet maximum conversion time (scaled by
     `conversion_scale`, 1 by default).
     """
@@ -92,7 +94,7 @@ class Ms5837Emulator(I2CDevice):
         self._last = {_D1: 0, _D2: 0}
         self._stuck: dict[int, int] | None = None
         self._gate: FaultGate[dict[int, int]] = FaultGate(
-            faults, "MS5837", lambda: dict(self._last)
+            faults, "MS5837", lambda: dict(self._last), rng
         )
         self._t_cache = (math.nan, 0)
         self.conversions = 0
@@ -112,7 +114,7 @@ class Ms5837Emulator(I2CDevice):
         return d2
 
     def write(self, register: int, data: bytes) -> None:
-        self._fault()
+        fault = self._fault()
         command = _COMMANDS.get(register)
         if command is not None:
             kind, conversion_s = command
@@ -121,6 +123,8 @@ class Ms5837Emulator(I2CDevice):
             if kind == _D1:
                 if self._noise_pa:
                     pressure_pa += self._rng.gauss(0.0, self._noise_pa)
+                if fault == "wrong":
+                    pressure_pa = self._gate.distort(pressure_pa)
                 value = d1_for_pressure(pressure_pa, d2, self._cal)
             else:
                 value = d2

@@ -7,6 +7,11 @@ surface. Above it (z < 0) part of the hull emerges: the displaced volume drops b
 `waterline_area * (-z)` and the sensor reads the air, so a buoyant float rests at
 z = -V_p / waterline_area. The estimator's linear chi z is the model mismatch the
 paper observed (section 5.1: the loss of volume is roughly quadratic in depth).
+
+Below, the float cannot sink past `floor`: the seafloor (`[sim] seafloor_depth_m`), else
+`DEEPEST_M`. On contact its velocity becomes 0 and it rests there (the sensor reads the
+bottom's depth) while its net buoyancy pushes it down; it lifts off at the first step
+whose net force is upward.
 """
 
 from __future__ import annotations
@@ -18,7 +23,7 @@ DEEPEST_M = 11_000.0
 
 
 class FloatPhysics:
-    __slots__ = ("a", "b", "chi", "chi2", "damping", "dz", "rho_g", "wl", "z")
+    __slots__ = ("a", "b", "chi", "chi2", "damping", "dz", "floor", "rho_g", "wl", "z")
 
     def __init__(self, flt: FloatConfig, sim: SimConfig, z: float = 0.0, dz: float = 0.0) -> None:
         m_v = flt.mass_kg + flt.added_mass_kg
@@ -29,6 +34,9 @@ class FloatPhysics:
         self.chi2 = sim.chi2_m
         self.wl = sim.waterline_area_m2
         self.damping = sim.surface_damping_s_inv
+        seafloor = sim.seafloor_depth_m
+        self.floor = DEEPEST_M if seafloor is None else min(seafloor, DEEPEST_M)
+        """The deepest the hull can go: the seafloor, else `DEEPEST_M`."""
         self.z = z
         self.dz = dz
 
@@ -40,20 +48,25 @@ class FloatPhysics:
     def step(self, dt: float, v_p: float) -> None:
         """Semi-implicit Euler step of `dt` seconds with piston volume `v_p` (m3).
 
-        A float lost to the deep stops at `DEEPEST_M` (the ocean's floor): a float that
-        sinks for hours must not overflow the quadratic compressibility into NaN."""
+        The float stops on `floor` (the seafloor, else `DEEPEST_M`: a float lost to the
+        deep must not overflow the quadratic compressibility into NaN), its velocity 0;
+        resting there, each step's downward push is taken by the bottom, and an upward
+        one lifts it off."""
         self.dz += self.acceleration(self.z, self.dz, v_p) * dt
         self.z += self.dz * dt
-        if not self.z < DEEPEST_M:  # NaN too
-            self.z, self.dz = DEEPEST_M, 0.0
+        if not self.z < self.floor:  # NaN too
+            self.z, self.dz = self.floor, 0.0
 
     def surface_rest_depth(self, v_p: float) -> float:
         """Where a buoyant float floats (z < 0), or 0 when it would sink."""
         return min(0.0, -v_p / self.wl)
 
     def gauge_pressure_pa(self, ahead_s: float = 0.0) -> float:
-        """rho g z at the sensor (0 in the air), `ahead_s` seconds after the last step."""
+        """rho g z at the sensor (0 in the air, at most the floor's), `ahead_s` seconds
+        after the last step."""
         z = self.z + self.dz * ahead_s
+        if z > self.floor:
+            z = self.floor
         return self.rho_g * z if z > 0.0 else 0.0
 
     def equilibrium_volume(self, z: float) -> float:

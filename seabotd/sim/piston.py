@@ -10,14 +10,16 @@ is a register byte and values for consecutive registers, a bare register byte is
 Faults happen where they would on a float: "nack" (the board does not acknowledge),
 "garbage" (noise on the bus: every read returns random bytes; writes still land),
 "stuck" (the firmware keeps answering the state block of when the fault began while the
-motor keeps obeying writes underneath) and "jam" (the mechanism is blocked: the motor is
-driven but the piston does not move, which the state block reports truthfully).
+motor keeps obeying writes underneath), "jam" (the mechanism is blocked: the motor is
+driven but the piston does not move, which the state block reports truthfully) and
+"intermittent" (each transfer NACKed with its probability: a flaky connector).
 """
 
 from __future__ import annotations
 
 import random
 from collections.abc import Callable
+from dataclasses import replace
 
 from seabotd.drivers.piston import (
     FIRMWARE_VERSION,
@@ -39,8 +41,8 @@ from seabotd.drivers.piston import (
     PistonMode,
     encode_state,
 )
-from seabotd.sim.faults import FaultKind, FaultSchedule
-from seabotd.sim.i2c import I2CDevice, NackError, sized_reply
+from seabotd.sim.faults import FaultGate, FaultKind, FaultSchedule
+from seabotd.sim.i2c import I2CDevice, sized_reply
 
 _SETTINGS = frozenset(
     (
@@ -71,7 +73,8 @@ class PistonBoardEmulator(I2CDevice):
     out in emergency mode too, and the next set point write returns it to regulation.
 
     Faults, checked at every transfer (and, for "jam", at every `advance`): "nack" NACKs
-    every transfer; "garbage" makes every read return bytes from `rng` (seeded with
+    every transfer, "intermittent" each one with its probability (drawn from `rng`);
+    "garbage" makes every read return bytes from `rng` (seeded with
     `DEFAULT_RNG_SEED` when None); "stuck" makes 0x00 return the block of the fault's first
     transfer, taken before that transfer acts, while writes are still obeyed; "jam" keeps
     the piston where it is although the firmware drives the motor (H-bridge enabled, speed
@@ -81,6 +84,7 @@ class PistonBoardEmulator(I2CDevice):
     __slots__ = (
         "_faults",
         "_frozen",
+        "_gate",
         "_mode",
         "_motor_on",
         "_moving",
@@ -119,6 +123,9 @@ class PistonBoardEmulator(I2CDevice):
         self._watchdog_s = watchdog_s
         self._rng = random.Random(DEFAULT_RNG_SEED) if rng is None else rng
         self._frozen: bytes | None = None
+        self._gate: FaultGate[bytes] = FaultGate(
+            faults, "piston board", lambda: encode_state(self.state()), self._rng
+        )
         start = min(max(0.0 if start_ticks is None else float(start_ticks), 0.0), self._stroke)
         self.position_exact = start
         self.motor_time_s = 0.0
@@ -230,14 +237,8 @@ class PistonBoardEmulator(I2CDevice):
         """The fault of this transfer; NACKs it, or freezes the state block at a "stuck"."""
         if not self._faults:
             return None
-        fault = self._faults.active(self._now())
-        if fault == "nack":
-            raise NackError("piston board: injected NACK")
-        if fault == "stuck":
-            if self._frozen is None:
-                self._frozen = encode_state(self.state())
-        else:
-            self._frozen = None
+        fault = self._gate.check(self._now())
+        self._frozen = self._gate.frozen
         return fault
 
     def write(self, register: int, data: bytes) -> None:
@@ -276,7 +277,10 @@ class PistonBoardEmulator(I2CDevice):
         if register == REG_STATE:
             if self._frozen is not None:
                 return sized_reply(self._frozen, length)
-            return sized_reply(encode_state(self.state()), length)
+            state = self.state()
+            if fault == "switch_in":  # the in reed switch stuck closed (a magnet, a short)
+                state = replace(state, switch_in=True)
+            return sized_reply(encode_state(state), length)
         if register == REG_VERSION:
             # 0xC1 is the firmware's "initialising" flag, 0 once it runs.
             version = WRONG_FIRMWARE if fault == "identity" else FIRMWARE_VERSION

@@ -17,8 +17,9 @@ Faults, from any object with `active(t) -> 'nack' | 'garbage' | 'stuck' | None` 
 NACKs every transfer (and so does not feed the watchdog); "garbage" makes every read
 return bytes from a seeded `random.Random`; "stuck" is a hung firmware whose I2C
 transmit buffer is no longer refilled: every read returns the block of the last read
-before the fault (zeros if there was none), whatever the register. Writes land under
-garbage and stuck.
+before the fault (zeros if there was none), whatever the register; "intermittent" NACKs
+each transfer with its probability; "wrong" reads every pack's voltage as
+volts * scale + bias (V). Writes land under garbage and stuck.
 """
 
 from __future__ import annotations
@@ -149,7 +150,10 @@ class PowerBoardEmulator(I2CDevice):
         self._fed_at = now()
         self._frozen: bytes | None = None
         self._gate: FaultGate[bytes] = FaultGate(
-            faults, "power board", lambda: b"" if self._last_block is None else self._last_block
+            faults,
+            "power board",
+            lambda: b"" if self._last_block is None else self._last_block,
+            self._rng,
         )
         self._last_block: bytes | None = None
         self._cut_at: float | None = None
@@ -197,11 +201,15 @@ class PowerBoardEmulator(I2CDevice):
         self._update()
         return self._cut_at is None or self._now() < self._cut_at
 
-    def block(self, dropped: bool = False) -> bytes:
+    def block(self, dropped: bool = False, wrong: tuple[float, float] | None = None) -> bytes:
         """The 10 bytes at 0x00..0x09 now: voltage counts, flash state, power state.
-        `dropped`: every pack lost one of its three cells (a "drop" fault)."""
+        `dropped`: every pack lost one of its three cells (a "drop" fault); `wrong`:
+        (scale, bias), every pack reads volts * scale + bias (a "wrong" fault)."""
         self._update()
         volts = tuple(v * DROP_FACTOR if dropped else v for v in self._battery())
+        if wrong is not None:
+            scale, bias = wrong
+            volts = tuple(v * scale + bias for v in volts)
         return encode_voltages(volts) + bytes((int(self.flash_on), self.power_state))
 
     # ------------------------------------------------------------ time
@@ -266,7 +274,7 @@ class PowerBoardEmulator(I2CDevice):
             version = FIRMWARE_VERSION - 1 if fault == "identity" else FIRMWARE_VERSION
             true = sized_reply(bytes((version,)), length)
         else:
-            block = self.block(dropped=fault == "drop")
+            block = self.block(dropped=fault == "drop", wrong=self._gate.wrong)
             true = sized_reply(block[register:], length) if register < len(block) else bytes(length)
         if fault == "stuck" and self._frozen is not None:
             return sized_reply(self._frozen, length)

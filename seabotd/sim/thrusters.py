@@ -10,7 +10,8 @@ Faults, from any object with `active(t)` (see `seabotd.sim.faults.FaultSource`):
 "nack" NACKs every transfer (the write does not land, the watchdog is not fed);
 "garbage" makes reads return seeded random bytes and "stuck" makes them repeat the last
 read block. Writes land under garbage and stuck: with no read-back register, neither
-is visible to the write-only driver.
+is visible to the write-only driver. "intermittent" NACKs each transfer with its
+probability (a NACKed write does not land).
 """
 
 from __future__ import annotations
@@ -68,6 +69,7 @@ class ThrusterBoardEmulator(I2CDevice):
             faults,
             "thruster board",
             lambda: b"" if self._last_block is None else self._last_block,
+            self._rng,
         )
         self._last_block: bytes | None = None
         self.watchdog_s = watchdog_s

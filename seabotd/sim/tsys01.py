@@ -47,8 +47,10 @@ class Tsys01Emulator(I2CDevice):
     """The TSYS01 (through its bridge) on an `EmulatedI2CBus`.
 
     `source()` gives the true water temperature now; `now()` the sim time. Faults,
-    checked at every transfer: "nack" NACKs everything, "garbage" makes ADC reads
-    uniformly random, "stuck" repeats the result of when it began.
+    checked at every transfer: "nack" NACKs everything, "intermittent" NACKs each transfer
+    with its probability, "garbage" makes ADC reads uniformly random, "stuck" repeats the
+    result of when it began, "wrong" converts the temperature (degC, noise included) as
+    temperature * scale + bias.
     """
 
     __slots__ = (
@@ -94,7 +96,7 @@ class Tsys01Emulator(I2CDevice):
         self._last = 0
         self._started_s = -math.inf
         self._stuck: int | None = None
-        self._gate: FaultGate[int] = FaultGate(faults, "TSYS01", lambda: self._last)
+        self._gate: FaultGate[int] = FaultGate(faults, "TSYS01", lambda: self._last, self._garbage)
         self.conversions = 0
 
     def _fault(self) -> str | None:
@@ -103,11 +105,13 @@ class Tsys01Emulator(I2CDevice):
         return fault
 
     def write(self, register: int, data: bytes) -> None:
-        self._fault()
+        fault = self._fault()
         if register == CMD_CONVERT:
             t_c = self._source()
             if self._rng is not None and self._noise_c:
                 t_c += self._rng.gauss(0.0, self._noise_c)
+            if fault == "wrong":
+                t_c = self._gate.distort(t_c)
             self._result = self._last = adc_for_temperature(t_c, self._cal)
             self._started_s = self._now()
             self.conversions += 1

@@ -11,6 +11,11 @@ the hull, the TSYS01 water temperature, the power board and its batteries, the
 thruster board on the I2C bus, the GNSS receiver as a byte stream (`gnss`), and the
 ICM-20948 IMU on SPI (`imu_spi`), which sees the hull rock in the waves and turn with
 its thrusters through the configured hard and soft iron.
+
+Faults (`[[sim.faults]]`) are the emulators' (`seabotd.sim.faults`); a "slow" one is
+the bus's, SPI device's or stream's, which make each transfer to the device wait. The
+world's own events: a leak into the hull, an extra electrical load on the batteries
+(`battery_drain_w`), the seafloor (`seafloor_depth_m`, in the physics).
 """
 
 from __future__ import annotations
@@ -22,11 +27,12 @@ from datetime import UTC, datetime
 from typing import TYPE_CHECKING, Any
 
 from seabotd.config import Config
+from seabotd.devices import DEVICES
 from seabotd.messages import SimTruth
 from seabotd.sim.bme280 import Bme280Emulator, InternalAir
 from seabotd.sim.bsd89 import Bsd89Emulator
 from seabotd.sim.drift import Drift
-from seabotd.sim.faults import FaultSchedule
+from seabotd.sim.faults import FaultSchedule, latency_now
 from seabotd.sim.gnss import GnssEmulator, GnssState
 from seabotd.sim.i2c import EmulatedI2CBus, I2CDevice
 from seabotd.sim.icm20948 import Icm20948Emulator, ImuTruth
@@ -72,9 +78,12 @@ class SimWorld:
         self._temp = sim.water_temperature_c
         self.physics = FloatPhysics(flt, sim)
         self.physics.z = self.physics.surface_rest_depth(sim.piston_offset_m3)
+        faults = {d.id: FaultSchedule(sim.faults, d.id) for d in DEVICES}
+        self.faults = faults
+        """Each device's fault schedule, by device id."""
         self.piston = PistonBoardEmulator(
             now,
-            FaultSchedule(sim.faults, "piston"),
+            faults["piston"],
             speed_ticks_s=sim.piston_speed_ticks_s,
             stroke_ticks=flt.piston_stroke_ticks,
             rng=random.Random(sim.seed + 1),
@@ -84,7 +93,7 @@ class SimWorld:
             self.pressure = Ms5837Emulator(
                 self._pressure,
                 now,
-                FaultSchedule(sim.faults, "pressure"),
+                faults["pressure"],
                 random.Random(sim.seed),
                 sim.pressure_noise_pa,
             )
@@ -92,7 +101,7 @@ class SimWorld:
             self.pressure = Bsd89Emulator(
                 source=self._pressure,
                 now=now,
-                faults=FaultSchedule(sim.faults, "pressure"),
+                faults=faults["pressure"],
                 rng=random.Random(sim.seed),
                 noise_pa=sim.pressure_noise_pa,
                 full_scale_bar=cfg.pressure_sensor.full_scale_bar,
@@ -118,30 +127,28 @@ class SimWorld:
         self.internal = Bme280Emulator(
             lambda: (air.pressure_pa, air.temperature_c, air.humidity_pct),
             now,
-            FaultSchedule(sim.faults, "internal_sensor"),
+            faults["internal_sensor"],
             rng=random.Random(sim.seed + 3),
         )
         self.water = Tsys01Emulator(
             self._water_temperature,
             now,
-            FaultSchedule(sim.faults, "water_temperature"),
+            faults["water_temperature"],
             rng=random.Random(sim.seed + 4),
         )
         self.power = PowerBoardEmulator(
-            now, self.battery, FaultSchedule(sim.faults, "power"), rng=random.Random(sim.seed + 5)
+            now, self.battery, faults["power"], rng=random.Random(sim.seed + 5)
         )
         self.thrusters = ThrusterBoardEmulator(
-            now, FaultSchedule(sim.faults, "thrusters"), rng=random.Random(sim.seed + 6)
+            now, faults["thrusters"], rng=random.Random(sim.seed + 6)
         )
         self.modem: IridiumEmulator | None = None
         """The Iridium modem and its gateway, set by `sim_hardware`."""
-        self.gnss = GnssEmulator(
-            now, self._gnss_state, random.Random(sim.seed + 7), FaultSchedule(sim.faults, "gnss")
-        )
+        self.gnss = GnssEmulator(now, self._gnss_state, random.Random(sim.seed + 7), faults["gnss"])
         self.imu = Icm20948Emulator(
             self._imu_truth,
             now,
-            FaultSchedule(sim.faults, "imu"),
+            faults["imu"],
             random.Random(sim.seed + 8),
             field_ut=sim.magnetic_field_ut,
             inclination_deg=sim.magnetic_inclination_deg,
@@ -149,7 +156,9 @@ class SimWorld:
             hard_iron_ut=sim.imu_hard_iron_ut,
             soft_iron=sim.imu_soft_iron,
         )
-        self.imu_spi = EmulatedSpiDevice(self.imu, before_transfer=self.advance)
+        self.imu_spi = EmulatedSpiDevice(
+            self.imu, before_transfer=self.advance, latency=latency_now(faults["imu"], now)
+        )
         devices: dict[int, I2CDevice] = {
             cfg.pressure_sensor.address: self.pressure,
             cfg.piston.address: self.piston,
@@ -158,7 +167,12 @@ class SimWorld:
             cfg.power.address: self.power,
             cfg.thrusters.address: self.thrusters,
         }
-        self.i2c = EmulatedI2CBus(devices, before_transfer=self.advance)
+        latency: dict[int, Callable[[], float]] = {}
+        for spec in DEVICES:
+            late = latency_now(faults[spec.id], now) if spec.bus == "i2c" else None
+            if late is not None:
+                latency[getattr(cfg, spec.section).address] = late
+        self.i2c = EmulatedI2CBus(devices, before_transfer=self.advance, latency=latency)
         self.time_s = now()
         self._publish = publish
         self._truth_period = truth_period_s
@@ -244,6 +258,11 @@ class SimWorld:
         motor = self.piston.motor_time_s
         thrust_w = THRUSTER_POWER_W * (abs(left) + abs(right))
         energy_j = (self._electronics_w + thrust_w) * dt + self._motor_w * (motor - self._motor_s)
+        if sim.battery_drain_w:
+            # The extra load, over the part of this step after it began.
+            drained_s = min(dt, self.time_s - sim.battery_drain_start_s)
+            if drained_s > 0.0:
+                energy_j += sim.battery_drain_w * drained_s
         self._motor_s = motor
         self.battery.drain(energy_j / 3600.0)
 
