@@ -35,13 +35,16 @@ the stop begins at which the float is within `ARRIVAL_TOLERANCE_M` of the target
   the surface. A float at the surface has nothing to settle: settle = arrival.
 
 Each waypoint is predicted from its previous target as if the float had reached it:
-a late arrival does not delay the next prediction.
+a late arrival does not delay the next prediction. A waypoint with a temperature mode is
+predicted to its `depth_m` (where the float goes first); the one after it from where the
+mode may have left the float (`leaves`: `seabotd.design.mission_check` gives the
+window's end farthest from the next target).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -444,10 +447,14 @@ class Predictor:
         return shape
 
     def waypoints(
-        self, waypoints: Iterable[tuple[float, float, float]]
+        self,
+        waypoints: Iterable[tuple[float, float, float]],
+        leaves: Mapping[int, float] | None = None,
     ) -> tuple[WaypointArrival, ...]:
         """Per waypoint (depth_m, duration_s, limit velocity), in order, from the surface;
-        waypoint i begins at the sum of the durations before it."""
+        waypoint i begins at the sum of the durations before it. The leg to waypoint
+        i + 1 starts from `leaves[i]` when given (where a temperature mode may have taken
+        the float), else from waypoint i's depth."""
         times = self._times
         out = []
         previous = 0.0
@@ -474,7 +481,7 @@ class Predictor:
                 )
             )
             start += duration
-            previous = depth
+            previous = depth if leaves is None else leaves.get(i, depth)
         return tuple(out)
 
     def velocity_for(self, arrival: WaypointArrival, v_max_m_s: float) -> float | None:
@@ -485,7 +492,9 @@ class Predictor:
 
 
 def predict_arrivals(
-    waypoints: Iterable[tuple[float, float, float]], cfg: Config
+    waypoints: Iterable[tuple[float, float, float]],
+    cfg: Config,
+    leaves: Mapping[int, float] | None = None,
 ) -> tuple[WaypointArrival, ...]:
-    """`Predictor(cfg).waypoints(waypoints)`."""
-    return Predictor(cfg).waypoints(waypoints)
+    """`Predictor(cfg).waypoints(waypoints, leaves)`."""
+    return Predictor(cfg).waypoints(waypoints, leaves)

@@ -10,6 +10,13 @@ Besides the envelope and the battery, each stop's predicted arrival
 (`seabotd.design.arrival`): a stop that ends before the float gets there is a violation
 (`unreachable`), one it reaches but where it does not settle a warning (`unsettled`).
 Every finding names its waypoint and a short stable rule id (`RULES`).
+
+A waypoint with a temperature mode (`isotherm`, `yoyo`) may command any depth of its
+window: the depth limit applies to the window's bottom (`Waypoint.deepest_m`), the legs
+across the window are checked like any leg, its arrival is predicted to its `depth_m`
+(where the float goes first) and the next leg from the window's end farthest from the
+next target. A warning says that the depth held depends on the water; a yo-yo's piston
+energy is estimated for traverses of the whole window at the limit velocity.
 """
 
 from __future__ import annotations
@@ -33,7 +40,7 @@ from seabotd.design.rules import (
     piston_limited_velocity,
     terminal_velocities,
 )
-from seabotd.mission.model import Mission
+from seabotd.mission.model import Mission, Waypoint
 
 Severity = Literal["violation", "warning"]
 
@@ -47,6 +54,8 @@ RULES = {
     "battery": "the battery is exhausted",
     "unreachable": "the stop ends before the float arrives",
     "unsettled": "the float arrives but does not settle before the stop ends (warning)",
+    "temperature_window": "a temperature mode's window reaches above the transition depth",
+    "temperature_mode": "the depth of a temperature mode depends on the water (warning)",
 }
 """The rule ids of `Finding.rule`: stable, for scripts reading `--json`."""
 
@@ -140,6 +149,25 @@ def _limit(cfg: Config) -> tuple[float, str]:
     return min(limits, key=lambda limit: limit[0])
 
 
+def _mode_name(wp: Waypoint) -> str:
+    return "isotherm" if wp.isotherm is not None else "yoyo"
+
+
+def _leaves(mission: Mission) -> dict[int, float]:
+    """Where each temperature-mode waypoint may leave the float: the end of its window
+    farthest from the next target (the surface after the last waypoint)."""
+    out: dict[int, float] = {}
+    waypoints = mission.waypoint
+    for i, wp in enumerate(waypoints):
+        mode = wp.temperature_mode
+        if mode is None:
+            continue
+        following = waypoints[i + 1].depth_m if i + 1 < len(waypoints) else 0.0
+        top, bottom = mode.min_depth_m, mode.max_depth_m
+        out[i] = bottom if abs(following - bottom) >= abs(following - top) else top
+    return out
+
+
 def iridium_sessions(mission: Mission, cfg: Config) -> tuple[int, int]:
     """The Iridium sessions a mission opens (seabotd.iridium.task: each surface waypoint
     with at least `MIN_BUDGET_S`, and the end of the mission) and the credits of their
@@ -179,10 +207,14 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
     electronics_w = fl.electronics_power_w
     default_speed = ctl.limit_velocity_m_s
     predictor = Predictor(cfg)
+    leaves = _leaves(mission)
     arrivals = predictor.waypoints(
-        (wp.depth_m, wp.duration_s, default_speed if v is None else v)
-        for wp in mission.waypoint
-        for v in (wp.limit_velocity_m_s,)
+        (
+            (wp.depth_m, wp.duration_s, default_speed if v is None else v)
+            for wp in mission.waypoint
+            for v in (wp.limit_velocity_m_s,)
+        ),
+        leaves,
     )
     # A leg's verdict and energy depend only on its two depths and its velocity, and a
     # mission repeats a few legs many times (the Guerledan mission is 8 cycles of 7):
@@ -200,13 +232,18 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
         label = f"waypoint {i} ({depth:g} m)"
         last = i
         speed = default_speed if wp.limit_velocity_m_s is None else wp.limit_velocity_m_s
-        if depth > depth_limit:
+        mode = wp.temperature_mode
+        if wp.deepest_m > depth_limit:
+            what = (
+                f"depth {depth:g} m"
+                if mode is None or depth > depth_limit
+                else f"{_mode_name(wp)}.max_depth_m {mode.max_depth_m:g} m"
+            )
             findings.append(
                 Finding(
                     i,
                     "depth_limit",
-                    f"{label}: depth {depth:g} m is beyond the limit of {depth_limit:.4g} m "
-                    f"({limit_name})",
+                    f"{label}: {what} is beyond the limit of {depth_limit:.4g} m ({limit_name})",
                 )
             )
         if speed > max_speed:
@@ -226,8 +263,13 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
                 leg = legs[key] = _leg(cfg, previous, depth, speed, limited)
             findings.extend(Finding(i, rule, f"{label}: {v}") for rule, v in leg[0])
             piston_wh += leg[1]
+        if mode is not None:
+            found, wh = _temperature_mode(cfg, wp, i, label, speed, limited, leaves[i], legs)
+            findings.extend(found)
+            piston_wh += wh
         arrival = arrivals[i]
-        if not arrival.settles:
+        # A temperature mode moves the set point: only reaching depth_m in time matters.
+        if not arrival.settles and (mode is None or not arrival.reachable):
             akey = (previous, depth, speed, wp.duration_s, float(i == 0))
             text = advice.get(akey)
             if text is None:
@@ -248,7 +290,7 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
                     f"by the end of this stop, capacity {capacity:g} Wh",
                 )
             )
-        previous = depth
+        previous = leaves.get(i, depth)
 
     ascent_s = ascent_time_s(a, b, chi, v_hi, previous)
     if not math.isfinite(ascent_s):
@@ -288,6 +330,74 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
         depth_limit_m=depth_limit,
         waypoints=arrivals,
     )
+
+
+def _temperature_mode(
+    cfg: Config,
+    wp: Waypoint,
+    index: int,
+    label: str,
+    speed_m_s: float,
+    limited_m_s: float,
+    leaves_m: float,
+    legs: dict[tuple[float, ...], tuple[tuple[tuple[str, str], ...], float]],
+) -> tuple[list[Finding], float]:
+    """The findings of a temperature-mode waypoint (its window above z_f, the legs across
+    it, the warning that the depth depends on the water) and its piston energy beyond
+    the leg to depth_m: a yo-yo's traverses of the whole window at the limit velocity
+    for the whole stop, an isotherm's one leg from depth_m to the window's far end."""
+    mode = wp.temperature_mode
+    assert mode is not None
+    name = _mode_name(wp)
+    top, bottom = mode.min_depth_m, mode.max_depth_m
+    z_f = cfg.control.transition_depth_m
+    out: list[Finding] = []
+    if top < z_f:
+        out.append(
+            Finding(
+                index,
+                "temperature_window",
+                f"{label}: {name}.min_depth_m {top:g} m is shallower than the transition depth "
+                f"z_f ({z_f:g} m, [control] transition_depth_m): the float cannot hold a depth "
+                "there",
+            )
+        )
+    seen: set[str] = set()
+    for start_m, end_m in ((top, bottom), (bottom, top)):
+        key = (start_m, end_m, speed_m_s, 1.0, 1.0)
+        leg = legs.get(key)
+        if leg is None:
+            leg = legs[key] = _leg(cfg, start_m, end_m, speed_m_s, limited_m_s)
+        for rule, text in leg[0]:
+            if text not in seen:
+                seen.add(text)
+                out.append(Finding(index, rule, f"{label}: across the {name} window: {text}"))
+    fl = cfg.float
+    if wp.yoyo is not None:
+        what = f"yo-yo between {wp.yoyo.warm_c:g} and {wp.yoyo.cold_c:g} °C"
+        traverses = math.ceil(wp.duration_s * speed_m_s / (bottom - top))
+        how = f"piston energy estimated for {traverses} traverses of the whole window"
+        dz = bottom - top
+    else:
+        assert wp.isotherm is not None
+        what = f"isotherm {wp.isotherm.temperature_c:g} °C"
+        traverses = 1
+        how = "piston energy estimated for one leg from depth_m to the window's far end"
+        dz = max(bottom - wp.depth_m, wp.depth_m - top)
+    energy = dive_energy(
+        fl.a, fl.b, fl.chi_m2, dz, speed_m_s, fl.piston_rate_max_m3_s, fl.motor_power_w
+    )
+    out.append(
+        Finding(
+            index,
+            "temperature_mode",
+            f"{label}: {what}: the depth held depends on the water, anywhere in "
+            f"{top:g}-{bottom:g} m; the arrival is predicted to depth_m {wp.depth_m:g} m and "
+            f"the next leg from {leaves_m:g} m; {how}",
+            "warning",
+        )
+    )
+    return out, traverses * energy.energy_wh if dz > 0.0 else 0.0
 
 
 def _fastest(cfg: Config, start_m: float, end_m: float, limited_m_s: float) -> float:

@@ -26,8 +26,18 @@ depth_m = 0.0
 since_start_s = 61_200             # instead of duration_s: seconds from the mission start
 ```
 
+A version-2 waypoint may follow the water temperature within a depth window instead of
+holding its depth (`seabotd.mission.temperature`; one of them, its `depth_m` inside the
+window, where the float goes first; a loop's increment moves the window too):
+
+```toml
+isotherm = { temperature_c = 12.5, min_depth_m = 5.0, max_depth_m = 25.0 }
+yoyo = { warm_c = 14.0, cold_c = 11.0, min_depth_m = 3.0, max_depth_m = 25.0 }
+```
+
 Whatever the version, `Mission.waypoint` is the flat, expanded tuple of `Waypoint`, each
 with its `duration_s`: the daemon, the plan and `seabotd mission check` read only that.
+`Waypoint.deepest_m` is the deepest it may command: what every depth limit uses.
 `Mission.step` keeps a version-2 program as written (None for version 1), and
 `mission_data` / `format_mission` give it back as a file.
 
@@ -43,7 +53,7 @@ import itertools
 from collections.abc import Iterator
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, TypeVar
 
 from pydantic import (
     AfterValidator,
@@ -91,6 +101,14 @@ DEPTH_RESOLUTION_DIGITS = 6
 """A depth that a loop changes is rounded to 10**-6 m (a micrometre), so that 0.3 m with
 three increments of -0.1 m is 0 m, not -5.6e-17 m, and equal depths make one leg."""
 
+MIN_WINDOW_M = 1.0
+"""The thinnest depth window of a temperature mode (`isotherm`, `yoyo`): min_depth_m is
+at least this above max_depth_m."""
+
+TEMPERATURE_RANGE_C = (-5.0, 40.0)
+"""The temperatures a temperature mode may name: what the water-temperature driver
+accepts (`seabotd.drivers.tsys01.TEMPERATURE_RANGE_C`)."""
+
 START_MIN = datetime(2000, 1, 1, tzinfo=UTC)
 START_MAX = datetime(2100, 1, 1, tzinfo=UTC)
 """A fixed start must be in [START_MIN, START_MAX): year 1 or 9999 is a typo, and would
@@ -102,7 +120,13 @@ Loc = tuple[int | str, ...]
 _LOOP_KEYS = frozenset({"repeat", "depth_increment_m", "step"})
 """A step with any of these keys is a loop; any other table is a waypoint."""
 
-_VERSION_2_WAYPOINT_KEYS = ("since_start_s", "approach_velocity_m_s", "seafloor")
+_VERSION_2_WAYPOINT_KEYS = (
+    "since_start_s",
+    "approach_velocity_m_s",
+    "seafloor",
+    "isotherm",
+    "yoyo",
+)
 """Waypoint keys that version 1 does not have."""
 
 _WAYPOINT_TAG = "<waypoint>"
@@ -202,8 +226,117 @@ class Goto(Section):
     hold_s: float = Field(0.0, ge=0, le=MAX_WAYPOINT_DURATION_S)
 
 
+Temperature = Annotated[
+    float, Field(ge=TEMPERATURE_RANGE_C[0], le=TEMPERATURE_RANGE_C[1], allow_inf_nan=False)
+]
+
+
+def _window_rule(min_depth_m: float, max_depth_m: float) -> None:
+    """A temperature mode's depth window is at least MIN_WINDOW_M thick."""
+    # A micrometre of slack: a loop's increment rounds both ends to 1e-6 m.
+    if max_depth_m - min_depth_m < MIN_WINDOW_M - 10.0**-DEPTH_RESOLUTION_DIGITS:
+        raise _refusal(
+            ("max_depth_m",),
+            f"max_depth_m {max_depth_m:g} m must be at least {MIN_WINDOW_M:g} m below "
+            f"min_depth_m {min_depth_m:g} m (docs/mission.md)",
+            max_depth_m,
+        )
+
+
+class Isotherm(Section):
+    """Keep the depth where the water is `temperature_c`, within the window
+    [`min_depth_m`, `max_depth_m`] (docs/mission.md, `seabotd.mission.temperature`)."""
+
+    temperature_c: Temperature
+    min_depth_m: Depth
+    max_depth_m: Depth
+
+    @model_validator(mode="after")
+    def _window(self) -> Isotherm:
+        _window_rule(self.min_depth_m, self.max_depth_m)
+        return self
+
+
+class Yoyo(Section):
+    """Profile up and down within the window [`min_depth_m`, `max_depth_m`]: down until
+    the water is at or below `cold_c` (or the window's bottom), up until it is at or
+    above `warm_c` (or the window's top), and again (docs/mission.md,
+    `seabotd.mission.temperature`)."""
+
+    warm_c: Temperature
+    cold_c: Temperature
+    min_depth_m: Depth
+    max_depth_m: Depth
+
+    @model_validator(mode="after")
+    def _window(self) -> Yoyo:
+        if not self.warm_c > self.cold_c:
+            raise _refusal(
+                ("warm_c",),
+                f"warm_c {self.warm_c:g} °C must be above cold_c {self.cold_c:g} °C",
+                self.warm_c,
+            )
+        _window_rule(self.min_depth_m, self.max_depth_m)
+        return self
+
+
+TemperatureMode = Isotherm | Yoyo
+
+
+_Mode = TypeVar("_Mode", Isotherm, Yoyo)
+
+
+def _shifted(mode: _Mode, offset_m: float) -> _Mode:
+    """`mode` with its window moved down by `offset_m` (a loop's increments), each end
+    rounded as a depth a loop changes is; an end may come out negative (the caller
+    refuses it)."""
+    return mode.model_copy(
+        update={
+            "min_depth_m": round(mode.min_depth_m + offset_m, DEPTH_RESOLUTION_DIGITS) + 0.0,
+            "max_depth_m": round(mode.max_depth_m + offset_m, DEPTH_RESOLUTION_DIGITS) + 0.0,
+        }
+    )
+
+
+def _temperature_mode_rules(
+    depth_m: float,
+    seafloor: bool,
+    goto: Goto | None,
+    isotherm: Isotherm | None,
+    yoyo: Yoyo | None,
+) -> None:
+    """A waypoint's temperature mode: at most one, not with goto or seafloor, its
+    depth_m (where the float goes first) inside the window."""
+    if isotherm is not None and yoyo is not None:
+        raise _refusal(("yoyo",), "give isotherm or yoyo, not both: a waypoint has one mode")
+    mode = isotherm or yoyo
+    if mode is None:
+        return
+    name = "isotherm" if isotherm is not None else "yoyo"
+    if goto is not None:
+        raise _refusal(
+            ("goto",),
+            f"goto (a GNSS target, at the surface) cannot be combined with {name} (a depth window)",
+        )
+    if seafloor:
+        raise _refusal(
+            ("seafloor",), f"seafloor = true cannot be combined with {name} (a depth window)"
+        )
+    if not mode.min_depth_m <= depth_m <= mode.max_depth_m:
+        raise _refusal(
+            ("depth_m",),
+            f"depth_m {depth_m:g} m (where the float goes first) is outside the {name} window "
+            f"{mode.min_depth_m:g}-{mode.max_depth_m:g} m",
+            depth_m,
+        )
+
+
 class Waypoint(Section):
     """One depth stop: reach `depth_m`, hold it until `duration_s` after the stop began.
+
+    With a temperature mode (`isotherm` or `yoyo`, version 2) the float goes to `depth_m`
+    first, then the mode moves its depth set point within the mode's window
+    (`seabotd.mission.temperature`); `deepest_m` is the deepest it may command.
 
     `approach_velocity_m_s` and `seafloor` (version 2) are kept but not used yet: the
     depth controller and the safety rules ignore them (docs/mission.md)."""
@@ -215,6 +348,25 @@ class Waypoint(Section):
     seafloor: bool = False
     goto: Goto | None = None
     """At a surface waypoint only: where the thrusters take the float."""
+    isotherm: Isotherm | None = None
+    yoyo: Yoyo | None = None
+
+    @model_validator(mode="after")
+    def _temperature_mode(self) -> Waypoint:
+        _temperature_mode_rules(self.depth_m, self.seafloor, self.goto, self.isotherm, self.yoyo)
+        return self
+
+    @property
+    def temperature_mode(self) -> TemperatureMode | None:
+        """The waypoint's isotherm or yo-yo, None for a plain depth stop."""
+        return self.isotherm if self.isotherm is not None else self.yoyo
+
+    @property
+    def deepest_m(self) -> float:
+        """The deepest depth this waypoint may command: `depth_m`, or with a temperature
+        mode the window's `max_depth_m`."""
+        mode = self.temperature_mode
+        return self.depth_m if mode is None else max(self.depth_m, mode.max_depth_m)
 
 
 class WaypointStep(Section):
@@ -228,6 +380,13 @@ class WaypointStep(Section):
     approach_velocity_m_s: Velocity | None = None
     seafloor: bool = False
     goto: Goto | None = None
+    isotherm: Isotherm | None = None
+    yoyo: Yoyo | None = None
+
+    @model_validator(mode="after")
+    def _temperature_mode(self) -> WaypointStep:
+        _temperature_mode_rules(self.depth_m, self.seafloor, self.goto, self.isotherm, self.yoyo)
+        return self
 
     @model_validator(mode="after")
     def _one_end(self) -> WaypointStep:
@@ -397,19 +556,35 @@ def expand_steps(steps: tuple[Step, ...]) -> tuple[Waypoint, ...]:
             f"{MAX_WAYPOINTS} (docs/mission.md)",
         )
     waypoints: list[Waypoint] = []
-    made: dict[tuple[float, float, float | None, float | None, bool, Goto | None], Waypoint] = {}
+    made: dict[tuple[object, ...], Waypoint] = {}
     end = 0.0  # as MissionPlan adds up the durations
     for s, loc, reps, offset in _walk(steps, ("step",), (), 0.0):
         depth = s.depth_m
+        isotherm, yoyo = s.isotherm, s.yoyo
         if offset != 0.0:
+            added = " + ".join(f"{k} × {inc:g} m" for _, k, inc in reps if k and inc)
             depth = round(depth + offset, DEPTH_RESOLUTION_DIGITS) + 0.0
             if depth < 0:
-                added = " + ".join(f"{k} × {inc:g} m" for _, k, inc in reps if k and inc)
                 raise _refusal(
                     (*loc, "depth_m"),
                     f"{s.depth_m:g} m + {added} is {depth:g} m, above the surface, in "
                     f"{_repetitions(reps)} (repetitions count from 0; docs/mission.md)",
                     s.depth_m,
+                )
+            # A loop's increments move a temperature mode's window with its depth_m.
+            isotherm = _shifted(isotherm, offset) if isotherm is not None else None
+            yoyo = _shifted(yoyo, offset) if yoyo is not None else None
+            window: TemperatureMode | None = isotherm if isotherm is not None else yoyo
+            if window is not None and window.min_depth_m < 0:
+                name = "isotherm" if isotherm is not None else "yoyo"
+                written = s.isotherm if s.isotherm is not None else s.yoyo
+                assert written is not None
+                raise _refusal(
+                    (*loc, name, "min_depth_m"),
+                    f"{written.min_depth_m:g} m + {added} is {window.min_depth_m:g} m, above "
+                    f"the surface, in {_repetitions(reps)} (repetitions count from 0; "
+                    "docs/mission.md)",
+                    written.min_depth_m,
                 )
         n = len(waypoints)
         if s.since_start_s is not None:
@@ -432,7 +607,16 @@ def expand_steps(steps: tuple[Step, ...]) -> tuple[Waypoint, ...]:
             assert s.duration_s is not None  # WaypointStep._one_end
             duration = s.duration_s
         end += duration
-        key = (depth, duration, s.limit_velocity_m_s, s.approach_velocity_m_s, s.seafloor, s.goto)
+        key = (
+            depth,
+            duration,
+            s.limit_velocity_m_s,
+            s.approach_velocity_m_s,
+            s.seafloor,
+            s.goto,
+            isotherm,
+            yoyo,
+        )
         wp = made.get(key)
         if wp is None:
             wp = made[key] = Waypoint(
@@ -442,6 +626,8 @@ def expand_steps(steps: tuple[Step, ...]) -> tuple[Waypoint, ...]:
                 approach_velocity_m_s=s.approach_velocity_m_s,
                 seafloor=s.seafloor,
                 goto=s.goto,
+                isotherm=isotherm,
+                yoyo=yoyo,
             )
         waypoints.append(wp)
     legs = distinct_legs(tuple(waypoints))
@@ -573,7 +759,12 @@ def _version_1_keys(waypoints: list[object] | tuple[object, ...]) -> None:
     for i, wp in enumerate(waypoints):
         values: dict[str, object]
         if isinstance(wp, Waypoint):
-            values = {"approach_velocity_m_s": wp.approach_velocity_m_s, "seafloor": wp.seafloor}
+            values = {
+                "approach_velocity_m_s": wp.approach_velocity_m_s,
+                "seafloor": wp.seafloor,
+                "isotherm": wp.isotherm,
+                "yoyo": wp.yoyo,
+            }
         elif isinstance(wp, dict):
             values = wp
         else:
@@ -704,9 +895,16 @@ def check_limits(mission: Mission, limits: MissionLimits, source: str = "mission
         )
 
     for i, wp in enumerate(mission.waypoint):
-        if wp.depth_m > limits.max_depth_m:
+        if wp.deepest_m > limits.max_depth_m:
+            mode = wp.temperature_mode
+            what = (
+                f"depth_m {wp.depth_m:g}"
+                if mode is None or wp.depth_m > limits.max_depth_m
+                else f"{'isotherm' if wp.isotherm is not None else 'yoyo'}.max_depth_m "
+                f"{mode.max_depth_m:g}"
+            )
             raise MissionError(
-                f"{source}: {name(i)}: depth_m {wp.depth_m:g} is beyond the configured "
+                f"{source}: {name(i)}: {what} is beyond the configured "
                 f"limit of {limits.max_depth_m:g} m"
             )
         v = wp.limit_velocity_m_s

@@ -12,11 +12,12 @@ Two dialects share the root `<mission>` with `<offset>` (start time, position of
   `<waypoint_depth>` (or `<waypoint>`), `<seafloor_landing>`, `<temperature_keeping>`,
   `<temperature_profile>` and `<gnss_profile>`.
 
-`convert` is pure (no I/O): text in, a validated `Mission` and the warnings out. What the
-TOML format cannot express yet (positions, temperature modes, thrusters, offsets) is
-named in one `ConversionWarning` each, with its line, and left out; a position is given
-in WGS84 too (pyproj, EPSG:2154 -> EPSG:4326). Every refusal is one `XmlImportError`
-of one line, ``FILE:LINE: reason``.
+`convert` is pure (no I/O): text in, a validated `Mission` and the warnings out. A seabot2
+`<temperature_profile>` becomes a waypoint with `yoyo` (version 2). What the TOML format
+cannot express yet (positions, `<temperature_keeping>`, which gives no depth window,
+thrusters, offsets) is named in one `ConversionWarning` each, with its line, and left
+out; a position is given in WGS84 too (pyproj, EPSG:2154 -> EPSG:4326). Every refusal is
+one `XmlImportError` of one line, ``FILE:LINE: reason``.
 
 The SeaBot parsers' bugs are not carried over: `start_time_utc` is UTC (the ROS 1 parser
 read it with mktime, as local time), east is read from `<east>` (it read it from
@@ -418,6 +419,8 @@ class _Converter:
                 step = self.waypoint(child, here, loops > 0)
             elif child.tag == "loop":
                 step = self.loop(child, here, loops)
+            elif child.tag == "temperature_profile" and self.dialect == "seabot2":
+                step = self.temperature_profile(child, here, loops > 0)
             elif child.tag in _SEABOT2_UNMAPPED and self.dialect == "seabot2":
                 self.unmapped_step(child, loops > 0)
                 step = None
@@ -593,8 +596,57 @@ class _Converter:
         loop["step"] = steps
         return loop
 
-    def unmapped_step(self, element: _Element, in_loop: bool) -> None:
-        """A seabot2 step the TOML format has no place for: warned, with what it asked."""
+    def temperature_profile(
+        self, element: _Element, loc: Loc, in_loop: bool
+    ) -> dict[str, Any] | None:
+        """A seabot2 `<temperature_profile>` as a waypoint with `yoyo` (docs/mission.md):
+        warm_c = `<temperature_high>`, cold_c = `<temperature_low>`, the window
+        `<depth_min>`-`<depth_max>`, and depth_m = `<depth_min>` (the float goes to the
+        window's top first, then down, as the seabot2 software went down first). Without
+        all four it is left out and warned, as before (the seabot2 software filled in
+        meaningless defaults: 20 degC and 0 m). `<max_delay>` (seabot2 also turned after
+        that long on a leg) is warned: the yo-yo turns on temperature and depth only."""
+        needed = ("temperature_high", "temperature_low", "depth_min", "depth_max")
+        given = {child.tag for child in element}
+        missing = [f"<{tag}>" for tag in needed if tag not in given]
+        if missing:
+            self.unmapped_step(
+                element,
+                in_loop,
+                f"cannot be converted without {', '.join(missing)} (the yoyo window and "
+                "temperatures)",
+            )
+            return None
+        self.attributes(element)
+        kids = self.children(element, _SEABOT2_UNMAPPED["temperature_profile"] | _TIMING, loc)
+        top = self.number(kids["depth_min"], "m", minimum=0.0)
+        step: dict[str, Any] = {"depth_m": top}
+        step |= self.end(element, kids, in_loop, loc)
+        if "limit_velocity" in kids:
+            step["limit_velocity_m_s"] = self.positive(kids["limit_velocity"], "m/s")
+        step["yoyo"] = {
+            "warm_c": self.number(kids["temperature_high"], "degC"),
+            "cold_c": self.number(kids["temperature_low"], "degC"),
+            "min_depth_m": top,
+            "max_depth_m": self.number(kids["depth_max"], "m", minimum=0.0),
+        }
+        if "max_delay" in kids:
+            delay = self.positive(kids["max_delay"], "s")
+            self.warn(
+                kids["max_delay"].line,
+                f"<max_delay> {delay:g} s (the seabot2 software also turned after that long "
+                "on a leg) cannot be expressed yet: not converted; the yoyo turns on "
+                "temperature or at the window's ends only",
+                loc,
+            )
+        self.version_2 = True
+        return step
+
+    def unmapped_step(
+        self, element: _Element, in_loop: bool, reason: str = "cannot be expressed yet"
+    ) -> None:
+        """A seabot2 step the TOML format has no place for: warned, with what it asked
+        and `reason`."""
         self.attributes(element)
         params = _SEABOT2_UNMAPPED[element.tag]
         kids = self.children(element, params | _TIMING)
@@ -625,10 +677,12 @@ class _Converter:
                 "begin earlier"
             )
         what = f" ({', '.join(asked)})" if asked else ""
-        self.warn(
-            element.line,
-            f"<{element.tag}> step{what} cannot be expressed yet: not converted; {shift}",
-        )
+        if element.tag == "temperature_keeping" and reason == "cannot be expressed yet":
+            reason = (
+                "cannot be converted: it gives no depth window (an isotherm needs "
+                "min_depth_m, max_depth_m and a first depth_m)"
+            )
+        self.warn(element.line, f"<{element.tag}> step{what} {reason}: not converted; {shift}")
 
     # results
 

@@ -23,6 +23,7 @@ class _Stop:
     end_s: float
     direction: float
     surface: bool
+    mode: str = ""
     last_out_s: float = math.nan
     overshoot_m: float = 0.0
     n_half: int = 0
@@ -43,6 +44,8 @@ class StopSummary:
     max_error_m: float
     piston_moving_fraction: float
     equilibrium_error_m3: float
+    mode: str = ""
+    """"isotherm" or "yoyo": the depth follows the water, no error is measured."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -85,6 +88,11 @@ class MissionReport:
                     end_s=start + wp.duration_s,
                     direction=1.0 if wp.depth_m >= prev else -1.0,
                     surface=wp.depth_m < z_f,
+                    mode=(
+                        ""
+                        if wp.temperature_mode is None
+                        else ("isotherm" if wp.isotherm is not None else "yoyo")
+                    ),
                     last_out_s=start,
                 )
             )
@@ -112,7 +120,7 @@ class MissionReport:
         moved_s = max(0.0, motor_time_s - self._motor_time)
         self._motor_time = motor_time_s
         stop = self._stop_at(t)
-        if stop is None or stop.surface:
+        if stop is None or stop.surface or stop.mode:
             return
         err = depth_m - stop.depth_m
         if abs(err) > self.settle_band_m:
@@ -153,6 +161,7 @@ class MissionReport:
                     max_error_m=s.max_err_m if s.n_half else math.nan,
                     piston_moving_fraction=s.moving_half_s / hold,
                     equilibrium_error_m3=s.v_eq_error_m3,
+                    mode=s.mode,
                 )
             )
         return MissionSummary(
@@ -185,6 +194,11 @@ def format_summary(summary: MissionSummary) -> str:
     for s in summary.stops:
         if s.surface:
             lines.append(f"{s.waypoint:>4}  {s.depth_m:>8.2f}  (surface stop)")
+            continue
+        if s.mode:
+            lines.append(
+                f"{s.waypoint:>4}  {s.depth_m:>8.2f}  ({s.mode}: the depth follows the water)"
+            )
             continue
         lines.append(
             f"{s.waypoint:>4}  {s.depth_m:>8.2f}  {s.settle_s:>8.0f}  {s.overshoot_m * 100:>12.2f}"

@@ -237,3 +237,17 @@ def test_predicted_arrivals_against_the_simulated_float(run_virtual: RunVirtual)
     assert predicted[0].sinking_s > 100.0
     # The settle compared is the simulator's: its band is the predictor's tolerance.
     assert MissionReport.__dataclass_fields__["settle_band_m"].default == SETTLE_TOLERANCE_M
+
+
+def test_a_leg_may_start_where_a_temperature_mode_left_the_float() -> None:
+    """`leaves[i]`: where waypoint i's temperature mode may have taken the float, the
+    start of the leg to waypoint i + 1 (mission_check gives the window's far end)."""
+    stops = [(10.0, 1800.0, 0.04), (0.0, 600.0, 0.04), (5.0, 600.0, 0.04)]
+    plain = Predictor(REF).waypoints(stops)
+    moved = Predictor(REF).waypoints(stops, {0: 25.0})
+    assert [w.from_depth_m for w in plain] == [0.0, 10.0, 0.0]
+    assert [w.from_depth_m for w in moved] == [0.0, 25.0, 0.0]
+    assert moved[0] == plain[0] and moved[2] == plain[2]
+    assert moved[1].arrival_s > plain[1].arrival_s
+    assert moved[1] == Predictor(REF).waypoints([(25.0, 1800.0, 0.04), stops[1]])[1]
+    assert arrival.predict_arrivals(stops, REF, {0: 25.0}) == moved

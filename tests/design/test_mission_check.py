@@ -478,7 +478,10 @@ def test_a_surface_stop_too_short_to_come_up() -> None:
 )
 def test_bundled_missions_pass_every_rule(path: Path) -> None:
     check = check_mission(load_mission(path), REF)
-    assert check.findings == (), check.findings
+    # A temperature mode's warning (its depth depends on the water) is all that may come.
+    findings = [f for f in check.findings if f.rule != "temperature_mode"]
+    assert findings == [], findings
+    assert all(f.severity == "warning" for f in check.findings)
     assert all(w.reachable and w.settles for w in check.waypoints)
     assert len(check.waypoints) == len(load_mission(path).waypoint)
 
@@ -603,3 +606,171 @@ def test_the_iridium_sessions_and_their_credits_are_counted() -> None:
     assert check.to_json()["iridium_sessions"] == 3
     off = Config.model_validate({"iridium": {"enabled": False}})
     assert check_mission(mission, off).iridium_sessions == 0
+
+
+# -- temperature modes (docs/mission.md, "Temperature modes") --------------------------------
+
+ISO = {"temperature_c": 12.5, "min_depth_m": 5.0, "max_depth_m": 25.0}
+YOYO = {"warm_c": 14.0, "cold_c": 11.0, "min_depth_m": 5.0, "max_depth_m": 25.0}
+
+
+def program(*steps: dict[str, Any]) -> Mission:
+    return parse_mission({"version": 2, "step": list(steps)})
+
+
+def test_a_temperature_mode_is_checked_to_its_window() -> None:
+    check = check_mission(
+        program(
+            {"depth_m": 10.0, "duration_s": 1800, "isotherm": ISO},
+            {"depth_m": 0.0, "duration_s": 600},
+        ),
+        REF,
+    )
+    assert check.ok, check.violations
+    assert [(f.waypoint, f.rule, f.severity) for f in check.findings] == [
+        (0, "temperature_mode", "warning")
+    ]
+    assert check.warnings == (
+        "waypoint 0 (10 m): isotherm 12.5 °C: the depth held depends on the water, anywhere "
+        "in 5-25 m; the arrival is predicted to depth_m 10 m and the next leg from 25 m; "
+        "piston energy estimated for one leg from depth_m to the window's far end",
+    )
+    first, surface = check.waypoints
+    plain = check_mission(
+        program({"depth_m": 10.0, "duration_s": 1800}, {"depth_m": 0.0, "duration_s": 600}), REF
+    )
+    # The arrival is predicted to depth_m, as for a plain stop ...
+    assert first == plain.waypoints[0]
+    # ... and the next leg from the window's end farthest from it: the surface from 25 m.
+    assert surface.from_depth_m == 25.0 and plain.waypoints[1].from_depth_m == 10.0
+    assert surface.arrival_s - surface.start_s > plain.waypoints[1].arrival_s - surface.start_s
+    fl = REF.float
+    assert check.predicted_duration_s == pytest.approx(
+        1800 + 600 + ascent_time_s(fl.a, fl.b, fl.chi_m2, fl.piston_volume_max_m3, 0.0)
+    )
+
+    # One more leg's energy, depth_m to the far end (15 m), and the ascent from 25 m.
+    def energy(dz: float) -> float:
+        return dive_energy(fl.a, fl.b, fl.chi_m2, dz, 0.04, fl.piston_rate_max_m3_s, 19.8).energy_wh
+
+    assert check.piston_energy_wh == pytest.approx(
+        plain.piston_energy_wh + energy(15.0) + energy(-25.0) - energy(-10.0)
+    )
+
+
+def test_the_next_leg_starts_from_the_far_end_of_the_window() -> None:
+    check = check_mission(
+        program(
+            {"depth_m": 20.0, "duration_s": 1800, "yoyo": YOYO},
+            {"depth_m": 22.0, "duration_s": 1200},
+            {"depth_m": 6.0, "duration_s": 900, "isotherm": ISO},
+        ),
+        REF,
+    )
+    assert check.ok, check.violations
+    assert [w.from_depth_m for w in check.waypoints] == [0.0, 5.0, 22.0]
+    # After the last one, the final ascent from the window's bottom (the surface is
+    # farthest from it): the same as a plain last stop at 25 m.
+    plain = check_mission(
+        program(
+            {"depth_m": 20.0, "duration_s": 1800},
+            {"depth_m": 22.0, "duration_s": 1200},
+            {"depth_m": 25.0, "duration_s": 900},
+        ),
+        REF,
+    )
+    fl = REF.float
+    final = ascent_time_s(fl.a, fl.b, fl.chi_m2, fl.piston_volume_max_m3, 25.0)
+    assert check.predicted_duration_s == pytest.approx(3900 + final)
+    assert check.predicted_duration_s == pytest.approx(plain.predicted_duration_s)
+
+
+def test_the_yoyo_energy_counts_traverses_of_the_window() -> None:
+    check = check_mission(
+        program({"depth_m": 5.0, "duration_s": 3000, "limit_velocity_m_s": 0.05, "yoyo": YOYO}),
+        REF,
+    )
+    plain = check_mission(
+        program({"depth_m": 5.0, "duration_s": 3000, "limit_velocity_m_s": 0.05}), REF
+    )
+    fl = REF.float
+    traverses = math.ceil(3000 * 0.05 / 20.0)  # 8
+    leg = dive_energy(fl.a, fl.b, fl.chi_m2, 20.0, 0.05, fl.piston_rate_max_m3_s, 19.8)
+    # ... and the surfacing from the window's bottom rather than from 5 m.
+    stroke = (fl.chi_m2 * 25.0 - fl.chi_m2 * 5.0) / fl.piston_rate_max_m3_s * 19.8 / 3600
+    assert check.piston_energy_wh == pytest.approx(
+        plain.piston_energy_wh + traverses * leg.energy_wh - stroke
+    )
+    (warning,) = check.warnings
+    assert "yo-yo between 14 and 11 °C" in warning
+    assert "piston energy estimated for 8 traverses of the whole window" in warning
+
+
+def test_the_depth_limit_applies_to_the_window_bottom() -> None:
+    check = check_mission(
+        program({"depth_m": 10.0, "duration_s": 1800, "isotherm": {**ISO, "max_depth_m": 60.0}}),
+        REF,
+    )
+    assert not check.ok
+    assert check.violations[0] == (
+        "waypoint 0 (10 m): isotherm.max_depth_m 60 m is beyond the limit of 50 m "
+        "(mission.max_depth_m)"
+    )
+    deep = check_mission(program({"depth_m": 55.0, "duration_s": 1800}), REF)
+    assert deep.violations[0].startswith("waypoint 0 (55 m): depth 55 m is beyond the limit")
+
+
+def test_a_window_above_the_transition_depth_is_a_violation() -> None:
+    check = check_mission(
+        program({"depth_m": 2.0, "duration_s": 1800, "yoyo": {**YOYO, "min_depth_m": 0.0}}), REF
+    )
+    assert [f.rule for f in check.findings if f.severity == "violation"] == ["temperature_window"]
+    assert check.violations == (
+        "waypoint 0 (2 m): yoyo.min_depth_m 0 m is shallower than the transition depth z_f "
+        "(0.3 m, [control] transition_depth_m): the float cannot hold a depth there",
+    )
+
+
+def test_the_legs_across_the_window_are_checked() -> None:
+    """0.2 m/s is within what the float does at 40 m, but not across a 5-40 m window:
+    slower than that descending at 5 m, ascending at 40 m (eq. 19)."""
+    check = check_mission(
+        program(
+            {"depth_m": 40.0, "duration_s": 1800},
+            {
+                "depth_m": 40.0,
+                "duration_s": 1800,
+                "limit_velocity_m_s": 0.2,
+                "yoyo": {**YOYO, "max_depth_m": 40.0},
+            },
+        ),
+        REF,
+    )
+    across = [f for f in check.findings if "across the yoyo window" in f.message]
+    assert [(f.waypoint, f.rule) for f in across] == [
+        (1, "terminal_velocity"),
+        (1, "piston_rate"),
+        (1, "terminal_velocity"),
+        (1, "piston_rate"),
+    ]
+    assert across[0].message == (
+        "waypoint 1 (40 m): across the yoyo window: limit velocity 0.2 m/s is beyond the "
+        "terminal descent velocity 0.1185 m/s at 5 m (eq. 19)"
+    )
+    assert "terminal ascent speed 0.1674 m/s at 40 m" in across[2].message
+    # The same stop at 0.04 m/s fits: down and up across the window are legs like any.
+    slow = program(
+        {"depth_m": 40.0, "duration_s": 1800},
+        {"depth_m": 40.0, "duration_s": 1800, "yoyo": {**YOYO, "max_depth_m": 40.0}},
+    )
+    assert check_mission(slow, REF).ok
+    # A reachable depth_m never settles in the check's sense: no `unsettled` warning.
+    assert "unsettled" not in {f.rule for f in check.findings}
+
+
+def test_a_temperature_stop_too_short_to_reach_depth_m_is_refused() -> None:
+    check = check_mission(program({"depth_m": 20.0, "duration_s": 300, "isotherm": ISO}), REF)
+    assert [(f.rule, f.severity) for f in check.findings] == [
+        ("temperature_mode", "warning"),
+        ("unreachable", "violation"),
+    ]

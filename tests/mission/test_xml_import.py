@@ -258,7 +258,8 @@ def test_seabot2_nested_loops_expand_to_the_expected_schedule() -> None:
         *yoyo,
         (7.5, 900.0, False),
         *deeper,
-        (0.0, 9000.0 - 3540.0, False),
+        (3.0, 1200.0, False),  # the <temperature_profile>, a yoyo
+        (0.0, 9000.0 - 3540.0 - 1200.0, False),
     ]
 
 
@@ -268,15 +269,17 @@ def test_seabot2_unmappable_steps_named_with_their_lines() -> None:
     by_line = {w.line: w.message for w in conversion.warnings}
     assert set(by_line) == {
         line_of(SEABOT2, "<temperature_keeping>"),
-        line_of(SEABOT2, "<temperature_profile>"),
+        line_of(SEABOT2, "<max_delay>"),
         line_of(SEABOT2, "<seafloor_landing>"),
         line_of(SEABOT2, "<gnss_profile>"),
     }
     keeping = by_line[line_of(SEABOT2, "<temperature_keeping>")]
     assert keeping.startswith('<temperature_keeping> step (temperature "12.5"')
+    assert "gives no depth window" in keeping
     assert "begin 1800 s earlier" in keeping
-    profile = by_line[line_of(SEABOT2, "<temperature_profile>")]
-    assert 'temperature_high "16"' in profile and 'depth_max "15"' in profile
+    delay = by_line[line_of(SEABOT2, "<max_delay>")]
+    assert delay.startswith("step.2: <max_delay> 200 s ")
+    assert "not converted" in delay
     gnss = by_line[line_of(SEABOT2, "<gnss_profile>")]
     lat, lon = snyder_lambert93(253180, 6805630)
     assert f"east=253180, north=6805630 (lat {lat:.6f}, lon {lon:.6f})" in gnss
@@ -738,4 +741,79 @@ def test_without_pyproj_the_position_is_named_in_lambert93(
     (w,) = convert(xml, "p.xml").warnings
     assert "east=253250, north=6805702 (Lambert-93; no lat/lon: pyproj is not installed)" in (
         w.message
+    )
+
+
+# -- seabot2 temperature modes ---------------------------------------------------------------
+
+
+def test_a_seabot2_temperature_profile_becomes_a_yoyo() -> None:
+    xml = mission_xml(
+        waypoint(
+            "<duration>1800</duration><temperature_high>14.5</temperature_high>"
+            "<temperature_low>11</temperature_low><depth_min>4</depth_min>"
+            "<depth_max>22</depth_max><limit_velocity>0.06</limit_velocity>",
+            "temperature_profile",
+        ),
+        extra="<description>yo-yo</description>\n",
+    )
+    conversion = convert(xml, "y.xml")
+    assert conversion.warnings == ()
+    mission = conversion.mission
+    assert mission.version == 2
+    (w,) = mission.waypoint
+    assert (w.depth_m, w.duration_s, w.limit_velocity_m_s) == (4.0, 1800.0, 0.06)
+    assert w.yoyo is not None and w.isotherm is None
+    assert (w.yoyo.warm_c, w.yoyo.cold_c) == (14.5, 11.0)
+    assert (w.yoyo.min_depth_m, w.yoyo.max_depth_m) == (4.0, 22.0)
+    assert parse_mission(tomllib.loads(format_conversion(conversion)), "again") == mission
+
+
+def test_a_seabot2_temperature_profile_in_a_loop_moves_with_the_increment() -> None:
+    profile = waypoint(
+        "<duration>600</duration><temperature_high>14</temperature_high>"
+        "<temperature_low>11</temperature_low><depth_min>3</depth_min>"
+        "<depth_max>15</depth_max>",
+        "temperature_profile",
+    )
+    xml = mission_xml(f'<loop number="2" depth_increment="2">{profile}</loop>')
+    mission = convert(xml, "l.xml").mission
+    windows = [
+        (w.depth_m, w.yoyo.min_depth_m, w.yoyo.max_depth_m)
+        for w in mission.waypoint
+        if w.yoyo is not None
+    ]
+    assert windows == [(3.0, 3.0, 15.0), (5.0, 5.0, 17.0)]
+
+
+def test_a_seabot2_temperature_profile_without_its_window_is_left_out(tmp_path: Path) -> None:
+    xml = mission_xml(
+        waypoint("<duration>60</duration><depth>2</depth>", "waypoint_depth")
+        + "\n"
+        + waypoint(
+            "<duration>600</duration><temperature_high>14</temperature_high>"
+            "<temperature_low>11</temperature_low><depth_min>3</depth_min>",
+            "temperature_profile",
+        )
+    )
+    conversion = convert(xml, "n.xml")
+    (w,) = conversion.warnings
+    assert w.message.startswith('<temperature_profile> step (temperature_high "14"')
+    assert "cannot be converted without <depth_max>" in w.message
+    assert "begin 600 s earlier" in w.message
+    assert [wp.depth_m for wp in conversion.mission.waypoint] == [2.0]
+
+
+def test_a_seabot2_temperature_profile_the_model_refuses_names_its_line(tmp_path: Path) -> None:
+    xml = mission_xml(
+        waypoint(
+            "<duration>600</duration><temperature_high>11</temperature_high>"
+            "<temperature_low>14</temperature_low><depth_min>3</depth_min>"
+            "<depth_max>15</depth_max>",
+            "temperature_profile",
+        )
+    )
+    path, err = error_of(tmp_path, xml)
+    assert err == (
+        f"seabotd: error: {path}:5: step.0.yoyo.warm_c: warm_c 11 °C must be above cold_c 14 °C"
     )

@@ -2,8 +2,8 @@
 
 <!-- A thermocline survey in the SeaBot 2 XML dialect (ROS 2, seabot2_mission), written
      for the tests of `seabotd mission import`: depth steps in nested loops, then the
-     temperature modes, a seafloor landing and a GNSS profile, which seabotd cannot
-     express yet. -->
+     temperature modes (the profile becomes a yoyo), a seafloor landing and a GNSS
+     profile, which seabotd cannot express yet. -->
 <mission>
     <offset>
         <start_time_utc>
