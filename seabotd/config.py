@@ -304,6 +304,36 @@ class SafetyConfig(Section):
     preflight_s: float = Field(30.0, ge=0, le=3600)
     """How long the required devices (pressure, piston, power) are given to answer as
     expected at start before the daemon refuses the mission."""
+    depth_limit_s: float = Field(3.0, ge=0, le=60)
+    piston_switches_s: float = Field(3.0, ge=0, le=60)
+    max_hull_pressure_rise_mbar: float = Field(20.0, gt=0, le=1000)
+    """Hull pressure above what its temperature explains (the gas law, from the first
+    reading): water taking the air's room."""
+    energy_factor: float = Field(1.5, ge=1, le=10)
+    energy_reserve_wh: float = Field(10.0, ge=0, le=10_000)
+    seafloor_s: float = Field(20.0, gt=0, le=3600)
+    seafloor_velocity_m_s: float = Field(0.1, gt=0, le=1)
+    max_control_silence_s: float = Field(5.0, ge=1, le=600)
+    max_overrun_s: float = Field(600.0, ge=0, le=86_400)
+    min_free_disk_mb: float = Field(100.0, ge=0, le=1e7)
+    max_no_fix_s: float = Field(900.0, gt=0, le=86_400)
+    max_loop_lag_s: float = Field(1.0, gt=0, le=600)
+    max_silence_s: float = Field(2.0, gt=0, le=600)
+    max_battery_silence_s: float = Field(30.0, gt=0, le=3600)
+    disabled_rules: tuple[str, ...] = Field((), max_length=64)
+    """Rule ids switched off (docs/safety.md): a warning names them at every start."""
+
+    @field_validator("disabled_rules")
+    @classmethod
+    def _known_rules(cls, value: tuple[str, ...]) -> tuple[str, ...]:
+        from seabotd.safety.rules import RULES
+
+        unknown = [r for r in value if r not in RULES]
+        if unknown:
+            raise ValueError(
+                f"unknown safety rule {', '.join(map(repr, unknown))} (known: {', '.join(RULES)})"
+            )
+        return value
 
 
 class InternalSensorConfig(Section):
@@ -343,6 +373,9 @@ class ThrustersConfig(Section):
     address: int = Field(0x20, ge=0x03, le=0x77)
     refresh_s: float = Field(1.0, ge=0.05, le=2.5)
     timeout_s: float = Field(0.5, ge=0.001, le=60)
+    command_stale_s: float = Field(2.0, ge=0.1, le=2.5)
+    """A running command not renewed this long stops the thrusters (navigation renews
+    it at 2 Hz): the board's watchdog is fed only while navigation is alive."""
 
 
 class GnssConfig(Section):

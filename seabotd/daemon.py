@@ -47,6 +47,7 @@ from seabotd.messages import (
     PressureSample,
     SafetyStatus,
     SimTruth,
+    ThrusterCommand,
 )
 from seabotd.mission.model import Mission, format_mission
 from seabotd.mission.plan import MissionPlan
@@ -58,8 +59,9 @@ if TYPE_CHECKING:
     from seabotd.iridium.task import IridiumTask
     from seabotd.mission.spool import Spool
 from seabotd.recorder import open_recorder, run_recorder
+from seabotd.safety.arbiter import Arbiter
 from seabotd.safety.rules import SafetyLimits, SurfacingMonitor
-from seabotd.safety.watchdog import run_safety
+from seabotd.safety.watchdog import SafetyContext, run_safety
 from seabotd.sim.report import MissionReport, MissionSummary
 from seabotd.state import FloatState, StateFile, StateKeeper, mission_digest
 
@@ -115,17 +117,33 @@ class _MissionOver(Exception):
     """Raised inside the task group to stop every task once the mission is over."""
 
 
+def silence_limits(cfg: Config) -> dict[str, float]:
+    """How long each watched device may stay silent: `[safety] max_silence_s` (the
+    batteries `max_battery_silence_s`), or three of its periods when that is longer
+    (the IMU samples at 1 Hz under water)."""
+    sf = cfg.safety
+    sensor = sf.max_silence_s
+    return {
+        "pressure": max(sensor, 3.0 * cfg.pressure_sensor.period_s),
+        "internal_sensor": max(sensor, 3.0 * cfg.internal_sensor.period_s),
+        "water_temperature": max(sensor, 3.0 * cfg.water_temperature.period_s),
+        "imu": max(sensor, 3.0 * cfg.imu.submerged_period_s),
+        "power": max(sf.max_battery_silence_s, 3.0 * cfg.power.period_s),
+    }
+
+
 def safety_rules(cfg: Config, mission: Mission) -> tuple[SafetyLimits, SurfacingMonitor]:
     """The safety limits of this mission, and how its surfacing is confirmed.
 
-    The depth limit is the mission's deepest stop plus `[safety] depth_margin_m`. The
+    The depth limit is the mission's deepest stop (a temperature mode's window bottom)
+    plus `[safety] depth_margin_m`. The
     ascent time is eq. 19's, from that limit plus one more margin (the deepest the float
     may be when the sensor lied), with the piston fully out, times
     `ascent_time_factor`; without a readable piston the board's firmware watchdog and a
     full stroke come first.
     """
     sf, flt = cfg.safety, cfg.float
-    deepest = max(w.depth_m for w in mission.waypoint)
+    deepest = max(w.deepest_m for w in mission.waypoint)
     max_depth = min(deepest, cfg.mission.max_depth_m) + sf.depth_margin_m
     ascent = ascent_time_s(
         flt.a, flt.b, flt.chi_m2, flt.piston_volume_max_m3, max_depth + sf.depth_margin_m
@@ -140,9 +158,32 @@ def safety_rules(cfg: Config, mission: Mission) -> tuple[SafetyLimits, Surfacing
         max_humidity_pct=sf.max_humidity_pct,
         max_internal_pressure_pa=sf.max_internal_pressure_pa,
         min_pack_v=sf.min_pack_v,
+        depth_limit_s=sf.depth_limit_s,
+        piston_switches_s=sf.piston_switches_s,
+        max_hull_pressure_rise_pa=sf.max_hull_pressure_rise_mbar * 100.0,
+        seafloor_s=sf.seafloor_s,
+        seafloor_velocity_m_s=sf.seafloor_velocity_m_s,
+        max_control_silence_s=sf.max_control_silence_s,
+        max_overrun_s=sf.max_overrun_s,
+        min_free_disk_bytes=sf.min_free_disk_mb * 1e6,
+        max_no_fix_s=sf.max_no_fix_s,
+        max_loop_lag_s=sf.max_loop_lag_s,
+        disabled=frozenset(sf.disabled_rules),
     )
     blind_s = cfg.piston.firmware_watchdog_s + stroke_s + ascent_s
     return limits, SurfacingMonitor(ascent_s, blind_s)
+
+
+def energy_need(cfg: Config, end_s: float) -> Callable[[float], float]:
+    """Loop time -> what the rest of the mission (until `end_s`) needs from the
+    batteries: the electronics' power over the time left, times `[safety]
+    energy_factor`, plus `energy_reserve_wh`."""
+    sf, watts = cfg.safety, cfg.float.electronics_power_w
+
+    def need(now: float) -> float:
+        return watts * max(0.0, end_s - now) / 3600.0 * sf.energy_factor + sf.energy_reserve_wh
+
+    return need
 
 
 async def _gnss(bus: Bus, cfg: Config, open_gnss: Callable[[], Awaitable[ByteStream]]) -> None:
@@ -183,7 +224,11 @@ async def _feed_systemd(notifier: SystemdNotifier, alive: Callable[[], bool]) ->
 
 
 async def _navigate(
-    bus: Bus, cfg: Config, mission: Mission, left_s: Callable[[int], float]
+    bus: Bus,
+    cfg: Config,
+    mission: Mission,
+    left_s: Callable[[int], float],
+    actuate: Callable[[ThrusterCommand], None],
 ) -> None:
     """At each surface waypoint with a `goto`: drive the thrusters there
     (`seabotd.navigation`) until it is reached, the time limit, or the waypoint's end,
@@ -212,7 +257,13 @@ async def _navigate(
             target = NavTarget(goto.lat_deg, goto.lon_deg, goto.radius_m, limit, goto.hold_s)
             started = loop.time()
             nav = asyncio.create_task(
-                run_navigation(bus, settings, target, surface_depth_m=cfg.control.surface_depth_m)
+                run_navigation(
+                    bus,
+                    settings,
+                    target,
+                    surface_depth_m=cfg.control.surface_depth_m,
+                    actuate=actuate,
+                )
             )
             try:
                 # The waypoint's end cuts it short (the thrusters are stopped on the way out).
@@ -223,19 +274,32 @@ async def _navigate(
                     await nav
                 bus.publish(
                     NavigationResult(
-                        loop.time(), sp.waypoint, False, "waypoint_end", math.nan,
-                        loop.time() - started, math.nan,
+                        loop.time(),
+                        sp.waypoint,
+                        False,
+                        "waypoint_end",
+                        math.nan,
+                        loop.time() - started,
+                        math.nan,
                     )
                 )
                 continue
             _log.warning(
                 "goto of waypoint %d: %s, %.1f m from the target after %.0f s",
-                sp.waypoint, result.end, result.distance_m, result.elapsed_s,
+                sp.waypoint,
+                result.end,
+                result.distance_m,
+                result.elapsed_s,
             )
             bus.publish(
                 NavigationResult(
-                    loop.time(), sp.waypoint, result.reached, result.end, result.distance_m,
-                    result.elapsed_s, result.time_to_reach_s,
+                    loop.time(),
+                    sp.waypoint,
+                    result.reached,
+                    result.end,
+                    result.distance_m,
+                    result.elapsed_s,
+                    result.time_to_reach_s,
                 )
             )
     finally:
@@ -363,6 +427,29 @@ async def run_daemon(
             log_path, cfg.float_id, cfg.recorder, utc.utc_ns, durable=not simulated, clock=loop.time
         )
     limits, surfacing = safety_rules(cfg, mission)
+    arbiter = Arbiter(bus.publish, at_surface=lambda: not submerged())
+    mission_end_s = start_loop + plan.duration_s + surfacing.ascent_s
+
+    def landing_allowed() -> bool:
+        sp = bus.latest(DepthSetpoint)
+        return (
+            sp is not None
+            and sp.phase == "dive"
+            and 0 <= sp.waypoint < len(mission.waypoint)
+            and mission.waypoint[sp.waypoint].seafloor
+        )
+
+    safety_context = SafetyContext(
+        mission_end_s=mission_end_s,
+        energy_needed_wh=energy_need(cfg, mission_end_s),
+        landing_allowed=landing_allowed,
+        disk_path=log_path.parent if log_path is not None and recorder is not None else None,
+        silence_s=silence_limits(cfg),
+        jump_noise_pa=cfg.pressure_sensor.jump_noise_pa,
+        max_rate_pa_s=cfg.pressure_sensor.max_rate_pa_s,
+        rho_g=cfg.float.water_density_kg_m3 * cfg.float.gravity_m_s2,
+        arbiter=arbiter,
+    )
     outcome: list[str | None] = []
 
     async def mission_task() -> None:
@@ -377,6 +464,7 @@ async def run_daemon(
                 # Idle, an emergency does not end the period: the float stays up, latched.
                 emergency_surfaced_s=math.inf if idle else cfg.safety.surfaced_s,
                 replacement=(lambda: bool(desk.pending)) if desk is not None else None,
+                alpha_m=cfg.control.alpha_m,
             )
         )
         if iridium is not None and not idle and outcome[0] != REPLACED and iridium.at_surface():
@@ -428,16 +516,29 @@ async def run_daemon(
             resume_pa = surface_pa
             if keeper is not None and math.isfinite(keeper.resume_surface_pa()):
                 resume_pa = keeper.resume_surface_pa()
-            tg.create_task(run_depth_control(bus, cfg, resume_pa), name="depth_control")
-            latched = keeper.state.emergency if keeper is not None else ""
             tg.create_task(
-                run_safety(bus, limits, surfacing, cfg.safety.confirm_samples, latched),
+                run_depth_control(bus, cfg, resume_pa, arbiter.piston), name="depth_control"
+            )
+            latched = keeper.state.emergency if keeper is not None else ""
+            # A resumed mission that safety had aborted stays aborted.
+            aborted = keeper.resume_aborted() if keeper is not None else ""
+            tg.create_task(
+                run_safety(
+                    bus,
+                    limits,
+                    surfacing,
+                    cfg.safety.confirm_samples,
+                    latched,
+                    safety_context,
+                    aborted,
+                ),
                 name="safety",
             )
             if keeper is not None:
                 keeper.resumed()
                 tg.create_task(keeper.run(bus), name="state")
             tg.create_task(mission_task(), name="mission")
+
             def surface_left_s(waypoint: int) -> float:
                 end = plan.waypoint_start_s(waypoint) + mission.waypoint[waypoint].duration_s
                 return end - (utc.now() - start).total_seconds()
@@ -445,7 +546,10 @@ async def run_daemon(
             if iridium is not None:
                 tg.create_task(iridium.run(surface_left_s), name="iridium")
             if any(w.goto is not None for w in mission.waypoint):
-                tg.create_task(_navigate(bus, cfg, mission, surface_left_s), name="navigation")
+                tg.create_task(
+                    _navigate(bus, cfg, mission, surface_left_s, arbiter.thrusters),
+                    name="navigation",
+                )
     except* _MissionOver:
         pass
     finally:

@@ -45,7 +45,8 @@ class PistonState:
 
 @dataclass(frozen=True, slots=True)
 class PistonCommand:
-    """What control (or safety) wants from the piston: a set point in ticks."""
+    """What the piston is commanded (by the arbiter, from control's request or safety's
+    verdict): a set point in ticks."""
 
     TOPIC: ClassVar[str] = "piston_command"
     time_s: float
@@ -72,6 +73,8 @@ class DepthEstimate:
     chi_var_m4: float
     innovation_m: float
     rejected: int
+    grounded: bool = False
+    """The float rests on the bottom (the pilot holds the EKF to the readings there)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -88,7 +91,10 @@ class DepthSetpoint:
 
 @dataclass(frozen=True, slots=True)
 class SafetyStatus:
-    """Safety verdict: `emergency` is latched once raised.
+    """Safety verdict (docs/safety.md): `action` is "" (nominal), "warn", "abort" or
+    "emergency", raised by `rule` for `reason`; an emergency (`emergency`) is latched
+    once raised, an abort for the rest of the mission. `warnings` lists the causes of
+    the warnings that hold now ("; " between them).
 
     `surfaced` says the float is known to be at the surface by physics (the piston out
     long enough to rise from the deepest it may be), `confirmed_by` how it is known.
@@ -100,6 +106,9 @@ class SafetyStatus:
     reason: str
     surfaced: bool = False
     confirmed_by: str = ""
+    action: str = ""
+    rule: str = ""
+    warnings: str = ""
 
 
 @dataclass(frozen=True, slots=True)

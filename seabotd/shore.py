@@ -24,7 +24,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -105,6 +105,19 @@ def _number(value: Any) -> float | None:
     return float(value) if isinstance(value, int | float) and math.isfinite(value) else None
 
 
+def _safety_cell(emergency: Any, action: Any, get: Callable[[str, str], Any]) -> str | None:
+    """The safety column: ok, WARN (the warnings), ABORT or EMERGENCY (the reason)."""
+    if emergency is None:
+        return None
+    if emergency:
+        return f"EMERGENCY: {get('safety_status', 'reason')}"
+    if action == "abort":
+        return f"ABORT: {get('safety_status', 'reason')}"
+    if action == "warn":
+        return f"warn: {get('safety_status', 'warnings')}"
+    return "ok"
+
+
 def float_row(state: dict[str, Any]) -> dict[str, Any]:
     """One row of `watch` from a float's `state` answer (missing topics give None)."""
     topics = state.get("topics") or {}
@@ -124,11 +137,7 @@ def float_row(state: dict[str, Any]) -> dict[str, Any]:
         "waypoint": get("depth_setpoint", "waypoint"),
         "depth_m": _number(get("depth_estimate", "depth_m")),
         "setpoint_m": _number(get("depth_setpoint", "depth_m")),
-        "safety": (
-            None
-            if emergency is None
-            else (f"EMERGENCY: {get('safety_status', 'reason')}" if emergency else "ok")
-        ),
+        "safety": _safety_cell(emergency, get("safety_status", "action"), get),
         "battery_v": _number(get("battery_state", "lowest_v")),
         "remaining_wh": _number(get("battery_state", "remaining_wh")),
         "lat_deg": _number(get("gnss_fix", "lat_deg")) if quality else None,
@@ -445,8 +454,11 @@ def keygen_main(args: argparse.Namespace) -> int:
     from seabotd.keys import write_new_key
 
     write_new_key(args.file)
-    print(f"seabotd shore: new key in {args.file} (mode 0600): copy it to the float's "
-          "[commands] key_file", file=sys.stderr)
+    print(
+        f"seabotd shore: new key in {args.file} (mode 0600): copy it to the float's "
+        "[commands] key_file",
+        file=sys.stderr,
+    )
     return EXIT_OK
 
 
@@ -475,7 +487,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     q = sub.add_parser("router", help="a Zenoh router in this process")
     q.add_argument(
-        "--listen", action="append", default=[], type=_endpoint, metavar="ENDPOINT",
+        "--listen",
+        action="append",
+        default=[],
+        type=_endpoint,
+        metavar="ENDPOINT",
         help=f"default {DEFAULT_ROUTER}",
     )
     q.add_argument("--connect", action="append", default=[], type=_endpoint, metavar="ENDPOINT")

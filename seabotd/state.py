@@ -75,6 +75,8 @@ class FloatState:
     chi_var_m4: float = math.nan
     emergency: str = ""
     """The latched emergency's reason ('' when none)."""
+    aborted: str = ""
+    """Why safety gave this mission up ('' when it did not): a restart surfaces at once."""
     piston_ticks: int = -1
     """The piston board's count (-1: unknown)."""
     surface_pa: float = math.nan
@@ -222,7 +224,12 @@ class StateKeeper:
             mission_toml=mission_toml,
             start_utc=start.isoformat().replace("+00:00", "Z"),
             done=False,
+            aborted=self.state.aborted if self._resuming else "",
         )
+
+    def resume_aborted(self) -> str:
+        """Why safety aborted the mission being resumed ('' when it did not)."""
+        return self.state.aborted if self._resuming else ""
 
     def resume_surface_pa(self) -> float:
         """The surface pressure to take a dive up with (NaN: not a resumed dive)."""
@@ -264,6 +271,8 @@ class StateKeeper:
             )
         if safety is not None:
             changes["emergency"] = safety.reason if safety.emergency else ""
+            if safety.action == "abort":
+                changes["aborted"] = safety.reason
         if setpoint is not None:
             changes.update(waypoint=setpoint.waypoint, phase=setpoint.phase)
         if piston is not None:

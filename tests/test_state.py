@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from datetime import datetime
+from datetime import UTC, datetime
 from pathlib import Path
 
 import pytest
@@ -102,3 +102,26 @@ def test_the_keeper_takes_the_estimates_the_emergency_and_the_surface_pressure(
     assert cleared == {"emergency": ""}
     invalid = dataclasses.replace(est, valid=False)
     assert keeper.observe(invalid, None, None, sample) == {}
+
+
+def test_an_abort_is_kept_for_the_mission_it_ended_and_only_for_it(tmp_path: Path) -> None:
+    """Safety aborted the mission: a restart resumes it aborted (it surfaces at once);
+    the next mission starts without it."""
+    file = StateFile(tmp_path)
+    keeper = StateKeeper(file, FloatState(), datetime.now, None)
+    start = datetime(2026, 12, 17, 9, 0, tzinfo=UTC)
+    keeper.begin("abc", 'version = 1\nstart = "now"\n', start)
+    abort = SafetyStatus(5.0, False, "seafloor: ...", action="abort", rule="seafloor")
+    keeper.save(**keeper.observe(None, abort, None))
+    saved = file.load()
+    assert saved is not None and saved.aborted == "seafloor: ..." and not saved.done
+    resumed = StateKeeper(file, saved, datetime.now, None)
+    assert resumed.resume_aborted() == "seafloor: ..."
+    resumed.begin("abc", saved.mission_toml, start)
+    assert resumed.state.aborted == "seafloor: ..."
+    resumed.resumed()
+    assert resumed.resume_aborted() == ""
+    resumed.finish()
+    fresh = StateKeeper(file, resumed.state, datetime.now, None)
+    fresh.begin("def", 'version = 1\nstart = "now"\n', start)
+    assert fresh.state.aborted == "" and fresh.resume_aborted() == ""

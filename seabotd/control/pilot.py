@@ -15,8 +15,27 @@ from seabotd.estimation.ekf import DepthEkf
 from seabotd.messages import DepthEstimate, PistonCommand
 from seabotd.mission.plan import Target
 
+MAX_SURFACE_PA = 110_000.0
+"""No weather gives this at sea level (the record is 108.4 kPa)."""
+GROUND_STILL_M = 0.02
+"""Readings within this of each other: the float is not moving."""
+GROUND_STILL_S = 5.0
+GROUND_WAS_MOVING_S = 5.0
+"""The stillness began abruptly: the readings before it moved by `GROUND_STILL_M` in
+less than this (4 mm/s or faster), unlike a float that starts a descent from a stop."""
+GROUND_WANTS_M = 0.1
+GROUND_VOLUME_M3 = 5e-6
+"""The piston went this far in (5 mL heavier) since the float stopped."""
+GROUND_IN_STOP_S = 10.0
+"""At its in-stop and still this long, wanting deeper: resting, however it got there."""
+GROUND_STOP_TICKS = 10
+
 
 class DepthPilot:
+    """Estimation and control for each reading; `grounded` tells when the float rests
+    on the bottom (there eq. 18 does not hold: the EKF is pinned to the readings and
+    keeps V0 and chi, as at the surface, so a landing teaches it nothing false)."""
+
     def __init__(self, flt: FloatConfig, est: EstimationConfig, ctl: ControlConfig) -> None:
         self.flt = flt
         self.ctl = ctl
@@ -27,6 +46,30 @@ class DepthPilot:
         self._last_t: float | None = None
         self._surface_since = -math.inf  # the float is assumed at rest at the surface at start
         self._last_reading_s = -math.inf
+        self._still: tuple[float, float, float] | None = None
+        """(since, depth, V_m) of the current run of readings that agree."""
+        self._was_moving = False
+        self.grounded = False
+        self._in_stop_m3 = (
+            -(flt.piston_stroke_ticks - GROUND_STOP_TICKS) * flt.piston_tick_volume_m3
+        )
+
+    def _ground(self, time_s: float, z: float, v_m: float, target_m: float) -> bool:
+        """Whether the float rests on the bottom: it stopped abruptly while descending
+        and stays still although it wants to go deeper and its piston went in; or it
+        stays still at its in-stop."""
+        still = self._still
+        if still is None or abs(z - still[1]) > GROUND_STILL_M:
+            self._was_moving = still is not None and time_s - still[0] < GROUND_WAS_MOVING_S
+            self._still = (time_s, z, v_m)
+            return False
+        since, _, v_start = still
+        if target_m <= z + GROUND_WANTS_M:
+            return False
+        still_s = time_s - since
+        if v_m <= self._in_stop_m3:
+            return still_s >= GROUND_IN_STOP_S
+        return self._was_moving and still_s >= GROUND_STILL_S and v_start - v_m >= GROUND_VOLUME_M3
 
     def resume(self, time_s: float, surface_pa: float, pressure_pa: float, v_m: float) -> float:
         """Take up a dive after a restart: the surface pressure measured before it, the
@@ -65,22 +108,27 @@ class DepthPilot:
         if pressure_pa is not None:
             self._last_reading_s = time_s
             z_rel = depth_m(pressure_pa, self.surface_ref.pressure_pa, self.rho_g)
+            # Before its first surface pressure the float knows the air only to the
+            # weather (96-105 kPa, not the standard atmosphere's 101.3): any reading a
+            # surface can give is taken; later surfacings are judged by the last one.
+            near = (
+                z_rel < self.ctl.surface_depth_m
+                if self.surface_ref.measured
+                else pressure_pa < MAX_SURFACE_PA
+            )
             # The settling clock starts when the float reaches the surface, not when it
             # is told to go there: the surface pressure is read only once it rests there.
-            if resting and math.isnan(self._surface_since) and z_rel < self.ctl.surface_depth_m:
+            if resting and math.isnan(self._surface_since) and near:
                 self._surface_since = time_s
                 self.surface_ref.restart()
-            if (
-                at_surface
-                and time_s - self._surface_since >= self.ctl.surface_settle_s
-                and z_rel < self.ctl.surface_depth_m
-            ):
+            if at_surface and time_s - self._surface_since >= self.ctl.surface_settle_s and near:
                 self.surface_ref.add(time_s, pressure_pa)
             z_meas = depth_m(pressure_pa, self.surface_ref.pressure_pa, self.rho_g)
         # Without a measured surface pressure a reading gives no depth worth trusting.
         usable = pressure_pa is not None and self.surface_ref.measured
         blind = False
         if at_surface:
+            self.grounded = False
             if not usable or not ekf.hold(time_s, max(0.0, z_meas)):
                 ekf.coast(dt)
             # Never sink blind: without a fresh trustworthy reading and a measured surface
@@ -90,9 +138,13 @@ class DepthPilot:
                 or not self.surface_ref.measured
             )
         else:
-            ekf.predict(v_m, dt)
-            if not usable or not ekf.update(time_s, z_meas):
-                ekf.unobserved(dt)
+            self.grounded = usable and dive and self._ground(time_s, z_meas, v_m, target.depth_m)
+            if self.grounded:
+                ekf.hold(time_s, z_meas)
+            else:
+                ekf.predict(v_m, dt)
+                if not usable or not ekf.update(time_s, z_meas):
+                    ekf.unobserved(dt)
         dz, z, v0, chi = ekf.x
         if at_surface and blind:
             cmd, departure = ctl.surface("wait"), None
@@ -127,6 +179,7 @@ class DepthPilot:
             chi_var_m4=p[3][3],
             innovation_m=ekf.last_innovation,
             rejected=ekf.rejected,
+            grounded=self.grounded,
         )
         return estimate, _to_message(time_s, cmd)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 
 from seabotd.bus import Bus
 from seabotd.config import Config
@@ -29,15 +30,24 @@ def target_of(sp: DepthSetpoint | None) -> Target:
     return Target(sp.phase, sp.waypoint, sp.depth_m, sp.limit_velocity_m_s)  # type: ignore[arg-type]
 
 
-async def run_depth_control(bus: Bus, cfg: Config, resume_surface_pa: float = math.nan) -> None:
-    """Feed each pressure reading to the pilot; publish its estimate and piston command.
+async def run_depth_control(
+    bus: Bus,
+    cfg: Config,
+    resume_surface_pa: float = math.nan,
+    actuate: Callable[[PistonCommand], None] | None = None,
+) -> None:
+    """Feed each pressure reading to the pilot; publish its estimate, and hand its piston
+    command to `actuate` (the arbiter, `seabotd.safety.arbiter`, which issues the final
+    command; without one it is published as it is).
 
     The pressure task publishes a sample every period, an invalid one when the sensor
-    did not answer, on which the EKF predicts alone. Safety outranks the mission:
-    after an emergency the command is the piston fully out. `resume_surface_pa` (a
-    restart mid-dive, `seabotd.state`): the surface pressure measured before it; the
-    pilot takes up the dive from the first reading and piston state.
+    did not answer, on which the EKF predicts alone. After an emergency the pilot
+    steers for the surface (the arbiter sends the piston fully out whatever it asks).
+    `resume_surface_pa` (a restart mid-dive, `seabotd.state`): the surface pressure
+    measured before it; the pilot takes up the dive from the first reading and piston
+    state.
     """
+    request = bus.publish if actuate is None else actuate
     pilot = DepthPilot(cfg.float, cfg.estimation, cfg.control)
     samples = bus.subscribe(PressureSample, maxsize=16)
     surfacing = Target("surfacing", -1, 0.0, cfg.control.limit_velocity_m_s)
@@ -62,9 +72,7 @@ async def run_depth_control(bus: Bus, cfg: Config, resume_surface_pa: float = ma
             else:
                 target = target_of(bus.latest(DepthSetpoint))
             estimate, command = pilot.step(sample.time_s, pressure, v_m, target)
-            if safety is not None and safety.emergency:
-                command = PistonCommand(sample.time_s, 0, 0.0, 0.0, "emergency")
             bus.publish(estimate)
-            bus.publish(command)
+            request(command)
     finally:
         bus.unsubscribe(samples)

@@ -209,6 +209,9 @@ JUMP_FACTOR = 4.0
 JUMP_SLACK_TICKS = 4
 """Added to the jump bound: rounding of the count, and reads not exactly on their slot."""
 POSITION_MARGIN_TICKS = 50
+SWITCHES = "switches: "
+"""The start of a fault the end switches disagree with each other or with the count
+(safety's `piston_switches` rule acts on it sooner than on other outages)."""
 """How far outside 0..stroke a count may read (switch travel, a few missed ticks)."""
 SETTLED_TICKS = 5
 """Within this of its target the piston has arrived: the firmware no longer drives it."""
@@ -243,7 +246,8 @@ class PistonMonitor:
     Tell it every set point written (`wrote`), then `judge` the blocks read after:
 
     - garbage: a block that does not decode, a count outside the stroke (with
-      `POSITION_MARGIN_TICKS`), both end switches at once, the reset mode, a set point
+      `POSITION_MARGIN_TICKS`), both end switches at once or one closed mid-stroke
+      (reported as `SWITCHES`), the reset mode, a set point
       echo that was never written, or a count that moved faster than `JUMP_FACTOR` times
       the motor's speed since the last accepted block. Not published.
     - stuck: the block still shows a set point from before the last write (the very
@@ -305,7 +309,7 @@ class PistonMonitor:
             return self._rejected(f"garbage: {exc}")
         wrong = self._implausible(time_s, state)
         if wrong:
-            return self._rejected(f"implausible: {wrong}")
+            return self._rejected(wrong if wrong.startswith(SWITCHES) else f"implausible: {wrong}")
         expected = self._written[-1]
         echo = state.setpoint_ticks
         if echo != expected and not identical and echo not in self._written:
@@ -359,7 +363,11 @@ class PistonMonitor:
         if not lo <= pos <= hi:
             return f"position {pos} outside {lo}..{hi}"
         if state.switch_out and state.switch_in:
-            return "both end switches closed"
+            return f"{SWITCHES}both end switches closed at {pos} ticks"
+        if state.switch_in and pos < self._stroke - POSITION_MARGIN_TICKS:
+            return f"{SWITCHES}the in switch closed at {pos} ticks, mid-stroke"
+        if state.switch_out and pos > POSITION_MARGIN_TICKS:
+            return f"{SWITCHES}the out switch closed at {pos} ticks, mid-stroke"
         if state.mode == "reset":
             return "reset mode, none was commanded"
         ref = self._ref_pos

@@ -117,7 +117,8 @@ async def run_thrusters(bus: Bus, i2c: I2CBus, cfg: ThrustersConfig) -> None:
 
     Starts by writing stop (or the newest command already on the bus). A command is
     written when it changes; a non-zero one is rewritten every `cfg.refresh_s` (the
-    board stops after 3 s without a write), a zero one (stop) is written once. A failed
+    board stops after 3 s without a write) while commands keep coming (within
+    `cfg.command_stale_s`; then stop is written), a zero one (stop) is written once. A failed
     write reports the board down and is retried after `RETRY_S`; the next success
     reports it up. On exit (cancellation or error) stop is written, best effort.
     """
@@ -128,13 +129,19 @@ async def run_thrusters(bus: Bus, i2c: I2CBus, cfg: ThrustersConfig) -> None:
     try:
         latest = bus.latest(ThrusterCommand)
         wanted = STOP if latest is None else encode_command(latest.left, latest.right)
+        commanded_at = loop.time() if latest is None else latest.time_s
         written: bytes | None = None
         written_at = -math.inf
         while True:
             pending = commands.drain()
             if pending:
                 wanted = encode_command(pending[-1].left, pending[-1].right)
+                commanded_at = pending[-1].time_s
             now = loop.time()
+            if wanted != STOP and now - commanded_at > cfg.command_stale_s:
+                # Whoever commanded them stopped: the board is no longer fed, stop it.
+                _log.error("thrusters: no command for %.1f s: stopped", now - commanded_at)
+                wanted = STOP
             due = written_at + cfg.refresh_s - _SLACK_S
             if wanted != written or (wanted != STOP and now >= due):
                 try:

@@ -161,6 +161,8 @@ class SafetyState(IntEnum):
     """An emergency is latched; the float is not yet known to be at the surface."""
     EMERGENCY_SURFACED = 2
     """An emergency is latched and the float is known to be at the surface."""
+    ABORTED = 3
+    """Safety gave the mission up: the float surfaces (or is up) through the control law."""
     OTHER = 255
 
     @classmethod
@@ -193,7 +195,31 @@ class EmergencyCause(IntEnum):
     """Under water without a trustworthy depth estimate."""
     SURFACE_WAIT = 10
     """At the surface without a trustworthy pressure: the dive abandoned."""
+    LEAK_GAS_LAW = 11
+    """Leak: the hull pressure above what its temperature explains."""
+    PISTON_SWITCHES = 12
+    """The piston's end switches disagree with each other or with its count."""
+    CONTROL_STALLED = 13
+    MISSION_OVERRUN = 14
+    """Not at the surface long after the mission's planned end."""
+    OPERATOR = 15
+    """An operator's signed abort."""
+    ENERGY = 16
+    """Abort: less energy left than the rest of the mission needs."""
+    SEAFLOOR = 17
+    """Abort: resting on the bottom where the waypoint does not allow landing."""
+    POWER_SILENT = 18
+    """Abort: the power board silent (the batteries unknown)."""
+    PRESSURE_JUMP = 19
+    """The depth readings jumped under water (the estimator had to re-lock onto them)."""
     OTHER = 255
+
+    @classmethod
+    def from_status(cls, rule: str, reason: str) -> EmergencyCause:
+        """The code of safety's `rule` (`SafetyStatus.rule`), else of its `reason`."""
+        if rule in _RULE_CAUSES:
+            return _RULE_CAUSES[rule]
+        return cls.from_reason(reason)
 
     @classmethod
     def from_reason(cls, reason: str) -> EmergencyCause:
@@ -227,6 +253,27 @@ _REASON_PREFIXES: Final = (
     ("no trustworthy depth estimate", EmergencyCause.NO_ESTIMATE),
     ("no trustworthy pressure at the surface", EmergencyCause.SURFACE_WAIT),
 )
+_RULE_CAUSES: Final = {
+    "depth_limit": EmergencyCause.DEPTH_LIMIT,
+    "sinking": EmergencyCause.SINKING,
+    "over_range": EmergencyCause.OVER_RANGE,
+    "leak_humidity": EmergencyCause.LEAK_HUMIDITY,
+    "leak_pressure": EmergencyCause.LEAK_PRESSURE,
+    "leak_gas_law": EmergencyCause.LEAK_GAS_LAW,
+    "battery_low": EmergencyCause.BATTERY,
+    "piston_jam": EmergencyCause.PISTON_JAM,
+    "piston_switches": EmergencyCause.PISTON_SWITCHES,
+    "piston_outage": EmergencyCause.PISTON_OUTAGE,
+    "control_stalled": EmergencyCause.CONTROL_STALLED,
+    "estimate_outage": EmergencyCause.NO_ESTIMATE,
+    "mission_overrun": EmergencyCause.MISSION_OVERRUN,
+    "surface_wait": EmergencyCause.SURFACE_WAIT,
+    "operator": EmergencyCause.OPERATOR,
+    "energy": EmergencyCause.ENERGY,
+    "seafloor": EmergencyCause.SEAFLOOR,
+    "power_silent": EmergencyCause.POWER_SILENT,
+    "pressure_jump": EmergencyCause.PRESSURE_JUMP,
+}
 
 
 class MtRefusal(IntEnum):
@@ -589,6 +636,12 @@ def _put_waypoint(out: bytearray, w: Waypoint | WaypointStep, where: str) -> Non
             f"{where}.goto: a GNSS target cannot be sent over Iridium yet (layout 1 has no "
             "field for it): upload that mission over Zenoh"
         )
+    for key in ("isotherm", "yoyo"):
+        if getattr(w, key) is not None:
+            raise IridiumError(
+                f"{where}.{key}: temperature modes are not in the compact MT format (layout 1 "
+                "has no field for them): upload that mission over Zenoh"
+            )
     flags = 0
     if w.limit_velocity_m_s is not None:
         flags |= _WP_LIMIT

@@ -102,7 +102,8 @@ def telemetry(
         state = SafetyState.EMERGENCY_SURFACED if surfaced else SafetyState.EMERGENCY
     else:
         phase = Phase.from_name(setpoint.phase) if setpoint is not None else Phase.IDLE
-        state = SafetyState.NOMINAL
+        aborted = safety is not None and safety.action == "abort"
+        state = SafetyState.ABORTED if aborted else SafetyState.NOMINAL
     return Telemetry(
         time=utc,
         lat_deg=fix.lat_deg if fixed and fix else math.nan,
@@ -111,7 +112,11 @@ def telemetry(
         phase=phase,
         waypoint=setpoint.waypoint if setpoint is not None and setpoint.waypoint >= 0 else -1,
         safety=state,
-        emergency_cause=EmergencyCause.from_reason(safety.reason if safety else ""),
+        emergency_cause=(
+            EmergencyCause.from_status(safety.rule, safety.reason)
+            if safety is not None and safety.action in ("abort", "emergency")
+            else EmergencyCause.NONE
+        ),
         pack_v=(
             (battery.pack1_v, battery.pack2_v, battery.pack3_v, battery.pack4_v)
             if battery is not None

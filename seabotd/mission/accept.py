@@ -15,14 +15,6 @@ def accept_mission(mission: Mission, cfg: Config, source: str) -> list[str]:
     from seabotd.design.mission_check import check_mission
 
     check_limits(mission, cfg.mission, source)
-    landing = [i for i, w in enumerate(mission.waypoint) if w.seafloor]
-    if landing:
-        # Parsed, but neither control nor safety handles a landing yet: refused, so that
-        # nobody believes the float will settle on the bottom safely.
-        raise MissionError(
-            f"{source}: waypoint {landing[0]}: seafloor = true (landing on the bottom) is not "
-            "supported by this seabotd yet"
-        )
     z_f = cfg.control.transition_depth_m
     for i, w in enumerate(mission.waypoint):
         if w.goto is None:

@@ -10,20 +10,25 @@ from seabotd.bus import Bus
 from seabotd.clock import UtcClock
 from seabotd.messages import DepthEstimate, DepthSetpoint, OperatorCommand, SafetyStatus
 from seabotd.mission.plan import MissionPlan, Target
+from seabotd.mission.temperature_feed import DEFAULT_ALPHA_M, TemperatureModes
 
 PERIOD_S = 1.0
 SURFACED_S = 10.0
 RECALLED = "surfaced on operator command"
 REPLACED = "replaced at the surface by a new mission"
+ABORTED = "mission aborted"
+"""How a mission safety gave up ends (`SafetyStatus.action` "abort"), before its cause."""
 REACHED_M = 0.1
 """A stop is reached once a valid estimate comes within this of its depth."""
 
 
 def _missed(plan: MissionPlan, reached: set[int]) -> str | None:
+    """The stops never reached; a landing stop (`seafloor`) ends at its depth or on the
+    bottom, whichever comes first, and is not counted."""
     missed = [
         f"{i} ({w.depth_m:g} m)"
         for i, w in enumerate(plan.mission.waypoint)
-        if w.depth_m >= plan.transition_depth_m and i not in reached
+        if w.depth_m >= plan.transition_depth_m and i not in reached and not w.seafloor
     ]
     return f"stops never reached: {', '.join(missed)}" if missed else None
 
@@ -47,6 +52,7 @@ async def run_mission(
     progress: Callable[[float], None] | None = None,
     emergency_surfaced_s: float = 60.0,
     replacement: Callable[[], bool] | None = None,
+    alpha_m: float = DEFAULT_ALPHA_M,
 ) -> str | None:
     """Publish the active target until the run is over; return None when the mission ran
     as planned, else why it ended (an emergency).
@@ -56,7 +62,12 @@ async def run_mission(
     have risen, `SafetyStatus.surfaced`). After an emergency: once safety has known the
     float to be at the surface for `emergency_surfaced_s`. Replaced (`REPLACED`): when
     `replacement()` says a new mission waits and the float is at a safe point (before
-    the start, on a surface waypoint, or back at the surface at the end).
+    the start, on a surface waypoint, or back at the surface at the end). Aborted by
+    safety (`ABORTED`: its cause): like an operator's `surface`, once back up.
+
+    A dive waypoint with a temperature mode (`isotherm`, `yoyo`) has its depth moved by
+    its law (`seabotd.mission.temperature_feed`, gain from `alpha_m`, `[control]
+    alpha_m`); it is reached once the float is inside the mode's window.
     """
     loop = asyncio.get_running_loop()
     last: Target | None = None
@@ -66,25 +77,31 @@ async def run_mission(
     fixed_start = plan.mission.start != "now"
     orders = bus.subscribe(OperatorCommand, maxsize=16)
     recalled = False
+    aborted = ""
+    modes = TemperatureModes(bus, plan, alpha_m)
     try:
         while True:
             for order in orders.drain():
                 if order.command == "surface":
                     recalled = True
+            safety = bus.latest(SafetyStatus)
+            if not aborted and safety is not None and safety.action == "abort":
+                aborted = f"{ABORTED}: {safety.reason}"
             elapsed = (utc.now() - start).total_seconds()
             target = plan.target(elapsed)
-            if recalled:
-                # An operator's `surface`: the rest of the mission is given up.
+            if recalled or aborted:
+                # An operator's `surface`, or safety's abort: the rest of the mission is
+                # given up, the float surfaces through the control law.
                 target = plan.target(plan.duration_s + 1.0)
             elif fixed_start and not utc.synchronised:
                 # Never start a mission scheduled in UTC on a clock that does not know UTC.
                 target = plan.target(-1.0)
+            target = modes.target(target, loop.time())  # a temperature mode's depth
             if target != last:
                 bus.publish(setpoint_message(loop.time(), target))
                 last = target
             if progress is not None:
                 progress(min(max(elapsed, 0.0), plan.duration_s))
-            safety = bus.latest(SafetyStatus)
             if (
                 replacement is not None
                 and target.phase in ("waiting", "surface")
@@ -97,7 +114,10 @@ async def run_mission(
                 if (
                     est is not None
                     and est.valid
-                    and abs(est.depth_m - target.depth_m) < REACHED_M
+                    and (
+                        abs(est.depth_m - target.depth_m) < REACHED_M
+                        or modes.inside_window(target.waypoint, est.depth_m)
+                    )
                 ):
                     reached.add(target.waypoint)
             if safety is not None and safety.emergency:
@@ -108,13 +128,15 @@ async def run_mission(
                     return safety.reason
             elif target.phase == "surfacing":
                 est = bus.latest(DepthEstimate)
-                at_surface = (
-                    est is not None and est.valid and est.depth_m < surface_depth_m
-                ) or (safety is not None and safety.surfaced)
+                at_surface = (est is not None and est.valid and est.depth_m < surface_depth_m) or (
+                    safety is not None and safety.surfaced
+                )
                 surfaced_s = surfaced_s + PERIOD_S if at_surface else 0.0
                 if surfaced_s >= SURFACED_S:
                     if replacement is not None and replacement():
                         return REPLACED
+                    if aborted:
+                        return aborted
                     return RECALLED if recalled else _missed(plan, reached)
             # Wake on the next waypoint boundary if it comes before the next period.
             boundary = plan.next_boundary_s(elapsed)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -73,8 +74,8 @@ def at_surface(
     )
 
 
-def _publish_stop(bus: Bus, time_s: float) -> None:
-    bus.publish(ThrusterCommand(time_s, 0.0, 0.0))
+def _publish_stop(actuate: Callable[[ThrusterCommand], None], time_s: float) -> None:
+    actuate(ThrusterCommand(time_s, 0.0, 0.0))
 
 
 async def run_navigation(
@@ -83,9 +84,13 @@ async def run_navigation(
     target: NavTarget,
     *,
     surface_depth_m: float,
+    actuate: Callable[[ThrusterCommand], None] | None = None,
 ) -> NavResult:
-    """Navigate to `target` (module docstring); the time limit starts now."""
+    """Navigate to `target` (module docstring); the time limit starts now. The
+    thruster commands go to `actuate` (the arbiter, `seabotd.safety.arbiter`, which
+    issues the final ones), else straight onto the bus."""
     loop = asyncio.get_running_loop()
+    command = bus.publish if actuate is None else actuate
     start_s = loop.time()
     nav = Navigator(target, settings, start_s)
     status: NavStatus | None = None
@@ -127,7 +132,7 @@ async def run_navigation(
                 heading_is_course=heading.source == "gnss",
                 inhibited=emergency or not surface,
             )
-            bus.publish(ThrusterCommand(now, decision.left, decision.right))
+            command(ThrusterCommand(now, decision.left, decision.right))
             if decision.status != status:
                 status = decision.status
                 _log.info(
@@ -154,4 +159,4 @@ async def run_navigation(
                 tick += math.ceil((now - tick) / settings.period_s) * settings.period_s
             await asyncio.sleep(tick - now)
     finally:
-        _publish_stop(bus, loop.time())
+        _publish_stop(command, loop.time())

@@ -197,7 +197,7 @@ class FloatLink:
         self._declared: list[Any] = []
         self._answering: set[asyncio.Task[None]] = set()
         self._sent_at: dict[type, float] = {}
-        self._last_safety: tuple[bool, str, bool] | None = None
+        self._last_safety: tuple[bool, str, str, str, bool] | None = None
         self._one_command = asyncio.Lock()
 
     # -- the session ---------------------------------------------------------------------
@@ -292,7 +292,7 @@ class FloatLink:
         if kind in EVENTS or self.rate_hz <= 0:
             return True
         if isinstance(msg, SafetyStatus):
-            verdict = (msg.emergency, msg.reason, msg.surfaced)
+            verdict = (msg.emergency, msg.action, msg.reason, msg.warnings, msg.surfaced)
             if verdict != self._last_safety:
                 self._last_safety = verdict
                 return True
@@ -407,9 +407,7 @@ class FloatLink:
             cmd = verify(payload, self.key, fid, self.counters.last)
             if upload != (cmd.command == "mission"):
                 where = "mission/put" if cmd.command == "mission" else "command"
-                raise CommandRefused(
-                    f"{cmd.command!r} goes to {self.prefix}/{where}", cmd.counter
-                )
+                raise CommandRefused(f"{cmd.command!r} goes to {self.prefix}/{where}", cmd.counter)
             detail = await self._execute(cmd)
         except CommandRefused as refused:
             _log.warning("command refused: %s", refused.reason)

@@ -1,10 +1,14 @@
-"""Safety rules as pure decisions (PX4 failsafe style): inputs in, verdict out.
+"""Safety rules as pure decisions (PX4 failsafe style): inputs in, findings out.
 
-Two decisions, both without a clock or I/O (time comes in as an argument):
+Without a clock or I/O (time comes in as an argument):
 
-* `evaluate`: the reason for an emergency ascent, or None, rules in order of
-  precedence. The caller latches an emergency: once raised, the float surfaces and
-  stays up.
+* `evaluate`: every rule that fires now, as a `Finding` (rule id, action, cause), in
+  order of precedence; `verdict` the first. Actions by precedence: `WARN` (logged and
+  published, nothing changes) < `ABORT` (the mission is given up, the float surfaces
+  through the control law) < `EMERGENCY` (the piston fully out through the board's
+  emergency register; latched and persisted until an authenticated command clears it).
+  Each rule can be switched off by its id (`SafetyLimits.disabled`).
+* `Since`: how long a condition has held (the rules compare durations with limits).
 * `SurfacingMonitor`: has the float surfaced? Confirmed by physics the float can
   trust, not by a pressure sensor that may be the very thing that failed: the piston
   reported fully out for long enough to rise from the deepest the float may have
@@ -17,7 +21,58 @@ Two decisions, both without a clock or I/O (time comes in as an argument):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+
+class Action(IntEnum):
+    """What a rule asks for; a higher value outranks a lower one."""
+
+    WARN = 1
+    ABORT = 2
+    EMERGENCY = 3
+
+    @property
+    def word(self) -> str:
+        return self.name.lower()
+
+
+@dataclass(frozen=True, slots=True)
+class Finding:
+    rule: str
+    """The rule's id (docs/safety.md), as `[safety] disabled_rules` names it."""
+    action: Action
+    cause: str
+    """One line for the operator: what was seen, against which limit."""
+
+
+RULES: dict[str, Action] = {
+    "depth_limit": Action.EMERGENCY,
+    "sinking": Action.EMERGENCY,
+    "over_range": Action.EMERGENCY,
+    "leak_humidity": Action.EMERGENCY,
+    "leak_pressure": Action.EMERGENCY,
+    "leak_gas_law": Action.EMERGENCY,
+    "battery_low": Action.EMERGENCY,
+    "piston_jam": Action.EMERGENCY,
+    "piston_switches": Action.EMERGENCY,
+    "piston_outage": Action.EMERGENCY,
+    "control_stalled": Action.EMERGENCY,
+    "estimate_outage": Action.EMERGENCY,
+    "pressure_jump": Action.EMERGENCY,
+    "mission_overrun": Action.EMERGENCY,
+    "surface_wait": Action.EMERGENCY,
+    "energy": Action.ABORT,
+    "seafloor": Action.ABORT,
+    "power_silent": Action.ABORT,
+    "sensor_silent": Action.WARN,
+    "disk": Action.WARN,
+    "no_gnss_fix": Action.WARN,
+    "loop_lag": Action.WARN,
+}
+"""Every rule, in order of precedence, with its action (docs/safety.md's table)."""
+OPERATOR_RULE = "operator"
+"""The rule id of an emergency an operator's signed `abort` raised."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -30,6 +85,20 @@ class SafetyLimits:
     max_humidity_pct: float = math.inf
     max_internal_pressure_pa: float = math.inf
     min_pack_v: float = -math.inf
+    depth_limit_s: float = 0.0
+    """The estimate beyond the depth limit this long (0: at once)."""
+    piston_switches_s: float = 3.0
+    max_hull_pressure_rise_pa: float = math.inf
+    """The hull pressure above what the gas law gives from the reference at start."""
+    seafloor_s: float = 20.0
+    seafloor_velocity_m_s: float = 0.1
+    max_control_silence_s: float = math.inf
+    max_overrun_s: float = math.inf
+    min_free_disk_bytes: float = 0.0
+    max_no_fix_s: float = math.inf
+    max_loop_lag_s: float = math.inf
+    disabled: frozenset[str] = field(default_factory=frozenset)
+    """Rule ids switched off."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -53,47 +122,221 @@ class SafetyInputs:
     internal_pressure_pa: float | None = None
     highest_pack_v: float | None = None
     """The best of the four battery packs (every pack is below it)."""
+    depth_over_s: float = math.inf
+    """How long the depth (the valid estimate, or the pressure's lower bound) has been
+    beyond the depth limit."""
+    depth_lower_bound_m: float | None = None
+    """The least depth a trustworthy absolute pressure can mean (read against the highest
+    surface pressure any weather gives): a limit that holds without an estimate (a float
+    sinking before its surface reference was taken)."""
+    hull_pressure_excess_pa: float | None = None
+    """The hull pressure minus what the gas law gives from the reference taken at start
+    (P0 * T / T0), confirmed over a few samples."""
+    energy_wh: float | None = None
+    """The batteries' remaining energy (the power board's estimate)."""
+    energy_needed_wh: float | None = None
+    """What the rest of the mission needs, with its margin and reserve."""
+    seafloor_s: float = 0.0
+    """How long the float has been under water, its piston at the in-stop, not moving."""
+    landing_allowed: bool = False
+    """The current waypoint allows the float to rest on the bottom (`seafloor = true`)."""
+    control_silence_s: float = 0.0
+    """How long control has sent no piston request (while the mission runs)."""
+    overrun_s: float = 0.0
+    """How long past the mission's planned end (with its ascent) the float is not up."""
+    free_disk_bytes: float | None = None
+    recorder_fault: str = ""
+    """Why the recorder is unhealthy ('' while it writes)."""
+    no_fix_s: float = 0.0
+    """Time at the surface without any GNSS fix since the start (0 once one came)."""
+    loop_lag_s: float = 0.0
+    """How late the safety loop woke up last."""
+    jumped: bool = False
+    """Under water the pressure readings, trusted again after invalid ones, came back
+    where no float can have gone meanwhile (a sensor offset that appeared)."""
+    silent: tuple[tuple[str, float, float], ...] = ()
+    """(device, silent for s, its limit s) of each device that has said nothing too long."""
+    required_silent: tuple[tuple[str, float, float], ...] = ()
+    """The same for the devices a dive needs (the power board)."""
 
 
-def evaluate(inputs: SafetyInputs, limits: SafetyLimits) -> str | None:
-    """The reason for an emergency ascent, or None; rules in order of precedence."""
-    if inputs.depth_m is not None and inputs.depth_m > limits.max_depth_m:
-        return f"depth {inputs.depth_m:.2f} m beyond the limit of {limits.max_depth_m:g} m"
-    if inputs.sinking:
-        return "the float stays deep with its piston fully out: too heavy to surface"
-    if inputs.over_range_s > limits.max_over_range_s:
-        return (
-            f"pressure beyond the sensor's full scale for {inputs.over_range_s:.0f} s: "
-            "deeper than the sensor can measure"
+def _causes(i: SafetyInputs, lim: SafetyLimits) -> list[tuple[str, str]]:
+    """(rule id, cause) of every rule that fires, in `RULES` order."""
+    out: list[tuple[str, str]] = []
+    deepest = max((d for d in (i.depth_m, i.depth_lower_bound_m) if d is not None), default=None)
+    if deepest is not None and deepest > lim.max_depth_m and i.depth_over_s >= lim.depth_limit_s:
+        out.append(
+            ("depth_limit", f"depth {deepest:.2f} m beyond the limit of {lim.max_depth_m:g} m")
         )
-    if inputs.humidity_pct is not None and inputs.humidity_pct > limits.max_humidity_pct:
-        return (
-            f"leak: humidity {inputs.humidity_pct:.0f} % in the hull "
-            f"(limit {limits.max_humidity_pct:g} %)"
+    if i.sinking:
+        out.append(
+            ("sinking", "the float stays deep with its piston fully out: too heavy to surface")
+        )
+    if i.over_range_s > lim.max_over_range_s:
+        out.append(
+            (
+                "over_range",
+                f"pressure beyond the sensor's full scale for {i.over_range_s:.0f} s: "
+                "deeper than the sensor can measure",
+            )
+        )
+    if i.humidity_pct is not None and i.humidity_pct > lim.max_humidity_pct:
+        out.append(
+            (
+                "leak_humidity",
+                f"leak: humidity {i.humidity_pct:.0f} % in the hull "
+                f"(limit {lim.max_humidity_pct:g} %)",
+            )
+        )
+    if i.internal_pressure_pa is not None and i.internal_pressure_pa > lim.max_internal_pressure_pa:
+        out.append(
+            (
+                "leak_pressure",
+                f"leak: {i.internal_pressure_pa / 100:.0f} mbar in the hull "
+                f"(limit {lim.max_internal_pressure_pa / 100:.0f} mbar)",
+            )
+        )
+    excess = i.hull_pressure_excess_pa
+    if excess is not None and excess > lim.max_hull_pressure_rise_pa:
+        out.append(
+            (
+                "leak_gas_law",
+                f"leak: the hull pressure is {excess / 100:.1f} mbar above what its "
+                f"temperature explains (limit {lim.max_hull_pressure_rise_pa / 100:g} mbar)",
+            )
+        )
+    if i.highest_pack_v is not None and i.highest_pack_v < lim.min_pack_v:
+        out.append(
+            (
+                "battery_low",
+                f"battery: every pack below {lim.min_pack_v:g} V ({i.highest_pack_v:.2f} V)",
+            )
+        )
+    if i.piston_fault.startswith("jam"):
+        out.append(("piston_jam", f"piston {i.piston_fault}"))
+    if i.piston_fault.startswith("switches") and i.piston_outage_s >= lim.piston_switches_s:
+        out.append(("piston_switches", f"piston {i.piston_fault}"))
+    if i.piston_outage_s > lim.max_piston_outage_s:
+        what = i.piston_fault or "no state from the board"
+        out.append(("piston_outage", f"piston unusable for {i.piston_outage_s:.0f} s ({what})"))
+    if i.control_silence_s > lim.max_control_silence_s:
+        out.append(
+            (
+                "control_stalled",
+                f"control stalled: no piston command for {i.control_silence_s:.0f} s",
+            )
+        )
+    if i.estimate_outage_s > lim.max_estimate_outage_s:
+        out.append(
+            (
+                "estimate_outage",
+                f"no trustworthy depth estimate for {i.estimate_outage_s:.0f} s under water",
+            )
+        )
+    if i.jumped:
+        out.append(
+            (
+                "pressure_jump",
+                "the pressure readings jumped under water to where no float can have gone: "
+                "the depth is no longer known",
+            )
+        )
+    if i.overrun_s > lim.max_overrun_s:
+        out.append(
+            (
+                "mission_overrun",
+                f"mission overrun: not at the surface {i.overrun_s:.0f} s after its planned end",
+            )
+        )
+    if i.surface_wait_s > lim.max_surface_wait_s:
+        out.append(
+            (
+                "surface_wait",
+                f"no trustworthy pressure at the surface for {i.surface_wait_s:.0f} s: "
+                "dive abandoned",
+            )
         )
     if (
-        inputs.internal_pressure_pa is not None
-        and inputs.internal_pressure_pa > limits.max_internal_pressure_pa
+        i.energy_wh is not None
+        and i.energy_needed_wh is not None
+        and i.energy_wh < i.energy_needed_wh
     ):
-        return (
-            f"leak: {inputs.internal_pressure_pa / 100:.0f} mbar in the hull "
-            f"(limit {limits.max_internal_pressure_pa / 100:.0f} mbar)"
+        out.append(
+            (
+                "energy",
+                f"energy: {i.energy_wh:.0f} Wh left, the rest of the mission needs "
+                f"{i.energy_needed_wh:.0f} Wh",
+            )
         )
-    if inputs.highest_pack_v is not None and inputs.highest_pack_v < limits.min_pack_v:
-        return f"battery: every pack below {limits.min_pack_v:g} V ({inputs.highest_pack_v:.2f} V)"
-    if inputs.piston_fault.startswith("jam"):
-        return f"piston {inputs.piston_fault}"
-    if inputs.piston_outage_s > limits.max_piston_outage_s:
-        what = inputs.piston_fault or "no state from the board"
-        return f"piston unusable for {inputs.piston_outage_s:.0f} s ({what})"
-    if inputs.estimate_outage_s > limits.max_estimate_outage_s:
-        return f"no trustworthy depth estimate for {inputs.estimate_outage_s:.0f} s under water"
-    if inputs.surface_wait_s > limits.max_surface_wait_s:
-        return (
-            f"no trustworthy pressure at the surface for {inputs.surface_wait_s:.0f} s: "
-            "dive abandoned"
+    if i.seafloor_s >= lim.seafloor_s and not i.landing_allowed:
+        out.append(
+            (
+                "seafloor",
+                f"seafloor: resting on the bottom for {i.seafloor_s:.0f} s where this "
+                "waypoint does not allow landing",
+            )
         )
-    return None
+    for device, silent_s, limit_s in i.required_silent:
+        out.append(("power_silent", f"{device} silent for {silent_s:.0f} s (limit {limit_s:g} s)"))
+    for device, silent_s, limit_s in i.silent:
+        out.append(("sensor_silent", f"{device} silent for {silent_s:.0f} s (limit {limit_s:g} s)"))
+    if i.recorder_fault:
+        out.append(("disk", f"recorder: {i.recorder_fault}"))
+    elif i.free_disk_bytes is not None and i.free_disk_bytes < lim.min_free_disk_bytes:
+        out.append(
+            (
+                "disk",
+                f"disk: {i.free_disk_bytes / 1e6:.0f} MB free "
+                f"(limit {lim.min_free_disk_bytes / 1e6:g} MB)",
+            )
+        )
+    if i.no_fix_s > lim.max_no_fix_s:
+        out.append(("no_gnss_fix", f"no GNSS fix after {i.no_fix_s:.0f} s at the surface"))
+    if i.loop_lag_s > lim.max_loop_lag_s:
+        out.append(
+            (
+                "loop_lag",
+                f"event loop lag: the safety loop woke {i.loop_lag_s:.1f} s late "
+                f"(limit {lim.max_loop_lag_s:g} s)",
+            )
+        )
+    return out
+
+
+def evaluate(inputs: SafetyInputs, limits: SafetyLimits) -> tuple[Finding, ...]:
+    """Every rule that fires and is not switched off, most urgent first (by action, then
+    in `RULES` order)."""
+    found = [
+        Finding(rule, RULES[rule], cause)
+        for rule, cause in _causes(inputs, limits)
+        if rule not in limits.disabled
+    ]
+    found.sort(key=lambda f: -f.action)  # stable: keeps RULES order within an action
+    return tuple(found)
+
+
+def verdict(inputs: SafetyInputs, limits: SafetyLimits) -> Finding | None:
+    """The most urgent finding, or None."""
+    found = evaluate(inputs, limits)
+    return found[0] if found else None
+
+
+class Since:
+    """How long a condition has held, fed at any rate: `update(t, holds)` -> seconds
+    (0 while it does not hold)."""
+
+    __slots__ = ("_since",)
+
+    def __init__(self) -> None:
+        self._since = math.nan
+
+    def update(self, time_s: float, holds: bool) -> float:
+        if not holds:
+            self._since = math.nan
+            return 0.0
+        if math.isnan(self._since):
+            self._since = time_s
+        return time_s - self._since
 
 
 @dataclass(frozen=True, slots=True)
@@ -115,6 +358,11 @@ class SurfacingMonitor:
         self._blind_s = blind_s
         self._out_since = math.nan
         self._commanded_since = math.nan
+
+    @property
+    def ascent_s(self) -> float:
+        """How long the piston must be out for the float to have risen."""
+        return self._ascent_s
 
     def update(
         self, time_s: float, commanded_out: bool, piston_out: bool | None, deep: bool = False

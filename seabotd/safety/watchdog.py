@@ -1,4 +1,5 @@
-"""The safety task: applies the pure rules at 1 Hz, latches an emergency, and tells
+"""The safety task: feeds the pure rules at 1 Hz from the bus, latches an emergency (and
+an abort for the rest of the mission), hands every verdict to the arbiter, and tells
 when the float is known to be at the surface (`SafetyStatus.surfaced`)."""
 
 from __future__ import annotations
@@ -6,27 +7,46 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import logging
+import math
+import shutil
 from collections import deque
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 from seabotd.bus import Bus, Subscription
 from seabotd.messages import (
+    Attitude,
     BatteryState,
     DepthEstimate,
     DeviceHealth,
+    GnssFix,
     InternalSample,
     OperatorCommand,
     PistonCommand,
     PistonState,
     PressureSample,
     SafetyStatus,
+    WaterTemperature,
 )
-from seabotd.safety.rules import SafetyInputs, SafetyLimits, SurfacingMonitor, evaluate
+from seabotd.safety.arbiter import Arbiter
+from seabotd.safety.rules import (
+    OPERATOR_RULE,
+    Action,
+    Finding,
+    SafetyInputs,
+    SafetyLimits,
+    Since,
+    SurfacingMonitor,
+    evaluate,
+)
 
 _log = logging.getLogger("seabotd.safety")
 PERIOD_S = 1.0
 SUBMERGED_MODES = frozenset(("sink", "descend", "control", "hold"))
 STATE_FRESH_S = 1.0
+ESTIMATE_FRESH_S = 2.0
 DEEP_M = 0.5
 """A valid estimate deeper than this (or readings over range for a while) say: not up."""
 SURFACE_MAX_PA = 110_000.0
@@ -64,8 +84,268 @@ def _obey(
     if order.command == "set" and order.key in _SETTABLE_LIMITS:
         field = _SETTABLE_LIMITS[order.key]
         _log.warning("%s set to %g by command %d", order.key, order.value, order.counter)
-        return dataclasses.replace(limits, **{field: order.value}), reason
+        changes: dict[str, Any] = {field: order.value}
+        return dataclasses.replace(limits, **changes), reason
     return limits, reason
+
+
+DISK_CHECK_S = 30.0
+SILENCE_TOPICS: Mapping[str, type] = {
+    "pressure": PressureSample,
+    "internal_sensor": InternalSample,
+    "water_temperature": WaterTemperature,
+    "imu": Attitude,
+    "power": BatteryState,
+}
+"""The message each watched device publishes (a pressure sample only when valid)."""
+REQUIRED_SILENT = frozenset({"power"})
+"""Silent devices the mission cannot go on without (an abort, not a warning)."""
+KELVIN = 273.15
+JUMP_SPEED_M_S = 0.05
+"""How much faster than estimated the float may have moved while its readings were
+invalid (a jump is judged against that)."""
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyContext:
+    """What the rules need to know of the mission and the float beyond the bus."""
+
+    mission_end_s: float = math.inf
+    """Loop time by which the float should be back up (the planned end and its ascent)."""
+    energy_needed_wh: Callable[[float], float] | None = None
+    """Loop time -> the energy the rest of the mission needs, margin and reserve included."""
+    landing_allowed: Callable[[], bool] = lambda: False
+    """The current waypoint allows resting on the bottom."""
+    disk_path: Path | None = None
+    """Where the logs are written (its file system's free space is watched)."""
+    silence_s: Mapping[str, float] = field(default_factory=dict)
+    """Device id -> how long it may stay silent (`SILENCE_TOPICS`' devices only)."""
+    jump_noise_pa: float = 300.0
+    max_rate_pa_s: float = 5000.0
+    """The pressure sensor's plausibility bounds (`[pressure_sensor]`)."""
+    rho_g: float = 1025.0 * 9.81
+    """Water density times gravity (Pa per metre)."""
+    arbiter: Arbiter | None = None
+
+
+def _free_bytes(path: Path) -> float | None:
+    try:
+        return float(shutil.disk_usage(path).free)
+    except OSError:
+        return None
+
+
+class _Watch:
+    """The bus as the rules see it: durations, confirmed readings, references."""
+
+    def __init__(
+        self, bus: Bus, limits: SafetyLimits, context: SafetyContext, confirm: int, now: float
+    ) -> None:
+        self.bus = bus
+        self.context = context
+        self.limits = limits
+        self.humidity: deque[float] = deque(maxlen=confirm)
+        self.hull_pa: deque[float] = deque(maxlen=confirm)
+        self.hull_excess: deque[float] = deque(maxlen=confirm)
+        self.best_pack: deque[float] = deque(maxlen=confirm)
+        self.energy: deque[float] = deque(maxlen=confirm)
+        self.reference: tuple[float, float] | None = None
+        """(P0 Pa, T0 K) inside the hull, the first sample's."""
+        self.started = now
+        self.outage_since = now
+        self.wait_since = now
+        self.in_range_since = now
+        self.piston_fault = ""
+        self.piston_bad_since = now
+        self.recorder_fault = ""
+        self.depth_over = Since()
+        self.seafloor = Since()
+        self.overrun = Since()
+        self.no_fix_s = 0.0
+        self.fixed = False
+        self.free_bytes: float | None = None
+        self.disk_checked = -math.inf
+        self.last_seen: dict[str, float] = {}
+        self.submerged = False
+        self.jump = (0.0, 0.0)
+        self.trusted: tuple[float, float] | None = None
+        """(time, Pa) of the last valid pressure sample."""
+        self.gap = False
+        self.jumped = False
+
+    def take(
+        self, m: InternalSample | BatteryState | DeviceHealth | GnssFix | PressureSample
+    ) -> None:
+        if isinstance(m, PressureSample):
+            self._pressure(m)
+        elif isinstance(m, InternalSample):
+            self.humidity.append(m.humidity_pct)
+            self.hull_pa.append(m.pressure_pa)
+            t_k = m.temperature_c + KELVIN
+            if self.reference is None:
+                if math.isfinite(m.pressure_pa) and t_k > 0:
+                    self.reference = (m.pressure_pa, t_k)
+            else:
+                p0, t0 = self.reference
+                self.hull_excess.append(m.pressure_pa - p0 * t_k / t0)
+        elif isinstance(m, BatteryState):
+            self.best_pack.append(max(m.pack1_v, m.pack2_v, m.pack3_v, m.pack4_v))
+            self.energy.append(m.remaining_wh)
+        elif isinstance(m, GnssFix):
+            if m.fix_quality > 0 and math.isfinite(m.lat_deg):
+                self.fixed = True
+        elif m.device == "piston":
+            if m.healthy:
+                self.piston_fault = ""
+            elif not self.piston_fault:
+                self.piston_fault = m.reason or "unhealthy"
+                self.piston_bad_since = m.time_s
+        elif m.device == "recorder":
+            self.recorder_fault = "" if m.healthy else (m.reason or "unhealthy")
+
+    def _pressure(self, m: PressureSample) -> None:
+        """A valid reading after invalid ones must be one the float could have reached
+        meanwhile, at its estimated speed plus `JUMP_SPEED_M_S`: else the readings
+        jumped, and were trusted again at a new level (the plausibility check bounds a
+        jump by any speed a float may have, 0.5 m/s, and lets an offset of a few kPa
+        through after one rejected reading)."""
+        if not m.valid:
+            self.gap = self.trusted is not None
+            return
+        if self.gap and self.trusted is not None and self.submerged:
+            t0, p0 = self.trusted
+            est = self.bus.latest(DepthEstimate)
+            speed = abs(est.velocity_m_s) if est is not None and est.valid else 0.0
+            if not math.isfinite(speed):
+                speed = 0.0
+            reach = self.context.rho_g * (speed + JUMP_SPEED_M_S) * (m.time_s - t0)
+            bound = self.context.jump_noise_pa + min(
+                reach, self.context.max_rate_pa_s * (m.time_s - t0)
+            )
+            if abs(m.pressure_pa - p0) > bound:
+                self.jumped = True
+                self.jump = (m.pressure_pa - p0, m.time_s - t0)
+        self.gap = False
+        self.trusted = (m.time_s, m.pressure_pa)
+
+    def silent(self, now: float) -> tuple[list[tuple[str, float, float]], ...]:
+        optional: list[tuple[str, float, float]] = []
+        required: list[tuple[str, float, float]] = []
+        for device, limit in self.context.silence_s.items():
+            msg = self.bus.latest(SILENCE_TOPICS[device])
+            t = getattr(msg, "time_s", -math.inf)
+            if isinstance(msg, PressureSample) and not msg.valid:
+                t = self.last_seen.get(device, -math.inf)
+            self.last_seen[device] = t
+            silent_s = now - max(t, self.started)
+            if silent_s > limit:
+                (required if device in REQUIRED_SILENT else optional).append(
+                    (device, silent_s, limit)
+                )
+        return optional, required
+
+    def inputs(
+        self, now: float, surfacing: SurfacingMonitor, commanded_out: bool, lag_s: float
+    ) -> tuple[SafetyInputs, bool, str]:
+        """The rules' inputs now, whether the float is known to be up, and how."""
+        bus, ctx, limits = self.bus, self.context, self.limits
+        est = bus.latest(DepthEstimate)
+        cmd = bus.latest(PistonCommand)
+        state = bus.latest(PistonState)
+        mode = cmd.mode if cmd is not None else "surface"
+        self.submerged = mode in SUBMERGED_MODES
+        # An estimate is trusted while fresh: a stalled control task (the EKF runs in
+        # it) leaves its last one on the bus.
+        valid = est is not None and est.valid and now - est.time_s <= ESTIMATE_FRESH_S
+        if valid or mode not in SUBMERGED_MODES:
+            self.outage_since = now
+        if mode != "wait":
+            self.wait_since = now
+        fresh = state is not None and now - state.time_s <= STATE_FRESH_S
+        if not self.piston_fault and (fresh or state is None):
+            self.piston_bad_since = now
+        sample = bus.latest(PressureSample)
+        if sample is None or not sample.over_range:
+            self.in_range_since = now
+        piston_out = (
+            state.position_ticks <= 0 and state.switch_out
+            if fresh and state is not None and not self.piston_fault
+            else None
+        )
+        depth = est.depth_m if est is not None and valid else None
+        bound = (
+            (sample.pressure_pa - SURFACE_MAX_PA) / ctx.rho_g
+            if sample is not None and sample.valid and math.isfinite(sample.pressure_pa)
+            else None
+        )
+        # Deep, whatever the surface reference: a valid estimate, readings over range
+        # for a while, or a trustworthy absolute pressure no weather gives at the surface.
+        deep = (
+            (depth is not None and depth > DEEP_M)
+            or now - self.in_range_since > limits.max_over_range_s
+            or (sample is not None and sample.valid and sample.pressure_pa > SURFACE_MAX_PA)
+        )
+        up = surfacing.update(now, commanded_out, piston_out, deep)
+        at_surface = up.surfaced or (depth is not None and depth < DEEP_M)
+        if at_surface and not self.fixed:
+            self.no_fix_s += PERIOD_S
+        # Resting on the bottom: the pilot found the float still although it wants to go
+        # deeper and its piston went in (it pins the EKF there, so the piston need not
+        # reach its in-stop).
+        resting = (
+            valid
+            and est is not None
+            and est.grounded
+            and abs(est.velocity_m_s) < limits.seafloor_velocity_m_s
+        )
+        if ctx.disk_path is not None and now - self.disk_checked >= DISK_CHECK_S:
+            self.disk_checked = now
+            self.free_bytes = _free_bytes(ctx.disk_path)
+        arbiter = ctx.arbiter
+        request_s = (
+            arbiter.last_request_s
+            if arbiter is not None
+            else (cmd.time_s if cmd is not None else -math.inf)
+        )
+        optional, required = self.silent(now)
+        landing = ctx.landing_allowed()
+        energy = _confirmed(self.energy, max)
+        inputs = SafetyInputs(
+            depth_m=depth,
+            estimate_outage_s=now - self.outage_since,
+            piston_fault=self.piston_fault,
+            piston_outage_s=now - self.piston_bad_since,
+            surface_wait_s=now - self.wait_since,
+            over_range_s=now - self.in_range_since,
+            sinking=up.sinking,
+            humidity_pct=_confirmed(self.humidity, min),
+            internal_pressure_pa=_confirmed(self.hull_pa, min),
+            highest_pack_v=_confirmed(self.best_pack, max),
+            depth_over_s=self.depth_over.update(
+                now, max(depth or 0.0, bound or 0.0) > limits.max_depth_m
+            ),
+            depth_lower_bound_m=bound,
+            hull_pressure_excess_pa=_confirmed(self.hull_excess, min),
+            energy_wh=energy,
+            energy_needed_wh=(
+                ctx.energy_needed_wh(now)
+                if ctx.energy_needed_wh is not None and energy is not None
+                else None
+            ),
+            # Only the time resting where landing is not allowed counts.
+            seafloor_s=self.seafloor.update(now, resting and not landing),
+            landing_allowed=landing,
+            control_silence_s=now - max(request_s, self.started),
+            overrun_s=self.overrun.update(now, now > ctx.mission_end_s and not at_surface),
+            free_disk_bytes=self.free_bytes,
+            recorder_fault=self.recorder_fault,
+            no_fix_s=0.0 if self.fixed else self.no_fix_s,
+            loop_lag_s=lag_s,
+            jumped=self.jumped,
+            silent=tuple(optional),
+            required_silent=tuple(required),
+        )
+        return inputs, up.surfaced, up.confirmed_by
 
 
 async def run_safety(
@@ -74,103 +354,93 @@ async def run_safety(
     surfacing: SurfacingMonitor,
     confirm_samples: int = 3,
     latched: str = "",
+    context: SafetyContext | None = None,
+    aborted_before: str = "",
 ) -> None:
     """`latched`: an emergency raised before a restart (the state), latched from the
-    start until a command clears it."""
+    start until a command clears it; `aborted_before`: why this mission was aborted
+    before a restart (it stays aborted). `context`: the mission and float the rules
+    need beyond the bus, and the arbiter every verdict goes to."""
     loop = asyncio.get_running_loop()
-    health = bus.subscribe(DeviceHealth, maxsize=64)
-    inside: Subscription[InternalSample | BatteryState] = bus.subscribe(
-        InternalSample, BatteryState, maxsize=256
+    ctx = context or SafetyContext()
+    watched: Subscription[
+        InternalSample | BatteryState | DeviceHealth | GnssFix | PressureSample
+    ] = bus.subscribe(
+        InternalSample, BatteryState, DeviceHealth, GnssFix, PressureSample, maxsize=256
     )
     orders = bus.subscribe(OperatorCommand, maxsize=64)
-    humidity: deque[float] = deque(maxlen=confirm_samples)
-    hull_pa: deque[float] = deque(maxlen=confirm_samples)
-    best_pack: deque[float] = deque(maxlen=confirm_samples)
     now = loop.time()
-    outage_since = now
-    wait_since = now
-    in_range_since = now
-    piston_fault = ""
-    piston_bad_since = now
+    watch = _Watch(bus, limits, ctx, confirm_samples, now)
     reason: str | None = latched or None
+    rule = OPERATOR_RULE if latched == OPERATOR_ABORT else ("latched" if latched else "")
+    aborted: Finding | None = (
+        Finding("latched", Action.ABORT, aborted_before) if aborted_before else None
+    )
+    warned: dict[str, str] = {}
     if reason is not None:
         _log.error("emergency still latched from before the restart: %s", reason)
+    if limits.disabled:
+        _log.warning("safety rules switched off: %s", ", ".join(sorted(limits.disabled)))
+    expected = now
     try:
         while True:
             now = loop.time()
-            for m in inside.drain():
-                if isinstance(m, InternalSample):
-                    humidity.append(m.humidity_pct)
-                    hull_pa.append(m.pressure_pa)
-                else:
-                    best_pack.append(max(m.pack1_v, m.pack2_v, m.pack3_v, m.pack4_v))
+            lag_s = max(0.0, now - expected)
+            for m in watched.drain():
+                watch.take(m)
             for order in orders.drain():
+                was = reason
                 limits, reason = _obey(order, limits, reason)
-            for h in health.drain():
-                if h.device == "piston":
-                    if h.healthy:
-                        piston_fault = ""
-                    elif not piston_fault:
-                        piston_fault = h.reason or "unhealthy"
-                        piston_bad_since = h.time_s
-            est = bus.latest(DepthEstimate)
+                watch.limits = limits
+                if reason != was:
+                    rule = OPERATOR_RULE if reason is not None else ""
             cmd = bus.latest(PistonCommand)
-            state = bus.latest(PistonState)
-            mode = cmd.mode if cmd is not None else "surface"
-            valid = est is not None and est.valid
-            if valid or mode not in SUBMERGED_MODES:
-                outage_since = now
-            if mode != "wait":
-                wait_since = now
-            fresh = state is not None and now - state.time_s <= STATE_FRESH_S
-            if not piston_fault and (fresh or state is None):
-                piston_bad_since = now
-            sample = bus.latest(PressureSample)
-            if sample is None or not sample.over_range:
-                in_range_since = now
-            piston_out = (
-                state.position_ticks <= 0 and state.switch_out
-                if fresh and state is not None and not piston_fault
-                else None
+            commanded_out = (
+                reason is not None
+                or aborted is not None
+                or (cmd is not None and cmd.setpoint_ticks == 0)
             )
-            commanded_out = reason is not None or (cmd is not None and cmd.setpoint_ticks == 0)
-            # Deep, whatever the surface reference: a valid estimate, readings over range
-            # for a while, or a trustworthy absolute pressure no weather gives at the surface.
-            deep = (
-                (valid and est is not None and est.depth_m > DEEP_M)
-                or now - in_range_since > limits.max_over_range_s
-                or (sample is not None and sample.valid and sample.pressure_pa > SURFACE_MAX_PA)
-            )
-            up = surfacing.update(now, commanded_out, piston_out, deep)
+            inputs, surfaced, confirmed_by = watch.inputs(now, surfacing, commanded_out, lag_s)
+            findings = evaluate(inputs, limits)
             if reason is None:
-                reason = evaluate(
-                    SafetyInputs(
-                        depth_m=est.depth_m if est is not None and valid else None,
-                        estimate_outage_s=now - outage_since,
-                        piston_fault=piston_fault,
-                        piston_outage_s=now - piston_bad_since,
-                        surface_wait_s=now - wait_since,
-                        over_range_s=now - in_range_since,
-                        sinking=up.sinking,
-                        humidity_pct=_confirmed(humidity, min),
-                        internal_pressure_pa=_confirmed(hull_pa, min),
-                        highest_pack_v=_confirmed(best_pack, max),
-                    ),
-                    limits,
-                )
-                if reason is not None:
+                first = next((f for f in findings if f.action == Action.EMERGENCY), None)
+                if first is not None:
+                    reason, rule = first.cause, first.rule
                     _log.error("emergency ascent: %s", reason)
-            bus.publish(
-                SafetyStatus(
-                    time_s=now,
-                    emergency=reason is not None,
-                    reason=reason or "",
-                    surfaced=up.surfaced,
-                    confirmed_by=up.confirmed_by,
-                )
+            if reason is None and aborted is None:
+                aborted = next((f for f in findings if f.action == Action.ABORT), None)
+                if aborted is not None:
+                    _log.error("mission aborted, surfacing: %s", aborted.cause)
+            warnings = {f.rule: f.cause for f in findings if f.action == Action.WARN}
+            for key, cause in warnings.items():
+                if warned.get(key) is None:
+                    _log.warning("safety warning: %s", cause)
+            for key in warned.keys() - warnings.keys():
+                _log.info("safety warning over: %s", warned[key])
+            warned = warnings
+            if reason is not None:
+                action, why, by = Action.EMERGENCY.word, reason, rule
+            elif aborted is not None:
+                action, why, by = Action.ABORT.word, aborted.cause, aborted.rule
+            elif warnings:
+                action, why, by = Action.WARN.word, "", ""
+            else:
+                action, why, by = "", "", ""
+            status = SafetyStatus(
+                time_s=now,
+                emergency=reason is not None,
+                reason=why,
+                surfaced=surfaced,
+                confirmed_by=confirmed_by,
+                action=action,
+                rule=by,
+                warnings="; ".join(warnings.values()),
             )
+            bus.publish(status)
+            if ctx.arbiter is not None:
+                ctx.arbiter.safety(status)
+            expected = now + PERIOD_S
             await asyncio.sleep(PERIOD_S)
     finally:
-        bus.unsubscribe(health)
-        bus.unsubscribe(inside)
+        bus.unsubscribe(watched)
         bus.unsubscribe(orders)

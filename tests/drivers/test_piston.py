@@ -237,7 +237,15 @@ def test_monitor_refuses_what_no_board_can_say() -> None:
         (block(position_ticks=100, setpoint_ticks=500, mode="reset"), "implausible: reset"),
         (
             block(position_ticks=100, setpoint_ticks=500, switch_out=True, switch_in=True),
-            "implausible: both end switches",
+            "switches: both end switches closed at 100 ticks",
+        ),
+        (
+            block(position_ticks=100, setpoint_ticks=500, switch_in=True),
+            "switches: the in switch closed at 100 ticks, mid-stroke",
+        ),
+        (
+            block(position_ticks=100, setpoint_ticks=500, switch_out=True),
+            "switches: the out switch closed at 100 ticks, mid-stroke",
         ),
     ]:
         verdict = m.judge(0.2, bad)

@@ -53,7 +53,14 @@ from seabotd.iridium.codec import (
     encode_telemetry,
 )
 from seabotd.mission.model import Mission, load_mission, mission_data, parse_mission
-from seabotd.safety.rules import SafetyInputs, SafetyLimits, evaluate
+from seabotd.safety.rules import (
+    OPERATOR_RULE,
+    RULES,
+    Action,
+    SafetyInputs,
+    SafetyLimits,
+    verdict,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 MISSIONS = REPO / "config" / "missions"
@@ -282,9 +289,19 @@ LIMITS = SafetyLimits(
     ],
 )
 def test_every_safety_rule_has_its_cause(inputs: SafetyInputs, cause: EmergencyCause) -> None:
-    reason = evaluate(inputs, LIMITS)
-    assert reason is not None
-    assert EmergencyCause.from_reason(reason) is cause
+    found = verdict(inputs, LIMITS)
+    assert found is not None
+    assert EmergencyCause.from_reason(found.cause) is cause
+    assert EmergencyCause.from_status(found.rule, found.cause) is cause
+
+
+def test_every_rule_that_acts_has_a_code_of_its_own() -> None:
+    acting = [r for r, action in RULES.items() if action >= Action.ABORT] + [OPERATOR_RULE]
+    codes = [EmergencyCause.from_status(rule, "") for rule in acting]
+    assert EmergencyCause.OTHER not in codes and EmergencyCause.NONE not in codes
+    assert len(set(codes)) == len(acting)
+    # An unknown rule falls back to the reason's words.
+    assert EmergencyCause.from_status("", "leak: humidity 80 %") is EmergencyCause.LEAK_HUMIDITY
 
 
 def test_no_reason_and_an_unknown_reason() -> None:
@@ -365,12 +382,47 @@ def test_the_flat_guerledan_is_too_large_and_says_so() -> None:
         encode_mt(NewMission(mission), KEY, 1)
 
 
-@pytest.mark.parametrize("path", sorted(MISSIONS.glob("*.toml")), ids=lambda p: p.name)
+def _has_temperature_modes(path: Path) -> bool:
+    return any(w.temperature_mode is not None for w in load_mission(path).waypoint)
+
+
+@pytest.mark.parametrize(
+    "path",
+    [p for p in sorted(MISSIONS.glob("*.toml")) if not _has_temperature_modes(p)],
+    ids=lambda p: p.name,
+)
 def test_every_shipped_mission_round_trips(path: Path) -> None:
     mission = load_mission(path)
     data = encode_mission(mission)
     assert decode_mission(data) == mission
     assert mission_data(decode_mission(data)) == mission_data(mission)
+
+
+def test_temperature_modes_are_refused_naming_the_waypoint() -> None:
+    isotherm = {"temperature_c": 12.5, "min_depth_m": 5.0, "max_depth_m": 25.0}
+    yoyo = {"warm_c": 14.0, "cold_c": 11.0, "min_depth_m": 3.0, "max_depth_m": 25.0}
+    mission = parse_mission(
+        {
+            "version": 2,
+            "step": [
+                {"depth_m": 2.0, "duration_s": 60},
+                {"repeat": 2, "step": [{"depth_m": 10.0, "duration_s": 600, "isotherm": isotherm}]},
+            ],
+        }
+    )
+    with pytest.raises(IridiumError) as info:
+        encode_mission(mission)
+    assert str(info.value).startswith(
+        "step.1.step.0.isotherm: temperature modes are not in the compact MT format"
+    )
+    mission = parse_mission(
+        {"version": 2, "step": [{"depth_m": 3.0, "duration_s": 600, "yoyo": yoyo}]}
+    )
+    with pytest.raises(IridiumError, match=r"^step\.0\.yoyo: temperature modes are not in"):
+        encode_mt(NewMission(mission), KEY, 1)
+    # The bundled example is refused too (and `mission check` still reads it: tests/design).
+    with pytest.raises(IridiumError, match="temperature modes are not in the compact MT"):
+        encode_mission(load_mission(MISSIONS / "isotherm.toml"))
 
 
 def test_the_mission_layout_read_independently() -> None:
@@ -741,5 +793,3 @@ def test_parameter_bounds_are_within_the_configuration(parameter: Any) -> None:
 
 def test_iridium_errors_are_seabot_errors() -> None:
     assert issubclass(MtRefused, IridiumError) and issubclass(IridiumError, SeabotError)
-
-

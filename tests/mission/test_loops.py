@@ -24,10 +24,12 @@ from seabotd.mission.model import (
     MAX_LEGS,
     MAX_LOOP_DEPTH,
     MAX_WAYPOINTS,
+    Isotherm,
     Loop,
     Mission,
     Waypoint,
     WaypointStep,
+    Yoyo,
     check_limits,
     count_waypoints,
     distinct_legs,
@@ -570,7 +572,7 @@ def doc_examples() -> list[dict[str, Any]]:
 
 
 def test_the_documented_examples_read_as_documented() -> None:
-    v1, v2 = (parse_mission(data, "doc") for data in doc_examples())
+    v1, v2, temperature = (parse_mission(data, "doc") for data in doc_examples())
     assert depths(v1) == [10.0, 0.0]
     assert len(v2.waypoint) == 1 + 4 * (1 + 3 * 2 + 1) + 1 == 34
     assert depths(v2)[1:9] == [10.0, 12.0, 8.0, 12.0, 8.0, 12.0, 8.0, 6.0]
@@ -579,6 +581,10 @@ def test_the_documented_examples_read_as_documented() -> None:
     assert waypoint_origin(v2, 9) == "step.1.step.0, repetition 1 of step.1"
     text = " ".join(DOC.read_text().split())
     assert "`waypoint 9 (step.1.step.0, repetition 1 of step.1)`" in text
+    isotherm, yoyo = temperature.waypoint
+    assert isotherm.isotherm == Isotherm(temperature_c=12.5, min_depth_m=5.0, max_depth_m=25.0)
+    assert yoyo.yoyo == Yoyo(warm_c=14.0, cold_c=11.0, min_depth_m=3.0, max_depth_m=25.0)
+    assert (isotherm.depth_m, yoyo.depth_m) == (18.0, 3.0)
 
 
 def test_the_documented_messages_are_the_real_ones() -> None:
@@ -737,10 +743,10 @@ def test_a_version_1_file_parses_as_it_always_did(
     assert mission_data(mission)["waypoint"] == [{k: v + 0.0 for k, v in s.items()} for s in stops]
 
 
-def test_a_landing_waypoint_is_refused_before_the_dive() -> None:
-    """seafloor = true is parsed but not supported yet: accept_mission refuses it."""
+def test_a_landing_waypoint_is_accepted() -> None:
+    """seafloor = true: the float may rest on the bottom there (docs/safety.md,
+    `seafloor`); accept_mission lets it through."""
     from seabotd.config import Config
-    from seabotd.errors import MissionError
     from seabotd.mission.accept import accept_mission
     from seabotd.mission.model import parse_mission
 
@@ -753,5 +759,201 @@ def test_a_landing_waypoint_is_refused_before_the_dive() -> None:
             ],
         }
     )
-    with pytest.raises(MissionError, match=r"waypoint 1: seafloor = true .* not supported"):
-        accept_mission(mission, Config(), "m.toml")
+    assert accept_mission(mission, Config(), "m.toml") == []
+    assert mission.waypoint[1].seafloor and not mission.waypoint[0].seafloor
+
+
+# -- temperature modes (docs/mission.md, "Temperature modes") --------------------------------
+
+ISO = {"temperature_c": 12.5, "min_depth_m": 5.0, "max_depth_m": 25.0}
+YOYO = {"warm_c": 14.0, "cold_c": 11.0, "min_depth_m": 3.0, "max_depth_m": 25.0}
+
+TEMPERATURE_TOML = """\
+version = 2
+start = "now"
+
+[[step]]
+depth_m = 10.0
+duration_s = 1200
+isotherm = { temperature_c = 12.5, min_depth_m = 5, max_depth_m = 25 }
+
+[[step]]
+repeat = 3
+depth_increment_m = 2.0
+
+[[step.step]]
+depth_m = 3.0
+duration_s = 600
+limit_velocity_m_s = 0.08
+yoyo = { warm_c = 14.0, cold_c = 11.0, min_depth_m = 3, max_depth_m = 25 }
+"""
+
+
+def test_temperature_modes_are_read_and_expanded(tmp_path: Path) -> None:
+    mission = load_mission(write(tmp_path, TEMPERATURE_TOML))
+    iso, *yoyos = mission.waypoint
+    assert iso.isotherm == Isotherm(**ISO) and iso.yoyo is None
+    assert iso.temperature_mode == iso.isotherm
+    assert (iso.depth_m, iso.deepest_m) == (10.0, 25.0)
+    # The loop's increment moves the window with depth_m.
+    assert [(w.depth_m, w.yoyo.min_depth_m, w.yoyo.max_depth_m) for w in yoyos if w.yoyo] == [
+        (3.0, 3.0, 25.0),
+        (5.0, 5.0, 27.0),
+        (7.0, 7.0, 29.0),
+    ]
+    assert [w.deepest_m for w in yoyos] == [25.0, 27.0, 29.0]
+    assert {(w.yoyo.warm_c, w.yoyo.cold_c) for w in yoyos if w.yoyo} == {(14.0, 11.0)}
+    assert all(w.limit_velocity_m_s == 0.08 for w in yoyos)
+    plain = parse_mission(program(wp(4))).waypoint[0]
+    assert plain.temperature_mode is None and plain.deepest_m == 4.0
+
+
+def test_temperature_modes_round_trip_through_the_file(tmp_path: Path) -> None:
+    mission = load_mission(write(tmp_path, TEMPERATURE_TOML))
+    text = format_mission(mission)
+    assert "isotherm = { temperature_c = 12.5, min_depth_m = 5.0, max_depth_m = 25.0 }" in text
+    assert "yoyo = { warm_c = 14.0, cold_c = 11.0, min_depth_m = 3.0, max_depth_m = 25.0 }" in text
+    assert parse_mission(tomllib.loads(text)) == mission
+    assert parse_mission(mission_data(mission)) == mission
+
+
+def test_a_window_a_loop_lifts_above_the_surface_is_refused() -> None:
+    # depth_m 4 m stays at or below the surface in repetition 4; the window's top does not.
+    message = refused(program(loop(5, wp(4, yoyo=YOYO), depth_increment_m=-1.0)))
+    assert message == (
+        "m.toml: step.0.step.0.yoyo.min_depth_m: 3 m + 4 × -1 m is -1 m, above the surface, "
+        "in repetition 4 of step.0 (repetitions count from 0; docs/mission.md)"
+    )
+    mission = parse_mission(program(loop(4, wp(4, yoyo=YOYO), depth_increment_m=-1.0)))
+    assert mission.waypoint[-1].yoyo == Yoyo(**{**YOYO, "min_depth_m": 0.0, "max_depth_m": 22.0})
+
+
+@pytest.mark.parametrize(
+    ("step", "message"),
+    [
+        (
+            wp(10, isotherm=ISO, yoyo=YOYO),
+            "step.0.yoyo: give isotherm or yoyo, not both: a waypoint has one mode",
+        ),
+        (
+            wp(0, isotherm={**ISO, "min_depth_m": 0.0}, goto={"lat_deg": 48.0, "lon_deg": -3.0}),
+            "step.0.goto: goto (a GNSS target, at the surface) cannot be combined with isotherm "
+            "(a depth window)",
+        ),
+        (
+            wp(10, yoyo=YOYO, seafloor=True),
+            "step.0.seafloor: seafloor = true cannot be combined with yoyo (a depth window)",
+        ),
+        (
+            wp(30, isotherm=ISO),
+            "step.0.depth_m: depth_m 30 m (where the float goes first) is outside the isotherm "
+            "window 5-25 m",
+        ),
+        (
+            wp(2, yoyo={**YOYO, "min_depth_m": 3.0}),
+            "step.0.depth_m: depth_m 2 m (where the float goes first) is outside the yoyo "
+            "window 3-25 m",
+        ),
+        (
+            wp(5, isotherm={**ISO, "max_depth_m": 5.5}),
+            "step.0.isotherm.max_depth_m: max_depth_m 5.5 m must be at least 1 m below "
+            "min_depth_m 5 m (docs/mission.md)",
+        ),
+        (
+            wp(5, yoyo={**YOYO, "min_depth_m": 5.0, "max_depth_m": 4.0}),
+            "step.0.yoyo.max_depth_m: max_depth_m 4 m must be at least 1 m below min_depth_m "
+            "5 m (docs/mission.md)",
+        ),
+        (
+            wp(5, yoyo={**YOYO, "warm_c": 11.0}),
+            "step.0.yoyo.warm_c: warm_c 11 °C must be above cold_c 11 °C",
+        ),
+        (
+            wp(5, yoyo={**YOYO, "warm_c": 10.0}),
+            "step.0.yoyo.warm_c: warm_c 10 °C must be above cold_c 11 °C",
+        ),
+        (
+            wp(5, isotherm={**ISO, "min_depth_m": -1.0}),
+            "step.0.isotherm.min_depth_m: Input should be greater than or equal to 0",
+        ),
+        (
+            wp(5, isotherm={**ISO, "temperature_c": 41.0}),
+            "step.0.isotherm.temperature_c: Input should be less than or equal to 40",
+        ),
+        (
+            wp(5, yoyo={**YOYO, "cold_c": -6.0}),
+            "step.0.yoyo.cold_c: Input should be greater than or equal to -5",
+        ),
+        (
+            wp(5, isotherm={**ISO, "temperature_c": math.nan}),
+            "step.0.isotherm.temperature_c: Input should be a finite number",
+        ),
+        (
+            wp(5, isotherm={"temperature_c": 12.5, "max_depth_m": 25.0}),
+            "step.0.isotherm.min_depth_m: Field required",
+        ),
+        (
+            wp(5, isotherm={**ISO, "tolerance_c": 0.1}),
+            "step.0.isotherm.tolerance_c: unknown key",
+        ),
+        (wp(5, yoyo=14.0), "step.0.yoyo: Input should be a valid dictionary or instance of Yoyo"),
+    ],
+)
+def test_temperature_mode_refusals_name_the_key(step: dict[str, object], message: str) -> None:
+    assert refused(program(step)) == f"m.toml: {message}"
+
+
+def test_a_window_exactly_a_metre_thick_and_depth_m_at_its_ends_are_accepted() -> None:
+    mission = parse_mission(
+        program(
+            wp(5, isotherm={**ISO, "max_depth_m": 6.0}),
+            wp(6, isotherm={**ISO, "max_depth_m": 6.0}),
+            loop(
+                3,
+                wp(0.3, yoyo={**YOYO, "min_depth_m": 0.3, "max_depth_m": 1.3}),
+                depth_increment_m=0.1,
+            ),
+        )
+    )
+    assert [w.deepest_m for w in mission.waypoint] == [6.0, 6.0, 1.3, 1.4, 1.5]
+
+
+def test_temperature_modes_need_version_2() -> None:
+    for key, mode in (("isotherm", ISO), ("yoyo", YOYO)):
+        data = {"version": 1, "waypoint": [wp(1), wp(10, **{key: mode})]}
+        assert refused(data) == (
+            f"m.toml: waypoint.1.{key}: {key} needs version = 2, where the waypoints are "
+            "[[step]] (docs/mission.md)"
+        )
+
+
+def test_the_configured_depth_limit_applies_to_the_window() -> None:
+    mission = parse_mission(program(wp(2), loop(2, wp(10, isotherm=ISO), depth_increment_m=1.0)))
+    with pytest.raises(MissionError) as info:
+        check_limits(mission, MissionLimits(max_depth_m=25.5), "m.toml")
+    assert str(info.value) == (
+        "m.toml: waypoint 2 (step.1.step.0, repetition 1 of step.1): isotherm.max_depth_m 26 "
+        "is beyond the configured limit of 25.5 m"
+    )
+    check_limits(mission, MissionLimits(max_depth_m=26.0))
+    with pytest.raises(MissionError, match=r"isotherm\.max_depth_m 26 is beyond"):
+        accept_mission(mission, Config(mission=MissionLimits(max_depth_m=25.5)), "m.toml")
+
+
+def test_a_temperature_mission_is_accepted_and_checked(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    mission = load_mission(MISSIONS / "isotherm.toml")
+    assert [w.temperature_mode is not None for w in mission.waypoint] == [True, True, False]
+    warnings = accept_mission(mission, Config(), "isotherm.toml")
+    assert len(warnings) == 2 and all("depends on the water" in w for w in warnings)
+    code = main(["mission", "check", str(MISSIONS / "isotherm.toml")])
+    out, _ = capsys.readouterr()
+    assert code == 0
+    assert "the mission fits (2 warnings)" in out
+
+
+def test_the_plan_runs_a_temperature_waypoint_as_a_dive_to_its_depth() -> None:
+    mission = parse_mission(program(wp(10, 100, isotherm=ISO)))
+    target = MissionPlan(mission, 0.04, 0.3).target(50.0)
+    assert (target.phase, target.waypoint, target.depth_m) == ("dive", 0, 10.0)

@@ -6,30 +6,35 @@ import asyncio
 
 from seabotd.bus import Bus
 from seabotd.messages import DepthEstimate, PistonCommand, SafetyStatus
-from seabotd.safety.rules import SafetyInputs, SafetyLimits, SurfacingMonitor, evaluate
+from seabotd.safety.rules import SafetyInputs, SafetyLimits, SurfacingMonitor, verdict
 from seabotd.safety.watchdog import run_safety
 from tests.conftest import RunVirtual
 
 LIMITS = SafetyLimits(max_depth_m=52.0, max_estimate_outage_s=60.0)
 
 
+def _reason(inputs: SafetyInputs, limits: SafetyLimits) -> str | None:
+    found = verdict(inputs, limits)
+    return None if found is None else found.cause
+
+
 def test_no_reason_inside_the_limits() -> None:
-    assert evaluate(SafetyInputs(depth_m=30.0, estimate_outage_s=5.0), LIMITS) is None
-    assert evaluate(SafetyInputs(depth_m=None, estimate_outage_s=59.9), LIMITS) is None
+    assert _reason(SafetyInputs(depth_m=30.0, estimate_outage_s=5.0), LIMITS) is None
+    assert _reason(SafetyInputs(depth_m=None, estimate_outage_s=59.9), LIMITS) is None
 
 
 def test_depth_beyond_the_limit() -> None:
-    reason = evaluate(SafetyInputs(depth_m=52.5, estimate_outage_s=0.0), LIMITS)
+    reason = _reason(SafetyInputs(depth_m=52.5, estimate_outage_s=0.0), LIMITS)
     assert reason is not None and "52.50 m" in reason
 
 
 def test_estimate_outage() -> None:
-    reason = evaluate(SafetyInputs(depth_m=None, estimate_outage_s=61.0), LIMITS)
+    reason = _reason(SafetyInputs(depth_m=None, estimate_outage_s=61.0), LIMITS)
     assert reason is not None and "61 s" in reason
 
 
 def test_depth_outranks_outage() -> None:
-    reason = evaluate(SafetyInputs(depth_m=60.0, estimate_outage_s=100.0), LIMITS)
+    reason = _reason(SafetyInputs(depth_m=60.0, estimate_outage_s=100.0), LIMITS)
     assert reason is not None and reason.startswith("depth")
 
 
@@ -109,11 +114,11 @@ def test_rules_in_order_of_precedence() -> None:
         {"estimate_outage_s": 0.0},
         {"surface_wait_s": 0.0},
     ):
-        reason = evaluate(inputs, limits)
+        reason = _reason(inputs, limits)
         assert reason is not None
         order.append(reason.split(" ")[0:2])
         inputs = SafetyInputs(**{**{k: getattr(inputs, k) for k in inputs.__slots__}, **cleared})
-    assert evaluate(inputs, limits) is None
+    assert _reason(inputs, limits) is None
     assert order == [
         ["depth", "7.00"],
         ["pressure", "beyond"],
@@ -125,5 +130,5 @@ def test_rules_in_order_of_precedence() -> None:
 
 
 def test_sinking_with_the_piston_out_is_an_emergency() -> None:
-    reason = evaluate(SafetyInputs(depth_m=None, estimate_outage_s=0.0, sinking=True), LIMITS)
+    reason = _reason(SafetyInputs(depth_m=None, estimate_outage_s=0.0, sinking=True), LIMITS)
     assert reason is not None and "too heavy to surface" in reason

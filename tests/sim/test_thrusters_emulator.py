@@ -139,8 +139,19 @@ def run_frontend(
     faults: Windows | None = None,
     fail_at: int | None = None,
     sibling_fails_at: float | None = None,
+    renew: bool = True,
 ) -> Run:
+    """Run the thruster task under `script`; with `renew`, whatever command the script
+    published last is renewed every 0.5 s, as the navigation task does."""
     cfg = cfg or ThrustersConfig()
+
+    async def renewer(bus: Bus) -> None:
+        loop = asyncio.get_running_loop()
+        while True:
+            await asyncio.sleep(0.5)
+            latest = bus.latest(ThrusterCommand)
+            if latest is not None:
+                bus.publish(ThrusterCommand(loop.time(), latest.left, latest.right))
 
     async def sampler(run: Run) -> None:
         loop = asyncio.get_running_loop()
@@ -164,11 +175,14 @@ def run_frontend(
             async with asyncio.TaskGroup() as tg:
                 task = tg.create_task(run_thrusters(bus, i2c, cfg))
                 watch = tg.create_task(sampler(run))
+                renewing = tg.create_task(renewer(bus)) if renew else None
                 if sibling_fails_at is not None:
                     tg.create_task(sibling(sibling_fails_at))
                 await script(bus, run)
                 task.cancel()
                 watch.cancel()
+                if renewing is not None:
+                    renewing.cancel()
         finally:
             run.health = [m for m in sub.drain() if isinstance(m, DeviceHealth)]
         return run
@@ -318,3 +332,20 @@ def test_read_faults_do_not_touch_the_write_only_driver(run_virtual: RunVirtual,
     assert [h.healthy for h in run.health] == [True]
     assert run.emu.watchdog_stops == 0
     assert all(pwm == (130, 170, 150) for t, pwm in run.samples if t < 20.0)
+
+
+def test_a_command_nobody_renews_stops_the_thrusters(run_virtual: RunVirtual) -> None:
+    """Navigation stalls after its first command: the board is no longer fed, and the
+    task writes stop `command_stale_s` later (before the board's own 3 s watchdog)."""
+
+    async def script(bus: Bus, run: Run) -> None:
+        bus.publish(command(0.5, 0.5))
+        await asyncio.sleep(10.0)
+
+    run = run_frontend(run_virtual, script, renew=False)
+    writes = run.emu.writes
+    assert writes[1][2] == bytes([170, 170, 150])
+    stop = next(w for w in writes[2:] if w[2] == STOP)
+    assert 2.0 <= stop[0] <= 2.0 + ThrustersConfig().refresh_s + 1e-6
+    assert [w for w in writes if w[0] > stop[0] and w[2] != STOP] == []
+    assert run.emu.watchdog_stops == 0

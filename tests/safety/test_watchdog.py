@@ -1,0 +1,219 @@
+"""The safety task on virtual time: what it feeds the rules, how it latches, and the
+verdicts it hands to the arbiter."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from collections.abc import Callable
+from dataclasses import replace
+
+from seabotd.bus import Bus
+from seabotd.messages import (
+    BatteryState,
+    DepthEstimate,
+    DeviceHealth,
+    GnssFix,
+    InternalSample,
+    PistonCommand,
+    SafetyStatus,
+)
+from seabotd.safety.arbiter import Arbiter
+from seabotd.safety.rules import SafetyLimits, SurfacingMonitor
+from seabotd.safety.watchdog import SafetyContext, run_safety
+from tests.conftest import RunVirtual
+
+LIMITS = SafetyLimits(
+    max_depth_m=30.0,
+    max_estimate_outage_s=30.0,
+    max_humidity_pct=70.0,
+    max_hull_pressure_rise_pa=2000.0,
+    seafloor_s=20.0,
+    max_control_silence_s=5.0,
+    max_overrun_s=60.0,
+    max_no_fix_s=100.0,
+)
+Step = Callable[[Bus, float], None]
+
+
+def _estimate(t: float, depth: float, velocity: float = 0.0) -> DepthEstimate:
+    return DepthEstimate(t, depth, velocity, 1e-4, 2e-6, True, 1e-6, 1e-8, 1e-12, 1e-14, 0.0, 0)
+
+
+def _control(t: float) -> PistonCommand:
+    return PistonCommand(t, 1200, -6e-5, 0.0, "control")
+
+
+def _run(
+    run_virtual: RunVirtual,
+    seconds: int,
+    step: Step,
+    context: SafetyContext | None = None,
+    limits: SafetyLimits = LIMITS,
+) -> list[SafetyStatus]:
+    """Run the safety task for `seconds`, calling `step(bus, t)` every second first."""
+
+    async def scenario() -> list[SafetyStatus]:
+        loop = asyncio.get_running_loop()
+        bus = Bus()
+        statuses = bus.subscribe(SafetyStatus, maxsize=100_000)
+        ctx = context or SafetyContext()
+        task = asyncio.create_task(
+            run_safety(bus, limits, SurfacingMonitor(30.0, 300.0), context=ctx)
+        )
+        for _ in range(seconds):
+            step(bus, loop.time())
+            await asyncio.sleep(1.0)
+        task.cancel()
+        await asyncio.gather(task, return_exceptions=True)
+        return statuses.drain()
+
+    return run_virtual(scenario())
+
+
+def first(statuses: list[SafetyStatus], action: str) -> SafetyStatus | None:
+    return next((s for s in statuses if s.action == action), None)
+
+
+def diving(bus: Bus, t: float, depth: float = 10.0) -> None:
+    bus.publish(_control(t))
+    bus.publish(_estimate(t, depth))
+
+
+def test_the_gas_law_tells_a_warming_hull_from_a_leak(run_virtual: RunVirtual) -> None:
+    """The hull warms 10 K over 100 s (its pressure follows P0 T / T0: no alarm), then
+    water takes the air's room: 25 mbar more is a leak."""
+
+    def step(bus: Bus, t: float) -> None:
+        diving(bus, t)
+        temp_c = 20.0 + min(t, 100.0) * 0.1
+        p = 80_000.0 * (temp_c + 273.15) / 293.15 + (2500.0 if t >= 150.0 else 0.0)
+        bus.publish(InternalSample(t, p, temp_c, 30.0))
+
+    got = _run(run_virtual, 200, step)
+    assert all(not s.emergency for s in got if s.time_s < 150.0)
+    hit = first(got, "emergency")
+    assert hit is not None and 150.0 <= hit.time_s <= 154.0
+    assert hit.rule == "leak_gas_law" and "25.0 mbar above" in hit.reason
+
+
+def test_too_little_energy_aborts_and_stays_aborted(run_virtual: RunVirtual) -> None:
+    def step(bus: Bus, t: float) -> None:
+        diving(bus, t)
+        left = 80.0 if t < 50.0 or t > 100.0 else 30.0
+        bus.publish(BatteryState(t, 12.0, 12.0, 12.0, 12.0, 12.0, left))
+
+    context = SafetyContext(energy_needed_wh=lambda now: 50.0)
+    got = _run(run_virtual, 130, step, context)
+    hit = first(got, "abort")
+    assert hit is not None and 50.0 <= hit.time_s <= 54.0
+    assert hit.rule == "energy" and "30 Wh left" in hit.reason and not hit.emergency
+    assert all(s.action == "abort" for s in got if s.time_s >= hit.time_s)  # latched
+
+
+def test_an_emergency_outranks_an_abort(run_virtual: RunVirtual) -> None:
+    def step(bus: Bus, t: float) -> None:
+        diving(bus, t)
+        bus.publish(BatteryState(t, 12.0, 12.0, 12.0, 12.0, 12.0, 10.0))
+        bus.publish(InternalSample(t, 80_000.0, 20.0, 90.0 if t >= 20.0 else 30.0))
+
+    got = _run(run_virtual, 40, step, SafetyContext(energy_needed_wh=lambda now: 50.0))
+    assert got[5].action == "abort"
+    assert got[-1].action == "emergency" and got[-1].rule == "leak_humidity"
+
+
+def test_a_float_resting_on_the_bottom_aborts_unless_landing_is_allowed(
+    run_virtual: RunVirtual,
+) -> None:
+    def step(bus: Bus, t: float) -> None:
+        bus.publish(_control(t))
+        landed = t >= 30.0  # the pilot finds the float resting on the bottom
+        estimate = _estimate(t, 12.0 if landed else t * 0.4, 0.0 if landed else 0.4)
+        bus.publish(replace(estimate, grounded=landed))
+
+    got = _run(run_virtual, 70, step)
+    hit = first(got, "abort")
+    assert hit is not None and 50.0 <= hit.time_s <= 53.0 and hit.rule == "seafloor"
+    landed = _run(run_virtual, 70, step, SafetyContext(landing_allowed=lambda: True))
+    assert all(s.action == "" for s in landed)
+
+
+def test_a_stalled_control_loop_is_an_emergency_the_arbiter_issues(
+    run_virtual: RunVirtual,
+) -> None:
+    out: list[object] = []
+    arbiter = Arbiter(out.append, at_surface=lambda: False)
+
+    def step(bus: Bus, t: float) -> None:
+        if t < 20.0:  # control requests through the arbiter, then stalls
+            arbiter.piston(_control(t))
+        bus.publish(_estimate(t, 10.0))
+
+    got = _run(run_virtual, 40, step, SafetyContext(arbiter=arbiter))
+    hit = first(got, "emergency")
+    assert hit is not None and 25.0 <= hit.time_s <= 27.0 and hit.rule == "control_stalled"
+    emergencies = [c for c in out if isinstance(c, PistonCommand) and c.mode == "emergency"]
+    assert emergencies and emergencies[0].time_s == hit.time_s
+    assert len(emergencies) >= 12  # again at every verdict, with nobody else commanding
+
+
+def test_a_silent_optional_sensor_is_a_warning_that_clears(run_virtual: RunVirtual) -> None:
+    def step(bus: Bus, t: float) -> None:
+        diving(bus, t)
+        if not 20.0 <= t < 40.0:
+            bus.publish(InternalSample(t, 80_000.0, 20.0, 30.0))
+
+    got = _run(run_virtual, 60, step, SafetyContext(silence_s={"internal_sensor": 3.0}))
+    warned = [s for s in got if s.action == "warn"]
+    assert warned and 22.0 <= warned[0].time_s <= 24.0
+    assert "internal_sensor silent" in warned[0].warnings
+    assert warned[-1].time_s < 41.0 and got[-1].action == ""
+
+
+def test_a_silent_power_board_aborts(run_virtual: RunVirtual) -> None:
+    def step(bus: Bus, t: float) -> None:
+        diving(bus, t)
+        if t < 10.0:
+            bus.publish(BatteryState(t, 12.0, 12.0, 12.0, 12.0, 12.0, 200.0))
+
+    got = _run(run_virtual, 60, step, SafetyContext(silence_s={"power": 30.0}))
+    hit = first(got, "abort")
+    assert hit is not None and 39.0 <= hit.time_s <= 42.0 and hit.rule == "power_silent"
+
+
+def test_a_mission_overrun_under_water_is_an_emergency(run_virtual: RunVirtual) -> None:
+    got = _run(run_virtual, 120, diving, SafetyContext(mission_end_s=30.0))
+    hit = first(got, "emergency")
+    assert hit is not None and 90.0 <= hit.time_s <= 93.0 and hit.rule == "mission_overrun"
+
+
+def test_no_gnss_fix_at_the_surface_warns_until_one_comes(run_virtual: RunVirtual) -> None:
+    def step(bus: Bus, t: float) -> None:
+        bus.publish(PistonCommand(t, 0, 0.0, 0.0, "surface"))
+        bus.publish(_estimate(t, 0.1))
+        if t >= 150.0:
+            bus.publish(GnssFix(t, "", 48.2, -3.0, 1, 8, 0.9, 0.0, 0.0))
+        else:
+            bus.publish(GnssFix(t, "", math.nan, math.nan, 0, 0, 99.0, 0.0, 0.0))
+
+    got = _run(run_virtual, 170, step)
+    warned = [s for s in got if "no GNSS fix" in s.warnings]
+    assert warned and 100.0 <= warned[0].time_s <= 103.0
+    assert warned[-1].time_s <= 151.0 and got[-1].warnings == ""
+
+
+def test_a_recorder_that_cannot_write_is_a_warning(run_virtual: RunVirtual) -> None:
+    def step(bus: Bus, t: float) -> None:
+        diving(bus, t)
+        if t == 10.0:
+            bus.publish(DeviceHealth(t, "recorder", False, "write error: No space left"))
+
+    got = _run(run_virtual, 20, step)
+    assert got[-1].action == "warn" and "No space left" in got[-1].warnings
+    assert not any(s.emergency for s in got)
+
+
+def test_a_switched_off_rule_does_not_fire(run_virtual: RunVirtual) -> None:
+    limits = replace(LIMITS, disabled=frozenset({"mission_overrun"}))
+    got = _run(run_virtual, 120, diving, SafetyContext(mission_end_s=30.0), limits)
+    assert all(s.action == "" for s in got)
