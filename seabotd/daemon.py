@@ -30,7 +30,7 @@ from seabotd.drivers.gnss import run_gnss
 from seabotd.drivers.i2c import HealthReporter, init_until_ready
 from seabotd.drivers.icm20948 import run_imu
 from seabotd.drivers.piston import KEEP_REFERENCE, run_piston
-from seabotd.drivers.power import run_power
+from seabotd.drivers.power import led_pattern, run_power
 from seabotd.drivers.serial import ByteStream
 from seabotd.drivers.spi import SpiDevice
 from seabotd.drivers.thrusters import run_thrusters
@@ -439,6 +439,10 @@ async def run_daemon(
             and mission.waypoint[sp.waypoint].seafloor
         )
 
+    def led() -> int:
+        status = bus.latest(SafetyStatus)
+        return led_pattern(status is not None and status.emergency, not submerged())
+
     safety_context = SafetyContext(
         mission_end_s=mission_end_s,
         energy_needed_wh=energy_need(cfg, mission_end_s),
@@ -505,7 +509,7 @@ async def run_daemon(
                 run_water_temperature(bus, i2c, cfg.water_temperature), name="water_temperature"
             )
             tg.create_task(
-                run_power(bus, i2c, cfg.power, cfg.float.battery_capacity_wh, loops_alive),
+                run_power(bus, i2c, cfg.power, cfg.float.battery_capacity_wh, loops_alive, led=led),
                 name="power",
             )
             tg.create_task(run_thrusters(bus, i2c, cfg.thrusters), name="thrusters")

@@ -296,12 +296,28 @@ class PowerBoard:
 # ---------------------------------------------------------------- frontend
 
 
+EMERGENCY_FLASHES = 5
+"""The LED's pattern after an emergency (at the surface or not: it is seen once up)."""
+SURFACE_FLASHES = 2
+"""The LED's pattern at the surface: a boat can find the float at night."""
+
+
+def led_pattern(emergency: bool, at_surface: bool) -> int:
+    """The LED flash count the float shows: 0 (off, under water: it saves power and
+    nobody sees it), `SURFACE_FLASHES` at the surface, `EMERGENCY_FLASHES` after an
+    emergency."""
+    if emergency:
+        return EMERGENCY_FLASHES
+    return SURFACE_FLASHES if at_surface else 0
+
+
 async def run_power(
     bus: Bus,
     i2c: I2CBus,
     cfg: PowerConfig,
     capacity_wh: float,
     alive: Callable[[], bool] = lambda: True,
+    led: Callable[[], int] | None = None,
 ) -> None:
     """Publish `BatteryState` every `cfg.period_s` on the shared `SensorFrontend`,
     feeding the board's watchdog.
@@ -316,11 +332,15 @@ async def run_power(
     Every read feeds the board's watchdog, so nothing is read while `alive()` is False:
     the board then power-cycles the Pi after `cfg.watchdog_min` minutes. This is logged
     once when it starts and once when `alive()` comes back.
+
+    `led()` gives the LED's flash count (`led_pattern`); each period the board is told
+    when it changed (0: the LED off).
     """
     board = PowerBoard(i2c, cfg)
     cells = cfg.cells_per_pack
     version: int | None = None
     starving = False
+    shown: int | None = None
 
     async def init() -> None:
         nonlocal version
@@ -328,7 +348,12 @@ async def run_power(
         await board.set_watchdog(cfg.watchdog_min)
 
     async def measure() -> tuple[float, float, float, float]:
+        nonlocal shown
         block, read_version = await board.sample()
+        want = led() if led is not None else None
+        if want is not None and want != shown:
+            await (board.flash(want) if want > 0 else board.led(False))
+            shown = want
         try:
             if read_version != version:
                 raise ProtocolError(

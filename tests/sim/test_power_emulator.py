@@ -13,9 +13,12 @@ import pytest
 from seabotd.bus import Bus
 from seabotd.config import PowerConfig
 from seabotd.drivers.power import (
+    EMERGENCY_FLASHES,
+    SURFACE_FLASHES,
     PowerBoard,
     decode_voltages,
     encode_voltages,
+    led_pattern,
     remaining_energy_wh,
     run_power,
 )
@@ -242,6 +245,7 @@ def run_frontend(
     battery: Callable[[], Sequence[float]] | None = None,
     faults: Windows | None = None,
     alive: Callable[[float], bool] = lambda t: True,
+    led: Callable[[], int] | None = None,
 ) -> Run:
     cfg = cfg or PowerConfig(period_s=1.0)
 
@@ -253,7 +257,9 @@ def run_frontend(
         sub = bus.subscribe(BatteryState, DeviceHealth, maxsize=1_000_000)
         i2c = EmulatedI2CBus({ADDRESS: emu})
         async with asyncio.TaskGroup() as tg:
-            task = tg.create_task(run_power(bus, i2c, cfg, CAPACITY_WH, lambda: alive(loop.time())))
+            task = tg.create_task(
+                run_power(bus, i2c, cfg, CAPACITY_WH, lambda: alive(loop.time()), led=led)
+            )
             await script(bus, run)
             task.cancel()
         for m in sub.drain():
@@ -379,3 +385,28 @@ def test_start_retries_while_the_board_nacks(run_virtual: RunVirtual) -> None:
     assert run.health[1].time_s == 4.0
     assert run.states[0].time_s == 4.0
     assert run.emu.watchdog_min == 9
+
+
+def test_the_led_follows_the_float(run_virtual: RunVirtual) -> None:
+    """Off under water, the surface pattern up, the emergency pattern after one; written
+    to the board only when it changes."""
+    phase = {"emergency": False, "up": True}
+
+    async def script(bus: Bus, run: Run) -> None:
+        await asyncio.sleep(2.5)
+        shown.append((run.emu.flash_on, run.emu.flash_count))
+        phase["up"] = False
+        await asyncio.sleep(2.0)
+        shown.append((run.emu.flash_on, run.emu.flash_count))
+        phase["emergency"] = True
+        await asyncio.sleep(2.0)
+        shown.append((run.emu.flash_on, run.emu.flash_count))
+
+    shown: list[tuple[bool, int]] = []
+    run = run_frontend(
+        run_virtual, script, led=lambda: led_pattern(phase["emergency"], phase["up"])
+    )
+    assert shown[0] == (True, SURFACE_FLASHES)
+    assert shown[1][0] is False
+    assert shown[2] == (True, EMERGENCY_FLASHES)
+    assert len(run.states) >= 6  # the battery readings go on
