@@ -376,6 +376,10 @@ class ThrustersConfig(Section):
     command_stale_s: float = Field(2.0, ge=0.1, le=2.5)
     """A running command not renewed this long stops the thrusters (navigation renews
     it at 2 Hz): the board's watchdog is fed only while navigation is alive."""
+    power_w: float = Field(30.0, ge=0, le=10_000)
+    """Electrical power of one thruster at full effort (for `mission check`)."""
+    cruise_speed_m_s: float = Field(0.4, gt=0, le=10)
+    """The float's speed over water under its thrusters (for `mission check`)."""
 
 
 class GnssConfig(Section):

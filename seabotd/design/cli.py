@@ -70,9 +70,20 @@ def format_mission_check(check: MissionCheck, mission_path: Path, source: str) -
             else "predicted duration: unbounded (the float cannot surface)"
         ),
         f"predicted energy: {check.predicted_energy_wh:.3f} Wh (piston "
-        f"{check.piston_energy_wh:.3f} Wh, electronics {check.electronics_energy_wh:.3f} Wh) "
-        f"of {check.battery_capacity_wh:g} Wh",
+        f"{check.piston_energy_wh:.3f} Wh, electronics {check.electronics_energy_wh:.3f} Wh"
+        + (f", thrusters {check.thruster_energy_wh:.3f} Wh" if check.gotos else "")
+        + f") of {check.battery_capacity_wh:g} Wh, {check.battery_left_wh:.1f} Wh left at the end",
     ]
+    for g in check.gotos:
+        where = (
+            "from where the float surfaces (not known before the dive)"
+            if math.isnan(g.distance_m)
+            else f"{g.distance_m:.0f} m from the previous target"
+        )
+        lines.append(
+            f"goto of waypoint {g.waypoint}: {where}, up to {g.drive_s:.0f} s of thrusters, "
+            f"{g.energy_wh:.3f} Wh"
+        )
     lines.append(_arrivals_line(check))
     if check.iridium_sessions:
         lines.append(

@@ -56,6 +56,7 @@ RULES = {
     "unsettled": "the float arrives but does not settle before the stop ends (warning)",
     "temperature_window": "a temperature mode's window reaches above the transition depth",
     "temperature_mode": "the depth of a temperature mode depends on the water (warning)",
+    "goto_time": "a goto's target is farther than its time limit at the cruise speed (warning)",
 }
 """The rule ids of `Finding.rule`: stable, for scripts reading `--json`."""
 
@@ -95,6 +96,13 @@ class MissionCheck:
     iridium_credits: int = 0
     """What their MO messages cost (50-byte credits), when each gets through once;
     MT messages received cost more (one credit per 50 bytes)."""
+    thruster_energy_wh: float = 0.0
+    gotos: tuple[GotoLeg, ...] = ()
+
+    @property
+    def battery_left_wh(self) -> float:
+        """What the battery should hold at the end (of a full charge)."""
+        return self.battery_capacity_wh - self.predicted_energy_wh
 
     @property
     def violations(self) -> tuple[str, ...]:
@@ -130,7 +138,71 @@ class MissionCheck:
             ],
             "iridium_sessions": self.iridium_sessions,
             "iridium_credits": self.iridium_credits,
+            "thruster_energy_wh": self.thruster_energy_wh,
+            "battery_left_wh": num(self.battery_left_wh),
+            "gotos": [
+                {
+                    "waypoint": g.waypoint,
+                    "distance_m": num(g.distance_m),
+                    "drive_s": g.drive_s,
+                    "energy_wh": g.energy_wh,
+                }
+                for g in self.gotos
+            ],
         }
+
+
+@dataclass(frozen=True, slots=True)
+class GotoLeg:
+    """A surface waypoint's drive to its GNSS target, as `mission check` counts it."""
+
+    waypoint: int
+    distance_m: float
+    """From the previous target (NaN for the first: where the float surfaces is not
+    known before the dive)."""
+    drive_s: float
+    """The thrusters' time: the distance at `[thrusters] cruise_speed_m_s`, at most the
+    time limit (all of it when the distance is unknown)."""
+    energy_wh: float
+
+
+def goto_legs(mission: Mission, cfg: Config) -> tuple[tuple[GotoLeg, ...], list[Finding]]:
+    """Each goto's distance (WGS84 geodesic from the previous target), thruster time and
+    energy (both thrusters at `[navigation] forward_effort`), and a warning when the
+    target cannot be reached within its time limit at the cruise speed."""
+    from geographiclib.geodesic import Geodesic
+
+    th, effort = cfg.thrusters, cfg.navigation.forward_effort
+    legs: list[GotoLeg] = []
+    findings: list[Finding] = []
+    previous: tuple[float, float] | None = None
+    for i, wp in enumerate(mission.waypoint):
+        goto = wp.goto
+        if goto is None:
+            continue
+        limit = min(goto.time_limit_s or wp.duration_s, wp.duration_s)
+        if previous is None:
+            distance, drive = math.nan, limit
+        else:
+            line = Geodesic.WGS84.Inverse(previous[0], previous[1], goto.lat_deg, goto.lon_deg)
+            distance = float(line["s12"])
+            need = max(0.0, distance - goto.radius_m) / th.cruise_speed_m_s
+            drive = min(need, limit)
+            if need > limit:
+                findings.append(
+                    Finding(
+                        i,
+                        "goto_time",
+                        f"waypoint {i} ({wp.depth_m:g} m): its target is {distance:.0f} m from "
+                        f"the previous one: {need:.0f} s at {th.cruise_speed_m_s:g} m/s, more "
+                        f"than its {limit:.0f} s (without current)",
+                        "warning",
+                    )
+                )
+        energy = 2.0 * th.power_w * effort * drive / 3600.0
+        legs.append(GotoLeg(i, distance, drive, energy))
+        previous = (goto.lat_deg, goto.lon_deg)
+    return tuple(legs), findings
 
 
 COARSE_REL_TOL = 0.2
@@ -318,9 +390,24 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
             )
         )
     sessions, credits = iridium_sessions(mission, cfg)
+    gotos, goto_findings = goto_legs(mission, cfg)
+    thruster_wh = sum(g.energy_wh for g in gotos)
+    if thruster_wh > 0.0 and not exhausted and total_wh <= capacity < total_wh + thruster_wh:
+        findings.append(
+            Finding(
+                None,
+                "battery",
+                f"battery exhausted by the thrusters: {total_wh + thruster_wh:.4g} Wh needed, "
+                f"capacity {capacity:g} Wh",
+            )
+        )
+    findings.extend(goto_findings)
+    total_wh += thruster_wh
     return MissionCheck(
         iridium_sessions=sessions,
         iridium_credits=credits,
+        thruster_energy_wh=thruster_wh,
+        gotos=gotos,
         findings=tuple(findings),
         predicted_duration_s=duration_s,
         predicted_energy_wh=total_wh,

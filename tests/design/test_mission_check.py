@@ -515,6 +515,9 @@ def test_json_keeps_its_keys_and_adds_the_waypoints() -> None:
         "waypoints",
         "iridium_sessions",
         "iridium_credits",
+        "thruster_energy_wh",
+        "battery_left_wh",
+        "gotos",
     ]
     assert data["violations"] == list(check.violations)
     assert all(isinstance(v, str) for v in data["violations"])
@@ -774,3 +777,59 @@ def test_a_temperature_stop_too_short_to_reach_depth_m_is_refused() -> None:
         ("temperature_mode", "warning"),
         ("unreachable", "violation"),
     ]
+
+
+def test_gotos_count_their_distance_thruster_time_and_energy() -> None:
+    """Two surface targets 0.01 deg of latitude apart (1112 m on WGS84): the first one's
+    distance is unknown before the dive (its whole time limit is counted), the second
+    is 1112 m away, which 300 s at 0.4 m/s cannot cover (a warning); both thrusters at
+    full effort draw 2 x 30 W."""
+    from seabotd.design.mission_check import check_mission
+
+    mission = parse_mission(
+        {
+            "version": 2,
+            "start": "now",
+            "step": [
+                {"depth_m": 0.0, "duration_s": 600, "goto": {"lat_deg": 48.2, "lon_deg": -3.0}},
+                {"depth_m": 5.0, "duration_s": 600},
+                {"depth_m": 0.0, "duration_s": 300, "goto": {"lat_deg": 48.21, "lon_deg": -3.0}},
+            ],
+        }
+    )
+    check = check_mission(mission, Config())
+    first, second = check.gotos
+    assert (first.waypoint, math.isnan(first.distance_m), first.drive_s) == (0, True, 600.0)
+    assert second.waypoint == 2 and second.distance_m == pytest.approx(1111.9, abs=0.5)
+    assert second.drive_s == 300.0
+    assert check.thruster_energy_wh == pytest.approx(60.0 * 900.0 / 3600.0)
+    without = check_mission(
+        mission.model_copy(
+            update={"waypoint": [w.model_copy(update={"goto": None}) for w in mission.waypoint]}
+        ),
+        Config(),
+    )
+    assert check.predicted_energy_wh == pytest.approx(without.predicted_energy_wh + 15.0)
+    assert check.battery_left_wh == pytest.approx(226.0 - check.predicted_energy_wh)
+    assert [f.rule for f in check.findings if f.severity == "warning"] == ["goto_time"]
+    assert check.ok
+    data = check.to_json()
+    assert data["gotos"][0]["distance_m"] is None and data["thruster_energy_wh"] == 15.0
+
+
+def test_a_target_within_reach_has_no_warning() -> None:
+    from seabotd.design.mission_check import check_mission
+
+    mission = parse_mission(
+        {
+            "version": 2,
+            "start": "now",
+            "step": [
+                {"depth_m": 0.0, "duration_s": 600, "goto": {"lat_deg": 48.2, "lon_deg": -3.0}},
+                {"depth_m": 0.0, "duration_s": 600, "goto": {"lat_deg": 48.201, "lon_deg": -3.0}},
+            ],
+        }
+    )
+    check = check_mission(mission, Config())
+    assert check.gotos[1].drive_s == pytest.approx((111.2 - 5.0) / 0.4, abs=2.0)
+    assert not check.warnings
