@@ -458,6 +458,15 @@ def _key_and_counter(
 
 def _failed(result: RunResult | None, code: int) -> int:
     """After the log and the summary: the cause when the mission did not run as planned."""
+    if result is not None and result.sleeping_until is not None:
+        from seabotd.daemon import SLEEP_CUT_DELAY_S
+
+        print(
+            f"seabotd: asleep until {result.sleeping_until.isoformat()}: the power board "
+            f"cuts the power in {SLEEP_CUT_DELAY_S} s and wakes the float then",
+            file=sys.stderr,
+        )
+        return code
     if result is None or result.failure is None:
         return code
     print(f"seabotd: mission failed: {result.failure}", file=sys.stderr)

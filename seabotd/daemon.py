@@ -42,7 +42,6 @@ from seabotd.messages import (
     DepthSetpoint,
     GnssFix,
     NavigationResult,
-    PistonCommand,
     PistonState,
     PressureSample,
     SafetyStatus,
@@ -76,6 +75,8 @@ class RunResult:
     """Why the mission did not run as planned (an emergency, a device, a rule): exit 1."""
     failure_is_preflight: bool = False
     """The float refused to dive (the preflight checks): the mission never started."""
+    sleeping_until: datetime | None = None
+    """The float asked the power board to cut its power and wake it then (UTC)."""
 
 
 _log = logging.getLogger("seabotd.daemon")
@@ -386,13 +387,16 @@ async def run_daemon(
     i2c, utc = hardware.i2c, hardware.utc
     simulated = hardware.simulated
 
+    arbiter = Arbiter(bus.publish, at_surface=lambda: not submerged())
+
     def loops_alive() -> bool:
-        """Control and safety are still publishing: the power board's watchdog may be fed."""
+        """Control (its own requests, not the arbiter's emergency commands) and safety
+        are still publishing: the power board's and systemd's watchdogs may be fed."""
         now = loop.time()
-        cmd, status = bus.latest(PistonCommand), bus.latest(SafetyStatus)
+        request_s, status = arbiter.last_request_s, bus.latest(SafetyStatus)
         # Before their first message of this run they are starting (each start is
         # bounded); a message of the mission before says nothing of these loops.
-        return (cmd is None or cmd.time_s < t0 or now - cmd.time_s <= LOOPS_ALIVE_S) and (
+        return (request_s < t0 or now - request_s <= LOOPS_ALIVE_S) and (
             status is None or status.time_s < t0 or now - status.time_s <= LOOPS_ALIVE_S
         )
 
@@ -427,7 +431,6 @@ async def run_daemon(
             log_path, cfg.float_id, cfg.recorder, utc.utc_ns, durable=not simulated, clock=loop.time
         )
     limits, surfacing = safety_rules(cfg, mission)
-    arbiter = Arbiter(bus.publish, at_surface=lambda: not submerged())
     mission_end_s = start_loop + plan.duration_s + surfacing.ascent_s
 
     def landing_allowed() -> bool:
@@ -467,7 +470,11 @@ async def run_daemon(
                 progress,
                 # Idle, an emergency does not end the period: the float stays up, latched.
                 emergency_surfaced_s=math.inf if idle else cfg.safety.surfaced_s,
-                replacement=(lambda: bool(desk.pending)) if desk is not None else None,
+                replacement=(
+                    (lambda: bool(desk.pending) or desk.sleep_until is not None)
+                    if desk is not None
+                    else None
+                ),
                 alpha_m=cfg.control.alpha_m,
             )
         )
@@ -535,6 +542,8 @@ async def run_daemon(
                     latched,
                     safety_context,
                     aborted,
+                    # Idle at the surface there is no mission to give up: aborts warn.
+                    abortable=not idle,
                 ),
                 name="safety",
             )
@@ -620,6 +629,44 @@ def _with_overrides(cfg: Config, overrides: dict[str, float]) -> Config:
         return cfg
 
 
+SLEEP_CUT_DELAY_S = 30
+"""The power board cuts the power this long after the sleep request (the daemon stops
+meanwhile: its log closed, its state written)."""
+
+
+async def _go_to_sleep(
+    cfg: Config, hardware: Hardware, bus: Bus, until: datetime, keeper: StateKeeper | None
+) -> bool:
+    """Ask the power board to cut the power and wake the float at `until`; False (and
+    why, logged) when it cannot: the float then goes on serving."""
+    from seabotd.drivers.power import WAKEUP_MAX_S, PowerBoard
+    from seabotd.errors import DeviceError
+    from seabotd.iridium.task import sleep_problem
+
+    problem = sleep_problem(until, hardware.utc.now(), bus.latest(SafetyStatus))
+    if problem is not None:
+        _log.error("not sleeping until %s: %s", until.isoformat(), problem)
+        return False
+    wake_s = int((until - hardware.utc.now()).total_seconds()) - SLEEP_CUT_DELAY_S
+    if keeper is not None:
+        keeper.save(asleep_until=until.isoformat().replace("+00:00", "Z"))
+    try:
+        await PowerBoard(hardware.i2c, cfg.power).request_sleep(
+            min(max(wake_s, 0), WAKEUP_MAX_S), SLEEP_CUT_DELAY_S
+        )
+    except (DeviceError, TimeoutError) as exc:
+        _log.error("not sleeping until %s: the power board did not take it: %s", until, exc)
+        if keeper is not None:
+            keeper.save(asleep_until="")
+        return False
+    _log.warning(
+        "sleeping until %s: the power board cuts the power in %d s and wakes the float then",
+        until.isoformat(),
+        SLEEP_CUT_DELAY_S,
+    )
+    return True
+
+
 async def run_missions(
     cfg: Config,
     mission: Mission | None,
@@ -668,6 +715,11 @@ async def run_missions(
         kept = resume or FloatState(emergency=latched)
         rho_g = cfg.float.water_density_kg_m3 * cfg.float.gravity_m_s2
         keeper = StateKeeper(state, kept, hardware.utc.now, snapshot, rho_g)
+        if keeper.state.asleep_until:
+            # Never put back to sleep at start: the clock may not know UTC yet, and a
+            # float that sleeps on a wrong clock may never wake.
+            _log.warning("awake (it was asked to sleep until %s)", keeper.state.asleep_until)
+            keeper.save(asleep_until="")
     desk = MissionDesk() if spool is None else spool.desk
     spool_task = None
     if spool is not None:
@@ -753,6 +805,19 @@ async def run_missions(
                     # it waits in running/, and is over now.
                     spool.finish_interrupted(resumed=False)
             current = None
+            if desk.sleep_until is not None:
+                until, desk.sleep_until = desk.sleep_until, None
+                if await _go_to_sleep(cfg, hardware, bus, until, keeper):
+                    results.append(
+                        RunResult(
+                            mcap_path=result.mcap_path,
+                            summary=None,
+                            sim_time_s=0.0,
+                            wall_time_s=0.0,
+                            sleeping_until=until,
+                        )
+                    )
+                    break
             if result.failure in (None, RECALLED, REPLACED):
                 current = desk.take()
                 run_cfg = _with_overrides(cfg, desk.overrides)

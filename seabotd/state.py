@@ -77,6 +77,8 @@ class FloatState:
     """The latched emergency's reason ('' when none)."""
     aborted: str = ""
     """Why safety gave this mission up ('' when it did not): a restart surfaces at once."""
+    asleep_until: str = ""
+    """The UTC the float asked the power board to wake it at ('' when not asleep)."""
     piston_ticks: int = -1
     """The piston board's count (-1: unknown)."""
     surface_pa: float = math.nan

@@ -83,6 +83,27 @@ class DiveLog:
     last_refusal: MtRefusal = MtRefusal.NONE
 
 
+MIN_SLEEP_S = 120.0
+"""A sleep shorter than this is not worth the power cut (and the restart after it)."""
+
+
+def sleep_problem(until: datetime, now: datetime, safety: SafetyStatus | None) -> str | None:
+    """Why the float cannot sleep until `until` (UTC), or None: not with an emergency
+    latched (it stays up, found and reporting), and within what the power board's
+    wake-up countdown can count."""
+    from seabotd.drivers.power import WAKEUP_MAX_S
+
+    if safety is not None and safety.emergency:
+        return "an emergency is latched: the float stays awake at the surface"
+    left_s = (until - now).total_seconds()
+    if not MIN_SLEEP_S <= left_s <= WAKEUP_MAX_S:
+        return (
+            f"it is {left_s:.0f} s away, outside {MIN_SLEEP_S:.0f} s..{WAKEUP_MAX_S} s "
+            "(the power board's wake-up countdown)"
+        )
+    return None
+
+
 def telemetry(
     utc: datetime,
     fix: GnssFix | None,
@@ -354,14 +375,22 @@ class IridiumTask:
                 self._refuse(MtRefusal.MISSION_REFUSED, str(exc))
                 return
         elif isinstance(command, SleepUntil):
-            self._refuse(MtRefusal.UNSUPPORTED, "sleep until: the board's sleep is not driven")
-            return
+            problem = sleep_problem(
+                command.until, self.hardware.utc.now(), self.bus.latest(SafetyStatus)
+            )
+            if problem is not None:
+                cause = MtRefusal.UNSUPPORTED if "emergency" in problem else MtRefusal.OUT_OF_BOUNDS
+                self._refuse(cause, f"sleep until {command.until.isoformat()}: {problem}")
+                return
         await asyncio.to_thread(self.counters.save, mt.counter)
         self.log.last_mt_counter = mt.counter
         loop_time = asyncio.get_running_loop().time()
         _log.warning("MT %d accepted: %s", mt.counter, type(command).__name__)
         if mission is not None:
             self.desk.pending.append(mission)
+            return
+        if isinstance(command, SleepUntil):
+            self.desk.sleep_until = command.until
             return
 
         def order(name: str, key: str = "", value: float = math.nan) -> None:

@@ -153,6 +153,9 @@ class MissionDesk:
     pending: list[Mission] = field(default_factory=list)
     overrides: dict[str, float] = field(default_factory=dict)
     """Parameters set by command that take effect from the next mission."""
+    sleep_until: datetime | None = None
+    """A sleep through the power board asked by command: taken at the next safe point
+    (the surface), instead of the next mission."""
 
     def take(self) -> Mission | None:
         return self.pending.pop(0) if self.pending else None

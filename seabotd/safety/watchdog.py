@@ -356,11 +356,13 @@ async def run_safety(
     latched: str = "",
     context: SafetyContext | None = None,
     aborted_before: str = "",
+    abortable: bool = True,
 ) -> None:
     """`latched`: an emergency raised before a restart (the state), latched from the
     start until a command clears it; `aborted_before`: why this mission was aborted
     before a restart (it stays aborted). `context`: the mission and float the rules
-    need beyond the bus, and the arbiter every verdict goes to."""
+    need beyond the bus, and the arbiter every verdict goes to. Not `abortable` (an idle
+    period at the surface: there is no mission to give up), an abort is a warning."""
     loop = asyncio.get_running_loop()
     ctx = context or SafetyContext()
     watched: Subscription[
@@ -407,11 +409,12 @@ async def run_safety(
                 if first is not None:
                     reason, rule = first.cause, first.rule
                     _log.error("emergency ascent: %s", reason)
-            if reason is None and aborted is None:
+            if reason is None and aborted is None and abortable:
                 aborted = next((f for f in findings if f.action == Action.ABORT), None)
                 if aborted is not None:
                     _log.error("mission aborted, surfacing: %s", aborted.cause)
-            warnings = {f.rule: f.cause for f in findings if f.action == Action.WARN}
+            warned_as = (Action.WARN,) if abortable else (Action.WARN, Action.ABORT)
+            warnings = {f.rule: f.cause for f in findings if f.action in warned_as}
             for key, cause in warnings.items():
                 if warned.get(key) is None:
                     _log.warning("safety warning: %s", cause)

@@ -9,7 +9,7 @@ import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from datetime import datetime
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +23,7 @@ from seabotd.iridium.codec import (
     NewMission,
     Phase,
     SetParameters,
+    SleepUntil,
     Surface,
     decode_telemetry,
     encode_mt,
@@ -246,6 +247,55 @@ def test_an_mt_surface_ends_the_mission_at_once(run_virtual: RunVirtual) -> None
     assert [o.command for o in r.orders] == ["surface"]
 
 
+SIM_START = datetime(2026, 12, 17, 8, 0, tzinfo=UTC)
+
+
+def test_an_mt_sleep_puts_the_float_to_sleep_through_the_power_board(
+    run_virtual: RunVirtual,
+) -> None:
+    """At the first surface leg's session an MT asks the float to sleep until 10:00: it
+    leaves the mission at that safe point, asks the power board to cut its power 30 s
+    later and to wake it at 10:00, and the run ends asleep (exit 0)."""
+    until = SIM_START + timedelta(hours=2)
+
+    def queue(world: SimWorld) -> None:
+        assert world.modem is not None
+        world.modem.gateway.queue_mt(encode_mt(SleepUntil(until), KEY, 4))
+
+    cfg = Config.model_validate({"sim": {"start_utc": "2026-12-17T08:00:00Z"}})
+    r = run(run_virtual, THREE_LEGS, cfg=cfg, before=queue)
+    last = r.results[-1]
+    assert last.sleeping_until == until and last.failure is None
+    power = r.world.power
+    assert power.sleep_requested
+    # Asked at the first session (within the first surface leg), woken at 10:00.
+    asleep_s = max(t for t, _, _ in r.track)
+    assert asleep_s < 300.0
+    assert power.wakeup_s == pytest.approx(7200.0 - asleep_s - 30.0, abs=2.0)
+    assert r.world.physics.z < 0.1  # it never dived
+
+
+@pytest.mark.parametrize(
+    ("offset", "why"),
+    [(timedelta(seconds=30), "outside 120 s"), (timedelta(days=30), "outside 120 s..921599 s")],
+    ids=["too soon", "beyond the countdown"],
+)
+def test_an_mt_sleep_the_board_cannot_count_is_refused_and_named(
+    run_virtual: RunVirtual, offset: timedelta, why: str, caplog: pytest.LogCaptureFixture
+) -> None:
+    def queue(world: SimWorld) -> None:
+        assert world.modem is not None
+        world.modem.gateway.queue_mt(encode_mt(SleepUntil(SIM_START + offset), KEY, 4))
+
+    cfg = Config.model_validate({"sim": {"start_utc": "2026-12-17T08:00:00Z"}})
+    r = run(run_virtual, THREE_LEGS, cfg=cfg, before=queue)
+    assert r.results[-1].sleeping_until is None and r.results[-1].failure is None
+    assert not r.world.power.sleep_requested
+    second = decode_telemetry(r.world.modem.gateway.mo[1].payload)
+    assert second.last_mt_refusal == MtRefusal.OUT_OF_BOUNDS
+    assert why in caplog.text
+
+
 def test_a_modem_on_a_pty_as_a_real_one_on_a_serial_port(
     run_virtual: RunVirtual, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -257,10 +307,21 @@ def test_a_modem_on_a_pty_as_a_real_one_on_a_serial_port(
     next_file.write_text(
         'version = 1\nstart = "now"\n[[waypoint]]\ndepth_m = 1.5\nduration_s = 500\n'
     )
-    assert iridium_main(
-        ["encode-mission", str(next_file), "--key-file", str(key_file), "--counter", "9",
-         "--out", str(tmp_path / "next.sbd")]
-    ) == 0
+    assert (
+        iridium_main(
+            [
+                "encode-mission",
+                str(next_file),
+                "--key-file",
+                str(key_file),
+                "--counter",
+                "9",
+                "--out",
+                str(tmp_path / "next.sbd"),
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     short = mission((0.0, 120), (1.0, 500), (0.0, 120))
     with PtyModem() as modem:

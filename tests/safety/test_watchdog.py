@@ -50,6 +50,7 @@ def _run(
     step: Step,
     context: SafetyContext | None = None,
     limits: SafetyLimits = LIMITS,
+    abortable: bool = True,
 ) -> list[SafetyStatus]:
     """Run the safety task for `seconds`, calling `step(bus, t)` every second first."""
 
@@ -59,7 +60,7 @@ def _run(
         statuses = bus.subscribe(SafetyStatus, maxsize=100_000)
         ctx = context or SafetyContext()
         task = asyncio.create_task(
-            run_safety(bus, limits, SurfacingMonitor(30.0, 300.0), context=ctx)
+            run_safety(bus, limits, SurfacingMonitor(30.0, 300.0), context=ctx, abortable=abortable)
         )
         for _ in range(seconds):
             step(bus, loop.time())
@@ -217,3 +218,20 @@ def test_a_switched_off_rule_does_not_fire(run_virtual: RunVirtual) -> None:
     limits = replace(LIMITS, disabled=frozenset({"mission_overrun"}))
     got = _run(run_virtual, 120, diving, SafetyContext(mission_end_s=30.0), limits)
     assert all(s.action == "" for s in got)
+
+
+def test_idle_at_the_surface_an_abort_is_only_a_warning(run_virtual: RunVirtual) -> None:
+    """A serving float between missions has nothing to give up: a low battery is
+    reported, and the idle period is not cut short (which would open a session each
+    time)."""
+
+    def step(bus: Bus, t: float) -> None:
+        bus.publish(PistonCommand(t, 0, 0.0, 0.0, "surface"))
+        bus.publish(_estimate(t, 0.1))
+        bus.publish(BatteryState(t, 12.0, 12.0, 12.0, 12.0, 12.0, 5.0))
+
+    got = _run(
+        run_virtual, 20, step, SafetyContext(energy_needed_wh=lambda now: 50.0), abortable=False
+    )
+    assert all(s.action in ("", "warn") for s in got)
+    assert "energy: 5 Wh left" in got[-1].warnings
