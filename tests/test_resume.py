@@ -63,6 +63,8 @@ def test_kill_9_mid_stop_resumes_the_same_waypoint(tmp_path: Path) -> None:
     time.sleep(3.0)
     first.send_signal(signal.SIGKILL)
     first.wait(timeout=10)
+    # Say why when the first run never held its stop (it ended, or it was too slow).
+    assert (state_dir / "state.json").exists(), (first.returncode, first.stderr.read())
     killed = json.loads((state_dir / "state.json").read_text())
     assert killed["done"] is False and killed["waypoint"] == 0
     assert abs(killed["world"]["z_m"] - 2.0) < 0.05
