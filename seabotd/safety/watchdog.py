@@ -101,6 +101,8 @@ SILENCE_TOPICS: Mapping[str, type] = {
 REQUIRED_SILENT = frozenset({"power"})
 """Silent devices the mission cannot go on without (an abort, not a warning)."""
 KELVIN = 273.15
+WARN_QUIET_S = 30.0
+"""A warning is logged as over once it has not held for this long."""
 JUMP_SPEED_M_S = 0.05
 """How much faster than estimated the float may have moved while its readings were
 invalid (a jump is judged against that)."""
@@ -378,7 +380,8 @@ async def run_safety(
     aborted: Finding | None = (
         Finding("latched", Action.ABORT, aborted_before) if aborted_before else None
     )
-    warned: dict[str, str] = {}
+    warned: dict[str, tuple[str, float]] = {}
+    """Rule -> (its cause, when it last held), while its warning is logged as on."""
     if reason is not None:
         _log.error("emergency still latched from before the restart: %s", reason)
     if limits.disabled:
@@ -415,12 +418,16 @@ async def run_safety(
                     _log.error("mission aborted, surfacing: %s", aborted.cause)
             warned_as = (Action.WARN,) if abortable else (Action.WARN, Action.ABORT)
             warnings = {f.rule: f.cause for f in findings if f.action in warned_as}
+            # Logged once when a warning begins and once when it has been over for
+            # WARN_QUIET_S: one that flickers does not flood the log.
             for key, cause in warnings.items():
-                if warned.get(key) is None:
+                if key not in warned:
                     _log.warning("safety warning: %s", cause)
-            for key in warned.keys() - warnings.keys():
-                _log.info("safety warning over: %s", warned[key])
-            warned = warnings
+                warned[key] = (cause, now)
+            for key, (cause, seen) in list(warned.items()):
+                if key not in warnings and now - seen >= WARN_QUIET_S:
+                    _log.info("safety warning over: %s", cause)
+                    del warned[key]
             if reason is not None:
                 action, why, by = Action.EMERGENCY.word, reason, rule
             elif aborted is not None:

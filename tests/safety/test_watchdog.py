@@ -4,9 +4,13 @@ verdicts it hands to the arbiter."""
 from __future__ import annotations
 
 import asyncio
+import itertools
+import logging
 import math
 from collections.abc import Callable
 from dataclasses import replace
+
+import pytest
 
 from seabotd.bus import Bus
 from seabotd.messages import (
@@ -235,3 +239,22 @@ def test_idle_at_the_surface_an_abort_is_only_a_warning(run_virtual: RunVirtual)
     )
     assert all(s.action in ("", "warn") for s in got)
     assert "energy: 5 Wh left" in got[-1].warnings
+
+
+def test_a_flickering_warning_is_logged_once(
+    run_virtual: RunVirtual, caplog: pytest.LogCaptureFixture
+) -> None:
+    """The internal sensor drops out 3 s in every 5 for a minute: the status says so
+    each time, the log once when it begins and once when it has been over for 30 s."""
+
+    def step(bus: Bus, t: float) -> None:
+        diving(bus, t)
+        if t >= 60.0 or t % 5.0 < 1.0:
+            bus.publish(InternalSample(t, 80_000.0, 20.0, 30.0))
+
+    with caplog.at_level(logging.INFO, logger="seabotd.safety"):
+        got = _run(run_virtual, 120, step, SafetyContext(silence_s={"internal_sensor": 2.0}))
+    flickers = sum(1 for a, b in itertools.pairwise(got) if not a.warnings and b.warnings)
+    assert flickers >= 5
+    assert caplog.text.count("safety warning: internal_sensor silent") == 1
+    assert caplog.text.count("safety warning over: internal_sensor silent") == 1
