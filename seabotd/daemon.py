@@ -639,9 +639,8 @@ async def _go_to_sleep(
 ) -> bool:
     """Ask the power board to cut the power and wake the float at `until`; False (and
     why, logged) when it cannot: the float then goes on serving."""
-    from seabotd.drivers.power import WAKEUP_MAX_S, PowerBoard
+    from seabotd.drivers.power import WAKEUP_MAX_S, PowerBoard, sleep_problem
     from seabotd.errors import DeviceError
-    from seabotd.iridium.task import sleep_problem
 
     problem = sleep_problem(until, hardware.utc.now(), bus.latest(SafetyStatus))
     if problem is not None:

@@ -10,13 +10,11 @@ import math
 
 from seabotd.config import ControlConfig, EstimationConfig, FloatConfig
 from seabotd.control.controller import Command, DepthController
-from seabotd.estimation.depth import SurfaceReference, depth_m
+from seabotd.estimation.depth import SURFACE_MAX_PA, SurfaceReference, depth_m
 from seabotd.estimation.ekf import DepthEkf
 from seabotd.messages import DepthEstimate, PistonCommand
 from seabotd.mission.plan import Target
 
-MAX_SURFACE_PA = 110_000.0
-"""No weather gives this at sea level (the record is 108.4 kPa)."""
 GROUND_STILL_M = 0.02
 """Readings within this of each other: the float is not moving."""
 GROUND_STILL_S = 5.0
@@ -114,7 +112,7 @@ class DepthPilot:
             near = (
                 z_rel < self.ctl.surface_depth_m
                 if self.surface_ref.measured
-                else pressure_pa < MAX_SURFACE_PA
+                else pressure_pa < SURFACE_MAX_PA
             )
             # The settling clock starts when the float reaches the surface, not when it
             # is told to go there: the surface pressure is read only once it rests there.

@@ -20,6 +20,7 @@ import bisect
 import logging
 import math
 from collections.abc import Awaitable, Callable, Sequence
+from datetime import datetime
 from typing import TypeVar
 
 from seabotd.bus import Bus
@@ -27,7 +28,7 @@ from seabotd.config import PowerConfig
 from seabotd.drivers.frontend import SensorFrontend
 from seabotd.drivers.i2c import I2CBus, read_exact
 from seabotd.errors import DeviceTimeout, ProtocolError
-from seabotd.messages import BatteryState
+from seabotd.messages import BatteryState, SafetyStatus
 
 # Reads.
 REG_VOLTAGES = 0x00
@@ -294,6 +295,25 @@ class PowerBoard:
 
 
 # ---------------------------------------------------------------- frontend
+
+
+MIN_SLEEP_S = 120.0
+"""A sleep shorter than this is not worth the power cut (and the restart after it)."""
+
+
+def sleep_problem(until: datetime, now: datetime, safety: SafetyStatus | None) -> str | None:
+    """Why the float cannot sleep until `until` (UTC), or None: not with an emergency
+    latched (it stays up, found and reporting), and within what the power board's
+    wake-up countdown can count."""
+    if safety is not None and safety.emergency:
+        return "an emergency is latched: the float stays awake at the surface"
+    left_s = (until - now).total_seconds()
+    if not MIN_SLEEP_S <= left_s <= WAKEUP_MAX_S:
+        return (
+            f"it is {left_s:.0f} s away, outside {MIN_SLEEP_S:.0f} s..{WAKEUP_MAX_S} s "
+            "(the power board's wake-up countdown)"
+        )
+    return None
 
 
 EMERGENCY_FLASHES = 5

@@ -4,6 +4,10 @@ from __future__ import annotations
 
 from collections import deque
 
+SURFACE_MAX_PA = 110_000.0
+"""No weather gives this at sea level (the record is 108.4 kPa): a trustworthy absolute
+pressure above it is under water."""
+
 
 class SurfaceReference:
     """The surface pressure: the mean of `samples` readings taken while the float rests

@@ -29,6 +29,7 @@ from seabotd.bus import Bus
 from seabotd.config import Config
 from seabotd.drivers.gpio import GpioLine
 from seabotd.drivers.iridium import IridiumModem
+from seabotd.drivers.power import sleep_problem
 from seabotd.errors import DeviceError, MissionError
 from seabotd.hardware import Hardware
 from seabotd.iridium.codec import (
@@ -81,27 +82,6 @@ class DiveLog:
     stops_done: int = 0
     last_mt_counter: int = 0
     last_refusal: MtRefusal = MtRefusal.NONE
-
-
-MIN_SLEEP_S = 120.0
-"""A sleep shorter than this is not worth the power cut (and the restart after it)."""
-
-
-def sleep_problem(until: datetime, now: datetime, safety: SafetyStatus | None) -> str | None:
-    """Why the float cannot sleep until `until` (UTC), or None: not with an emergency
-    latched (it stays up, found and reporting), and within what the power board's
-    wake-up countdown can count."""
-    from seabotd.drivers.power import WAKEUP_MAX_S
-
-    if safety is not None and safety.emergency:
-        return "an emergency is latched: the float stays awake at the surface"
-    left_s = (until - now).total_seconds()
-    if not MIN_SLEEP_S <= left_s <= WAKEUP_MAX_S:
-        return (
-            f"it is {left_s:.0f} s away, outside {MIN_SLEEP_S:.0f} s..{WAKEUP_MAX_S} s "
-            "(the power board's wake-up countdown)"
-        )
-    return None
 
 
 def telemetry(

@@ -43,10 +43,8 @@ def thruster_command(
 ) -> ThrusterCommand:
     """What the thrusters are commanded: the request only at the surface, without an
     emergency or an abort."""
-    stopped = (
-        not at_surface
-        or (status is not None and (status.emergency or status.action == "abort"))
-        or (request.left == 0.0 and request.right == 0.0)
+    stopped = not at_surface or (
+        status is not None and (status.emergency or status.action == "abort")
     )
     return ThrusterCommand(request.time_s, 0.0, 0.0) if stopped else request
 

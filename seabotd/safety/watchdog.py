@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from seabotd.bus import Bus, Subscription
+from seabotd.estimation.depth import SURFACE_MAX_PA
 from seabotd.messages import (
     Attitude,
     BatteryState,
@@ -49,8 +50,6 @@ STATE_FRESH_S = 1.0
 ESTIMATE_FRESH_S = 2.0
 DEEP_M = 0.5
 """A valid estimate deeper than this (or readings over range for a while) say: not up."""
-SURFACE_MAX_PA = 110_000.0
-"""No weather gives this at sea level (the record is 108.4 kPa): the sensor is under water."""
 
 
 def _confirmed(values: deque[float], worst: Callable[[Iterable[float]], float]) -> float | None:
@@ -169,7 +168,6 @@ class _Watch:
         self.disk_checked = -math.inf
         self.last_seen: dict[str, float] = {}
         self.submerged = False
-        self.jump = (0.0, 0.0)
         self.trusted: tuple[float, float] | None = None
         """(time, Pa) of the last valid pressure sample."""
         self.gap = False
@@ -226,7 +224,6 @@ class _Watch:
             )
             if abs(m.pressure_pa - p0) > bound:
                 self.jumped = True
-                self.jump = (m.pressure_pa - p0, m.time_s - t0)
         self.gap = False
         self.trusted = (m.time_s, m.pressure_pa)
 
