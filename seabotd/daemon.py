@@ -13,7 +13,7 @@ import logging
 import math
 import time
 from collections.abc import Awaitable, Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -38,9 +38,11 @@ from seabotd.drivers.tsys01 import run_water_temperature
 from seabotd.estimation.depth import surface_pressure_pa
 from seabotd.hardware import Hardware, SpiOpener
 from seabotd.messages import (
+    BatteryState,
     DepthEstimate,
     DepthSetpoint,
     GnssFix,
+    InternalSample,
     NavigationResult,
     PistonState,
     PressureSample,
@@ -48,9 +50,19 @@ from seabotd.messages import (
     SimTruth,
     ThrusterCommand,
 )
+from seabotd.mission.life import (
+    FINAL,
+    Ending,
+    Life,
+    Phase,
+    PreDive,
+    PreDiveFacts,
+    PreDiveLimits,
+    pre_dive_problems,
+)
 from seabotd.mission.model import Mission, format_mission
 from seabotd.mission.plan import MissionPlan
-from seabotd.mission.runner import RECALLED, REPLACED, run_mission
+from seabotd.mission.runner import RECALLED, REFUSED, REPLACED, run_mission
 from seabotd.net.link import CounterStore, FloatLink, MissionDesk
 from seabotd.notify import SystemdNotifier
 
@@ -371,11 +383,18 @@ async def run_daemon(
     piston_ticks: int | None = None,
     surface_pa: float = math.nan,
     say_stopping: bool = True,
+    pre_dive: bool = False,
+    until: Callable[[], bool] | None = None,
+    self_test: bool = True,
 ) -> RunResult:
     """Run `mission` to its end on `hardware`: the simulated float when None (on the
     running loop's clock, virtual when it is a `VirtualTimeLoop`). `notifier` tells
     systemd when the float is ready (its required devices answered) and feeds its
-    watchdog while the control and safety loops are alive."""
+    watchdog while the control and safety loops are alive. With `pre_dive` (a mission
+    not begun yet) its first dive waits at the surface for the pre-dive checks
+    (`seabotd.mission.life`); `until()` true ends the run at its next safe point, as a
+    new mission would. Without `self_test` the required devices are not probed first
+    (the caller just did)."""
     loop = asyncio.get_running_loop()
     wall0 = time.perf_counter()
     t0 = loop.time()
@@ -402,7 +421,7 @@ async def run_daemon(
 
     notifier = SystemdNotifier({}) if notifier is None else notifier
     notifier.status("preflight: checking the pressure sensor, piston and power boards")
-    refused = await preflight(cfg, hardware)
+    refused = await preflight(cfg, hardware) if self_test else None
     if refused is not None:
         _log.error("%s", refused)
         notifier.status(refused)
@@ -446,9 +465,10 @@ async def run_daemon(
         status = bus.latest(SafetyStatus)
         return led_pattern(status is not None and status.emergency, not submerged())
 
+    need_wh = energy_need(cfg, mission_end_s)
     safety_context = SafetyContext(
         mission_end_s=mission_end_s,
-        energy_needed_wh=energy_need(cfg, mission_end_s),
+        energy_needed_wh=need_wh,
         landing_allowed=landing_allowed,
         disk_path=log_path.parent if log_path is not None and recorder is not None else None,
         silence_s=silence_limits(cfg),
@@ -458,6 +478,34 @@ async def run_daemon(
         arbiter=arbiter,
     )
     outcome: list[str | None] = []
+    pre_dive_limits = PreDiveLimits(
+        cfg.safety.max_humidity_pct, cfg.safety.max_internal_pressure_pa
+    )
+
+    def pre_dive_check() -> PreDive:
+        battery, inside = bus.latest(BatteryState), bus.latest(InternalSample)
+        status = bus.latest(SafetyStatus)
+        facts = PreDiveFacts(
+            clock_synchronised=utc.synchronised,
+            energy_wh=battery.remaining_wh if battery is not None else None,
+            energy_needed_wh=need_wh(loop.time()),
+            humidity_pct=inside.humidity_pct if inside is not None else None,
+            internal_pressure_pa=inside.pressure_pa if inside is not None else None,
+            emergency=None if status is None else status.reason if status.emergency else "",
+        )
+        verdict = pre_dive_problems(facts, pre_dive_limits)
+        if verdict.clear:
+            _log.info(
+                "pre-dive checks passed: clock synchronised, %.0f Wh for %.0f Wh needed, hull dry",
+                facts.energy_wh,
+                facts.energy_needed_wh,
+            )
+        return verdict
+
+    def replacement() -> bool:
+        return (until is not None and until()) or (
+            desk is not None and (bool(desk.pending) or desk.sleep_until is not None)
+        )
 
     async def mission_task() -> None:
         outcome.append(
@@ -470,12 +518,10 @@ async def run_daemon(
                 progress,
                 # Idle, an emergency does not end the period: the float stays up, latched.
                 emergency_surfaced_s=math.inf if idle else cfg.safety.surfaced_s,
-                replacement=(
-                    (lambda: bool(desk.pending) or desk.sleep_until is not None)
-                    if desk is not None
-                    else None
-                ),
+                replacement=replacement if desk is not None or until is not None else None,
                 alpha_m=cfg.control.alpha_m,
+                pre_dive=pre_dive_check if pre_dive else None,
+                pre_dive_wait_s=cfg.mission.max_surface_wait_s,
             )
         )
         if iridium is not None and not idle and outcome[0] != REPLACED and iridium.at_surface():
@@ -589,13 +635,64 @@ def _surface_pressure(bus: Bus, cfg: Config) -> float:
     return surface_pressure_pa(sample.pressure_pa, est.depth_m, rho_g)
 
 
-def idle_mission(cfg: Config) -> Mission:
-    """What a serving float does between missions: stay at the surface one idle period."""
+def idle_mission(cfg: Config, duration_s: float | None = None) -> Mission:
+    """What a serving float does between missions: stay at the surface one idle period
+    (or `duration_s`)."""
     from seabotd.mission.model import parse_mission
 
     data = {"version": 1, "start": "now", "waypoint": [{"depth_m": 0.0, "duration_s": 0.0}]}
-    data["waypoint"][0]["duration_s"] = float(cfg.iridium.idle_period_s)  # type: ignore[index]
+    seconds = float(cfg.iridium.idle_period_s if duration_s is None else duration_s)
+    data["waypoint"][0]["duration_s"] = seconds  # type: ignore[index]
     return parse_mission(data, "idle")
+
+
+async def _wait_for_utc(
+    cfg: Config,
+    hardware: Hardware,
+    bus: Bus,
+    notifier: SystemdNotifier | None,
+    log_path: Path | None,
+    *,
+    first: bool,
+    self_test: bool,
+) -> RunResult | None:
+    """Before a mission that starts "now" on a clock that does not know UTC yet: wait
+    at the surface (a run of its own, every task on, as idle) until the clock learns it
+    from GNSS, up to `[mission] max_surface_wait_s`. None once it knows UTC, else the
+    result that ends the mission before its dive (or the failed device check)."""
+    wait_s = cfg.mission.max_surface_wait_s
+    _log.warning("pre-dive: waiting up to %g s at the surface for UTC from GNSS", wait_s)
+    # Counted on the loop's clock: the UTC clock's fallback is the system clock, which
+    # need not run at the loop's pace (a simulation at max speed).
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + wait_s
+    piston = bus.latest(PistonState)
+    surface_pa = math.nan if first else _surface_pressure(bus, cfg)
+    if not first:
+        bus.forget()
+    result = await run_daemon(
+        cfg,
+        idle_mission(cfg, 2.0 * wait_s),
+        hardware=hardware,
+        log_path=log_path,
+        bus=bus,
+        notifier=notifier,
+        idle=True,
+        piston_ticks=KEEP_REFERENCE if piston is not None else None,
+        surface_pa=surface_pa,
+        say_stopping=False,
+        until=lambda: hardware.utc.synchronised or loop.time() >= deadline,
+        self_test=self_test,
+    )
+    if result.failure_is_preflight:
+        return result
+    if hardware.utc.synchronised:
+        return None
+    return replace(
+        result,
+        failure=f"{REFUSED}: after {wait_s:g} s at the surface, the clock has not learnt "
+        "UTC from GNSS",
+    )
 
 
 def _warm(cfg: Config, resume: FloatState | None) -> Config:
@@ -627,6 +724,27 @@ def _with_overrides(cfg: Config, overrides: dict[str, float]) -> Config:
     except ValueError as exc:
         _log.error("parameters set by command refused for the next mission: %s", exc)
         return cfg
+
+
+def _ending(result: RunResult) -> Ending:
+    """How a run ended, for the float's life (`seabotd.mission.life`)."""
+    if result.failure_is_preflight:
+        return Ending.DEVICES
+    if result.failure in (None, RECALLED, REPLACED):
+        return Ending.DONE
+    if result.failure.startswith(REFUSED):
+        return Ending.REFUSED
+    return Ending.FAILED
+
+
+def _enter(old: Life, new: Life, notifier: SystemdNotifier | None) -> Life:
+    """Log a change of the float's phase (and tell systemd); return `new`."""
+    if new.phase is not old.phase or (new.cause and new.cause != old.cause):
+        cause = f": {new.cause}" if new.cause else ""
+        _log.info("life: %s -> %s%s", old.phase, new.phase, cause)
+        if notifier is not None and new.phase is not old.phase:
+            notifier.status(f"{new.phase}{cause}")
+    return new
 
 
 SLEEP_CUT_DELAY_S = 30
@@ -739,74 +857,119 @@ async def run_missions(
             cfg, bus, hardware, desk, iridium_key, iridium_counters or CounterStore(None)
         )
     results: list[RunResult] = []
+    resuming = resume is not None and bool(resume.mission_toml)
+    life = _enter(Life(serve=serve), Life(serve=serve).booted(), notifier)
     try:
+        t0 = loop.time()
+        refused = await preflight(cfg, hardware)
+        life = _enter(
+            life,
+            life.self_tested(refused, resuming=resuming, mission=mission is not None),
+            notifier,
+        )
+        if refused is not None:
+            _log.error("%s", refused)
+            results.append(
+                RunResult(
+                    mcap_path=None,
+                    summary=None,
+                    sim_time_s=loop.time() - t0,
+                    wall_time_s=0.0,
+                    failure=refused,
+                    failure_is_preflight=True,
+                )
+            )
         current: Mission | None = mission
         run_cfg = _warm(cfg, resume)
-        idle = False
-        idle_runs = 0
-        while True:
-            if current is None:
-                if not serve:
-                    break
+        tested = True  # the boot's self-test stands for the first run's device check
+        runs = 0
+        while life.phase not in FINAL:
+            idle = life.phase is Phase.IDLE
+            if idle:
                 # Idle at the surface: one waypoint of `idle_period_s`, an Iridium session
                 # at its start, replaced as soon as a mission arrives.
-                current, idle = idle_mission(cfg), True
-            else:
-                idle = False
+                current = idle_mission(cfg)
+            assert current is not None
+            pre_dive = life.phase is Phase.PRE_DIVE
+            if pre_dive:
+                life = _enter(life, life.pre_dived(), notifier)
             original = current
-            desk.current = None if idle else current
-            resuming = resume is not None and resume.mission_toml and not results
-            origin = (
-                resume.origin_sha256
-                if resume is not None and resuming
-                else mission_digest(format_mission(current))
-            )
-            start = hardware.utc.now() if current.start == "now" else current.start
-            assert isinstance(start, datetime)
-            desk.start = start
-            current = current.model_copy(update={"start": start})
-            if keeper is not None and not idle:
-                keeper.begin(origin, format_mission(current), start)
-            if spool is not None:
-                spool.started(original)
-            piston = bus.latest(PistonState)
-            surface_pa = _surface_pressure(bus, cfg) if results or idle_runs else math.nan
-            if results or idle_runs:
-                # The mission before left its latest messages: the new tasks must not take
-                # them for their own (a stale piston state is an outage, a stale estimate
-                # a lie). The piston board kept its count: it is not reset again.
-                bus.forget()
-            result = await run_daemon(
-                run_cfg,
-                current,
-                hardware=hardware,
-                log_path=log_path_for(current) if log_path_for is not None else None,
-                progress=progress if not results else None,
-                bus=bus,
-                notifier=notifier,
-                desk=desk,
-                iridium=iridium,
-                keeper=keeper,
-                idle=idle,
-                piston_ticks=KEEP_REFERENCE if piston is not None else None,
-                surface_pa=surface_pa,
-                say_stopping=False,
-            )
-            idle_runs += idle
-            if not idle:
+            result: RunResult | None = None
+            if pre_dive and current.start == "now" and not hardware.utc.synchronised:
+                # "Now" is once the clock knows UTC: a start read from a clock that does
+                # not would put the schedule, and a restart's resume, off by its error.
+                result = await _wait_for_utc(
+                    run_cfg,
+                    hardware,
+                    bus,
+                    notifier,
+                    log_path_for(current) if log_path_for is not None else None,
+                    first=runs == 0,
+                    self_test=not tested,
+                )
+                tested = False
+                runs += 1
+            first = runs == 0
+            if result is None:
+                desk.current = None if idle else current
+                origin = (
+                    resume.origin_sha256
+                    if resume is not None and resuming and first
+                    else mission_digest(format_mission(current))
+                )
+                start = hardware.utc.now() if current.start == "now" else current.start
+                assert isinstance(start, datetime)
+                desk.start = start
+                current = current.model_copy(update={"start": start})
+                if keeper is not None and not idle:
+                    keeper.begin(origin, format_mission(current), start)
+                if spool is not None:
+                    spool.started(original)
+                piston = bus.latest(PistonState)
+                surface_pa = _surface_pressure(bus, cfg) if not first else math.nan
+                if not first:
+                    # The run before left its latest messages: the new tasks must not take
+                    # them for their own (a stale piston state is an outage, a stale estimate
+                    # a lie). The piston board kept its count: it is not reset again.
+                    bus.forget()
+                result = await run_daemon(
+                    run_cfg,
+                    current,
+                    hardware=hardware,
+                    log_path=log_path_for(current) if log_path_for is not None else None,
+                    progress=progress if first else None,
+                    bus=bus,
+                    notifier=notifier,
+                    desk=desk,
+                    iridium=iridium,
+                    keeper=keeper,
+                    idle=idle,
+                    piston_ticks=KEEP_REFERENCE if piston is not None else None,
+                    surface_pa=surface_pa,
+                    say_stopping=False,
+                    pre_dive=pre_dive,
+                    self_test=not tested,
+                )
+            tested = False
+            runs += 1
+            ending = _ending(result)
+            if not idle or ending is Ending.DEVICES:
                 results.append(result)
-            if keeper is not None and not idle and not result.failure_is_preflight:
+            if keeper is not None and not idle and ending is not Ending.DEVICES:
                 keeper.finish()
-            if spool is not None and not result.failure_is_preflight:
-                spool.ended(original)
-                if resuming:
+            if spool is not None and ending is not Ending.DEVICES:
+                spool.ended(original, result.failure)
+                if resuming and first:
                     # The resumed mission came from the state: if it was a spooled one,
                     # it waits in running/, and is over now.
                     spool.finish_interrupted(resumed=False)
+            life = _enter(life, life.ran(ending, result.failure or "", idle=idle), notifier)
             current = None
-            if desk.sleep_until is not None:
+            if desk.sleep_until is not None and life.phase not in FINAL:
                 until, desk.sleep_until = desk.sleep_until, None
-                if await _go_to_sleep(cfg, hardware, bus, until, keeper):
+                slept = await _go_to_sleep(cfg, hardware, bus, until, keeper)
+                life = _enter(life, life.asleep(slept, until.isoformat()), notifier)
+                if slept:
                     results.append(
                         RunResult(
                             mcap_path=result.mcap_path,
@@ -817,16 +980,14 @@ async def run_missions(
                         )
                     )
                     break
-            if result.failure in (None, RECALLED, REPLACED):
+            if ending is Ending.DONE:
                 current = desk.take()
                 run_cfg = _with_overrides(cfg, desk.overrides)
-            elif result.failure_is_preflight or not serve:
-                if idle:
-                    results.append(result)
-                break
-            # Else an emergency while serving: idle at the surface, latched (an idle
-            # period does not end on it, and no mission replaces it) until a signed
-            # clear-emergency; Iridium sessions go on every idle period.
+                life = _enter(life, life.next(current is not None), notifier)
+            # Else refused or failed: serving, the float idles at the surface (after an
+            # emergency latched: an idle period does not end on it, and no mission
+            # replaces it until a signed clear-emergency; Iridium sessions go on every
+            # idle period); otherwise its life is over.
     finally:
         if notifier is not None:
             notifier.stopping()

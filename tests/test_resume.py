@@ -117,8 +117,20 @@ def test_a_latched_emergency_survives_a_restart(tmp_path: Path) -> None:
     )
     assert out.returncode == 1
     assert "emergency still latched from before the restart" in out.stderr
-    assert "mission failed: leak: humidity 81 %" in out.stderr
-    assert max(d for _, d in truth(logs)) < 0.3  # it never dived
+    # The pre-dive checks refuse the mission: it never dives.
+    assert (
+        "mission failed: refused before the dive: an emergency is latched "
+        "(leak: humidity 81 % above 70 %)" in out.stderr
+    )
+    phases = [
+        msg["phase"]
+        for first in sorted(logs.glob("*-0001.mcap"))
+        for path in run_files(first)
+        for topic, _, msg in read_messages(path)
+        if topic.endswith("/depth_setpoint")
+    ]
+    assert "dive" not in phases, phases  # refused at once: maybe no setpoint at all
+    assert all(d < 0.3 for _, d in truth(logs))
     assert json.loads((state_dir / "state.json").read_text())["emergency"].startswith("leak")
 
 

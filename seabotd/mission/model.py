@@ -338,8 +338,9 @@ class Waypoint(Section):
     first, then the mode moves its depth set point within the mode's window
     (`seabotd.mission.temperature`); `deepest_m` is the deepest it may command.
 
-    `approach_velocity_m_s` and `seafloor` (version 2) are kept but not used yet: the
-    depth controller and the safety rules ignore them (docs/mission.md)."""
+    `approach_velocity_m_s` (version 2) caps the limit velocity within `[control]
+    alpha_m` of the stop (`seabotd.mission.plan.approach`); `seafloor` allows landing
+    (docs/mission.md)."""
 
     depth_m: Depth
     duration_s: Duration

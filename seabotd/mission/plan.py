@@ -7,7 +7,7 @@ is a surface stop (piston out): the float cannot hold a depth above z_f.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from itertools import accumulate
 from typing import Literal
 
@@ -68,3 +68,20 @@ class MissionPlan:
                 phase: Phase = "dive" if wp.depth_m >= self._z_f else "surface"
                 return Target(phase, i, wp.depth_m, v)
         return Target("surfacing", -1, 0.0, self._default_v)
+
+
+def approach(
+    target: Target, approach_velocity_m_s: float | None, depth_m: float | None, alpha_m: float
+) -> Target:
+    """`target` with its limit velocity capped at the waypoint's `approach_velocity_m_s`
+    once the float (at `depth_m`, None: unknown) is within `alpha_m`, the vector field's
+    approach distance (eq. 13), of the stop; unchanged otherwise."""
+    if (
+        approach_velocity_m_s is None
+        or depth_m is None
+        or target.phase != "dive"
+        or abs(depth_m - target.depth_m) > alpha_m
+        or approach_velocity_m_s >= target.limit_velocity_m_s
+    ):
+        return target
+    return replace(target, limit_velocity_m_s=approach_velocity_m_s)

@@ -9,7 +9,8 @@ from datetime import datetime
 from seabotd.bus import Bus
 from seabotd.clock import UtcClock
 from seabotd.messages import DepthEstimate, DepthSetpoint, OperatorCommand, SafetyStatus
-from seabotd.mission.plan import MissionPlan, Target
+from seabotd.mission.life import PreDive
+from seabotd.mission.plan import MissionPlan, Target, approach
 from seabotd.mission.temperature_feed import DEFAULT_ALPHA_M, TemperatureModes
 
 PERIOD_S = 1.0
@@ -18,6 +19,10 @@ RECALLED = "surfaced on operator command"
 REPLACED = "replaced at the surface by a new mission"
 ABORTED = "mission aborted"
 """How a mission safety gave up ends (`SafetyStatus.action` "abort"), before its cause."""
+REFUSED = "refused before the dive"
+"""How a mission its pre-dive checks refused ends, before the reasons."""
+PRE_DIVE_POLL_S = 0.1
+"""How often the pre-dive checks look again while a fact is not known yet."""
 REACHED_M = 0.1
 """A stop is reached once a valid estimate comes within this of its depth."""
 
@@ -53,6 +58,8 @@ async def run_mission(
     emergency_surfaced_s: float = 60.0,
     replacement: Callable[[], bool] | None = None,
     alpha_m: float = DEFAULT_ALPHA_M,
+    pre_dive: Callable[[], PreDive] | None = None,
+    pre_dive_wait_s: float = 600.0,
 ) -> str | None:
     """Publish the active target until the run is over; return None when the mission ran
     as planned, else why it ended (an emergency).
@@ -68,6 +75,12 @@ async def run_mission(
     A dive waypoint with a temperature mode (`isotherm`, `yoyo`) has its depth moved by
     its law (`seabotd.mission.temperature_feed`, gain from `alpha_m`, `[control]
     alpha_m`); it is reached once the float is inside the mode's window.
+
+    With `pre_dive` (a mission not begun yet), the float stays at the surface when the
+    first waypoint begins until `pre_dive()` is clear (`seabotd.mission.life`): a refusal
+    ends the run (`REFUSED`: the reasons) before any dive, and so does a fact still
+    unknown after `pre_dive_wait_s`. A waypoint's `approach_velocity_m_s` caps the
+    published limit velocity once the float is within `alpha_m` of its stop.
     """
     loop = asyncio.get_running_loop()
     last: Target | None = None
@@ -79,6 +92,9 @@ async def run_mission(
     recalled = False
     aborted = ""
     modes = TemperatureModes(bus, plan, alpha_m)
+    checked = pre_dive is None
+    approached: set[int] = set()
+    waited_s = 0.0
     try:
         while True:
             for order in orders.drain():
@@ -89,6 +105,7 @@ async def run_mission(
                 aborted = f"{ABORTED}: {safety.reason}"
             elapsed = (utc.now() - start).total_seconds()
             target = plan.target(elapsed)
+            held = False  # at the surface for the pre-dive checks
             if recalled or aborted:
                 # An operator's `surface`, or safety's abort: the rest of the mission is
                 # given up, the float surfaces through the control law.
@@ -96,7 +113,34 @@ async def run_mission(
             elif fixed_start and not utc.synchronised:
                 # Never start a mission scheduled in UTC on a clock that does not know UTC.
                 target = plan.target(-1.0)
+            elif pre_dive is not None and not checked and target.phase != "waiting":
+                verdict = pre_dive()
+                if verdict.refused:
+                    return f"{REFUSED}: " + "; ".join(verdict.refused)
+                if verdict.waiting:
+                    if waited_s >= pre_dive_wait_s:
+                        return f"{REFUSED}: after {waited_s:.0f} s at the surface, " + "; ".join(
+                            verdict.waiting
+                        )
+                    target, held = plan.target(-1.0), True
+                else:
+                    checked = True
             target = modes.target(target, loop.time())  # a temperature mode's depth
+            if target.phase == "dive":
+                # Once within alpha of the stop, its approach velocity holds to its end.
+                est = bus.latest(DepthEstimate)
+                depth = est.depth_m if est is not None and est.valid else None
+                if target.waypoint in approached:
+                    depth = target.depth_m
+                capped = approach(
+                    target,
+                    plan.mission.waypoint[target.waypoint].approach_velocity_m_s,
+                    depth,
+                    alpha_m,
+                )
+                if capped != target:
+                    approached.add(target.waypoint)
+                    target = capped
             if target != last:
                 bus.publish(setpoint_message(loop.time(), target))
                 last = target
@@ -140,6 +184,8 @@ async def run_mission(
                     return RECALLED if recalled else _missed(plan, reached)
             # Wake on the next waypoint boundary if it comes before the next period.
             boundary = plan.next_boundary_s(elapsed)
-            await asyncio.sleep(min(PERIOD_S, max(1e-3, boundary - elapsed)))
+            period = PRE_DIVE_POLL_S if held else PERIOD_S
+            waited_s += period if held else 0.0
+            await asyncio.sleep(min(period, max(1e-3, boundary - elapsed)))
     finally:
         bus.unsubscribe(orders)

@@ -6,8 +6,9 @@ the daemon checks it with the same acceptance as `seabotd mission check` and ans
 `<name>.result.json` beside it: `{"accepted": true, "warnings": [...], ...}` or
 `{"accepted": false, "errors": [...]}`. An accepted mission is queued: it replaces the
 current one at the next safe point (the surface). When it starts it moves to `running/`,
-when it has ended to `done/` (its result file with it), so a restart never dives it
-again (an unfinished one is resumed from the state directory, `seabotd.state`).
+when it has ended to `done/` (its result file with it, saying how it ended), so a
+restart never dives it again (an unfinished one is resumed from the state directory,
+`seabotd.state`).
 A refused one stays where it is, with its answer, and is not read again.
 """
 
@@ -131,10 +132,20 @@ class Spool:
         if path is not None:
             self._files[id(mission)] = self._move(path, self.running_dir)
 
-    def ended(self, mission: Mission) -> None:
+    def ended(self, mission: Mission, failure: str | None = None) -> None:
+        """`mission` is over: to `done/`, its result file saying how it ended
+        (`"ended": {"ok": ..., "failure": ...}`: refused before the dive, an emergency...)."""
         path = self._files.pop(id(mission), None)
-        if path is not None:
-            self._move(path, self.done_dir)
+        if path is None:
+            return
+        done = self._move(path, self.done_dir)
+        result_path = done.with_name(done.name + RESULT_SUFFIX)
+        try:
+            result = json.loads(result_path.read_text())
+            result["ended"] = {"ok": failure is None, "failure": failure}
+            _write_json(result_path, result)
+        except (OSError, ValueError) as exc:
+            _log.error("spool: cannot record how %s ended: %s", done.name, exc)
 
     def owns(self, mission: Mission) -> bool:
         return id(mission) in self._files

@@ -232,13 +232,14 @@ def test_a_leak_mid_dive_is_an_emergency(simulate: Simulate) -> None:
     check_common(run, 5.0)
 
 
-def test_a_flat_battery_is_an_emergency(simulate: Simulate) -> None:
-    """Every pack empty at the start (3.3 V a cell): the float surfaces and says why."""
+def test_a_flat_battery_at_the_start_is_refused_before_the_dive(simulate: Simulate) -> None:
+    """Every pack empty at the start (3.3 V a cell): the pre-dive checks refuse the
+    mission, which never dives, and say why (a battery dropping mid-dive is below)."""
     run = simulate(faults(battery_soc=0.0), TWO_STOPS)
-    emergency = run.emergency_at()
-    assert emergency is not None and emergency < 30.0
-    check_failed(run, "battery: every pack below 10 V")
-    check_common(run, 5.0)
+    check_failed(run, "refused before the dive: the batteries hold 0 Wh, the mission needs ")
+    assert all(t["depth_m"] < 0.1 for t in run.truth)
+    assert not any(s["phase"] == "dive" for s in run.topic("depth_setpoint"))
+    assert run.mcap_complete
 
 
 def test_a_device_fault_without_a_rule_does_not_end_the_mission(simulate: Simulate) -> None:

@@ -81,17 +81,32 @@ def test_the_gas_law_sees_a_leak_before_the_absolute_limits(simulate: Simulate) 
     assert inside[-1]["humidity_pct"] < 70.0 and inside[-1]["pressure_pa"] < 85_000.0
 
 
-def test_too_little_energy_for_the_mission_aborts_it_before_the_dive(
+def test_too_little_energy_for_the_mission_is_refused_before_the_dive(
     simulate: Simulate,
 ) -> None:
     """4 % charge: the packs are above 10 V, but 9 Wh cannot last the 20 min mission with
-    its margin and reserve: an abort (not an emergency), the float stays up, exit 1."""
+    its margin and reserve: the pre-dive checks refuse it (no emergency), the float
+    stays up, exit 1."""
     run = simulate(faults(battery_soc=0.04), TWO_STOPS)
-    hit = first(run, "abort")
-    assert hit is not None and hit["rule"] == "energy" and hit["time_s"] < 30.0
     assert not any(s["emergency"] for s in run.topic("safety_status"))
-    assert run.max_true_depth_m < 0.1
-    check_failed(run, "mission aborted: energy: ")
+    assert all(t["depth_m"] < 0.1 for t in run.truth)
+    assert not any(s["phase"] == "dive" for s in run.topic("depth_setpoint"))
+    check_failed(run, "refused before the dive: the batteries hold 9 Wh, the mission needs ")
+    assert run.mcap_complete
+
+
+def test_energy_running_short_mid_mission_aborts_it(simulate: Simulate) -> None:
+    """A 1 kW drain from 100 s empties the batteries' estimate faster than the mission
+    can end: safety's energy rule aborts the mission first (an abort, no emergency yet)
+    and the float comes back up, exit 1. The drain goes on: the packs then fall below
+    10 V, an emergency, on the way up or at the surface."""
+    run = simulate(faults(battery_drain_w=1000.0, battery_drain_start_s=100.0), TWO_STOPS)
+    hit = first(run, "abort")
+    assert hit is not None and hit["rule"] == "energy" and 100.0 < hit["time_s"] < 1200.0, hit
+    emergency = run.emergency_at()
+    assert emergency is None or emergency > hit["time_s"]
+    check_failed(run, "mission failed: ")
+    assert run.truth[-1]["depth_m"] < 0.1
     check_common(run, 5.0)
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from seabotd.mission.model import Mission, load_mission, parse_mission
-from seabotd.mission.plan import MissionPlan, Target
+from seabotd.mission.plan import MissionPlan, Target, approach
 from tests.conftest import RunVirtual
 
 REPO = Path(__file__).resolve().parents[2]
@@ -182,3 +182,28 @@ def test_a_fixed_start_waits_for_a_synchronised_clock(run_virtual: RunVirtual) -
     setpoints = run_virtual(scenario())
     assert [s.phase for s in setpoints] == ["waiting", "dive"]
     assert 30.0 <= setpoints[1].time_s <= 31.0  # at sync, not at 10 s
+
+
+@pytest.mark.parametrize(
+    ("depth", "approach_v", "expected"),
+    [
+        (None, 0.01, 0.04),  # depth unknown: no cap
+        (1.5, 0.01, 0.04),  # 1.5 m from the stop, alpha 1 m: far
+        (2.0, 0.01, 0.01),  # within alpha of 3 m
+        (4.0, 0.01, 0.01),  # below it too
+        (3.0, None, 0.04),  # no approach velocity
+        (3.0, 0.05, 0.04),  # faster than the limit: the limit holds
+    ],
+)
+def test_approach_velocity_caps_the_limit_within_alpha(
+    depth: float | None, approach_v: float | None, expected: float
+) -> None:
+    target = Target("dive", 1, 3.0, 0.04)
+    capped = approach(target, approach_v, depth, alpha_m=1.0)
+    assert capped.limit_velocity_m_s == expected
+    assert (capped.phase, capped.waypoint, capped.depth_m) == ("dive", 1, 3.0)
+
+
+def test_approach_velocity_leaves_surface_targets_alone() -> None:
+    target = Target("surface", 0, 0.0, 0.04)
+    assert approach(target, 0.01, 0.0, alpha_m=1.0) is target

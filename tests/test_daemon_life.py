@@ -1,0 +1,239 @@
+"""The float's life through `run_missions` on the simulated float: the pre-dive checks
+before a new mission, a clock that must learn UTC first, a refused mission while serving,
+and a waypoint's approach velocity."""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import json
+import logging
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from seabotd.bus import Bus
+from seabotd.clock import GnssUtcClock
+from seabotd.config import Config, FaultConfig
+from seabotd.daemon import RunResult, run_missions
+from seabotd.messages import DepthSetpoint, SimTruth
+from seabotd.mission.model import Mission, parse_mission
+from seabotd.mission.spool import Spool
+from seabotd.net.link import MissionDesk
+from seabotd.sim.hardware import sim_hardware
+from tests.conftest import RunVirtual
+
+ONE_STOP = parse_mission(
+    {"version": 1, "start": "now", "waypoint": [{"depth_m": 2.0, "duration_s": 300}]}
+)
+
+
+def with_sim(cfg: Config, **sim: Any) -> Config:
+    return cfg.model_copy(update={"sim": cfg.sim.model_copy(update=sim)})
+
+
+class Watched:
+    """Every setpoint and truth the run published, by loop time."""
+
+    def __init__(self, bus: Bus) -> None:
+        self.setpoints: list[DepthSetpoint] = []
+        self.truth: list[SimTruth] = []
+        real = bus.publish
+
+        def publish(msg: Any) -> None:
+            if isinstance(msg, DepthSetpoint):
+                self.setpoints.append(msg)
+            elif isinstance(msg, SimTruth):
+                self.truth.append(msg)
+            real(msg)
+
+        bus.publish = publish  # type: ignore[method-assign]
+
+    def first_dive_s(self) -> float | None:
+        return next((s.time_s for s in self.setpoints if s.phase == "dive"), None)
+
+
+async def _gnss_clock_run(
+    cfg: Config, mission: Mission, synced: list[float]
+) -> tuple[list[RunResult], Watched]:
+    """`mission` on the simulated float whose UTC clock learns UTC from the simulated
+    GNSS, as on the float (before its first fix it is the system clock, which runs on
+    wall time while the loop runs virtual time at max speed)."""
+    loop = asyncio.get_running_loop()
+    bus = Bus()
+    watched = Watched(bus)
+    hardware, _ = sim_hardware(cfg, mission, loop, bus.publish)
+    clock = GnssUtcClock(loop.time)
+    learn = clock.learn
+
+    def learnt(loop_time_s: float, utc: datetime) -> None:
+        if not synced:
+            synced.append(loop.time())
+        learn(loop_time_s, utc)
+
+    clock.learn = learnt  # type: ignore[method-assign]
+    hardware = dataclasses.replace(hardware, utc=clock)
+    results = await run_missions(cfg, mission, hardware=hardware, bus=bus)
+    return results, watched
+
+
+def test_a_mission_starting_now_waits_for_utc_then_dives(
+    run_virtual: RunVirtual, caplog: pytest.LogCaptureFixture
+) -> None:
+    """A "now" start on a clock that does not know UTC is not taken: the float waits at
+    the surface until GNSS gives UTC, then the mission starts and runs its full stop."""
+    synced: list[float] = []
+    with caplog.at_level(logging.INFO, logger="seabotd"):
+        results, watched = run_virtual(_gnss_clock_run(Config(), ONE_STOP, synced))
+    assert "pre-dive: waiting up to 600 s at the surface for UTC from GNSS" in caplog.text
+    (result,) = results
+    assert result.failure is None, result.failure
+    dive = watched.first_dive_s()
+    assert synced and dive is not None and dive > synced[0]
+    # The stop is held for its whole 300 s after the start (not cut by a clock jump).
+    dives = [s for s in watched.setpoints if s.phase == "dive"]
+    surfacing = next(s.time_s for s in watched.setpoints if s.phase == "surfacing")
+    assert surfacing - dives[0].time_s == pytest.approx(300.0, abs=1.5)
+    assert max(t.depth_m for t in watched.truth) > 1.9
+
+
+def test_no_utc_ever_refuses_the_mission_at_the_surface(run_virtual: RunVirtual) -> None:
+    """GNSS silent for good: after `[mission] max_surface_wait_s` the mission is refused
+    before its dive, saying why; the float never left the surface."""
+    cfg = with_sim(Config(), faults=(FaultConfig(device="gnss", kind="off", start_s=0.0),))
+    cfg = cfg.model_copy(
+        update={"mission": cfg.mission.model_copy(update={"max_surface_wait_s": 60.0})}
+    )
+    synced: list[float] = []
+    results, watched = run_virtual(_gnss_clock_run(cfg, ONE_STOP, synced))
+    assert not synced
+    (result,) = results
+    assert result.failure == (
+        "refused before the dive: after 60 s at the surface, the clock has not learnt UTC from GNSS"
+    )
+    assert watched.first_dive_s() is None
+    assert max(t.depth_m for t in watched.truth) < 0.1
+    assert 59.0 <= watched.truth[-1].time_s < 75.0
+
+
+def test_a_leak_at_the_surface_refuses_the_dive(run_virtual: RunVirtual) -> None:
+    """A hull already wet (humidity read 30 % too high) before the first dive: the
+    pre-dive checks refuse the mission; safety latches its leak emergency as well."""
+    fault = FaultConfig(device="internal_sensor", kind="wrong", start_s=0.0, bias=45.0)
+    cfg = with_sim(Config(), faults=(fault,))
+    bus = Bus()
+
+    async def scenario() -> tuple[list[RunResult], Watched]:
+        watched = Watched(bus)
+        return await run_missions(cfg, ONE_STOP, bus=bus), watched
+
+    results, watched = run_virtual(scenario())
+    (result,) = results
+    assert result.failure is not None and result.failure.startswith("refused before the dive: ")
+    assert "leak: humidity" in result.failure
+    assert watched.first_dive_s() is None
+
+
+def test_serving_a_refused_mission_idles_then_the_next_one_runs(
+    tmp_path: Path, run_virtual: RunVirtual
+) -> None:
+    """Serving from a spool, 30 % charge (68 Wh): a mission the batteries cannot carry
+    (a 20 h stop needs 85 Wh with its margin and reserve; `mission check` counts a full
+    battery and accepts it) is refused before its dive and answered in done/; the float
+    idles at the surface; the next mission dropped in runs; the life goes on (here until
+    the test stops it)."""
+    cfg = with_sim(Config(), battery_soc=0.3)
+    cfg = cfg.model_copy(update={"iridium": cfg.iridium.model_copy(update={"idle_period_s": 120})})
+    spool_dir = tmp_path / "spool"
+    spool_dir.mkdir()
+    too_long = 'version = 1\nstart = "now"\n[[waypoint]]\ndepth_m = 2.0\nduration_s = 72000\n'
+    short = 'version = 1\nstart = "now"\n[[waypoint]]\ndepth_m = 2.0\nduration_s = 600\n'
+    bus = Bus()
+    desk = MissionDesk()
+    spool = Spool(
+        spool_dir,
+        cfg.model_copy(update={"mission": cfg.mission.model_copy(update={"max_depth_m": 50.0})}),
+        desk,
+    )
+    assert spool.problem() is None
+
+    async def scenario() -> tuple[list[RunResult], Watched]:
+        watched = Watched(bus)
+        loop = asyncio.get_running_loop()
+        (spool_dir / "a-too-long.toml").write_text(too_long)
+        task = asyncio.create_task(run_missions(cfg, None, bus=bus, spool=spool, serve=True))
+        while not (spool_dir / "done" / "a-too-long.toml.result.json").exists():
+            await asyncio.sleep(1.0)
+            assert loop.time() < 600, "the first mission never ended"
+        (spool_dir / "b-short.toml").write_text(short)
+        while not (spool_dir / "done" / "b-short.toml.result.json").exists():
+            await asyncio.sleep(1.0)
+            assert loop.time() < 2000, "the second mission never ended"
+        await asyncio.sleep(30.0)  # idle again
+        assert not task.done()
+        task.cancel()
+        try:
+            return await task, watched
+        except asyncio.CancelledError:
+            return [], watched
+
+    _, watched = run_virtual(scenario())
+    first = json.loads((spool_dir / "done" / "a-too-long.toml.result.json").read_text())
+    assert first["accepted"] is True
+    assert first["ended"]["ok"] is False
+    assert first["ended"]["failure"].startswith(
+        "refused before the dive: the batteries hold 68 Wh, the mission needs 85 Wh"
+    )
+    second = json.loads((spool_dir / "done" / "b-short.toml.result.json").read_text())
+    assert second["ended"] == {"ok": True, "failure": None}
+    dives = [s for s in watched.setpoints if s.phase == "dive"]
+    assert dives and all(s.depth_m == 2.0 for s in dives)
+    assert max(t.depth_m for t in watched.truth) > 1.9
+
+
+def test_the_approach_velocity_slows_the_float_near_its_stop(run_virtual: RunVirtual) -> None:
+    """A 4 m stop approached at 0.005 m/s: once within alpha (1 m) of it, the published
+    limit is 0.005 m/s to the end of the stop and the float comes in slower than without."""
+
+    def mission(approach: float | None) -> Mission:
+        step: dict[str, Any] = {"depth_m": 4.0, "duration_s": 900, "limit_velocity_m_s": 0.04}
+        if approach is not None:
+            step["approach_velocity_m_s"] = approach
+        return parse_mission({"version": 2, "start": "now", "step": [step]})
+
+    async def scenario(m: Mission) -> Watched:
+        bus = Bus()
+        watched = Watched(bus)
+        await run_missions(Config(), m, bus=bus)
+        return watched
+
+    slow, plain = run_virtual(scenario(mission(0.005))), run_virtual(scenario(mission(None)))
+
+    def speed_in_last_metre(w: Watched) -> float:
+        """The mean descent speed from 3.2 m to 3.8 m."""
+        a = next(t for t in w.truth if t.depth_m >= 3.2)
+        b = next(t for t in w.truth if t.depth_m >= 3.8)
+        return (b.depth_m - a.depth_m) / (b.time_s - a.time_s)
+
+    limits = [s.limit_velocity_m_s for s in slow.setpoints if s.phase == "dive"]
+    assert limits[0] == 0.04 and limits[-1] == 0.005
+    assert all(s.limit_velocity_m_s == 0.04 for s in plain.setpoints if s.phase == "dive")
+    assert speed_in_last_metre(slow) < 0.6 * speed_in_last_metre(plain)
+    assert max(t.depth_m for t in slow.truth) < 4.01  # no overshoot either
+
+
+def test_a_clock_that_knows_utc_dives_at_once(run_virtual: RunVirtual) -> None:
+    """The simulated clock knows UTC: the pre-dive checks pass within a fraction of a
+    second (the first readings of the batteries and the hull) and the mission dives."""
+    bus = Bus()
+
+    async def scenario() -> tuple[list[RunResult], Watched]:
+        watched = Watched(bus)
+        return await run_missions(Config(), ONE_STOP, bus=bus), watched
+
+    (result,), watched = run_virtual(scenario())
+    assert result.failure is None
+    dive = watched.first_dive_s()
+    assert dive is not None and dive < 0.5
