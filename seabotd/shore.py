@@ -286,6 +286,16 @@ def command_main(args: argparse.Namespace) -> int:
         if not math.isfinite(value):
             return _fail(f"{text!r} is not a finite number")
         fields = {"key": name, "value": value}
+    elif args.verb == "sleep":
+        from seabotd.net.commands import CommandRefused, parse_utc
+
+        if args.assignment is None:
+            return _fail("sleep needs the UTC wake-up time, e.g. sleep 2026-12-18T06:00:00Z")
+        try:
+            until = parse_utc(args.assignment)
+        except CommandRefused as exc:
+            return _fail(exc.reason.removeprefix("malformed: "))
+        fields = {"until": until.isoformat().replace("+00:00", "Z")}
     elif args.assignment is not None:
         return _fail(f"{args.verb} takes no argument (got {args.assignment!r})")
     body = make_body(args.float, _counter(args), args.verb, **fields)
@@ -511,8 +521,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     q = sub.add_parser("command", help="a signed command to one float")
     q.add_argument("float", help="the float's id")
-    q.add_argument("verb", choices=("surface", "abort", "clear-emergency", "ping", "set"))
-    q.add_argument("assignment", nargs="?", help="for set: KEY=VALUE")
+    q.add_argument("verb", choices=("surface", "abort", "clear-emergency", "ping", "set", "sleep"))
+    q.add_argument(
+        "assignment", nargs="?", help="for set: KEY=VALUE; for sleep: the UTC wake-up time"
+    )
     connectable(q)
     signing(q)
     q.set_defaults(main=command_main)

@@ -23,9 +23,10 @@ import hmac
 import json
 import math
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from typing import Any, Final
 
-COMMANDS: Final = ("ping", "surface", "abort", "clear-emergency", "set", "mission")
+COMMANDS: Final = ("ping", "surface", "abort", "clear-emergency", "set", "mission", "sleep")
 """What a float can be told: see docs/zenoh.md for what each does."""
 
 MAX_COMMAND_BYTES = 256 * 1024
@@ -54,9 +55,7 @@ SETTABLE: Final[dict[str, Settable]] = {
         Settable(
             "safety.max_internal_pressure_pa", 10_000.0, 200_000.0, "Pa", "hull pressure alarm"
         ),
-        Settable(
-            "zenoh.rate_hz", 0.0, 100.0, "Hz", "telemetry rate of every topic (0: full rate)"
-        ),
+        Settable("zenoh.rate_hz", 0.0, 100.0, "Hz", "telemetry rate of every topic (0: full rate)"),
     )
 }
 """The whitelist of ``set``: anything else is refused."""
@@ -71,6 +70,8 @@ class Command:
     key: str = ""
     value: float = math.nan
     mission: str = ""
+    until: datetime | None = None
+    """For `sleep`: the UTC wake-up time."""
 
 
 class CommandRefused(Exception):
@@ -168,7 +169,25 @@ def verify(payload: bytes, key: bytes | None, float_id: str, last_counter: int) 
         return Command(counter, command, key=name, value=value)
     if command == "mission":
         return Command(counter, command, mission=_field(body, "mission", str, counter))
+    if command == "sleep":
+        return Command(
+            counter, command, until=parse_utc(_field(body, "until", str, counter), counter)
+        )
     return Command(counter, command)
+
+
+def parse_utc(text: str, counter: int | None = None) -> datetime:
+    """An ISO 8601 UTC time with its offset (`2026-12-18T06:00:00Z`); CommandRefused
+    otherwise (a time without its zone would be read in some local time)."""
+    try:
+        when = datetime.fromisoformat(text)
+    except ValueError:
+        raise CommandRefused(
+            f"malformed: 'until' {text[:40]!r} is not an ISO 8601 time", counter
+        ) from None
+    if when.tzinfo is None:
+        raise CommandRefused(f"malformed: 'until' {text[:40]!r} has no UTC offset (add Z)", counter)
+    return when.astimezone(UTC)
 
 
 def answer(
@@ -181,8 +200,7 @@ def answer(
 ) -> bytes:
     """The float's answer to a command, as JSON (non-finite numbers as null)."""
     clean = {
-        k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-        for k, v in detail.items()
+        k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in detail.items()
     }
     return json.dumps(
         {

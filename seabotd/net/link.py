@@ -425,6 +425,10 @@ class FloatLink:
                 return "no emergency to clear"
             if not safety.surfaced:
                 return "the float is not known to be at the surface yet"
+        if cmd.command == "sleep" and cmd.until is not None:
+            from seabotd.drivers.power import sleep_problem
+
+            return sleep_problem(cmd.until, self.utc.now(), safety)
         return None
 
     async def _execute(self, cmd: Command) -> dict[str, Any]:
@@ -447,6 +451,10 @@ class FloatLink:
             return {"warnings": warnings, "waypoints": len(mission.waypoint), "queued": True}
         if cmd.command == "set" and cmd.key == "zenoh.rate_hz":
             self.rate_hz = cmd.value
+        if cmd.command == "sleep" and cmd.until is not None:
+            # Taken at the next safe point (the surface), as an Iridium `sleep until`.
+            self.desk.sleep_until = cmd.until
+            return {"until": cmd.until.isoformat().replace("+00:00", "Z"), "queued": True}
         self.bus.publish(
             OperatorCommand(
                 time_s=loop_time,

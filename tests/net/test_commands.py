@@ -97,6 +97,9 @@ def test_a_command_for_another_float_is_refused() -> None:
         ({"command": "set", "key": "safety.min_pack_v", "value": True}, "finite number"),
         ({"command": "set", "key": 3, "value": 1}, "'key' must be a str"),
         ({"command": "mission", "mission": 5}, "'mission' must be a str"),
+        ({"command": "sleep"}, "'until' must be a str"),
+        ({"command": "sleep", "until": "tomorrow"}, "is not an ISO 8601 time"),
+        ({"command": "sleep", "until": "2026-12-18T06:00:00"}, "has no UTC offset"),
     ],
 )
 def test_bad_bodies_are_refused(fields: dict[str, object], reason: str) -> None:
@@ -122,3 +125,10 @@ def test_the_answer_is_strict_json() -> None:
         "time_s": None,
         "phase": "dive",
     }
+
+
+def test_a_sleep_carries_its_wake_up_time_in_utc() -> None:
+    body = make_body(FID, 5, "sleep", until="2026-12-18T07:00:00+01:00")
+    cmd = verify(sign(KEY, body), KEY, FID, 4)
+    assert cmd.command == "sleep"
+    assert cmd.until is not None and cmd.until.isoformat() == "2026-12-18T06:00:00+00:00"

@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from datetime import datetime, timedelta
 from pathlib import Path
 from typing import Any
 
@@ -54,7 +55,7 @@ class Shore:
         self.key = write_new_key(self.key_file)
         self.config = tmp / "float.toml"
         self.config.write_text(
-            "[zenoh]\nmulticast_scouting = false\nmode = \"peer\"\n"
+            '[zenoh]\nmulticast_scouting = false\nmode = "peer"\n'
             f'[commands]\nkey_file = "{self.key_file}"\ncounter_file = "{tmp / "counter"}"\n'
         )
         self.procs: list[subprocess.Popen[str]] = []
@@ -83,9 +84,21 @@ class Shore:
     def float(self, fid: str, *extra: str, speed: str = "20") -> subprocess.Popen[str]:
         return self.spawn(
             [
-                *SEABOTD, "--sim", "--speed", speed, "--no-log", "--no-progress",
-                "--config", str(self.config), "--float-id", fid, "--connect", self.endpoint,
-                "--mission", str(SHORT), *extra,
+                *SEABOTD,
+                "--sim",
+                "--speed",
+                speed,
+                "--no-log",
+                "--no-progress",
+                "--config",
+                str(self.config),
+                "--float-id",
+                fid,
+                "--connect",
+                self.endpoint,
+                "--mission",
+                str(SHORT),
+                *extra,
             ]
         )
 
@@ -227,9 +240,7 @@ def test_abort_latches_an_emergency_that_clears_only_at_the_surface(shore: Shore
 
 def test_an_uploaded_mission_runs_after_the_current_one(shore: Shore, tmp_path: Path) -> None:
     upload = tmp_path / "next.toml"
-    upload.write_text(
-        'version = 1\nstart = "now"\n[[waypoint]]\ndepth_m = 3.0\nduration_s = 600\n'
-    )
+    upload.write_text('version = 1\nstart = "now"\n[[waypoint]]\ndepth_m = 3.0\nduration_s = 600\n')
     bad = tmp_path / "bad.toml"
     bad.write_text('version = 1\nstart = "now"\n[[waypoint]]\ndepth_m = 300.0\nduration_s = 60\n')
     proc = shore.float("f1", speed="50")
@@ -243,14 +254,19 @@ def test_an_uploaded_mission_runs_after_the_current_one(shore: Shore, tmp_path: 
     )
     assert accepted["accepted"] is True and accepted["queued"] is True, accepted
     # A mission on the command key is refused: uploads have their own key expression.
-    assert shore.command("f1", shore.signed("f1", 3, "mission", mission=upload.read_text()))[
-        "accepted"
-    ] is False
+    assert (
+        shore.command("f1", shore.signed("f1", 3, "mission", mission=upload.read_text()))[
+            "accepted"
+        ]
+        is False
+    )
     assert shore.command("f1", shore.signed("f1", 4, "surface"))["accepted"] is True
     wait_for(
-        lambda: (m := shore.get("seabot/f1/mission", timeout=2.0))
-        and len(m[0]["mission"]["waypoint"]) == 1
-        and m[0]["phase"] == "dive",
+        lambda: (
+            (m := shore.get("seabot/f1/mission", timeout=2.0))
+            and len(m[0]["mission"]["waypoint"]) == 1
+            and m[0]["phase"] == "dive"
+        ),
         120,
         "the uploaded mission diving",
     )
@@ -294,3 +310,24 @@ def test_the_float_keeps_publishing_when_the_router_restarts(shore: Shore) -> No
     shore.session = wait_for(shore._open, 10, "the router again")
     state = wait_for(lambda: shore.state("f1"), 30, "the float after the restart")
     assert state["float_id"] == "f1"
+
+
+def test_a_signed_sleep_is_taken_at_the_surface_and_a_bad_one_refused(shore: Shore) -> None:
+    """`sleep UNTIL` over Zenoh: queued while the float dives, taken at the end of its
+    mission at the surface through the power board (exit 0, "asleep until"); a wake-up
+    time in the past or without a zone is refused and changes nothing."""
+    proc = shore.float("f1", speed="50")
+    state = wait_for(lambda: shore.state("f1"), 30, "the float's state")
+    now = datetime.fromisoformat(state["utc"])
+    past = shore.command("f1", shore.signed("f1", 1, "sleep", until="2001-01-01T00:00:00Z"))
+    assert past["accepted"] is False and "outside" in past["reason"], past
+    naive = shore.command("f1", shore.signed("f1", 2, "sleep", until="2031-01-01T00:00:00"))
+    assert naive["accepted"] is False and "no UTC offset" in naive["reason"], naive
+    until = (now + timedelta(hours=2)).replace(microsecond=0)
+    answer = shore.command(
+        "f1", shore.signed("f1", 3, "sleep", until=until.isoformat().replace("+00:00", "Z"))
+    )
+    assert answer["accepted"] is True and answer["queued"] is True, answer
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert f"asleep until {until.isoformat()}" in err
