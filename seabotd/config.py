@@ -318,6 +318,10 @@ class SafetyConfig(Section):
     min_free_disk_mb: float = Field(100.0, ge=0, le=1e7)
     max_no_fix_s: float = Field(900.0, gt=0, le=86_400)
     max_loop_lag_s: float = Field(1.0, gt=0, le=600)
+    max_abs_chi_m2: float = Field(2e-5, gt=0, le=MAX_CHI_M2)
+    """The EKF's compressibility estimate beyond +/- this (about 20 times the prior) has
+    diverged: the control law built on it cannot be trusted (rule `estimator_diverged`)."""
+    estimator_diverged_s: float = Field(3.0, ge=0, le=600)
     max_silence_s: float = Field(2.0, gt=0, le=600)
     max_battery_silence_s: float = Field(30.0, gt=0, le=3600)
     disabled_rules: tuple[str, ...] = Field((), max_length=64)
@@ -789,6 +793,11 @@ class Config(Section):
         chi = self.estimation.chi_prior_m2
         if not 0.0 <= chi <= MAX_CHI_M2:
             raise ValueError(f"estimation.chi_prior_m2 = {chi:g} is outside [0, {MAX_CHI_M2:g}] m2")
+        if chi > self.safety.max_abs_chi_m2:
+            raise ValueError(
+                f"estimation.chi_prior_m2 = {chi:g} is beyond safety.max_abs_chi_m2 = "
+                f"{self.safety.max_abs_chi_m2:g}: the estimator would be taken as diverged"
+            )
         return self
 
 

@@ -162,7 +162,8 @@ def safety_rules(cfg: Config, mission: Mission) -> tuple[SafetyLimits, Surfacing
         flt.a, flt.b, flt.chi_m2, flt.piston_volume_max_m3, max_depth + sf.depth_margin_m
     )
     ascent_s = sf.ascent_time_factor * ascent if math.isfinite(ascent) else MAX_ASCENT_S
-    stroke_s = flt.piston_stroke_ticks * flt.piston_tick_volume_m3 / flt.piston_rate_max_m3_s
+    stroke_m3 = flt.piston_stroke_ticks * flt.piston_tick_volume_m3
+    stroke_s = stroke_m3 / flt.piston_rate_max_m3_s
     limits = SafetyLimits(
         max_depth_m=max_depth,
         max_estimate_outage_s=sf.max_estimate_outage_s,
@@ -181,6 +182,10 @@ def safety_rules(cfg: Config, mission: Mission) -> tuple[SafetyLimits, Surfacing
         min_free_disk_bytes=sf.min_free_disk_mb * 1e6,
         max_no_fix_s=sf.max_no_fix_s,
         max_loop_lag_s=sf.max_loop_lag_s,
+        # The piston's reach, as the priors are checked (seabotd.config).
+        v0_range_m3=(-stroke_m3, 2.0 * stroke_m3),
+        max_abs_chi_m2=sf.max_abs_chi_m2,
+        estimator_diverged_s=sf.estimator_diverged_s,
         disabled=frozenset(sf.disabled_rules),
     )
     blind_s = cfg.piston.firmware_watchdog_s + stroke_s + ascent_s

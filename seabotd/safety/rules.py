@@ -59,6 +59,7 @@ RULES: dict[str, Action] = {
     "piston_outage": Action.EMERGENCY,
     "control_stalled": Action.EMERGENCY,
     "estimate_outage": Action.EMERGENCY,
+    "estimator_diverged": Action.EMERGENCY,
     "pressure_jump": Action.EMERGENCY,
     "mission_overrun": Action.EMERGENCY,
     "surface_wait": Action.EMERGENCY,
@@ -97,6 +98,10 @@ class SafetyLimits:
     min_free_disk_bytes: float = 0.0
     max_no_fix_s: float = math.inf
     max_loop_lag_s: float = math.inf
+    v0_range_m3: tuple[float, float] = (-math.inf, math.inf)
+    """Where the EKF's V0 estimate may be (the piston's reach: beyond, diverged)."""
+    max_abs_chi_m2: float = math.inf
+    estimator_diverged_s: float = 0.0
     disabled: frozenset[str] = field(default_factory=frozenset)
     """Rule ids switched off."""
 
@@ -151,6 +156,12 @@ class SafetyInputs:
     """Time at the surface without any GNSS fix since the start (0 once one came)."""
     loop_lag_s: float = 0.0
     """How late the safety loop woke up last."""
+    diverged_s: float = 0.0
+    """How long the EKF's V0 or chi estimate has been outside `v0_range_m3` /
+    `max_abs_chi_m2`."""
+    v0_m3: float = math.nan
+    chi_m2: float = math.nan
+    """The EKF's latest V0 and chi estimates (for the cause)."""
     jumped: bool = False
     """Under water the pressure readings, trusted again after invalid ones, came back
     where no float can have gone meanwhile (a sensor offset that appeared)."""
@@ -231,6 +242,16 @@ def _causes(i: SafetyInputs, lim: SafetyLimits) -> list[tuple[str, str]]:
             (
                 "estimate_outage",
                 f"no trustworthy depth estimate for {i.estimate_outage_s:.0f} s under water",
+            )
+        )
+    if i.diverged_s > lim.estimator_diverged_s:
+        lo, hi = lim.v0_range_m3
+        out.append(
+            (
+                "estimator_diverged",
+                f"the estimator diverged: V0 {i.v0_m3 * 1e6:.0f} mL (plausible "
+                f"{lo * 1e6:.0f}..{hi * 1e6:.0f}), chi {i.chi_m2:.2e} m2 (plausible "
+                f"+/-{lim.max_abs_chi_m2:.1e}) for {i.diverged_s:.0f} s",
             )
         )
     if i.jumped:

@@ -161,6 +161,7 @@ class _Watch:
         self.recorder_fault = ""
         self.depth_over = Since()
         self.seafloor = Since()
+        self.diverged = Since()
         self.overrun = Since()
         self.no_fix_s = 0.0
         self.fixed = False
@@ -296,6 +297,11 @@ class _Watch:
             and est is not None
             and est.grounded
             and abs(est.velocity_m_s) < limits.seafloor_velocity_m_s
+            and not at_surface  # still at the surface is not the bottom
+        )
+        lo, hi = limits.v0_range_m3
+        diverged = est is not None and not (
+            lo <= est.v0_m3 <= hi and abs(est.chi_m2) <= limits.max_abs_chi_m2
         )
         if ctx.disk_path is not None and now - self.disk_checked >= DISK_CHECK_S:
             self.disk_checked = now
@@ -340,6 +346,9 @@ class _Watch:
             recorder_fault=self.recorder_fault,
             no_fix_s=0.0 if self.fixed else self.no_fix_s,
             loop_lag_s=lag_s,
+            diverged_s=self.diverged.update(now, diverged),
+            v0_m3=est.v0_m3 if est is not None else math.nan,
+            chi_m2=est.chi_m2 if est is not None else math.nan,
             jumped=self.jumped,
             silent=tuple(optional),
             required_silent=tuple(required),

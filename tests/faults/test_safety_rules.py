@@ -17,6 +17,7 @@ import pytest
 import seabotd.daemon
 import seabotd.recorder
 from seabotd.cli import main
+from seabotd.config import Config
 from tests.faults.harness import TWO_STOPS, Run, fault, to_toml
 from tests.faults.test_fault_matrix import check_common, check_failed, faults
 
@@ -108,6 +109,39 @@ def test_energy_running_short_mid_mission_aborts_it(simulate: Simulate) -> None:
     check_failed(run, "mission failed: ")
     assert run.truth[-1]["depth_m"] < 0.1
     check_common(run, 5.0)
+
+
+def test_a_diverging_estimator_is_an_emergency(
+    simulate: Simulate, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The paper's failure: from 700 s (descending to 5 m) the EKF's compressibility
+    estimate runs away (1 % more at every update, for good). Within seconds of leaving
+    its plausible range, safety raises `estimator_diverged`: the piston goes out through
+    the arbiter, not by the control law built on the diverged model."""
+    from seabotd.estimation.ekf import DepthEkf
+
+    real = DepthEkf.update
+
+    def update(self: DepthEkf, time_s: float, z_meas: float) -> bool:
+        accepted = real(self, time_s, z_meas)
+        if time_s >= 700.0:
+            self.x[3] *= 1.01
+        return accepted
+
+    monkeypatch.setattr(DepthEkf, "update", update)
+    run = simulate({}, TWO_STOPS)
+    hit = first(run, "emergency")
+    assert hit is not None and hit["rule"] == "estimator_diverged", hit
+    limit = Config().safety.max_abs_chi_m2
+    crossed = next(e["time_s"] for e in run.estimates if abs(e["chi_m2"]) > limit)
+    assert crossed < hit["time_s"] <= crossed + Config().safety.estimator_diverged_s + 2.0
+    after = [c for c in run.topic("piston_command") if c["time_s"] > hit["time_s"]]
+    assert after and all(c["mode"] == "emergency" for c in after)
+    check_failed(run, "the estimator diverged: ")
+    assert run.truth[-1]["depth_m"] < 0.05
+    assert run.mcap_complete and run.max_true_depth_m <= 6.0
+    # The corrupted model is the fault: the depth estimate is off only after it.
+    assert all(t > 700.0 for t, _, _ in run.lying_estimates())
 
 
 def stall_control_at(monkeypatch: pytest.MonkeyPatch, stall_s: float) -> None:

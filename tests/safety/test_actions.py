@@ -35,6 +35,9 @@ LIMITS = SafetyLimits(
     min_free_disk_bytes=100e6,
     max_no_fix_s=900.0,
     max_loop_lag_s=1.0,
+    v0_range_m3=(-1.7e-4, 3.4e-4),
+    max_abs_chi_m2=2e-5,
+    estimator_diverged_s=3.0,
 )
 QUIET = SafetyInputs(depth_m=3.0, estimate_outage_s=0.0)
 
@@ -65,6 +68,7 @@ FIRES: dict[str, dict[str, Any]] = {
     "disk": {"free_disk_bytes": 50e6},
     "no_gnss_fix": {"no_fix_s": 901.0},
     "loop_lag": {"loop_lag_s": 1.5},
+    "estimator_diverged": {"diverged_s": 3.5, "v0_m3": 1.5e-4, "chi_m2": 3e-5},
 }
 
 

@@ -143,6 +143,33 @@ def test_a_float_resting_on_the_bottom_aborts_unless_landing_is_allowed(
     assert all(s.action == "" for s in landed)
 
 
+def test_still_at_the_surface_is_not_the_bottom(run_virtual: RunVirtual) -> None:
+    """A pilot that takes the float for grounded while it floats (a model gone wrong):
+    resting at the surface is not resting on the seafloor."""
+
+    def step(bus: Bus, t: float) -> None:
+        bus.publish(_control(t))
+        bus.publish(replace(_estimate(t, 0.01), grounded=True))
+
+    assert all(s.rule != "seafloor" for s in _run(run_virtual, 60, step))
+
+
+def test_a_diverged_estimator_is_an_emergency(run_virtual: RunVirtual) -> None:
+    """chi beyond its plausible range for longer than `estimator_diverged_s`."""
+    limits = replace(
+        LIMITS, v0_range_m3=(-1.7e-4, 3.4e-4), max_abs_chi_m2=2e-5, estimator_diverged_s=3.0
+    )
+
+    def step(bus: Bus, t: float) -> None:
+        bus.publish(_control(t))
+        bus.publish(replace(_estimate(t, 5.0), chi_m2=2e-6 if t < 20.0 else 5e-5))
+
+    got = _run(run_virtual, 40, step, limits=limits)
+    hit = first(got, "emergency")
+    assert hit is not None and hit.rule == "estimator_diverged" and 23.0 <= hit.time_s <= 25.0
+    assert "chi 5.00e-05 m2" in hit.reason
+
+
 def test_a_stalled_control_loop_is_an_emergency_the_arbiter_issues(
     run_virtual: RunVirtual,
 ) -> None:
