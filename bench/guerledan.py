@@ -106,7 +106,8 @@ def main() -> int:
     ratio = (daemon_cpu / result.sim_time_s) / (bare_cpu_median / bare.sim_time_s)
     print(f"daemon / bare loop CPU cost ratio (per simulated second): {ratio:.2f}")
     print("daemon " + bounds(result.summary))
-    return 0
+    print(f"run ended: {result.failure or 'as planned'}")
+    return 0 if result.failure is None else 1
 
 
 if __name__ == "__main__":

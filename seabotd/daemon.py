@@ -789,6 +789,19 @@ async def _go_to_sleep(
     return True
 
 
+async def _sleep_in_simulation(
+    hardware: Hardware, until: datetime, keeper: StateKeeper | None
+) -> None:
+    """The simulated float asleep until `until`: nothing runs but the world (the power
+    board's emulator has cut the Pi's power and wakes it then)."""
+    seconds = max(0.0, (until - hardware.utc.now()).total_seconds())
+    _log.warning("simulation: asleep for %.0f s, until %s", seconds, until.isoformat())
+    await asyncio.sleep(seconds)
+    if keeper is not None:
+        keeper.save(asleep_until="")
+    _log.warning("simulation: awake at %s", hardware.utc.now().isoformat())
+
+
 async def run_missions(
     cfg: Config,
     mission: Mission | None,
@@ -974,6 +987,24 @@ async def run_missions(
                 until, desk.sleep_until = desk.sleep_until, None
                 slept = await _go_to_sleep(cfg, hardware, bus, until, keeper)
                 life = _enter(life, life.asleep(slept, until.isoformat()), notifier)
+                if slept and hardware.simulated and serve:
+                    # The simulated float sleeps and wakes, as the real one is powered
+                    # off and on again by its power board; its life starts over.
+                    await _sleep_in_simulation(hardware, until, keeper)
+                    life = _enter(life, life.woke(), notifier)
+                    problem = await preflight(cfg, hardware)
+                    if problem is not None:
+                        _log.error("%s", problem)
+                        results.append(replace(result, failure=problem, failure_is_preflight=True))
+                    current = desk.take() if problem is None else None
+                    run_cfg = _with_overrides(cfg, desk.overrides)
+                    life = _enter(
+                        life,
+                        life.self_tested(problem, resuming=False, mission=current is not None),
+                        notifier,
+                    )
+                    tested = True
+                    continue
                 if slept:
                     results.append(
                         RunResult(

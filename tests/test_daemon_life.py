@@ -5,10 +5,11 @@ and a waypoint's approach velocity."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import dataclasses
 import json
 import logging
-from datetime import datetime
+from datetime import datetime, timedelta
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +19,7 @@ from seabotd.bus import Bus
 from seabotd.clock import GnssUtcClock
 from seabotd.config import Config, FaultConfig
 from seabotd.daemon import RunResult, run_missions
-from seabotd.messages import DepthSetpoint, SimTruth
+from seabotd.messages import BatteryState, DepthSetpoint, SimTruth
 from seabotd.mission.model import Mission, parse_mission
 from seabotd.mission.spool import Spool
 from seabotd.net.link import MissionDesk
@@ -237,3 +238,63 @@ def test_a_clock_that_knows_utc_dives_at_once(run_virtual: RunVirtual) -> None:
     assert result.failure is None
     dive = watched.first_dive_s()
     assert dive is not None and dive < 0.5
+
+
+def test_a_simulated_float_sleeps_then_wakes_and_serves_again(
+    tmp_path: Path, run_virtual: RunVirtual, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Serving, asked to sleep 2 h: at its safe point the power board cuts the Pi, the
+    simulated float sleeps (drawing the board's 0.05 W, not the Pi's 2.5 W), wakes at
+    the time asked, goes through its self-test again, idles, and runs the next mission."""
+    cfg = Config()
+    cfg = cfg.model_copy(update={"iridium": cfg.iridium.model_copy(update={"idle_period_s": 300})})
+    spool_dir = tmp_path / "spool"
+    desk = MissionDesk()
+    spool = Spool(spool_dir, cfg, desk)
+    assert spool.problem() is None
+    bus = Bus()
+    energy: list[tuple[float, float]] = []
+    woke: list[float] = []
+
+    async def scenario() -> None:
+        loop = asyncio.get_running_loop()
+        hardware, world = sim_hardware(cfg, None, loop, bus.publish)
+        real = bus.publish
+
+        def publish(msg: Any) -> None:
+            if isinstance(msg, BatteryState):
+                energy.append((loop.time(), msg.remaining_wh))
+            real(msg)
+
+        bus.publish = publish  # type: ignore[method-assign]
+        task = asyncio.create_task(
+            run_missions(cfg, None, hardware=hardware, bus=bus, spool=spool, serve=True)
+        )
+        await asyncio.sleep(60.0)
+        until = hardware.utc.now() + timedelta(hours=2)
+        desk.sleep_until = until
+        while world.power.wakeups == 0:
+            await asyncio.sleep(10.0)
+            assert loop.time() < 3 * 3600, "never woke"
+        woke.append(loop.time())
+        assert abs((hardware.utc.now() - until).total_seconds()) < 15.0
+        (spool_dir / "after.toml").write_text(
+            'version = 1\nstart = "now"\n[[waypoint]]\ndepth_m = 2.0\nduration_s = 600\n'
+        )
+        while not (spool_dir / "done" / "after.toml.result.json").exists():
+            await asyncio.sleep(5.0)
+            assert loop.time() < 4 * 3600, "the mission after the sleep never ended"
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+
+    with caplog.at_level(logging.INFO, logger="seabotd"):
+        run_virtual(scenario())
+    assert "life: end_of_mission -> sleep" in caplog.text or "life: idle -> sleep" in caplog.text
+    assert "life: sleep -> self_test: woke up" in caplog.text
+    done = json.loads((spool_dir / "done" / "after.toml.result.json").read_text())
+    assert done["ended"] == {"ok": True, "failure": None}
+    before = max(e for t, e in energy if t < 60.0)
+    after = min(e for t, e in energy if woke[0] <= t < woke[0] + 60.0)
+    # Two hours at 0.05 W is 0.1 Wh; awake they would have cost 5 Wh.
+    assert 0.0 <= before - after < 1.0, (before, after)

@@ -110,6 +110,12 @@ class Life:
             return self._to(Phase.SLEEP, f"asleep until {until}")
         return replace(self, cause=f"sleep until {until} refused: {problem}")
 
+    def woke(self) -> Life:
+        """The power board powered the float again at its wake-up time: a new boot (on
+        the float a new process; the simulation goes on in the same one)."""
+        self._expect(Phase.SLEEP)
+        return self._to(Phase.SELF_TEST, "woke up")
+
     def next(self, mission_waiting: bool) -> Life:
         """After the end of a mission, or an idle period that ran out or was replaced."""
         if self.phase not in (Phase.END_OF_MISSION, Phase.IDLE):

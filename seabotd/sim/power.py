@@ -125,6 +125,7 @@ class PowerBoardEmulator(I2CDevice):
         "_gate",
         "_last_block",
         "_now",
+        "_off",
         "_rng",
         "_wake_at",
         "cut_delay_s",
@@ -158,6 +159,8 @@ class PowerBoardEmulator(I2CDevice):
         self._last_block: bytes | None = None
         self._cut_at: float | None = None
         self._wake_at = math.inf
+        self._off: list[tuple[float, float]] = []
+        """(power cut, wake-up) of each sleep, for the world's energy account."""
         self.watchdog_min = DEFAULT_WATCHDOG_MIN
         self._cycle_times: list[float] = []
         self.power_state = POWER_ON
@@ -200,6 +203,10 @@ class PowerBoardEmulator(I2CDevice):
         """False between the power cut of a sleep request and the wake-up."""
         self._update()
         return self._cut_at is None or self._now() < self._cut_at
+
+    def pi_powered_at(self, t: float) -> bool:
+        """Whether the Pi had (or will have, as things stand) its power at loop time `t`."""
+        return not any(cut <= t < wake for cut, wake in self._off)
 
     def block(self, dropped: bool = False, wrong: tuple[float, float] | None = None) -> bytes:
         """The 10 bytes at 0x00..0x09 now: voltage counts, flash state, power state.
@@ -247,13 +254,18 @@ class PowerBoardEmulator(I2CDevice):
             reg = register + i
             if reg == REG_POWER:
                 if value == POWER_ON:
+                    if self._cut_at is not None and self._off:
+                        self._off.pop()  # the sleep asked is called off before its cut
                     self.power_state = POWER_ON
                     self._cut_at = None
                     self._wake_at = math.inf
                 elif value == POWER_SLEEP:
+                    if self._cut_at is not None and self._off:
+                        self._off.pop()  # asked again: the new request replaces it
                     self.power_state = POWER_SLEEP
                     self._cut_at = self._now() + self.cut_delay_s
                     self._wake_at = self._cut_at + self.wakeup_s
+                    self._off.append((self._cut_at, self._wake_at))
             elif reg == REG_FLASH_LED:
                 self.flash_on = value != 0
             elif reg == REG_FLASH_COUNT:

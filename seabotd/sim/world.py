@@ -48,6 +48,8 @@ if TYPE_CHECKING:
     from seabotd.sim.iridium import IridiumEmulator
 
 SLOW_STEP_S = 1.0
+SLEEP_POWER_W = 0.05
+"""What the float draws while the power board keeps the Pi off (its own PIC)."""
 """Simulated seconds between steps of the slow models (hull air, batteries, drift)."""
 WAVE_ROLL_S = 4.0
 WAVE_PITCH_S = 5.3
@@ -257,7 +259,10 @@ class SimWorld:
         self._drift_time_s = self.time_s
         motor = self.piston.motor_time_s
         thrust_w = THRUSTER_POWER_W * (abs(left) + abs(right))
-        energy_j = (self._electronics_w + thrust_w) * dt + self._motor_w * (motor - self._motor_s)
+        # Asleep (the power board cut the Pi's power), only the board itself draws.
+        awake = self.power.pi_powered_at(self.time_s)
+        electronics_w = self._electronics_w if awake else SLEEP_POWER_W
+        energy_j = (electronics_w + thrust_w) * dt + self._motor_w * (motor - self._motor_s)
         if sim.battery_drain_w:
             # The extra load, over the part of this step after it began.
             drained_s = min(dt, self.time_s - sim.battery_drain_start_s)
