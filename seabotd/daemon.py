@@ -973,7 +973,9 @@ async def run_missions(
             ending = _ending(result)
             if not idle or ending is Ending.DEVICES:
                 results.append(result)
-            if keeper is not None and not idle and ending is not Ending.DEVICES:
+            if keeper is not None and not idle and ending is Ending.REFUSED:
+                keeper.refused()
+            elif keeper is not None and not idle and ending is not Ending.DEVICES:
                 keeper.finish()
             if spool is not None and ending is not Ending.DEVICES:
                 spool.ended(original, result.failure)

@@ -250,6 +250,11 @@ class StateKeeper:
         """The mission ended (as planned, recalled, replaced or by an emergency)."""
         self.save(done=True)
 
+    def refused(self) -> None:
+        """The mission was refused before its dive: it never began, so a restart asked
+        the same mission checks it afresh (it is neither resumed nor "run already")."""
+        self.save(origin_sha256="", mission_sha256="", mission_toml="", start_utc="", done=True)
+
     def observe(
         self,
         estimate: DepthEstimate | None,

@@ -132,6 +132,18 @@ def test_a_latched_emergency_survives_a_restart(tmp_path: Path) -> None:
     assert "dive" not in phases, phases  # refused at once: maybe no setpoint at all
     assert all(d < 0.3 for _, d in truth(logs))
     assert json.loads((state_dir / "state.json").read_text())["emergency"].startswith("leak")
+    # A refused mission never began: asked again, it is checked again (and refused again),
+    # neither resumed without its checks nor taken for one "run to its end already".
+    again = subprocess.run(
+        [*SEABOTD, "--speed", "max", "--mission", str(mission), "--state-dir", str(state_dir),
+         "--no-log"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert again.returncode == 1, again.stderr
+    assert "refused before the dive: an emergency is latched" in again.stderr
+    assert "run to its end already" not in again.stderr and "resuming" not in again.stderr
 
 
 def test_a_damaged_state_is_one_line_and_exit_2(tmp_path: Path) -> None:
