@@ -126,6 +126,25 @@ async def preflight(cfg: Config, hardware: Hardware) -> str | None:
         await asyncio.sleep(min(PREFLIGHT_RETRY_S, deadline - now))
 
 
+class HullReference:
+    """The hull's gas-law reference (P0 Pa, T0 K inside), taken once and kept from run
+    to run (and in the state, across restarts): a slow leak is measured against the
+    hull as it was sealed, not as each mission found it."""
+
+    def __init__(
+        self,
+        value: tuple[float, float] | None = None,
+        save: Callable[[tuple[float, float]], None] | None = None,
+    ) -> None:
+        self.value = value
+        self._save = save
+
+    def keep(self, value: tuple[float, float]) -> None:
+        self.value = value
+        if self._save is not None:
+            self._save(value)
+
+
 class _MissionOver(Exception):
     """Raised inside the task group to stop every task once the mission is over."""
 
@@ -391,6 +410,7 @@ async def run_daemon(
     pre_dive: bool = False,
     until: Callable[[], bool] | None = None,
     self_test: bool = True,
+    hull: HullReference | None = None,
 ) -> RunResult:
     """Run `mission` to its end on `hardware`: the simulated float when None (on the
     running loop's clock, virtual when it is a `VirtualTimeLoop`). `notifier` tells
@@ -399,7 +419,7 @@ async def run_daemon(
     not begun yet) its first dive waits at the surface for the pre-dive checks
     (`seabotd.mission.life`); `until()` true ends the run at its next safe point, as a
     new mission would. Without `self_test` the required devices are not probed first
-    (the caller just did)."""
+    (the caller just did). `hull` carries the hull's gas-law reference from run to run."""
     loop = asyncio.get_running_loop()
     wall0 = time.perf_counter()
     t0 = loop.time()
@@ -481,6 +501,8 @@ async def run_daemon(
         max_rate_pa_s=cfg.pressure_sensor.max_rate_pa_s,
         rho_g=cfg.float.water_density_kg_m3 * cfg.float.gravity_m_s2,
         arbiter=arbiter,
+        hull_reference=hull.value if hull is not None else None,
+        keep_hull_reference=hull.keep if hull is not None else None,
     )
     outcome: list[str | None] = []
     pre_dive_limits = PreDiveLimits(
@@ -660,6 +682,7 @@ async def _wait_for_utc(
     *,
     first: bool,
     self_test: bool,
+    hull: HullReference,
 ) -> RunResult | None:
     """Before a mission that starts "now" on a clock that does not know UTC yet: wait
     at the surface (a run of its own, every task on, as idle) until the clock learns it
@@ -688,6 +711,7 @@ async def _wait_for_utc(
         say_stopping=False,
         until=lambda: hardware.utc.synchronised or loop.time() >= deadline,
         self_test=self_test,
+        hull=hull,
     )
     if result.failure_is_preflight:
         return result
@@ -876,6 +900,13 @@ async def run_missions(
         )
     results: list[RunResult] = []
     resuming = resume is not None and bool(resume.mission_toml)
+    # The hull's gas-law reference: kept from mission to mission, and across a restart
+    # that resumes a mission; a fresh start (the hull perhaps opened and sealed again)
+    # takes a new one.
+    hull = HullReference(
+        keeper.hull_reference() if keeper is not None and resuming else None,
+        keeper.keep_hull_reference if keeper is not None else None,
+    )
     life = _enter(Life(serve=serve), Life(serve=serve).booted(), notifier)
     try:
         t0 = loop.time()
@@ -924,6 +955,7 @@ async def run_missions(
                     log_path_for(current) if log_path_for is not None else None,
                     first=runs == 0,
                     self_test=not tested,
+                    hull=hull,
                 )
                 tested = False
                 runs += 1
@@ -967,6 +999,7 @@ async def run_missions(
                     say_stopping=False,
                     pre_dive=pre_dive,
                     self_test=not tested,
+                    hull=hull,
                 )
             tested = False
             runs += 1

@@ -82,6 +82,10 @@ class FloatState:
     piston_ticks: int = -1
     """The piston board's count (-1: unknown)."""
     surface_pa: float = math.nan
+    hull_p0_pa: float = math.nan
+    hull_t0_k: float = math.nan
+    """The hull's gas-law reference (pressure, temperature inside), taken at the first
+    reading: kept across restarts so that a leak before one is not absorbed by it."""
     """The surface pressure the depth is measured from (a restart under water cannot
     measure it again)."""
     world: dict[str, Any] = field(default_factory=dict)
@@ -236,6 +240,14 @@ class StateKeeper:
     def resume_surface_pa(self) -> float:
         """The surface pressure to take a dive up with (NaN: not a resumed dive)."""
         return self.state.surface_pa if self._resuming else math.nan
+
+    def hull_reference(self) -> tuple[float, float] | None:
+        """The gas-law reference of the hull kept in the state (None: none yet)."""
+        p0, t0 = self.state.hull_p0_pa, self.state.hull_t0_k
+        return (p0, t0) if math.isfinite(p0) and math.isfinite(t0) and t0 > 0 else None
+
+    def keep_hull_reference(self, reference: tuple[float, float]) -> None:
+        self.save(hull_p0_pa=reference[0], hull_t0_k=reference[1])
 
     def resume_ticks(self) -> int | None:
         """The piston count to find the board at (None: not a resumed dive)."""

@@ -298,3 +298,78 @@ def test_a_simulated_float_sleeps_then_wakes_and_serves_again(
     after = min(e for t, e in energy if woke[0] <= t < woke[0] + 60.0)
     # Two hours at 0.05 W is 0.1 Wh; awake they would have cost 5 Wh.
     assert 0.0 <= before - after < 1.0, (before, after)
+
+
+def _state_with_hull_reference(state_dir: Path, done: bool) -> None:
+    """A state whose hull reference (600 hPa at 20 C) is far below the simulated hull
+    (about 700 hPa): as if a leak had raised the hull's pressure before the restart."""
+    from seabotd.mission.model import format_mission
+    from seabotd.state import STATE_VERSION, mission_digest
+
+    start = datetime.fromisoformat("2026-12-17T10:00:00+00:00")
+    mission = ONE_STOP.model_copy(update={"start": start})
+    text = format_mission(mission)
+    state_dir.mkdir()
+    (state_dir / "state.json").write_text(
+        json.dumps(
+            {
+                "version": STATE_VERSION,
+                "origin_sha256": mission_digest(format_mission(ONE_STOP)),
+                "mission_sha256": mission_digest(text),
+                "mission_toml": text,
+                "start_utc": "2026-12-17T10:00:00Z",
+                "done": done,
+                "hull_p0_pa": 60_000.0,
+                "hull_t0_k": 293.15,
+            }
+        )
+    )
+
+
+@pytest.mark.parametrize("resumed", [True, False], ids=["resumed", "fresh start"])
+def test_the_hull_reference_survives_a_restart_that_resumes(
+    tmp_path: Path, resumed: bool, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A restart resuming its mission measures the hull against the reference kept in
+    the state (a leak before the restart is not absorbed): the gas-law rule fires. A
+    fresh start (the mission done, the hull perhaps sealed again) takes a new one."""
+    from seabotd.cli import main
+
+    state_dir, mission = tmp_path / "state", tmp_path / "m.toml"
+    # Not the state's mission: a fresh start would take that one for run already.
+    mission.write_text(
+        'version = 1\nstart = "now"\n[[waypoint]]\ndepth_m = 2.0\nduration_s = 360\n'
+    )
+    _state_with_hull_reference(state_dir, done=not resumed)
+    code = main(
+        [
+            "--sim",
+            "--speed",
+            "max",
+            "--no-progress",
+            "--no-log",
+            "--mission",
+            str(mission),
+            "--state-dir",
+            str(state_dir),
+            "--config",
+            str(_sim_start(tmp_path)),
+        ]
+    )
+    err = capsys.readouterr().err
+    if resumed:
+        assert code == 1, err
+        assert "resuming the unfinished mission" in err
+        assert "above what its temperature explains" in err
+    else:
+        assert code == 0, err
+        assert "above what its temperature explains" not in err
+        kept = json.loads((state_dir / "state.json").read_text())
+        assert kept["hull_p0_pa"] > 65_000.0  # the new reference, this hull's
+
+
+def _sim_start(tmp_path: Path) -> Path:
+    """A config whose simulated UTC starts 100 s into the state's mission."""
+    path = tmp_path / "sim.toml"
+    path.write_text('[sim]\nstart_utc = "2026-12-17T10:01:40Z"\n')
+    return path

@@ -24,6 +24,7 @@ WRITE_RESULTS = {
 }
 RING = "SBDRING"
 
+
 @dataclass(frozen=True, slots=True)
 class SbdixResult:
     """One `+SBDIX:` line."""

@@ -127,6 +127,11 @@ class SafetyContext:
     rho_g: float = 1025.0 * 9.81
     """Water density times gravity (Pa per metre)."""
     arbiter: Arbiter | None = None
+    hull_reference: tuple[float, float] | None = None
+    """The hull's gas-law reference (P0 Pa, T0 K) taken before (an earlier run, or the
+    state before a restart); None: taken from this run's first reading."""
+    keep_hull_reference: Callable[[tuple[float, float]], None] | None = None
+    """Called with the reference once this run takes it."""
 
 
 def _free_bytes(path: Path) -> float | None:
@@ -150,8 +155,8 @@ class _Watch:
         self.hull_excess: deque[float] = deque(maxlen=confirm)
         self.best_pack: deque[float] = deque(maxlen=confirm)
         self.energy: deque[float] = deque(maxlen=confirm)
-        self.reference: tuple[float, float] | None = None
-        """(P0 Pa, T0 K) inside the hull, the first sample's."""
+        self.reference: tuple[float, float] | None = context.hull_reference
+        """(P0 Pa, T0 K) inside the hull, the first sample's (or the one kept before)."""
         self.started = now
         self.outage_since = now
         self.wait_since = now
@@ -186,6 +191,8 @@ class _Watch:
             if self.reference is None:
                 if math.isfinite(m.pressure_pa) and t_k > 0:
                     self.reference = (m.pressure_pa, t_k)
+                    if self.context.keep_hull_reference is not None:
+                        self.context.keep_hull_reference(self.reference)
             else:
                 p0, t0 = self.reference
                 self.hull_excess.append(m.pressure_pa - p0 * t_k / t0)
