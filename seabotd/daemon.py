@@ -505,6 +505,7 @@ async def run_daemon(
         keep_hull_reference=hull.keep if hull is not None else None,
     )
     outcome: list[str | None] = []
+    resumed_run = keeper is not None and keeper.resuming
     pre_dive_limits = PreDiveLimits(
         cfg.safety.max_humidity_pct, cfg.safety.max_internal_pressure_pa
     )
@@ -549,6 +550,7 @@ async def run_daemon(
                 alpha_m=cfg.control.alpha_m,
                 pre_dive=pre_dive_check if pre_dive else None,
                 pre_dive_wait_s=cfg.mission.max_surface_wait_s,
+                resumed=resumed_run,
             )
         )
         if iridium is not None and not idle and outcome[0] != REPLACED and iridium.at_surface():

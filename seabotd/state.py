@@ -233,6 +233,11 @@ class StateKeeper:
             aborted=self.state.aborted if self._resuming else "",
         )
 
+    @property
+    def resuming(self) -> bool:
+        """The mission about to run is the unfinished one of the state."""
+        return self._resuming
+
     def resume_aborted(self) -> str:
         """Why safety aborted the mission being resumed ('' when it did not)."""
         return self.state.aborted if self._resuming else ""

@@ -60,6 +60,7 @@ async def run_mission(
     alpha_m: float = DEFAULT_ALPHA_M,
     pre_dive: Callable[[], PreDive] | None = None,
     pre_dive_wait_s: float = 600.0,
+    resumed: bool = False,
 ) -> str | None:
     """Publish the active target until the run is over; return None when the mission ran
     as planned, else why it ended (an emergency).
@@ -80,7 +81,8 @@ async def run_mission(
     first waypoint begins until `pre_dive()` is clear (`seabotd.mission.life`): a refusal
     ends the run (`REFUSED`: the reasons) before any dive, and so does a fact still
     unknown after `pre_dive_wait_s`. A waypoint's `approach_velocity_m_s` caps the
-    published limit velocity once the float is within `alpha_m` of its stop.
+    published limit velocity once the float is within `alpha_m` of its stop. `resumed`:
+    taken up after a restart (a temperature mode goes on from where the float is).
     """
     loop = asyncio.get_running_loop()
     last: Target | None = None
@@ -91,7 +93,7 @@ async def run_mission(
     orders = bus.subscribe(OperatorCommand, maxsize=16)
     recalled = False
     aborted = ""
-    modes = TemperatureModes(bus, plan, alpha_m)
+    modes = TemperatureModes(bus, plan, alpha_m, resumed)
     checked = pre_dive is None
     approached: set[int] = set()
     waited_s = 0.0

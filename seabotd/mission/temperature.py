@@ -287,14 +287,15 @@ def law_for(
     alpha_m: float,
     start_s: float,
     stale_s: float = TEMPERATURE_STALE_S,
+    start_depth_m: float | None = None,
 ) -> TemperatureLaw | None:
-    """The law of `waypoint`'s temperature mode, starting at `start_s`; None without one.
+    """The law of `waypoint`'s temperature mode, starting at `start_s` from its
+    `depth_m` (or `start_depth_m`: where a resumed float already is); None without one.
     `limit_velocity_m_s` is the waypoint's (or the default), `alpha_m` the depth
     controller's (`[control] alpha_m`)."""
+    depth = waypoint.depth_m if start_depth_m is None else start_depth_m
     if waypoint.isotherm is not None:
-        return IsothermLaw(
-            waypoint.isotherm, waypoint.depth_m, limit_velocity_m_s, alpha_m, start_s, stale_s
-        )
+        return IsothermLaw(waypoint.isotherm, depth, limit_velocity_m_s, alpha_m, start_s, stale_s)
     if waypoint.yoyo is not None:
-        return YoyoLaw(waypoint.yoyo, waypoint.depth_m, start_s, stale_s)
+        return YoyoLaw(waypoint.yoyo, depth, start_s, stale_s)
     return None

@@ -38,7 +38,12 @@ class TemperatureModes:
     """The law of the active waypoint's temperature mode, one per waypoint run (made
     when the waypoint begins, dropped when it ends)."""
 
-    def __init__(self, bus: Bus, plan: MissionPlan, alpha_m: float = DEFAULT_ALPHA_M) -> None:
+    def __init__(
+        self, bus: Bus, plan: MissionPlan, alpha_m: float = DEFAULT_ALPHA_M, resumed: bool = False
+    ) -> None:
+        """`resumed`: the mission is taken up after a restart: the first law starts where
+        the float already is when that is inside its window (not back at `depth_m`)."""
+        self._resumed = resumed
         self._bus = bus
         self._plan = plan
         self._alpha_m = alpha_m
@@ -72,7 +77,18 @@ class TemperatureModes:
             self._drop()
             return target
         if self._law is None or self._waypoint != target.waypoint:
-            self._law = law_for(waypoint, target.limit_velocity_m_s, self._alpha_m, now_s)
+            start: float | None = None
+            if self._resumed:
+                self._resumed = False
+                sample = self._sample(now_s)
+                if sample is not None and self.inside_window(target.waypoint, sample.depth_m):
+                    start = round(sample.depth_m, SETPOINT_RESOLUTION_DIGITS)
+                    _log.info(
+                        "waypoint %d resumed: its law starts at %.2f m", target.waypoint, start
+                    )
+            self._law = law_for(
+                waypoint, target.limit_velocity_m_s, self._alpha_m, now_s, start_depth_m=start
+            )
             self._waypoint = target.waypoint
             self._stale = False
             self._turns = 0

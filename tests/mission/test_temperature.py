@@ -614,3 +614,23 @@ def test_the_documented_constants_are_the_laws() -> None:
     assert law.CONFIRM_SAMPLES == 3 and "3 readings in a row" in text
     assert law.EDGE_TOLERANCE_M == 0.2 and "within 0.2 m of the bottom" in text
     assert law.TEMPERATURE_STALE_S == 10.0 and "for more than 10 s (`TEMPERATURE_STALE_S`)" in text
+
+
+def test_a_resumed_isotherm_starts_where_the_float_is() -> None:
+    """After a restart in the middle of an isotherm stop (the float at 14.2 m, inside the
+    window), the law starts from there, not back at its depth_m of 20 m; a fresh start
+    goes to depth_m first."""
+    mission = parse_mission(
+        {
+            "version": 2,
+            "step": [{"depth_m": 20.0, "duration_s": 600, "isotherm": ISOTHERM}],
+        }
+    )
+    plan = MissionPlan(mission, 0.04, 0.3)
+    dive = plan.target(300.0)
+    for resumed, first in ((True, 14.2), (False, 20.0)):
+        bus = Bus()
+        bus.publish(estimate(299.9, 14.2))
+        bus.publish(WaterTemperature(299.5, water(14.2)))
+        got = TemperatureModes(bus, plan, resumed=resumed).target(dive, 300.0)
+        assert abs(got.depth_m - first) < 0.05, (resumed, got)
