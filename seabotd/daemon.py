@@ -551,6 +551,8 @@ async def run_daemon(
                 pre_dive=pre_dive_check if pre_dive else None,
                 pre_dive_wait_s=cfg.mission.max_surface_wait_s,
                 resumed=resumed_run,
+                iridium_busy=(lambda: iridium.busy) if iridium is not None else None,
+                iridium_wait_s=cfg.iridium.session_budget_s,
             )
         )
         if iridium is not None and not idle and outcome[0] != REPLACED and iridium.at_surface():
@@ -628,11 +630,18 @@ async def run_daemon(
             tg.create_task(mission_task(), name="mission")
 
             def surface_left_s(waypoint: int) -> float:
+                """How long the surface waypoint has left (its duration)."""
                 end = plan.waypoint_start_s(waypoint) + mission.waypoint[waypoint].duration_s
                 return end - (utc.now() - start).total_seconds()
 
+            def session_left_s(waypoint: int) -> float:
+                """The same, with its wait for an Iridium session (`wait.iridium`)."""
+                wait = mission.waypoint[waypoint].wait
+                extra = cfg.iridium.session_budget_s if wait is not None and wait.iridium else 0
+                return surface_left_s(waypoint) + extra
+
             if iridium is not None:
-                tg.create_task(iridium.run(surface_left_s), name="iridium")
+                tg.create_task(iridium.run(session_left_s), name="iridium")
             if any(w.goto is not None for w in mission.waypoint):
                 tg.create_task(
                     _navigate(bus, cfg, mission, surface_left_s, arbiter.thrusters),

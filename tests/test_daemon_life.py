@@ -19,7 +19,7 @@ from seabotd.bus import Bus
 from seabotd.clock import GnssUtcClock
 from seabotd.config import Config, FaultConfig
 from seabotd.daemon import RunResult, run_missions
-from seabotd.messages import BatteryState, DepthSetpoint, SimTruth
+from seabotd.messages import BatteryState, DepthSetpoint, IridiumSession, SimTruth
 from seabotd.mission.model import Mission, parse_mission
 from seabotd.mission.spool import Spool
 from seabotd.net.link import MissionDesk
@@ -373,3 +373,70 @@ def _sim_start(tmp_path: Path) -> Path:
     path = tmp_path / "sim.toml"
     path.write_text('[sim]\nstart_utc = "2026-12-17T10:01:40Z"\n')
     return path
+
+
+def _waiting_mission(wait: dict[str, Any], surface_s: float = 60.0) -> Mission:
+    return parse_mission(
+        {
+            "version": 2,
+            "start": "now",
+            "step": [
+                {"depth_m": 0.0, "duration_s": surface_s, "wait": wait},
+                {"depth_m": 2.0, "duration_s": 600},
+            ],
+        }
+    )
+
+
+@pytest.mark.parametrize(
+    ("gnss_back_s", "dive_s"),
+    [(None, 60.0), (100.0, 100.0), (1e6, 180.0)],
+    ids=["a fix during the leg", "a fix after its end", "no fix at all"],
+)
+def test_a_surface_leg_waits_for_a_gnss_fix(
+    run_virtual: RunVirtual, gnss_back_s: float | None, dive_s: float
+) -> None:
+    """A 60 s surface leg with `wait.gnss_fix_s = 120`: it ends on time after a fix, goes
+    on until the first fix when GNSS comes back late, and gives up 120 s after its end;
+    the next waypoint still ends on schedule (660 s)."""
+    faults = (
+        ()
+        if gnss_back_s is None
+        else (FaultConfig(device="gnss", kind="off", start_s=0.0, duration_s=gnss_back_s),)
+    )
+    cfg = with_sim(Config(), faults=faults)
+    bus = Bus()
+
+    async def scenario() -> tuple[list[RunResult], Watched]:
+        watched = Watched(bus)
+        return await run_missions(cfg, _waiting_mission({"gnss_fix_s": 120}), bus=bus), watched
+
+    (result,), watched = run_virtual(scenario())
+    assert result.failure is None, result.failure
+    dive = watched.first_dive_s()
+    assert dive is not None and dive_s <= dive <= dive_s + 3.0, dive
+    surfacing = next(s.time_s for s in watched.setpoints if s.phase == "surfacing")
+    assert surfacing == pytest.approx(660.0, abs=1.5)
+
+
+def test_a_surface_leg_waits_for_its_iridium_session(run_virtual: RunVirtual) -> None:
+    """A 5 s surface leg with `wait.iridium`: the float stays up until the session that
+    opened on it is over (about 10 s of it), then dives."""
+    bus = Bus()
+    sessions: list[Any] = []
+
+    async def scenario() -> tuple[list[RunResult], Watched]:
+        watched = Watched(bus)
+        sub = bus.subscribe(IridiumSession, maxsize=100)
+        results = await run_missions(
+            Config(), _waiting_mission({"iridium": True}, 5.0), bus=bus, iridium_key=bytes(32)
+        )
+        sessions.extend(sub.drain())
+        return results, watched
+
+    (result,), watched = run_virtual(scenario())
+    assert result.failure is None, result.failure
+    first = next(s for s in sessions if s.why.startswith("surface waypoint 0"))
+    dive = watched.first_dive_s()
+    assert dive is not None and first.time_s <= dive <= first.time_s + 2.0, (dive, first)
+    assert dive > 5.0 + 2.0

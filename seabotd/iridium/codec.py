@@ -212,6 +212,8 @@ class EmergencyCause(IntEnum):
     """Abort: the power board silent (the batteries unknown)."""
     PRESSURE_JUMP = 19
     """The depth readings jumped under water (the estimator had to re-lock onto them)."""
+    ESTIMATOR_DIVERGED = 20
+    """The EKF's V0 or chi out of its plausible range: the control law not trusted."""
     OTHER = 255
 
     @classmethod
@@ -273,6 +275,7 @@ _RULE_CAUSES: Final = {
     "seafloor": EmergencyCause.SEAFLOOR,
     "power_silent": EmergencyCause.POWER_SILENT,
     "pressure_jump": EmergencyCause.PRESSURE_JUMP,
+    "estimator_diverged": EmergencyCause.ESTIMATOR_DIVERGED,
 }
 
 
@@ -634,6 +637,11 @@ def _put_waypoint(out: bytearray, w: Waypoint | WaypointStep, where: str) -> Non
     if w.goto is not None:
         raise IridiumError(
             f"{where}.goto: a GNSS target cannot be sent over Iridium yet (layout 1 has no "
+            "field for it): upload that mission over Zenoh"
+        )
+    if w.wait is not None:
+        raise IridiumError(
+            f"{where}.wait: a surface wait is not in the compact MT format (layout 1 has no "
             "field for it): upload that mission over Zenoh"
         )
     for key in ("isotherm", "yoyo"):

@@ -172,6 +172,11 @@ class IridiumTask:
 
     # -- when ----------------------------------------------------------------------------
 
+    @property
+    def busy(self) -> bool:
+        """A session is under way."""
+        return self._lock.locked()
+
     def at_surface(self) -> bool:
         est = self.bus.latest(DepthEstimate)
         safety = self.bus.latest(SafetyStatus)

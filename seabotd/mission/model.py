@@ -124,6 +124,7 @@ _VERSION_2_WAYPOINT_KEYS = (
     "since_start_s",
     "approach_velocity_m_s",
     "seafloor",
+    "wait",
     "isotherm",
     "yoyo",
 )
@@ -224,6 +225,22 @@ class Goto(Section):
     radius_m: float = Field(5.0, ge=1, le=10_000, allow_inf_nan=False)
     time_limit_s: float | None = Field(None, gt=0, le=MAX_WAYPOINT_DURATION_S)
     hold_s: float = Field(0.0, ge=0, le=MAX_WAYPOINT_DURATION_S)
+
+
+class SurfaceWait(Section):
+    """A surface waypoint that does not end at its `duration_s` until the float had a
+    GNSS fix during it (for at most `gnss_fix_s` more), and, with `iridium`, while an
+    Iridium session is under way (for at most `[iridium] session_budget_s` more). The
+    wait is taken from the next waypoint, which still ends on schedule."""
+
+    gnss_fix_s: float | None = Field(None, gt=0, le=MAX_WAYPOINT_DURATION_S, allow_inf_nan=False)
+    iridium: bool = False
+
+    @model_validator(mode="after")
+    def _something(self) -> SurfaceWait:
+        if self.gnss_fix_s is None and not self.iridium:
+            raise _bad("wait needs gnss_fix_s or iridium = true")
+        return self
 
 
 Temperature = Annotated[
@@ -351,6 +368,8 @@ class Waypoint(Section):
     """At a surface waypoint only: where the thrusters take the float."""
     isotherm: Isotherm | None = None
     yoyo: Yoyo | None = None
+    wait: SurfaceWait | None = None
+    """At a surface waypoint only (version 2): what it waits for beyond its duration."""
 
     @model_validator(mode="after")
     def _temperature_mode(self) -> Waypoint:
@@ -383,6 +402,7 @@ class WaypointStep(Section):
     goto: Goto | None = None
     isotherm: Isotherm | None = None
     yoyo: Yoyo | None = None
+    wait: SurfaceWait | None = None
 
     @model_validator(mode="after")
     def _temperature_mode(self) -> WaypointStep:
@@ -617,6 +637,7 @@ def expand_steps(steps: tuple[Step, ...]) -> tuple[Waypoint, ...]:
             s.goto,
             isotherm,
             yoyo,
+            s.wait,
         )
         wp = made.get(key)
         if wp is None:
@@ -629,6 +650,7 @@ def expand_steps(steps: tuple[Step, ...]) -> tuple[Waypoint, ...]:
                 goto=s.goto,
                 isotherm=isotherm,
                 yoyo=yoyo,
+                wait=s.wait,
             )
         waypoints.append(wp)
     legs = distinct_legs(tuple(waypoints))
@@ -765,6 +787,7 @@ def _version_1_keys(waypoints: list[object] | tuple[object, ...]) -> None:
                 "seafloor": wp.seafloor,
                 "isotherm": wp.isotherm,
                 "yoyo": wp.yoyo,
+                "wait": wp.wait,
             }
         elif isinstance(wp, dict):
             values = wp

@@ -8,7 +8,13 @@ from datetime import datetime
 
 from seabotd.bus import Bus
 from seabotd.clock import UtcClock
-from seabotd.messages import DepthEstimate, DepthSetpoint, OperatorCommand, SafetyStatus
+from seabotd.messages import (
+    DepthEstimate,
+    DepthSetpoint,
+    GnssFix,
+    OperatorCommand,
+    SafetyStatus,
+)
 from seabotd.mission.life import PreDive
 from seabotd.mission.plan import MissionPlan, Target, approach
 from seabotd.mission.temperature_feed import DEFAULT_ALPHA_M, TemperatureModes
@@ -38,6 +44,51 @@ def _missed(plan: MissionPlan, reached: set[int]) -> str | None:
     return f"stops never reached: {', '.join(missed)}" if missed else None
 
 
+def _surface_wait(
+    plan: MissionPlan,
+    target: Target,
+    elapsed: float,
+    now_s: float,
+    bus: Bus,
+    leg_start: dict[int, float],
+    fixed: set[int],
+    released: set[int],
+    iridium_busy: Callable[[], bool] | None,
+    iridium_wait_s: float,
+) -> Target:
+    """`target`, or the surface waypoint before it while that one's `wait` holds."""
+    waypoints = plan.mission.waypoint
+    if target.phase == "surface":
+        leg_start.setdefault(target.waypoint, now_s)
+    if target.phase == "surfacing":
+        before = len(waypoints) - 1
+    elif target.phase in ("dive", "surface") and target.waypoint > 0:
+        before = target.waypoint - 1
+    else:
+        before = -1
+    for i in (target.waypoint, before):
+        if i in leg_start and i not in fixed:
+            fix = bus.latest(GnssFix)
+            if fix is not None and fix.fix_quality > 0 and fix.time_s >= leg_start[i]:
+                fixed.add(i)
+    if before < 0 or before in released or before not in leg_start:
+        return target
+    wait = waypoints[before].wait
+    if wait is None:
+        return target
+    over = elapsed - plan.waypoint_start_s(before) - waypoints[before].duration_s
+    for_fix = wait.gnss_fix_s is not None and before not in fixed and over < wait.gnss_fix_s
+    for_iridium = (
+        wait.iridium and iridium_busy is not None and iridium_busy() and over < iridium_wait_s
+    )
+    if for_fix or for_iridium:
+        wp = waypoints[before]
+        v = wp.limit_velocity_m_s or plan.default_limit_velocity_m_s
+        return Target("surface", before, wp.depth_m, v)
+    released.add(before)
+    return target
+
+
 def setpoint_message(time_s: float, target: Target) -> DepthSetpoint:
     return DepthSetpoint(
         time_s=time_s,
@@ -61,6 +112,8 @@ async def run_mission(
     pre_dive: Callable[[], PreDive] | None = None,
     pre_dive_wait_s: float = 600.0,
     resumed: bool = False,
+    iridium_busy: Callable[[], bool] | None = None,
+    iridium_wait_s: float = 0.0,
 ) -> str | None:
     """Publish the active target until the run is over; return None when the mission ran
     as planned, else why it ended (an emergency).
@@ -83,6 +136,10 @@ async def run_mission(
     unknown after `pre_dive_wait_s`. A waypoint's `approach_velocity_m_s` caps the
     published limit velocity once the float is within `alpha_m` of its stop. `resumed`:
     taken up after a restart (a temperature mode goes on from where the float is).
+
+    A surface waypoint with a `wait` goes on beyond its end, taken from the next
+    waypoint, until the float has had a GNSS fix during it (at most `wait.gnss_fix_s`
+    more) and, with `wait.iridium`, while `iridium_busy()` (at most `iridium_wait_s`).
     """
     loop = asyncio.get_running_loop()
     last: Target | None = None
@@ -96,6 +153,9 @@ async def run_mission(
     modes = TemperatureModes(bus, plan, alpha_m, resumed)
     checked = pre_dive is None
     approached: set[int] = set()
+    leg_start: dict[int, float] = {}  # loop time each surface waypoint began
+    fixed: set[int] = set()  # surface waypoints during which a GNSS fix came
+    released: set[int] = set()  # surface waypoints whose wait is over
     waited_s = 0.0
     try:
         while True:
@@ -108,6 +168,19 @@ async def run_mission(
             elapsed = (utc.now() - start).total_seconds()
             target = plan.target(elapsed)
             held = False  # at the surface for the pre-dive checks
+            if not (recalled or aborted):
+                target = _surface_wait(
+                    plan,
+                    target,
+                    elapsed,
+                    loop.time(),
+                    bus,
+                    leg_start,
+                    fixed,
+                    released,
+                    iridium_busy,
+                    iridium_wait_s,
+                )
             if recalled or aborted:
                 # An operator's `surface`, or safety's abort: the rest of the mission is
                 # given up, the float surfaces through the control law.

@@ -5,8 +5,10 @@ Version 2 (steps, loops, since_start_s) is tested in test_loops.py."""
 from __future__ import annotations
 
 import math
+import tomllib
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 import pytest
 from pydantic import ValidationError
@@ -490,3 +492,39 @@ def test_bundled_default_mission() -> None:
     mission = load_mission(MISSIONS / "default.toml")
     assert mission.start == "now"
     check_limits(mission, MissionLimits())
+
+
+def test_a_surface_wait_is_version_2_and_says_what_it_waits_for() -> None:
+    from seabotd.config import Config
+    from seabotd.errors import MissionError
+    from seabotd.mission.accept import accept_mission, with_waits
+    from seabotd.mission.model import format_mission
+
+    def mission(wait: object, depth: float = 0.0, version: int = 2, next_s: float = 1200) -> Any:
+        key = "step" if version == 2 else "waypoint"
+        return parse_mission(
+            {
+                "version": version,
+                key: [
+                    {"depth_m": depth, "duration_s": 60, "wait": wait},
+                    {"depth_m": 2.0, "duration_s": next_s},
+                ],
+            }
+        )
+
+    m = mission({"gnss_fix_s": 120, "iridium": True})
+    assert m.waypoint[0].wait is not None and m.waypoint[0].wait.gnss_fix_s == 120
+    assert parse_mission(tomllib.loads(format_mission(m))) == m
+    with pytest.raises(MissionError, match="wait needs gnss_fix_s or iridium = true"):
+        mission({})
+    with pytest.raises(MissionError, match="wait needs version = 2"):
+        mission({"gnss_fix_s": 10}, version=1)
+    cfg = Config()
+    with pytest.raises(MissionError, match="only a surface waypoint"):
+        accept_mission(mission({"gnss_fix_s": 10}, depth=2.0), cfg, "m")
+    with pytest.raises(MissionError, match="taken from waypoint 1, which lasts only 100 s"):
+        accept_mission(mission({"gnss_fix_s": 120}, next_s=100), cfg, "m")
+    worst = with_waits(m, cfg.iridium.session_budget_s, "m")
+    extra = max(120.0, cfg.iridium.session_budget_s)
+    assert [w.duration_s for w in worst.waypoint] == [60 + extra, 1200 - extra]
+    assert accept_mission(m, cfg, "m") == []
