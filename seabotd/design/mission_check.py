@@ -57,6 +57,7 @@ RULES = {
     "temperature_window": "a temperature mode's window reaches above the transition depth",
     "temperature_mode": "the depth of a temperature mode depends on the water (warning)",
     "goto_time": "a goto's target is farther than its time limit at the cruise speed (warning)",
+    "wait": "a surface wait at its longest leaves the next waypoint no time",
 }
 """The rule ids of `Finding.rule`: stable, for scripts reading `--json`."""
 
@@ -255,6 +256,34 @@ def iridium_sessions(mission: Mission, cfg: Config) -> tuple[int, int]:
     return sessions, sessions * -(-TELEMETRY_BYTES // MO_CREDIT_BYTES)
 
 
+def _longest_waits(mission: Mission, session_budget_s: float) -> tuple[Mission, list[Finding]]:
+    """`mission` as it runs when every surface `wait` lasts its longest: each waiting
+    waypoint longer, the next one shorter by as much (it still ends on schedule); and a
+    `wait` finding for each wait that would leave the next waypoint no time."""
+    waypoints = list(mission.waypoint)
+    findings: list[Finding] = []
+    for i, wp in enumerate(mission.waypoint):
+        extra = wp.wait_limit_s(session_budget_s)
+        if extra <= 0.0 or i + 1 >= len(waypoints):
+            continue
+        nxt = waypoints[i + 1]
+        if nxt.duration_s <= extra:
+            findings.append(
+                Finding(
+                    i,
+                    "wait",
+                    f"waypoint {i} ({wp.depth_m:g} m): its wait (up to {extra:g} s) is taken "
+                    f"from waypoint {i + 1}, which lasts only {nxt.duration_s:g} s",
+                )
+            )
+            continue
+        waypoints[i] = waypoints[i].model_copy(update={"duration_s": wp.duration_s + extra})
+        waypoints[i + 1] = nxt.model_copy(update={"duration_s": nxt.duration_s - extra})
+    if not findings and waypoints == list(mission.waypoint):
+        return mission, findings
+    return mission.model_copy(update={"waypoint": tuple(waypoints)}), findings
+
+
 def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
     """Check every waypoint of `mission` against `cfg`; never raises for a bad mission.
 
@@ -266,8 +295,10 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
     (`seabotd.design.arrival`), and the settling as a warning. Duration: the waypoints'
     durations (which include the transit) plus the final ascent at the terminal ascent
     velocity. Energy: eq. 20 per depth change, the final stroke to V_p^+ at the surface,
-    and the electronics over the whole duration, against the battery's capacity.
+    and the electronics over the whole duration, against the battery's capacity. A
+    surface `wait` is checked at its longest (taken from the next waypoint).
     """
+    mission, wait_findings = _longest_waits(mission, cfg.iridium.session_budget_s)
     fl, ctl = cfg.float, cfg.control
     a, b, chi = fl.a, fl.b, fl.chi_m2
     v_lo, v_hi, rate = fl.piston_volume_min_m3, fl.piston_volume_max_m3, fl.piston_rate_max_m3_s
@@ -293,7 +324,7 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
     # each distinct leg is checked once (its interval enclosure is the costly part).
     legs: dict[tuple[float, ...], tuple[tuple[tuple[str, str], ...], float]] = {}
     advice: dict[tuple[float, ...], str] = {}
-    findings: list[Finding] = []
+    findings: list[Finding] = list(wait_findings)
     piston_wh = electronics_wh = duration_s = 0.0
     exhausted = False
     previous = 0.0

@@ -5,35 +5,7 @@ from __future__ import annotations
 
 from seabotd.config import Config
 from seabotd.errors import MissionError
-from seabotd.mission.model import Mission, Waypoint, check_limits
-
-
-def wait_limit_s(waypoint: Waypoint, session_budget_s: float) -> float:
-    """The longest a surface waypoint's `wait` may keep it beyond its duration."""
-    w = waypoint.wait
-    if w is None:
-        return 0.0
-    return max(w.gnss_fix_s or 0.0, session_budget_s if w.iridium else 0.0)
-
-
-def with_waits(mission: Mission, session_budget_s: float, source: str) -> Mission:
-    """`mission` as it runs when every surface wait lasts its longest: each waiting
-    waypoint longer, the next one shorter by as much (it still ends on schedule). Raise
-    MissionError when a wait leaves the next waypoint no time."""
-    waypoints = list(mission.waypoint)
-    for i, wp in enumerate(mission.waypoint):
-        extra = wait_limit_s(wp, session_budget_s)
-        if extra <= 0.0 or i + 1 >= len(waypoints):
-            continue
-        nxt = waypoints[i + 1]
-        if nxt.duration_s <= extra:
-            raise MissionError(
-                f"{source}: waypoint {i}: its wait (up to {extra:g} s) is taken from waypoint "
-                f"{i + 1}, which lasts only {nxt.duration_s:g} s"
-            )
-        waypoints[i] = waypoints[i].model_copy(update={"duration_s": wp.duration_s + extra})
-        waypoints[i + 1] = nxt.model_copy(update={"duration_s": nxt.duration_s - extra})
-    return mission.model_copy(update={"waypoint": tuple(waypoints)})
+from seabotd.mission.model import Mission, check_limits
 
 
 def accept_mission(mission: Mission, cfg: Config, source: str) -> list[str]:
@@ -64,8 +36,7 @@ def accept_mission(mission: Mission, cfg: Config, source: str) -> list[str]:
                 f"{source}: waypoint {i}: goto.time_limit_s = {limit:g} s is longer than the "
                 f"waypoint ({w.duration_s:g} s)"
             )
-    # Checked as it runs when every wait lasts its longest.
-    result = check_mission(with_waits(mission, cfg.iridium.session_budget_s, source), cfg)
+    result = check_mission(mission, cfg)
     if not result.ok:
         raise MissionError(f"{source}: " + "; ".join(result.violations))
     return [f"{source}: {w}" for w in result.warnings]

@@ -376,6 +376,14 @@ class Waypoint(Section):
         _temperature_mode_rules(self.depth_m, self.seafloor, self.goto, self.isotherm, self.yoyo)
         return self
 
+    def wait_limit_s(self, session_budget_s: float) -> float:
+        """The longest its `wait` may keep this surface waypoint beyond its duration
+        (`session_budget_s`: `[iridium] session_budget_s`)."""
+        w = self.wait
+        if w is None:
+            return 0.0
+        return max(w.gnss_fix_s or 0.0, session_budget_s if w.iridium else 0.0)
+
     @property
     def temperature_mode(self) -> TemperatureMode | None:
         """The waypoint's isotherm or yo-yo, None for a plain depth stop."""

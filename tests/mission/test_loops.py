@@ -572,7 +572,7 @@ def doc_examples() -> list[dict[str, Any]]:
 
 
 def test_the_documented_examples_read_as_documented() -> None:
-    v1, v2, temperature = (parse_mission(data, "doc") for data in doc_examples())
+    v1, v2, wait, temperature = (parse_mission(data, "doc") for data in doc_examples())
     assert depths(v1) == [10.0, 0.0]
     assert len(v2.waypoint) == 1 + 4 * (1 + 3 * 2 + 1) + 1 == 34
     assert depths(v2)[1:9] == [10.0, 12.0, 8.0, 12.0, 8.0, 12.0, 8.0, 6.0]
@@ -585,6 +585,11 @@ def test_the_documented_examples_read_as_documented() -> None:
     assert isotherm.isotherm == Isotherm(temperature_c=12.5, min_depth_m=5.0, max_depth_m=25.0)
     assert yoyo.yoyo == Yoyo(warm_c=14.0, cold_c=11.0, min_depth_m=3.0, max_depth_m=25.0)
     assert (isotherm.depth_m, yoyo.depth_m) == (18.0, 3.0)
+    surface = wait.waypoint[0]
+    assert surface.wait is not None and (surface.wait.gnss_fix_s, surface.wait.iridium) == (
+        300.0,
+        True,
+    )
 
 
 def test_the_documented_messages_are_the_real_ones() -> None:

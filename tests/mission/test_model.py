@@ -496,8 +496,9 @@ def test_bundled_default_mission() -> None:
 
 def test_a_surface_wait_is_version_2_and_says_what_it_waits_for() -> None:
     from seabotd.config import Config
+    from seabotd.design.mission_check import check_mission
     from seabotd.errors import MissionError
-    from seabotd.mission.accept import accept_mission, with_waits
+    from seabotd.mission.accept import accept_mission
     from seabotd.mission.model import format_mission
 
     def mission(wait: object, depth: float = 0.0, version: int = 2, next_s: float = 1200) -> Any:
@@ -524,7 +525,20 @@ def test_a_surface_wait_is_version_2_and_says_what_it_waits_for() -> None:
         accept_mission(mission({"gnss_fix_s": 10}, depth=2.0), cfg, "m")
     with pytest.raises(MissionError, match="taken from waypoint 1, which lasts only 100 s"):
         accept_mission(mission({"gnss_fix_s": 120}, next_s=100), cfg, "m")
-    worst = with_waits(m, cfg.iridium.session_budget_s, "m")
-    extra = max(120.0, cfg.iridium.session_budget_s)
-    assert [w.duration_s for w in worst.waypoint] == [60 + extra, 1200 - extra]
+    short = check_mission(mission({"gnss_fix_s": 120}, next_s=100), cfg)
+    assert not short.ok and [f.rule for f in short.findings if f.rule == "wait"] == ["wait"]
+    # Checked at its longest: the 2 m stop keeps 1200 - 600 s, enough to reach it.
+    assert m.waypoint[0].wait_limit_s(cfg.iridium.session_budget_s) == 600.0
     assert accept_mission(m, cfg, "m") == []
+    # ... but not 1200 - 600 s of a stop the float cannot reach in that time.
+    far = parse_mission(
+        {
+            "version": 2,
+            "step": [
+                {"depth_m": 0.0, "duration_s": 60, "wait": {"iridium": True}},
+                {"depth_m": 20.0, "duration_s": 1200, "limit_velocity_m_s": 0.04},
+            ],
+        }
+    )
+    assert check_mission(far.model_copy(update={"waypoint": (far.waypoint[1],)}), cfg).ok
+    assert not check_mission(far, cfg).ok
