@@ -673,6 +673,19 @@ def _surface_pressure(bus: Bus, cfg: Config) -> float:
     return surface_pressure_pa(sample.pressure_pa, est.depth_m, rho_g)
 
 
+def _hand_over(bus: Bus, cfg: Config, first: bool) -> tuple[int | None, float]:
+    """What a run takes over from the run before on the same bus (none for the first):
+    the piston board's count (it is not reset again) and the surface pressure; then the
+    bus forgets that run's latest messages, which the new tasks must not take for their
+    own (a stale piston state is an outage, a stale estimate a lie)."""
+    if first:
+        return None, math.nan
+    ticks = KEEP_REFERENCE if bus.latest(PistonState) is not None else None
+    surface_pa = _surface_pressure(bus, cfg)
+    bus.forget()
+    return ticks, surface_pa
+
+
 def idle_mission(cfg: Config, duration_s: float | None = None) -> Mission:
     """What a serving float does between missions: stay at the surface one idle period
     (or `duration_s`)."""
@@ -705,10 +718,7 @@ async def _wait_for_utc(
     # need not run at the loop's pace (a simulation at max speed).
     loop = asyncio.get_running_loop()
     deadline = loop.time() + wait_s
-    piston = bus.latest(PistonState)
-    surface_pa = math.nan if first else _surface_pressure(bus, cfg)
-    if not first:
-        bus.forget()
+    piston_ticks, surface_pa = _hand_over(bus, cfg, first)
     result = await run_daemon(
         cfg,
         idle_mission(cfg, 2.0 * wait_s),
@@ -717,7 +727,7 @@ async def _wait_for_utc(
         bus=bus,
         notifier=notifier,
         idle=True,
-        piston_ticks=KEEP_REFERENCE if piston is not None else None,
+        piston_ticks=piston_ticks,
         surface_pa=surface_pa,
         say_stopping=False,
         until=lambda: hardware.utc.synchronised or loop.time() >= deadline,
@@ -986,13 +996,7 @@ async def run_missions(
                     keeper.begin(origin, format_mission(current), start)
                 if spool is not None:
                     spool.started(original)
-                piston = bus.latest(PistonState)
-                surface_pa = _surface_pressure(bus, cfg) if not first else math.nan
-                if not first:
-                    # The run before left its latest messages: the new tasks must not take
-                    # them for their own (a stale piston state is an outage, a stale estimate
-                    # a lie). The piston board kept its count: it is not reset again.
-                    bus.forget()
+                piston_ticks, surface_pa = _hand_over(bus, cfg, first)
                 result = await run_daemon(
                     run_cfg,
                     current,
@@ -1005,7 +1009,7 @@ async def run_missions(
                     iridium=iridium,
                     keeper=keeper,
                     idle=idle,
-                    piston_ticks=KEEP_REFERENCE if piston is not None else None,
+                    piston_ticks=piston_ticks,
                     surface_pa=surface_pa,
                     say_stopping=False,
                     pre_dive=pre_dive,
