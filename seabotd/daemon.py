@@ -507,7 +507,9 @@ async def run_daemon(
     outcome: list[str | None] = []
     resumed_run = keeper is not None and keeper.resuming
     pre_dive_limits = PreDiveLimits(
-        cfg.safety.max_humidity_pct, cfg.safety.max_internal_pressure_pa
+        cfg.safety.max_humidity_pct,
+        cfg.safety.max_internal_pressure_pa,
+        frozenset(cfg.safety.disabled_rules),
     )
 
     def pre_dive_check() -> PreDive:

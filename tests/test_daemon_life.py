@@ -440,3 +440,37 @@ def test_a_surface_leg_waits_for_its_iridium_session(run_virtual: RunVirtual) ->
     dive = watched.first_dive_s()
     assert dive is not None and first.time_s <= dive <= first.time_s + 2.0, (dive, first)
     assert dive > 5.0 + 2.0
+
+
+@pytest.mark.parametrize("leak_rules_off", [False, True], ids=["leak rules on", "leak rules off"])
+def test_a_dead_hull_sensor_holds_the_dive_unless_its_rules_are_off(
+    run_virtual: RunVirtual, leak_rules_off: bool
+) -> None:
+    """The BME280 silent from the start: no hull reading, no leak detection: the mission
+    is refused after `max_surface_wait_s` (30 s here); with both leak rules switched off
+    the operator chose to dive without it, and it dives."""
+    cfg = with_sim(
+        Config(), faults=(FaultConfig(device="internal_sensor", kind="off", start_s=0.0),)
+    )
+    off = ("leak_humidity", "leak_pressure", "leak_gas_law") if leak_rules_off else ()
+    cfg = cfg.model_copy(
+        update={
+            "mission": cfg.mission.model_copy(update={"max_surface_wait_s": 30.0}),
+            "safety": cfg.safety.model_copy(update={"disabled_rules": off}),
+        }
+    )
+    bus = Bus()
+
+    async def scenario() -> tuple[list[RunResult], Watched]:
+        watched = Watched(bus)
+        return await run_missions(cfg, ONE_STOP, bus=bus), watched
+
+    (result,), watched = run_virtual(scenario())
+    if leak_rules_off:
+        assert result.failure is None, result.failure
+        assert watched.first_dive_s() is not None
+    else:
+        assert result.failure == (
+            "refused before the dive: after 30 s at the surface, no reading of the hull's inside"
+        )
+        assert watched.first_dive_s() is None

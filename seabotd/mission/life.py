@@ -153,6 +153,9 @@ class PreDiveFacts:
 class PreDiveLimits:
     max_humidity_pct: float
     max_internal_pressure_pa: float
+    disabled: frozenset[str] = frozenset()
+    """Safety rules switched off (`[safety] disabled_rules`): their pre-dive checks too
+    (`leak_humidity`, `leak_pressure`, `energy`)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -169,6 +172,9 @@ class PreDive:
 
 
 def pre_dive_problems(facts: PreDiveFacts, limits: PreDiveLimits) -> PreDive:
+    """What stands against the first dive: refusals (an emergency latched, too little
+    energy, a wet hull) and facts not known yet (safety's first report, UTC, the first
+    battery and hull readings). A check whose safety rule is switched off is skipped."""
     refused: list[str] = []
     waiting: list[str] = []
     if facts.emergency is None:
@@ -177,22 +183,28 @@ def pre_dive_problems(facts: PreDiveFacts, limits: PreDiveLimits) -> PreDive:
         refused.append(f"an emergency is latched ({facts.emergency})")
     if not facts.clock_synchronised:
         waiting.append("the clock has not learnt UTC from GNSS")
-    if facts.energy_wh is None or not math.isfinite(facts.energy_wh):
-        waiting.append("no battery reading")
-    elif facts.energy_wh < facts.energy_needed_wh:
-        refused.append(
-            f"the batteries hold {facts.energy_wh:.0f} Wh, the mission needs "
-            f"{facts.energy_needed_wh:.0f} Wh"
-        )
-    if facts.humidity_pct is None or facts.internal_pressure_pa is None:
+    off = limits.disabled
+    energy = facts.energy_wh
+    if "energy" not in off:
+        if energy is None or not math.isfinite(energy):
+            waiting.append("no battery reading")
+        elif energy < facts.energy_needed_wh:
+            refused.append(
+                f"the batteries hold {energy:.0f} Wh, the mission needs "
+                f"{facts.energy_needed_wh:.0f} Wh"
+            )
+    humidity, pressure = "leak_humidity" not in off, "leak_pressure" not in off
+    if (humidity or pressure) and (
+        facts.humidity_pct is None or facts.internal_pressure_pa is None
+    ):
         waiting.append("no reading of the hull's inside")
-    else:
-        if facts.humidity_pct > limits.max_humidity_pct:
+    elif facts.humidity_pct is not None and facts.internal_pressure_pa is not None:
+        if humidity and facts.humidity_pct > limits.max_humidity_pct:
             refused.append(
                 f"leak: humidity {facts.humidity_pct:.0f} % inside the hull "
                 f"(limit {limits.max_humidity_pct:g} %)"
             )
-        if facts.internal_pressure_pa > limits.max_internal_pressure_pa:
+        if pressure and facts.internal_pressure_pa > limits.max_internal_pressure_pa:
             refused.append(
                 f"leak: {facts.internal_pressure_pa / 100:.0f} mbar inside the hull "
                 f"(limit {limits.max_internal_pressure_pa / 100:g} mbar)"

@@ -162,3 +162,16 @@ def test_pre_dive_a_nan_energy_is_unknown_not_enough() -> None:
 def test_pre_dive_leak_limits_are_strict(humidity: float, pressure: float, refused: bool) -> None:
     facts = PreDiveFacts(True, 200.0, 40.0, humidity, pressure)
     assert bool(pre_dive_problems(facts, LIMITS).refused) is refused
+
+
+def test_a_switched_off_rule_switches_its_pre_dive_check_off() -> None:
+    """`[safety] disabled_rules`: an operator who dives without the leak sensor (or the
+    energy account) is not held at the surface waiting for it."""
+    facts = PreDiveFacts(True, None, 40.0, None, None)
+    off = PreDiveLimits(70.0, 85_000.0, frozenset({"leak_humidity", "leak_pressure", "energy"}))
+    assert pre_dive_problems(facts, off).clear
+    wet = PreDiveFacts(True, 200.0, 40.0, 90.0, 90_000.0)
+    only_pressure = PreDiveLimits(70.0, 85_000.0, frozenset({"leak_humidity"}))
+    assert pre_dive_problems(wet, only_pressure).refused == (
+        "leak: 900 mbar inside the hull (limit 850 mbar)",
+    )
