@@ -524,6 +524,8 @@ async def run_daemon(
             emergency=None if status is None else status.reason if status.emergency else "",
         )
         verdict = pre_dive_problems(facts, pre_dive_limits)
+        if verdict.clear and keeper is not None:
+            keeper.save(pre_dive_passed=True)
         if verdict.clear:
             _log.info(
                 "pre-dive checks passed: clock synchronised, %.0f Wh for %.0f Wh needed, hull dry",
@@ -923,6 +925,9 @@ async def run_missions(
         )
     results: list[RunResult] = []
     resuming = resume is not None and bool(resume.mission_toml)
+    # A mission stopped before it passed its pre-dive checks has not dived: it is taken
+    # up with its schedule, but checked first.
+    checked = resume is not None and resume.pre_dive_passed
     # The hull's gas-law reference: kept from mission to mission, and across a restart
     # that resumes a mission; a fresh start (the hull perhaps opened and sealed again)
     # takes a new one.
@@ -936,7 +941,7 @@ async def run_missions(
         refused = await preflight(cfg, hardware)
         life = _enter(
             life,
-            life.self_tested(refused, resuming=resuming, mission=mission is not None),
+            life.self_tested(refused, resuming=resuming and checked, mission=mission is not None),
             notifier,
         )
         if refused is not None:

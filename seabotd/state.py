@@ -82,6 +82,10 @@ class FloatState:
     piston_ticks: int = -1
     """The piston board's count (-1: unknown)."""
     surface_pa: float = math.nan
+    pre_dive_passed: bool = True
+    """The mission passed its pre-dive checks (False from its start until they pass): a
+    restart before that checks it again instead of resuming it blind. True in a state
+    that does not say (written before the checks existed)."""
     hull_p0_pa: float = math.nan
     hull_t0_k: float = math.nan
     """The hull's gas-law reference (pressure, temperature inside), taken at the first
@@ -231,6 +235,7 @@ class StateKeeper:
             start_utc=start.isoformat().replace("+00:00", "Z"),
             done=False,
             aborted=self.state.aborted if self._resuming else "",
+            pre_dive_passed=self.state.pre_dive_passed if self._resuming else False,
         )
 
     @property

@@ -300,9 +300,10 @@ def test_a_simulated_float_sleeps_then_wakes_and_serves_again(
     assert 0.0 <= before - after < 1.0, (before, after)
 
 
-def _state_with_hull_reference(state_dir: Path, done: bool) -> None:
+def _state_with_hull_reference(state_dir: Path, done: bool, **fields: Any) -> None:
     """A state whose hull reference (600 hPa at 20 C) is far below the simulated hull
-    (about 700 hPa): as if a leak had raised the hull's pressure before the restart."""
+    (about 700 hPa): as if a leak had raised the hull's pressure before the restart;
+    `fields` override its other keys."""
     from seabotd.mission.model import format_mission
     from seabotd.state import STATE_VERSION, mission_digest
 
@@ -321,6 +322,7 @@ def _state_with_hull_reference(state_dir: Path, done: bool) -> None:
                 "done": done,
                 "hull_p0_pa": 60_000.0,
                 "hull_t0_k": 293.15,
+                **fields,
             }
         )
     )
@@ -474,3 +476,45 @@ def test_a_dead_hull_sensor_holds_the_dive_unless_its_rules_are_off(
             "refused before the dive: after 30 s at the surface, no reading of the hull's inside"
         )
         assert watched.first_dive_s() is None
+
+
+@pytest.mark.parametrize("passed", [False, True], ids=["stopped in its pre-dive", "had dived"])
+def test_a_restart_before_the_pre_dive_passed_checks_again(
+    tmp_path: Path, passed: bool, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The batteries flat at the restart. A mission stopped while its pre-dive checks
+    were still pending never dived: it is taken up on its schedule but checked first,
+    and refused. One that had passed them (the float may be under water) is resumed at
+    once, and safety's battery rule surfaces it."""
+    from seabotd.cli import main
+
+    state_dir, mission = tmp_path / "state", tmp_path / "m.toml"
+    mission.write_text(
+        'version = 1\nstart = "now"\n[[waypoint]]\ndepth_m = 2.0\nduration_s = 360\n'
+    )
+    _state_with_hull_reference(state_dir, done=False, pre_dive_passed=passed, hull_p0_pa=None)
+    config = _sim_start(tmp_path)
+    config.write_text(config.read_text() + "battery_soc = 0.0\n")
+    code = main(
+        [
+            "--sim",
+            "--speed",
+            "max",
+            "--no-progress",
+            "--no-log",
+            "--mission",
+            str(mission),
+            "--state-dir",
+            str(state_dir),
+            "--config",
+            str(config),
+        ]
+    )
+    err = capsys.readouterr().err
+    assert code == 1, err
+    assert "resuming the unfinished mission" in err
+    if passed:
+        assert "battery: every pack below 10 V" in err
+        assert "refused before the dive" not in err
+    else:
+        assert "refused before the dive: the batteries hold 0 Wh" in err
