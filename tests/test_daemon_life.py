@@ -335,29 +335,9 @@ def test_the_hull_reference_survives_a_restart_that_resumes(
     """A restart resuming its mission measures the hull against the reference kept in
     the state (a leak before the restart is not absorbed): the gas-law rule fires. A
     fresh start (the mission done, the hull perhaps sealed again) takes a new one."""
-    from seabotd.cli import main
-
-    state_dir, mission = tmp_path / "state", tmp_path / "m.toml"
-    # Not the state's mission: a fresh start would take that one for run already.
-    mission.write_text(
-        'version = 1\nstart = "now"\n[[waypoint]]\ndepth_m = 2.0\nduration_s = 360\n'
-    )
+    state_dir = tmp_path / "state"
     _state_with_hull_reference(state_dir, done=not resumed)
-    code = main(
-        [
-            "--sim",
-            "--speed",
-            "max",
-            "--no-progress",
-            "--no-log",
-            "--mission",
-            str(mission),
-            "--state-dir",
-            str(state_dir),
-            "--config",
-            str(_sim_start(tmp_path)),
-        ]
-    )
+    code = _restart(tmp_path, state_dir, _sim_start(tmp_path))
     err = capsys.readouterr().err
     if resumed:
         assert code == 1, err
@@ -368,6 +348,19 @@ def test_the_hull_reference_survives_a_restart_that_resumes(
         assert "above what its temperature explains" not in err
         kept = json.loads((state_dir / "state.json").read_text())
         assert kept["hull_p0_pa"] > 65_000.0  # the new reference, this hull's
+
+
+def _restart(tmp_path: Path, state_dir: Path, config: Path) -> int:
+    """`seabotd --sim` restarted with `state_dir`, asked a mission that is not the
+    state's (a fresh start would take that one for run already); its exit code."""
+    from seabotd.cli import main
+
+    mission = tmp_path / "m.toml"
+    mission.write_text(
+        'version = 1\nstart = "now"\n[[waypoint]]\ndepth_m = 2.0\nduration_s = 360\n'
+    )
+    argv = ["--sim", "--speed", "max", "--no-progress", "--no-log", "--mission", str(mission)]
+    return main([*argv, "--state-dir", str(state_dir), "--config", str(config)])
 
 
 def _sim_start(tmp_path: Path) -> Path:
@@ -486,30 +479,11 @@ def test_a_restart_before_the_pre_dive_passed_checks_again(
     were still pending never dived: it is taken up on its schedule but checked first,
     and refused. One that had passed them (the float may be under water) is resumed at
     once, and safety's battery rule surfaces it."""
-    from seabotd.cli import main
-
-    state_dir, mission = tmp_path / "state", tmp_path / "m.toml"
-    mission.write_text(
-        'version = 1\nstart = "now"\n[[waypoint]]\ndepth_m = 2.0\nduration_s = 360\n'
-    )
+    state_dir = tmp_path / "state"
     _state_with_hull_reference(state_dir, done=False, pre_dive_passed=passed, hull_p0_pa=None)
     config = _sim_start(tmp_path)
     config.write_text(config.read_text() + "battery_soc = 0.0\n")
-    code = main(
-        [
-            "--sim",
-            "--speed",
-            "max",
-            "--no-progress",
-            "--no-log",
-            "--mission",
-            str(mission),
-            "--state-dir",
-            str(state_dir),
-            "--config",
-            str(config),
-        ]
-    )
+    code = _restart(tmp_path, state_dir, config)
     err = capsys.readouterr().err
     assert code == 1, err
     assert "resuming the unfinished mission" in err
