@@ -47,6 +47,7 @@ from seabotd.errors import ConfigError, SeabotError
 from seabotd.hardware import hardware_devices
 from seabotd.mission.accept import accept_mission
 from seabotd.mission.model import Mission, format_mission, load_mission
+from seabotd.mission.runner import REFUSED
 from seabotd.sim.report import format_summary
 from seabotd.state import FloatState, StateFile
 
@@ -352,7 +353,9 @@ def run(args: argparse.Namespace) -> int:
     for n, result in enumerate(results or ()):
         if n:
             print(f"seabotd: mission {n + 1}, received while mission {n} ran", file=sys.stderr)
-        if result.summary is not None:
+        if result.failure is not None and result.failure.startswith(REFUSED):
+            print("no stop table: the mission never dived")  # its cause is printed below
+        elif result.summary is not None:
             print(format_summary(result.summary))
         print(
             f"simulated {result.sim_time_s:.0f} s in {result.wall_time_s:.1f} s "

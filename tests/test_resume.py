@@ -130,6 +130,8 @@ def test_a_latched_emergency_survives_a_restart(tmp_path: Path) -> None:
         if topic.endswith("/depth_setpoint")
     ]
     assert "dive" not in phases, phases  # refused at once: maybe no setpoint at all
+    assert "no stop table: the mission never dived" in out.stdout
+    assert "overshoot" not in out.stdout
     assert all(d < 0.3 for _, d in truth(logs))
     assert json.loads((state_dir / "state.json").read_text())["emergency"].startswith("leak")
     # A refused mission never began: asked again, it is checked again (and refused again),
