@@ -262,6 +262,7 @@ def _longest_waits(mission: Mission, session_budget_s: float) -> tuple[Mission, 
     `wait` finding for each wait that would leave the next waypoint no time."""
     waypoints = list(mission.waypoint)
     findings: list[Finding] = []
+    changed = False
     for i, wp in enumerate(mission.waypoint):
         extra = wp.wait_limit_s(session_budget_s)
         if extra <= 0.0 or i + 1 >= len(waypoints):
@@ -279,7 +280,8 @@ def _longest_waits(mission: Mission, session_budget_s: float) -> tuple[Mission, 
             continue
         waypoints[i] = waypoints[i].model_copy(update={"duration_s": wp.duration_s + extra})
         waypoints[i + 1] = nxt.model_copy(update={"duration_s": nxt.duration_s - extra})
-    if not findings and waypoints == list(mission.waypoint):
+        changed = True
+    if not changed:
         return mission, findings
     return mission.model_copy(update={"waypoint": tuple(waypoints)}), findings
 

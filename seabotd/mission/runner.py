@@ -82,9 +82,7 @@ def _surface_wait(
         wait.iridium and iridium_busy is not None and iridium_busy() and over < iridium_wait_s
     )
     if for_fix or for_iridium:
-        wp = waypoints[before]
-        v = wp.limit_velocity_m_s or plan.default_limit_velocity_m_s
-        return Target("surface", before, wp.depth_m, v)
+        return plan.target(plan.waypoint_start_s(before))  # the waiting waypoint's own
     released.add(before)
     return target
 
