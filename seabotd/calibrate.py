@@ -22,7 +22,6 @@ import math
 import random
 import sys
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
@@ -42,6 +41,7 @@ from seabotd.estimation.attitude import (
     fit_ellipsoid,
     rough_centre,
 )
+from seabotd.immutable import immutable
 from seabotd.sim.icm20948 import Icm20948Emulator, ImuTruth
 from seabotd.sim.spi import EmulatedSpiDevice
 
@@ -152,7 +152,7 @@ async def collect(
     return np.asarray(samples, dtype=np.float64).reshape(-1, 3)
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Calibration:
     hard_iron_ut: tuple[float, float, float]
     soft_iron: tuple[float, ...]

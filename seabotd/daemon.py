@@ -13,7 +13,7 @@ import logging
 import math
 import time
 from collections.abc import Awaitable, Callable
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from datetime import datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -37,6 +37,7 @@ from seabotd.drivers.thrusters import run_thrusters
 from seabotd.drivers.tsys01 import run_water_temperature
 from seabotd.estimation.depth import surface_pressure_pa
 from seabotd.hardware import Hardware, SpiOpener
+from seabotd.immutable import immutable
 from seabotd.messages import (
     BatteryState,
     DepthEstimate,
@@ -77,7 +78,7 @@ from seabotd.sim.report import MissionReport, MissionSummary
 from seabotd.state import FloatState, StateFile, StateKeeper, mission_digest
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class RunResult:
     mcap_path: Path | None
     summary: MissionSummary | None

@@ -8,8 +8,9 @@ emulator in `seabotd.sim`; `tests/test_devices.py` checks that every row has all
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Literal
+
+from seabotd.immutable import immutable
 
 BusKind = Literal["i2c", "serial", "spi"]
 
@@ -33,7 +34,7 @@ FAULT_PARAMETERS: dict[str, tuple[str, ...]] = {
 takes them (every other kind refuses them)."""
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class DeviceSpec:
     id: str
     """The device's name in `DeviceHealth`, `[[sim.faults]] device` and `probe`."""

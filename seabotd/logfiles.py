@@ -30,7 +30,6 @@ import os
 import re
 import time
 from collections.abc import Callable, Collection, Iterator
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -39,6 +38,7 @@ from typing import IO
 from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
+from seabotd.immutable import immutable
 from seabotd.logread import MAGIC, Scanner, has_footer
 
 __all__ = [
@@ -159,7 +159,7 @@ def _fsync_dir(directory: Path) -> None:
 # -- recovery --------------------------------------------------------------------------
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Recovery:
     """What `recover_file` did to one file."""
 

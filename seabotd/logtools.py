@@ -29,6 +29,7 @@ from typing import Any
 import orjson
 
 from seabotd.errors import SeabotError
+from seabotd.immutable import immutable
 from seabotd.logread import LogFileError, load
 
 __all__ = ["StopRow", "log_main", "stop_rows"]
@@ -150,7 +151,7 @@ def _num(value: Any) -> float:
 # -- summary ---------------------------------------------------------------------------
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class StopRow:
     """One stop of the mission as the log shows it (times in s from the log's start).
 

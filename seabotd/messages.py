@@ -7,11 +7,12 @@ in simulation); the recorder turns it into UTC.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import ClassVar
 
+from seabotd.immutable import immutable
 
-@dataclass(frozen=True, slots=True)
+
+@immutable
 class PressureSample:
     """One 89BSD reading (pressure in Pa absolute).
 
@@ -28,7 +29,7 @@ class PressureSample:
     reason: str = ""
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class PistonState:
     """Piston board state. volume_m3 is V_m of the paper (eq. 18): positive = more buoyant."""
 
@@ -43,7 +44,7 @@ class PistonState:
     motor_on: bool
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class PistonCommand:
     """What the piston is commanded (by the arbiter, from control's request or safety's
     verdict): a set point in ticks."""
@@ -56,7 +57,7 @@ class PistonCommand:
     mode: str
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class DepthEstimate:
     """EKF output (eq. 18): state (dz, z, V0, chi), its variances, and trust."""
 
@@ -77,7 +78,7 @@ class DepthEstimate:
     """The float rests on the bottom (the pilot holds the EKF to the readings there)."""
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class DepthSetpoint:
     """The mission's current target. waypoint is -1 before the first and while surfacing."""
 
@@ -89,7 +90,7 @@ class DepthSetpoint:
     phase: str
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class SafetyStatus:
     """Safety verdict (docs/safety.md): `action` is "" (nominal), "warn", "abort" or
     "emergency", raised by `rule` for `reason`; an emergency (`emergency`) is latched
@@ -111,7 +112,7 @@ class SafetyStatus:
     warnings: str = ""
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class DeviceHealth:
     """A device went down or came back (published on each change only)."""
 
@@ -122,7 +123,7 @@ class DeviceHealth:
     reason: str
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class GnssFix:
     """A GNSS position (WGS84). `fix_quality` 0 means no fix: then lat/lon are NaN."""
 
@@ -139,7 +140,7 @@ class GnssFix:
     course_deg: float
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class InternalSample:
     """The hull's inside (BME280): a leak raises humidity and pressure."""
 
@@ -150,7 +151,7 @@ class InternalSample:
     humidity_pct: float
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class WaterTemperature:
     """Water temperature at the float (TSYS01)."""
 
@@ -159,7 +160,7 @@ class WaterTemperature:
     temperature_c: float
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class BatteryState:
     """The four battery packs (power board)."""
 
@@ -173,7 +174,7 @@ class BatteryState:
     remaining_wh: float
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class ThrusterCommand:
     """Efforts for the two surface thrusters, each in [-1, 1] (0 = stop)."""
 
@@ -183,7 +184,7 @@ class ThrusterCommand:
     right: float
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Attitude:
     """The hull's attitude (ICM-20948): roll and pitch from gravity, the heading from the
     tilt-compensated magnetometer, true north (declination applied), and body rates.
@@ -201,7 +202,7 @@ class Attitude:
     yaw_rate_deg_s: float
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class OperatorCommand:
     """A signed command that was accepted (docs/zenoh.md), for the tasks it concerns.
 
@@ -218,7 +219,7 @@ class OperatorCommand:
     source: str
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class IridiumSession:
     """One Iridium SBD session (docs/iridium.md): why it opened, the MO (its bytes in
     hex) and whether it got through (`momsn` -1: not), the SBDIX attempts with all their
@@ -244,7 +245,7 @@ class IridiumSession:
     detail: str
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class NavigationResult:
     """How a surface waypoint's `goto` ended (docs/navigation.md): `end` arrived,
     timeout (a miss: the mission goes on), emergency or waypoint_end; `distance_m` left
@@ -260,7 +261,7 @@ class NavigationResult:
     time_to_reach_s: float
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class SimTruth:
     """Ground truth of the simulated float (simulation only)."""
 

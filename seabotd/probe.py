@@ -14,7 +14,7 @@ import json
 import math
 import sys
 from collections.abc import Awaitable, Callable, Collection, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +33,7 @@ from seabotd.drivers.tsys01 import Tsys01
 from seabotd.errors import SeabotError
 from seabotd.estimation.attitude import MagnetometerCorrection
 from seabotd.hardware import Hardware, hardware_devices
+from seabotd.immutable import immutable
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 IMU_TRIES = 5
@@ -41,7 +42,7 @@ GNSS_LISTEN_S = 3.0
 """How long probe listens to the GNSS receiver for one valid sentence (it talks at 1 Hz)."""
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class ProbeRow:
     device: str
     bus: str

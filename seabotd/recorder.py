@@ -39,13 +39,14 @@ import time
 import typing
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import IO, Any, Protocol
 
 import orjson
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
+
+from seabotd.immutable import immutable
 
 try:  # the Rust MCAP writer; foxglove-sdk has no wheel for 32-bit ARM (a Raspberry Pi OS armhf)
     import foxglove
@@ -100,7 +101,7 @@ except PackageNotFoundError:  # running from a source tree that was never instal
     _SEABOTD_VERSION = "0+unknown"
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class RecorderStatistics:
     """Counters of a recorder. `messages` counts the messages written, `bytes` their JSON
     payloads (derived channels' included), `per_topic` each channel's messages, over

@@ -26,16 +26,16 @@ estimated online the stops show none).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Literal
 
 from seabotd.config import ControlConfig, FloatConfig
 from seabotd.control.law import beta_for, economical_rate
+from seabotd.immutable import immutable
 
 Mode = Literal["surface", "wait", "sink", "descend", "control", "hold"]
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Command:
     mode: Mode
     setpoint_ticks: int
@@ -43,7 +43,7 @@ class Command:
     rate_m3_s: float
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Departure:
     """Where the float left the surface: an observation of V0."""
 

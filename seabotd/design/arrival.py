@@ -45,10 +45,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
 from typing import Any
 
 from seabotd.config import Config
+from seabotd.immutable import immutable
 
 ARRIVAL_TOLERANCE_M = 0.05
 """Arrival: the float is within this of the target depth."""
@@ -63,7 +63,7 @@ _ASCENT_STEP_S = 0.25
 _ASCENT_MAX_STEPS = 4000
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class FloatModel:
     """What the predictor needs from a configuration (`FloatModel.of(cfg)`)."""
 
@@ -150,7 +150,7 @@ def start_lag_s(model: FloatModel, speed_m_s: float, field_m_s: float) -> float:
 # --- the sinking state machine ----------------------------------------------------------
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Sinking:
     """The phases from the surface to z_f (seconds), and the speed at z_f."""
 
@@ -265,7 +265,7 @@ def _terminal_ascent_s(
 # --- one leg ----------------------------------------------------------------------------
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Leg:
     """The velocity-independent shape of a leg: what `time_s` scales by the velocity."""
 
@@ -385,7 +385,7 @@ def _round_up(x: float, digits: int) -> float:
 # --- a whole mission --------------------------------------------------------------------
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class WaypointArrival:
     """One waypoint's window and predicted times, in seconds since the mission start."""
 

@@ -40,6 +40,7 @@ from seabotd.design.rules import (
     piston_limited_velocity,
     terminal_velocities,
 )
+from seabotd.immutable import immutable
 from seabotd.mission.model import Mission, Waypoint
 
 Severity = Literal["violation", "warning"]
@@ -62,7 +63,7 @@ RULES = {
 """The rule ids of `Finding.rule`: stable, for scripts reading `--json`."""
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Finding:
     """One line of the verdict: `message` starts with `waypoint <i> (<depth> m): `."""
 
@@ -153,7 +154,7 @@ class MissionCheck:
         }
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class GotoLeg:
     """A surface waypoint's drive to its GNSS target, as `mission check` counts it."""
 

@@ -23,13 +23,14 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
-from dataclasses import dataclass, fields
+from dataclasses import fields
 
 from seabotd.bus import Bus
 from seabotd.config import InternalSensorConfig
 from seabotd.drivers.frontend import SensorFrontend
 from seabotd.drivers.i2c import I2CBus, read_exact
 from seabotd.errors import DeviceError, ProtocolError
+from seabotd.immutable import immutable
 from seabotd.messages import InternalSample
 
 REG_CALIB_TP = 0x88
@@ -97,7 +98,7 @@ _log = logging.getLogger("seabotd.internal_sensor")
 # ---------------------------------------------------------------- pure codec
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Bme280Calibration:
     """The trimming parameters, named and typed as in the datasheet (table 16)."""
 
@@ -328,7 +329,7 @@ def adc_h_for_humidity(h_pct: float, t_fine: int, cal: Bme280Calibration) -> int
 # ---------------------------------------------------------------- backend
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Bme280Reading:
     pressure_pa: float
     temperature_c: float

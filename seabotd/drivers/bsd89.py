@@ -15,7 +15,7 @@ import asyncio
 import logging
 import math
 from collections.abc import Sequence
-from dataclasses import astuple, dataclass
+from dataclasses import astuple
 from typing import Protocol
 
 from seabotd.bus import Bus
@@ -24,6 +24,7 @@ from seabotd.drivers.frontend import HOLD, SensorFrontend
 from seabotd.drivers.i2c import I2CBus, read_exact
 from seabotd.drivers.plausibility import PlausibilityLimits, PressurePlausibility
 from seabotd.errors import ProtocolError
+from seabotd.immutable import immutable
 from seabotd.messages import PressureSample
 
 CMD_RESET = 0x1E
@@ -45,7 +46,7 @@ _log = logging.getLogger("seabotd.pressure")
 # ---------------------------------------------------------------- pure codec
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Bsd89Calibration:
     """The ten signed PROM coefficients, named as in the datasheet."""
 
@@ -183,7 +184,7 @@ def d1_for_pressure(
 # ---------------------------------------------------------------- backend
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Bsd89Reading:
     """One compensated reading. `over_range` is set above full scale, never dropped."""
 

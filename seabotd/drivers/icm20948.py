@@ -56,7 +56,6 @@ import logging
 import math
 import struct
 from collections.abc import Callable
-from dataclasses import dataclass
 
 from seabotd.bus import Bus
 from seabotd.config import ImuConfig
@@ -72,6 +71,7 @@ from seabotd.estimation.attitude import (
     tilt_compensated_heading_deg,
     true_heading_deg,
 )
+from seabotd.immutable import immutable
 from seabotd.messages import Attitude
 
 # ---------------------------------------------------------------- registers
@@ -293,7 +293,7 @@ def temperature_c(count: int) -> float:
     return count / TEMP_LSB_PER_C + TEMP_OFFSET_C
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class ImuReading:
     """One sample in SI units, body axes. `mag_ut` is None when the AK09916 had no new
     measurement (ST1 DRDY clear) or overflowed (ST2 HOFL). `raw` holds the counts (accel xyz,

@@ -18,12 +18,12 @@ from __future__ import annotations
 
 import asyncio
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 
 from seabotd.config import PressureSensorConfig
 from seabotd.drivers.bsd89 import Bsd89Reading, TemperatureConfirmation
 from seabotd.drivers.i2c import I2CBus, read_exact
 from seabotd.errors import ProtocolError
+from seabotd.immutable import immutable
 
 CMD_RESET = 0x1E
 CMD_ADC_READ = 0x00
@@ -64,7 +64,7 @@ def cdiv(a: int, b: int) -> int:
     return q if (a < 0) == (b < 0) else -q
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Ms5837Calibration:
     """C1..C6 (unsigned 16-bit, named as in the datasheet) and word 0's low 12 bits."""
 

@@ -21,11 +21,11 @@ from __future__ import annotations
 import datetime
 import math
 import re
-from dataclasses import dataclass
 from typing import Any
 
 import pynmea2
 
+from seabotd.immutable import immutable
 from seabotd.messages import GnssFix
 
 MAX_SENTENCE_BYTES = 100
@@ -52,7 +52,7 @@ _CRLF = b"\r\n"
 # ---------------------------------------------------------------- framing
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class ReaderStatistics:
     """What an `NmeaReader` saw since it was created.
 
@@ -218,7 +218,7 @@ class NmeaReader:
 # ---------------------------------------------------------------- fixes
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class AssemblerStatistics:
     """Sentences an `FixAssembler` used, could not parse, or ignored (other types)."""
 

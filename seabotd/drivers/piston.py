@@ -13,13 +13,13 @@ import logging
 import math
 from collections import deque
 from collections.abc import Awaitable
-from dataclasses import dataclass
 from typing import Literal, TypeVar
 
 from seabotd.bus import Bus, Subscription
 from seabotd.config import PistonConfig
 from seabotd.drivers.i2c import HealthReporter, I2CBus, read_exact
 from seabotd.errors import DeviceError, DeviceTimeout, ProtocolError
+from seabotd.immutable import immutable
 from seabotd.messages import PistonCommand, PistonState
 
 # Writes: (register, value).
@@ -61,7 +61,7 @@ STATUS_ENABLED = 0x20
 # ---------------------------------------------------------------- pure codec
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class PistonBoardState:
     """The 6-byte block at 0x00.
 
@@ -223,7 +223,7 @@ EMERGENCY_COMMAND = "emergency"
 """`PistonCommand.mode` of an emergency ascent: the board's emergency is commanded too."""
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Verdict:
     """What to do with one state block.
 

@@ -16,10 +16,11 @@ a second.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+
+from seabotd.immutable import immutable
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class PlausibilityLimits:
     min_pa: float
     max_pa: float

@@ -15,13 +15,13 @@ from __future__ import annotations
 import asyncio
 import logging
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 from seabotd.bus import Bus
 from seabotd.config import WaterTemperatureConfig
 from seabotd.drivers.frontend import HOLD, SensorFrontend
 from seabotd.drivers.i2c import I2CBus, read_exact
 from seabotd.errors import ProtocolError
+from seabotd.immutable import immutable
 from seabotd.messages import WaterTemperature
 
 CMD_RESET = 0x1E
@@ -50,7 +50,7 @@ _log = logging.getLogger("seabotd.water_temperature")
 # ---------------------------------------------------------------- pure codec
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Tsys01Calibration:
     k4: int
     k3: int
@@ -115,7 +115,7 @@ def adc_for_temperature(t_c: float, cal: Tsys01Calibration) -> int:
 # ---------------------------------------------------------------- backend
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Tsys01Reading:
     temperature_c: float
     adc24: int

@@ -32,9 +32,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 from seabotd.config import EstimationConfig
+from seabotd.immutable import immutable
 
 Matrix = list[list[float]]
 
@@ -61,7 +61,7 @@ def _diag(values: Sequence[float]) -> Matrix:
     return [[values[i] if i == j else 0.0 for j in range(4)] for i in range(4)]
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class EkfStatistics:
     accepted: int
     rejected: int

@@ -6,7 +6,7 @@ them.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from seabotd.immutable import immutable
 
 MO_MAX_BYTES = 340
 """The largest MO message (`AT+SBDWB`) of a 9602/9603."""
@@ -25,7 +25,7 @@ WRITE_RESULTS = {
 RING = "SBDRING"
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class SbdixResult:
     """One `+SBDIX:` line."""
 

@@ -20,12 +20,12 @@ import hashlib
 import hmac
 import math
 import struct
-from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from enum import IntEnum
 from typing import Final, Literal
 
 from seabotd.errors import MissionError, SeabotError
+from seabotd.immutable import immutable
 from seabotd.keys import MAX_KEY_BYTES, MIN_KEY_BYTES
 from seabotd.mission.model import (
     MAX_LOOP_DEPTH,
@@ -339,7 +339,7 @@ _DEG_PER_UNIT: Final = 10**7
 """Latitude and longitude in int32 of 1e-7 degree (about 1 cm)."""
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class _Measure:
     """A measurement as an integer n: value = n * num / den, n in [low, high], `unknown`
     for NaN (a sensor that is down). Out of range values saturate at low or high."""
@@ -371,7 +371,7 @@ _HUMIDITY = _Measure(1, 100, 0, 10_000, _U16_UNKNOWN)  # uint16 of 0.01 %, 0..10
 _DEPTH = _Measure(1, 100, 0, 0xFFFE, _U16_UNKNOWN)  # uint16 cm, 0..655.34 m
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Telemetry:
     """One MO telemetry message. NaN is "unknown" (a sensor down, no fix); the defaults
     make the message that knows nothing.
@@ -766,7 +766,7 @@ def decode_mission(data: bytes, source: str = "MT mission") -> Mission:
 # -- parameters ------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Parameter:
     """A parameter an MT command may set: its id on the wire (never reused), its name
     (`section.key` of the configuration), its bounds (inclusive), its unit."""
@@ -818,45 +818,45 @@ class CommandKind(IntEnum):
     CLEAR_EMERGENCY = 7
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class NewMission:
     """Replace the mission (the float checks it as it checks any mission)."""
 
     mission: Mission
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class NewStart:
     """Keep the mission, start it again at `start` (a UTC time, or "now")."""
 
     start: datetime | Literal["now"]
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class SetParameters:
     """Set whitelisted parameters (`PARAMETERS`): (name, value) pairs, each name once."""
 
     values: tuple[tuple[str, float], ...]
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class SleepUntil:
     """Sleep at the surface until `until` (UTC)."""
 
     until: datetime
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Surface:
     """Surface now and hold there; the mission is kept (a NewStart resumes it)."""
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Abort:
     """End the mission: surface and drop it."""
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class ClearEmergency:
     """Clear a latched emergency (the float is at the surface), so a mission may run."""
 
@@ -864,7 +864,7 @@ class ClearEmergency:
 Command = NewMission | NewStart | SetParameters | SleepUntil | Surface | Abort | ClearEmergency
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class MtCommand:
     """An MT message accepted by `decode_mt`: its counter (for the float to keep as its
     new last counter) and its command."""

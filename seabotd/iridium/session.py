@@ -31,22 +31,23 @@ last step before `Finish` is `PowerOff`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import field
 from enum import StrEnum
 
+from seabotd.immutable import immutable
 from seabotd.iridium.at import MO_MAX_BYTES, SbdixResult
 
 # -- the steps (actions) ---------------------------------------------------------------
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class PowerOn:
     """Switch the modem on, wait until it answers `AT` (at most `boot_timeout_s`), init."""
 
     boot_timeout_s: float
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class PowerCycle:
     """Switch the modem off for `off_s`, then as `PowerOn`."""
 
@@ -54,21 +55,21 @@ class PowerCycle:
     boot_timeout_s: float
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class CheckSignal:
     """`AT+CSQ`."""
 
     timeout_s: float
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Wait:
     """Do nothing until `until_s`."""
 
     until_s: float
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class WriteMo:
     """`AT+SBDWB`."""
 
@@ -76,7 +77,7 @@ class WriteMo:
     timeout_s: float
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Initiate:
     """`AT+SBDIX`, or `AT+SBDIXA` with `answer_ring`."""
 
@@ -84,14 +85,14 @@ class Initiate:
     timeout_s: float
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class ClearMo:
     """`AT+SBDD0`."""
 
     timeout_s: float
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class ReadMt:
     """`AT+SBDRB`, expecting `expected_length` bytes."""
 
@@ -99,7 +100,7 @@ class ReadMt:
     timeout_s: float
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class PowerOff:
     """Switch the modem off."""
 
@@ -117,7 +118,7 @@ class SessionEnd(StrEnum):
     """`max_sessions` SBDIX were made."""
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Finish:
     """The session is over (the modem is off): `SbdSession.record()` tells how."""
 
@@ -132,31 +133,31 @@ Action = (
 # -- the results -----------------------------------------------------------------------
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Done:
     """The step succeeded with nothing to report (powered, waited, written, cleared)."""
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class NoAnswer:
     """The modem did not answer within the step's timeout."""
 
     detail: str
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Failed:
     """The modem answered ERROR or nonsense, or the port or line failed."""
 
     detail: str
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Signal:
     bars: int
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class MoRefused:
     """`AT+SBDWB` result `code` (1 timeout, 2 checksum, 3 size)."""
 
@@ -164,17 +165,17 @@ class MoRefused:
     detail: str
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Sbdix:
     result: SbdixResult
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class MtPayload:
     payload: bytes
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class MtCorrupt:
     detail: str
 
@@ -194,7 +195,7 @@ _EXPECTED: dict[type[Action], tuple[type[Result], ...]] = {
 }
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class SessionSettings:
     min_signal: int = 2
     """Bars (`AT+CSQ`, 0-5) to wait for before the first SBDIX."""
@@ -242,7 +243,7 @@ class SessionSettings:
                 raise ValueError(f"{name} must be >= 1")
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class SbdixAttempt:
     """One SBDIX: when it ended, whether it answered a ring, its codes (None: the modem
     did not answer, or answered nonsense: `detail`)."""
@@ -253,7 +254,7 @@ class SbdixAttempt:
     detail: str = ""
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class SessionRecord:
     """What one session did."""
 

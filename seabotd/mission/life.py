@@ -24,8 +24,10 @@ what the phase says.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from enum import StrEnum
+
+from seabotd.immutable import immutable
 
 
 class Phase(StrEnum):
@@ -56,7 +58,7 @@ FINAL = frozenset({Phase.SLEEP, Phase.RECOVERY})
 """The phases the daemon stops in."""
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Life:
     """Where the float is in its life. `cause` says why it came to this phase."""
 
@@ -134,7 +136,7 @@ class Life:
             raise ValueError(f"expected phase {phase}, the float is in {self.phase}")
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class PreDiveFacts:
     """What the float knows at the surface before its first dive; None: not known yet."""
 
@@ -149,7 +151,7 @@ class PreDiveFacts:
     """A latched emergency's cause ("" when none, None while safety has not reported)."""
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class PreDiveLimits:
     max_humidity_pct: float
     max_internal_pressure_pa: float
@@ -158,7 +160,7 @@ class PreDiveLimits:
     (`leak_humidity`, `leak_pressure`, `energy`)."""
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class PreDive:
     """The checks' verdict: `refused` ends the mission before it dives; `waiting` lists
     what is not known yet (the float waits at the surface for it, up to a limit)."""

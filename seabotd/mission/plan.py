@@ -7,16 +7,17 @@ is a surface stop (piston out): the float cannot hold a depth above z_f.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from itertools import accumulate
 from typing import Literal
 
+from seabotd.immutable import immutable
 from seabotd.mission.model import Mission
 
 Phase = Literal["waiting", "dive", "surface", "surfacing"]
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Target:
     phase: Phase
     waypoint: int

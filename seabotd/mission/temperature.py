@@ -33,9 +33,9 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
 from typing import Literal
 
+from seabotd.immutable import immutable
 from seabotd.mission.model import Isotherm, Waypoint, Yoyo
 
 TEMPERATURE_STALE_S = 10.0
@@ -88,7 +88,7 @@ EDGE_TOLERANCE_M = 0.2
 asymptotically)."""
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Sample:
     """One water temperature reading, at `time_s`, with the float's depth then."""
 
@@ -97,7 +97,7 @@ class Sample:
     temperature_c: float
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Setpoint:
     """What a law asks for: the depth, whether it is held for lack of samples, and the
     law's state ("approach", "track", "down", "up")."""

@@ -40,11 +40,11 @@ report "timeout" with the distance left), no fix / no heading / inhibited: stop.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Literal, get_args
 
 from geographiclib.geodesic import Geodesic
 
+from seabotd.immutable import immutable
 from seabotd.messages import Attitude, GnssFix
 
 LawName = Literal["heading_pd", "tanh_sawtooth"]
@@ -67,7 +67,7 @@ def _in(value: float, low: float, high: float) -> bool:
     return math.isfinite(value) and low <= value <= high
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class NavigationSettings:
     """Tuning of surface navigation (the proposed ``[navigation]`` section).
 
@@ -131,7 +131,7 @@ class NavigationSettings:
             _check(_in(float(value), low, high), f"{name} must be within [{low}, {high}]")
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class NavTarget:
     """Where to go (WGS84 degrees), the capture radius, the time allowed to get there,
     and how long to keep station once there (0: done at arrival)."""
@@ -212,7 +212,7 @@ def law_efforts(
 # ---------------------------------------------------------------- inputs from the bus
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class HeadingEstimate:
     """The heading to steer by (None: none known), the yaw rate (0 when unknown)."""
 
@@ -265,7 +265,7 @@ def select_heading(
 # ---------------------------------------------------------------- the navigator
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class NavDecision:
     """One step's verdict: the thruster efforts and why. NaN where unknown.
 

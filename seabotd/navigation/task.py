@@ -17,10 +17,10 @@ import asyncio
 import logging
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Literal
 
 from seabotd.bus import Bus
+from seabotd.immutable import immutable
 from seabotd.messages import Attitude, DepthEstimate, GnssFix, SafetyStatus, ThrusterCommand
 from seabotd.navigation.law import (
     NavDecision,
@@ -37,7 +37,7 @@ _log = logging.getLogger("seabotd.navigation")
 NavEnd = Literal["arrived", "timeout", "emergency"]
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class NavResult:
     """How a navigation ended.
 

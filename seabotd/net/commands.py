@@ -22,9 +22,10 @@ import hashlib
 import hmac
 import json
 import math
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any, Final
+
+from seabotd.immutable import immutable
 
 COMMANDS: Final = ("ping", "surface", "abort", "clear-emergency", "set", "mission", "sleep")
 """What a float can be told: see docs/zenoh.md for what each does."""
@@ -36,7 +37,7 @@ that fits a float's limits is a few kilobytes)."""
 MAX_COUNTER = 2**63 - 1
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Settable:
     """A parameter an operator may change while the float runs, and its bounds."""
 
@@ -61,7 +62,7 @@ SETTABLE: Final[dict[str, Settable]] = {
 """The whitelist of ``set``: anything else is refused."""
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Command:
     """A command whose signature, float id and counter were checked."""
 

@@ -21,8 +21,10 @@ Without a clock or I/O (time comes in as an argument):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import field
 from enum import IntEnum
+
+from seabotd.immutable import immutable
 
 
 class Action(IntEnum):
@@ -37,7 +39,7 @@ class Action(IntEnum):
         return self.name.lower()
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Finding:
     rule: str
     """The rule's id (docs/safety.md), as `[safety] disabled_rules` names it."""
@@ -76,7 +78,7 @@ OPERATOR_RULE = "operator"
 """The rule id of an emergency an operator's signed `abort` raised."""
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class SafetyLimits:
     max_depth_m: float
     max_estimate_outage_s: float
@@ -106,7 +108,7 @@ class SafetyLimits:
     """Rule ids switched off."""
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class SafetyInputs:
     depth_m: float | None
     """The depth estimate while it is valid, else None."""
@@ -360,7 +362,7 @@ class Since:
         return time_s - self._since
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class Surfacing:
     surfaced: bool
     confirmed_by: str

@@ -11,12 +11,13 @@ import math
 import shutil
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import field
 from pathlib import Path
 from typing import Any
 
 from seabotd.bus import Bus, Subscription
 from seabotd.estimation.depth import SURFACE_MAX_PA
+from seabotd.immutable import immutable
 from seabotd.messages import (
     Attitude,
     BatteryState,
@@ -107,7 +108,7 @@ JUMP_SPEED_M_S = 0.05
 invalid (a jump is judged against that)."""
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class SafetyContext:
     """What the rules need to know of the mission and the float beyond the bus."""
 

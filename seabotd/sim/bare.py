@@ -11,11 +11,11 @@ the sensor's noise, without the 89BSD's conversions.
 from __future__ import annotations
 
 import random
-from dataclasses import dataclass
 
 from seabotd.config import Config
 from seabotd.control.pilot import DepthPilot
 from seabotd.drivers.piston import REG_SETPOINT
+from seabotd.immutable import immutable
 from seabotd.mission.model import Mission
 from seabotd.mission.plan import MissionPlan
 from seabotd.sim.faults import FaultSchedule
@@ -24,7 +24,7 @@ from seabotd.sim.piston import PistonBoardEmulator
 from seabotd.sim.report import MissionReport, MissionSummary
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class BareResult:
     summary: MissionSummary
     sim_time_s: float

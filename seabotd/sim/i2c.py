@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import asyncio
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
 from typing import Protocol
 
 from seabotd.errors import DeviceIOError
+from seabotd.immutable import immutable
 
 NACK_ERRNO = 121
 """EREMOTEIO on Linux: what i2c-dev reports when a device does not acknowledge."""
@@ -47,7 +47,7 @@ def sized_reply(data: bytes, length: int) -> bytes:
     return (data + bytes(length))[:length]
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class I2CStatistics:
     transfers: int
     writes: int

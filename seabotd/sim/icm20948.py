@@ -43,7 +43,6 @@ import math
 import random
 import struct
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 
 from seabotd.drivers.icm20948 import (
     ACCEL_CONFIG,
@@ -114,6 +113,7 @@ from seabotd.drivers.icm20948 import (
     WHO_AM_I,
 )
 from seabotd.estimation.attitude import STANDARD_GRAVITY
+from seabotd.immutable import immutable
 from seabotd.sim.faults import FaultGate, FaultSource
 from seabotd.sim.i2c import NackError
 
@@ -137,7 +137,7 @@ _MASTER_SETTINGS = frozenset(
 """Bank 3 registers whose change restarts the master's schedule."""
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class ImuTruth:
     """The hull's true attitude (degrees, aerospace angles of forward-right-down, heading
     from true north) and body rates (deg/s: p roll, q pitch, r yaw, what a gyro measures)."""

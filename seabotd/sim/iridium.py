@@ -39,6 +39,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from seabotd.immutable import immutable
 from seabotd.iridium.at import MO_MAX_BYTES, MT_MAX_BYTES, sbd_checksum
 from seabotd.sim.faults import FaultSource, latency_now
 from seabotd.sim.gpio import EmulatedGpioLine
@@ -97,7 +98,7 @@ class IridiumSimConfig:
                 raise ValueError(f"outage ({start}, {end}) must end after it starts")
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class MoMessage:
     """An MO message the gateway received."""
 
@@ -106,7 +107,7 @@ class MoMessage:
     payload: bytes
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class MtMessage:
     mtmsn: int
     payload: bytes

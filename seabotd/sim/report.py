@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass, field
 
 from seabotd.config import FloatConfig
+from seabotd.immutable import immutable
 from seabotd.mission.plan import MissionPlan
 
 
@@ -33,7 +34,7 @@ class _Stop:
     v_eq_error_m3: float = 0.0
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class StopSummary:
     waypoint: int
     depth_m: float
@@ -48,7 +49,7 @@ class StopSummary:
     """"isotherm" or "yoyo": the depth follows the water, no error is measured."""
 
 
-@dataclass(frozen=True, slots=True)
+@immutable
 class MissionSummary:
     stops: tuple[StopSummary, ...]
     motor_time_s: float

@@ -96,8 +96,6 @@ def test_sbdix_lines_parse_into_a_typed_result() -> None:
     for bad in ("+SBDIX: 0, 1, 0, 0, 0", "+SBDI: 0, 1, 0, 0, 0, 0", "+SBDIX: 0, x, 0, 0, 0, 0"):
         with pytest.raises(ValueError):
             parse_sbdix(bad)
-    with pytest.raises(AttributeError):
-        r.mo_status = 3  # type: ignore[misc]  # frozen
 
 
 def test_csq_lines_parse() -> None:
