@@ -40,10 +40,11 @@ class Subscription(Generic[T]):
         self._waiter: asyncio.Future[None] | None = None
 
     def _push(self, msg: T) -> None:
-        if len(self._queue) >= self.maxsize:
-            self._queue.popleft()
+        queue = self._queue
+        if len(queue) >= self.maxsize:
+            queue.popleft()
             self.dropped += 1
-        self._queue.append(msg)
+        queue.append(msg)
         waiter = self._waiter
         if waiter is not None and not waiter.done():
             waiter.set_result(None)
@@ -93,14 +94,17 @@ class Bus:
         self._all: list[Subscription[Any]] = []
         self._latest: dict[type, Any] = {}
         self._published = 0
+        self._targets: dict[type, tuple[Subscription[Any], ...]] = {}
+        """Per type, its subscribers then the catch-all ones (rebuilt on (un)subscribe)."""
 
     def publish(self, msg: object) -> None:
         kind = type(msg)
         self._latest[kind] = msg
         self._published += 1
-        for sub in self._by_type.get(kind, ()):
-            sub._push(msg)
-        for sub in self._all:
+        targets = self._targets.get(kind)
+        if targets is None:
+            targets = self._targets[kind] = (*self._by_type.get(kind, ()), *self._all)
+        for sub in targets:
             sub._push(msg)
 
     def subscribe(self, *types: type[T], maxsize: int = 64) -> Subscription[T]:
@@ -110,6 +114,7 @@ class Bus:
             self._all.append(sub)
         for kind in types:
             self._by_type.setdefault(kind, []).append(sub)
+        self._targets.clear()
         return sub
 
     def unsubscribe(self, sub: Subscription[Any]) -> None:
@@ -118,6 +123,7 @@ class Bus:
         for subs in self._by_type.values():
             if sub in subs:
                 subs.remove(sub)
+        self._targets.clear()
 
     def latest(self, kind: type[T]) -> T | None:
         value: T | None = self._latest.get(kind)

@@ -26,6 +26,9 @@ class _VirtualSelector(selectors.BaseSelector):
     def __init__(self, loop: VirtualTimeLoop) -> None:
         self._real = selectors.DefaultSelector()
         self._loop = loop
+        # The real selector's own poll (epoll, poll): asked first whether anything is
+        # ready at all, the cheap answer at almost every jump of the clock.
+        self._poll: Any = getattr(getattr(self._real, "_selector", None), "poll", None)
 
     def register(self, fileobj: Any, events: int, data: Any = None) -> selectors.SelectorKey:
         return self._real.register(fileobj, events, data)
@@ -55,6 +58,9 @@ class _VirtualSelector(selectors.BaseSelector):
             # before the clock moves, so none waits longer than a busy stretch.
             return []
         if loop.speed is None:
+            if self._poll is not None and not self._poll(0):
+                loop._advance(timeout)
+                return []
             events = self._real.select(0)
             if not events:
                 loop._advance(timeout)

@@ -39,6 +39,11 @@ _NAV_PVT = struct.Struct("<IHBBBBBBIiBBBBiiiiIIiiiiiIIH6xihH")  # 92 bytes
 _CORRUPT_WITH = "0123456789ABCDEFGHJKLMNPQRSTUVWXYZ"
 
 
+def _expire(wake: asyncio.Future[None]) -> None:
+    if not wake.done():
+        wake.set_result(None)
+
+
 def sentence(body: str) -> bytes:
     """`$body*hh\\r\\n` as bytes."""
     return f"${body}*{nmea_checksum(body):02X}\r\n".encode("ascii")
@@ -89,6 +94,7 @@ class GnssEmulator:
         self._pending = b""
         self._last_burst = b""
         self._closed = asyncio.Event()
+        self._wake: asyncio.Future[None] | None = None
         self.bursts = 0
         self.ubx_frames = 0
         self.corrupted = 0
@@ -104,9 +110,7 @@ class GnssEmulator:
                 return b""
             delay = self._next - self._now()
             if delay > 0:
-                with contextlib.suppress(TimeoutError):
-                    async with asyncio.timeout(delay):
-                        await self._closed.wait()
+                await self._until_due(delay)
                 continue
             due = self._next
             self._next = due + PERIOD_S
@@ -119,6 +123,19 @@ class GnssEmulator:
                 return b""
         out, self._pending = self._pending[:max_bytes], self._pending[max_bytes:]
         return out
+
+    async def _until_due(self, delay: float) -> None:
+        """Sleep `delay` s, or until `close()`: one timer on a future (the cheapest wait
+        that a close can cut short; this emulator waits once a simulated second)."""
+        loop = asyncio.get_running_loop()
+        wake: asyncio.Future[None] = loop.create_future()
+        self._wake = wake
+        timer = loop.call_later(delay, _expire, wake)
+        try:
+            await wake
+        finally:
+            self._wake = None
+            timer.cancel()
 
     async def _late(self, latency: Callable[[], float]) -> None:
         """Wait out a "slow" fault's latency now (a close cuts it short)."""
@@ -136,6 +153,9 @@ class GnssEmulator:
     async def close(self) -> None:
         self._closed.set()
         self._pending = b""
+        wake = self._wake
+        if wake is not None and not wake.done():
+            wake.set_result(None)
 
     def reopen(self) -> None:
         """The port opened again (by the next mission): the receiver never stopped."""

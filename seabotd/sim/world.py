@@ -284,16 +284,22 @@ class SimWorld:
         """Integrate up to the loop's current time, in whole physics sub-steps."""
         t = self._now()
         h = self._h
+        time_s = self.time_s
+        if time_s + h > t:
+            return  # already there: most transfers come within a sub-step of the last
         physics = self.physics
         piston = self.piston
-        while self.time_s + h <= t:
-            if self._publish is not None and self.time_s >= self._next_truth - 1e-9:
-                self._publish(self.truth_now())
+        publish = self._publish
+        offset, tick = self._offset, self._tick
+        while time_s + h <= t:
+            if publish is not None and time_s >= self._next_truth - 1e-9:
+                publish(self.truth_now())
                 self._next_truth += self._truth_period
             piston.advance(h)
-            physics.step(h, self._offset - piston.position_exact * self._tick)
-            self.time_s += h
-            if self.time_s >= self._next_slow:
+            physics.step(h, offset - piston.position_exact * tick)
+            time_s += h
+            self.time_s = time_s
+            if time_s >= self._next_slow:
                 self._slow_step(SLOW_STEP_S)
                 self._next_slow += SLOW_STEP_S
 
