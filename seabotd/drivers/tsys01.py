@@ -93,23 +93,43 @@ def temperature_c(adc24: int, cal: Tsys01Calibration) -> float:
 def adc_for_temperature(t_c: float, cal: Tsys01Calibration) -> int:
     """The 24-bit count `temperature_c` maps nearest to `t_c`, clamped to 1..2^24 - 1.
 
-    Bisection on the count: the polynomial rises over the whole ADC range for real
-    coefficients. 0 is excluded: it means "conversion not finished".
+    The polynomial rises over the whole ADC range for real coefficients, so the answer
+    is one of the two counts around `t_c`: Newton's method on the polynomial finds the
+    neighbourhood (a few steps), then single counts find the pair, and the nearer wins
+    (the lower on a tie). 0 is excluded: it means "conversion not finished". The
+    emulator calls this once a conversion: a bisection over 2^24 counts cost 24
+    polynomials each time.
     """
     low, high = 1, ADC_MAX
     if temperature_c(low, cal) >= t_c:
         return low
     if temperature_c(high, cal) <= t_c:
         return high
-    while high - low > 1:
-        mid = (low + high) // 2
-        if temperature_c(mid, cal) < t_c:
-            low = mid
-        else:
-            high = mid
-    if t_c - temperature_c(low, cal) <= temperature_c(high, cal) - t_c:
-        return low
-    return high
+    a, b = -2e-21 * cal.k4, 4e-16 * cal.k3
+    c, d, e = -2e-11 * cal.k2, 1e-6 * cal.k1, -1.5e-2 * cal.k0
+    x = 32768.0  # ADC16 mid-range
+    for _ in range(_NEWTON_STEPS):
+        slope = ((4.0 * a * x + 3.0 * b) * x + 2.0 * c) * x + d
+        if not slope > 0.0:
+            break
+        step = ((((a * x + b) * x + c) * x + d) * x + e - t_c) / slope
+        x = min(max(x - step, 0.0), 65536.0)
+        if abs(step) < 1e-4:  # well under a count (1/256 of ADC16)
+            break
+    count = min(max(round(x * 256.0), low + 1), high)
+    # The smallest count at or above t_c: `high` of the pair (low, high) around it.
+    while count < high and temperature_c(count, cal) < t_c:
+        count += 1
+    while count > low + 1 and temperature_c(count - 1, cal) >= t_c:
+        count -= 1
+    below = count - 1
+    if t_c - temperature_c(below, cal) <= temperature_c(count, cal) - t_c:
+        return below
+    return count
+
+
+_NEWTON_STEPS = 8
+"""More than Newton needs from mid-range on the datasheet's polynomials (3 or 4)."""
 
 
 # ---------------------------------------------------------------- backend

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import random
+
 import pytest
 
 from seabotd.drivers.tsys01 import (
@@ -100,3 +102,39 @@ def test_inverse_round_trip() -> None:
 def test_inverse_saturates_but_never_gives_zero() -> None:
     assert adc_for_temperature(-1000.0, K) == 1
     assert adc_for_temperature(1000.0, K) == ADC_MAX
+
+
+def _bisection(t_c: float, cal: Tsys01Calibration) -> int:
+    """The inverse by bisection over every count: the reference for the fast one."""
+    low, high = 1, ADC_MAX
+    if temperature_c(low, cal) >= t_c:
+        return low
+    if temperature_c(high, cal) <= t_c:
+        return high
+    while high - low > 1:
+        mid = (low + high) // 2
+        if temperature_c(mid, cal) < t_c:
+            low = mid
+        else:
+            high = mid
+    return low if t_c - temperature_c(low, cal) <= temperature_c(high, cal) - t_c else high
+
+
+def test_inverse_is_the_bisection_s_count_for_many_sensors() -> None:
+    rng = random.Random(7)
+    calibrations = [K] + [
+        Tsys01Calibration(
+            *(round(v * rng.uniform(0.8, 1.2)) for v in (28446, 24926, 36016, 32791, 40781))
+        )
+        for _ in range(40)
+    ]
+    for cal in calibrations:
+        for _ in range(60):
+            t_c = rng.uniform(-45.0, 130.0)
+            assert adc_for_temperature(t_c, cal) == _bisection(t_c, cal), (cal, t_c)
+        # exactly on a count's temperature, and halfway between two
+        adc = rng.randrange(2, ADC_MAX - 1)
+        on = temperature_c(adc, cal)
+        half = (on + temperature_c(adc + 1, cal)) / 2.0
+        for t_c in (on, half):
+            assert adc_for_temperature(t_c, cal) == _bisection(t_c, cal)
