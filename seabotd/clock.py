@@ -14,9 +14,14 @@ step, and one that wakes a paced wait advances the clock only by the real time w
 from __future__ import annotations
 
 import asyncio
+import contextvars
 import selectors
 import time
+from asyncio import events
+from asyncio.base_events import _format_handle  # type: ignore[attr-defined]
+from asyncio.log import logger as _asyncio_logger
 from datetime import UTC, datetime, timedelta
+from heapq import heapify, heappop, heappush
 from typing import Any, Protocol
 
 
@@ -89,6 +94,60 @@ class _VirtualSelector(selectors.BaseSelector):
 _MAX_LAG_S = 0.1
 """Real seconds a paced loop may fall behind before it re-anchors (no catch-up burst)."""
 
+_MIN_SCHEDULED_TIMER_HANDLES = 100
+_MIN_CANCELLED_TIMER_HANDLES_FRACTION = 0.5
+_MAXIMUM_SELECT_TIMEOUT = 24 * 3600
+"""The stock loop's constants (asyncio.base_events)."""
+_NAN = float("nan")
+
+
+def _tie() -> float:
+    """A NaN object of its own: in a heap entry it makes equal deadlines compare as
+    TimerHandles do (neither less nor equal), in C."""
+    return _NAN * 1.0
+
+
+class _Handle(asyncio.Handle):
+    """`asyncio.Handle` built without the stock constructor's debug checks (a loop in
+    debug mode uses the stock one)."""
+
+    __slots__ = ()
+
+    def __init__(
+        self, callback: Any, args: Any, loop: Any, context: contextvars.Context | None
+    ) -> None:
+        self._context = contextvars.copy_context() if context is None else context
+        self._loop = loop
+        self._callback = callback
+        self._args = args
+        self._cancelled = False
+        self._repr = None
+        self._source_traceback = None
+
+
+class _Timer(asyncio.TimerHandle):
+    """`asyncio.TimerHandle` built as `_Handle` is."""
+
+    __slots__ = ()
+
+    def __init__(
+        self,
+        when: float,
+        callback: Any,
+        args: Any,
+        loop: Any,
+        context: contextvars.Context | None,
+    ) -> None:
+        self._context = contextvars.copy_context() if context is None else context
+        self._loop = loop
+        self._callback = callback
+        self._args = args
+        self._cancelled = False
+        self._repr = None
+        self._source_traceback = None
+        self._when = when
+        self._scheduled = False
+
 
 class VirtualTimeLoop(asyncio.SelectorEventLoop):
     """An asyncio loop on virtual time: `speed=None` runs as fast as possible, a finite
@@ -109,6 +168,133 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
 
     def _advance(self, dt: float) -> None:
         self._virtual += dt
+
+    # -- the timer heap and one iteration, made cheap for a clock that jumps -----------
+    #
+    # The stock loop keeps TimerHandles in its heap and compares them with a Python
+    # `__lt__`; a simulation schedules tens of timers per simulated second, so those
+    # comparisons, and the stock handles' constructors, are a good part of its cost.
+    # Here the heap holds ``(when, key, handle)`` tuples compared in C. `key` is a NaN
+    # of its own (`_tie`): two entries with the same `when` compare neither less nor
+    # equal, exactly as two TimerHandles do, so the heap takes the same shape and pops
+    # timers of equal deadlines in the same order as the stock loop.
+
+    def call_at(  # type: ignore[override]
+        self, when: float, callback: Any, *args: Any, context: contextvars.Context | None = None
+    ) -> asyncio.TimerHandle:
+        st: Any = self  # the stock loop's private state, untyped
+        if when is None:
+            raise TypeError("when cannot be None")
+        if st._closed:
+            raise RuntimeError("Event loop is closed")
+        timer: Any
+        if st._debug:
+            st._check_thread()
+            st._check_callback(callback, "call_at")
+            timer = events.TimerHandle(when, callback, args, self, context)
+            if timer._source_traceback:
+                del timer._source_traceback[-1]
+        else:
+            timer = _Timer(when, callback, args, self, context)
+        heappush(st._scheduled, (when, _tie(), timer))
+        timer._scheduled = True
+        return timer  # type: ignore[no-any-return]
+
+    def call_later(  # type: ignore[override]
+        self, delay: float, callback: Any, *args: Any, context: contextvars.Context | None = None
+    ) -> asyncio.TimerHandle:
+        if delay is None:
+            raise TypeError("delay must not be None")
+        if self._debug:  # type: ignore[attr-defined]
+            return super().call_later(delay, callback, *args, context=context)
+        return self.call_at(self._virtual + delay, callback, *args, context=context)
+
+    def call_soon(  # type: ignore[override]
+        self, callback: Any, *args: Any, context: contextvars.Context | None = None
+    ) -> asyncio.Handle:
+        st: Any = self
+        if st._closed:
+            raise RuntimeError("Event loop is closed")
+        if st._debug:
+            return super().call_soon(callback, *args, context=context)
+        handle = _Handle(callback, args, self, context)
+        st._ready.append(handle)
+        return handle
+
+    def _run_once(self) -> None:
+        """The stock iteration (cancelled timers dropped, one poll, due timers made
+        ready, the ready callbacks run) on the tuple heap."""
+        st: Any = self
+        scheduled = st._scheduled
+        count = len(scheduled)
+        if (
+            count > _MIN_SCHEDULED_TIMER_HANDLES
+            and st._timer_cancelled_count / count > _MIN_CANCELLED_TIMER_HANDLES_FRACTION
+        ):
+            kept = []
+            for entry in scheduled:
+                if entry[2]._cancelled:
+                    entry[2]._scheduled = False
+                else:
+                    kept.append(entry)
+            heapify(kept)
+            st._scheduled = scheduled = kept
+            st._timer_cancelled_count = 0
+        else:
+            while scheduled and scheduled[0][2]._cancelled:
+                st._timer_cancelled_count -= 1
+                heappop(scheduled)[2]._scheduled = False
+
+        ready = st._ready
+        timeout: float | None = None
+        if ready or st._stopping:
+            timeout = 0
+        elif scheduled:
+            timeout = min(max(0.0, scheduled[0][0] - self._virtual), _MAXIMUM_SELECT_TIMEOUT)
+        selector = st._selector
+        if timeout and self.speed is None and selector._poll is not None and not selector._poll(0):
+            self._virtual += timeout  # _VirtualSelector.select's jump, without the calls
+        else:
+            event_list = selector.select(timeout)
+            if event_list:
+                st._process_events(event_list)
+            event_list = None
+
+        end_time = self._virtual + st._clock_resolution
+        while scheduled and scheduled[0][0] < end_time:
+            handle = heappop(scheduled)[2]
+            handle._scheduled = False
+            ready.append(handle)
+
+        if st._debug:
+            self._run_ready_debug(len(ready))
+            return
+        popleft = ready.popleft
+        for _ in range(len(ready)):
+            handle = popleft()
+            if not handle._cancelled:
+                handle._run()
+        handle = None  # breaks cycles when an exception occurs
+
+    def _run_ready_debug(self, ntodo: int) -> None:
+        """The stock loop's debug mode: each callback timed, the slow ones logged."""
+        st: Any = self
+        ready = st._ready
+        for _ in range(ntodo):
+            handle = ready.popleft()
+            if handle._cancelled:
+                continue
+            try:
+                st._current_handle = handle
+                t0 = self.time()
+                handle._run()
+                dt = self.time() - t0
+                if dt >= self.slow_callback_duration:
+                    _asyncio_logger.warning(
+                        "Executing %s took %.3f seconds", _format_handle(handle), dt
+                    )
+            finally:
+                st._current_handle = None
 
 
 class UtcClock(Protocol):
