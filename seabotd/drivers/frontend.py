@@ -24,10 +24,11 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from collections.abc import Awaitable, Callable, Hashable
-from typing import Generic, NoReturn, TypeVar
+from collections.abc import Callable, Coroutine, Hashable
+from typing import Any, Generic, NoReturn, TypeVar
 
 from seabotd.bus import Bus
+from seabotd.drivers.deadline import within
 from seabotd.drivers.i2c import HealthReporter, Ticker, init_until_ready
 from seabotd.errors import DeviceError, DeviceTimeout
 
@@ -70,8 +71,8 @@ class SensorFrontend(Generic[R]):
         bus: Bus,
         device: str,
         *,
-        init: Callable[[], Awaitable[object]],
-        measure: Callable[[], Awaitable[R]],
+        init: Callable[[], Coroutine[Any, Any, object]],
+        measure: Callable[[], Coroutine[Any, Any, R]],
         period_s: float,
         timeout_s: float,
         log: logging.Logger,
@@ -115,8 +116,7 @@ class SensorFrontend(Generic[R]):
 
     async def _init(self) -> object:
         try:
-            async with asyncio.timeout(self._init_timeout):
-                return await self._init_device()
+            return await within(self._init_device(), self._init_timeout)
         except TimeoutError:
             raise DeviceTimeout(
                 f"{self._device}: no answer to init within {self._init_timeout:g} s"
@@ -124,8 +124,7 @@ class SensorFrontend(Generic[R]):
 
     async def _measure(self) -> R:
         try:
-            async with asyncio.timeout(self._timeout):
-                return await self._measure_device()
+            return await within(self._measure_device(), self._timeout)
         except TimeoutError:
             raise DeviceTimeout(f"{self._device}: no answer within {self._timeout:g} s") from None
 

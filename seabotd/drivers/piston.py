@@ -12,11 +12,12 @@ import asyncio
 import logging
 import math
 from collections import deque
-from collections.abc import Awaitable
-from typing import Literal, TypeVar
+from collections.abc import Coroutine
+from typing import Any, Literal, TypeVar
 
 from seabotd.bus import Bus, Subscription
 from seabotd.config import PistonConfig
+from seabotd.drivers.deadline import within
 from seabotd.drivers.i2c import HealthReporter, I2CBus, read_exact
 from seabotd.errors import DeviceError, DeviceTimeout, ProtocolError
 from seabotd.immutable import immutable
@@ -181,10 +182,9 @@ class PistonBoard:
             await self.set_setpoint(setpoint)
         return await self.read_block()
 
-    async def _timed(self, transfer: Awaitable[_T]) -> _T:
+    async def _timed(self, transfer: Coroutine[Any, Any, _T]) -> _T:
         try:
-            async with asyncio.timeout(self._timeout_s):
-                return await transfer
+            return await within(transfer, self._timeout_s)
         except TimeoutError:
             raise DeviceTimeout(
                 f"piston board at 0x{self._address:02x}: no answer within {self._timeout_s} s"
