@@ -7,8 +7,10 @@ their meaning at any speed. With ``speed=None`` ("max") it jumps at once: a 17 h
 mission runs in seconds. With a finite speed each jump is paced to take 1/speed of its
 length in real time; a machine that cannot keep up simply runs slower than asked,
 never with device timeouts that expire because the clock ran ahead of the code. Real
-file descriptors (signals, `call_soon_threadsafe`) still work: they are polled at every
-step, and one that wakes a paced wait advances the clock only by the real time waited.
+file descriptors still work: a file of the program's own (socket, pipe, pty) is polled
+at every step, the loop's wake-up pipe alone (signals) every few milliseconds of real
+time, and an event that wakes a paced wait advances the clock only by the real time
+waited.
 """
 
 from __future__ import annotations
@@ -34,12 +36,36 @@ class _VirtualSelector(selectors.BaseSelector):
         # The real selector's own poll (epoll, poll): asked first whether anything is
         # ready at all, the cheap answer at almost every jump of the clock.
         self._poll: Any = getattr(getattr(self._real, "_selector", None), "poll", None)
+        self._files = 0
+        self._next_poll = 0.0
 
     def register(self, fileobj: Any, events: int, data: Any = None) -> selectors.SelectorKey:
-        return self._real.register(fileobj, events, data)
+        key = self._real.register(fileobj, events, data)
+        self._files += 1
+        return key
 
     def unregister(self, fileobj: Any) -> selectors.SelectorKey:
-        return self._real.unregister(fileobj)
+        key = self._real.unregister(fileobj)
+        self._files -= 1
+        return key
+
+    def quiet(self) -> bool:
+        """True when the clock may jump without waiting for a real event.
+
+        With a file of its own registered (a socket, a pipe, a pty) the kernel is
+        asked at every jump. With only the loop's wake-up pipe (signals, and
+        `call_soon_threadsafe`, whose callback is queued directly anyway) it is asked
+        at most every `QUIET_POLL_S` of real time: a jump costs no system call, and a
+        signal waits no longer than that.
+        """
+        if self._poll is None:
+            return False
+        if self._files <= 1:
+            now = time.monotonic()
+            if now < self._next_poll:
+                return True
+            self._next_poll = now + QUIET_POLL_S
+        return not self._poll(0)
 
     def modify(self, fileobj: Any, events: int, data: Any = None) -> selectors.SelectorKey:
         return self._real.modify(fileobj, events, data)
@@ -63,7 +89,7 @@ class _VirtualSelector(selectors.BaseSelector):
             # before the clock moves, so none waits longer than a busy stretch.
             return []
         if loop.speed is None:
-            if self._poll is not None and not self._poll(0):
+            if self.quiet():
                 loop._advance(timeout)
                 return []
             events = self._real.select(0)
@@ -93,6 +119,9 @@ class _VirtualSelector(selectors.BaseSelector):
 
 _MAX_LAG_S = 0.1
 """Real seconds a paced loop may fall behind before it re-anchors (no catch-up burst)."""
+
+QUIET_POLL_S = 0.002
+"""Real seconds between two polls of the wake-up pipe alone on a loop at full speed."""
 
 _MIN_SCHEDULED_TIMER_HANDLES = 100
 _MIN_CANCELLED_TIMER_HANDLES_FRACTION = 0.5
@@ -251,14 +280,10 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
             timeout = 0
         elif scheduled:
             timeout = min(max(0.0, scheduled[0][0] - self._virtual), _MAXIMUM_SELECT_TIMEOUT)
-        selector = st._selector
-        if timeout and self.speed is None and selector._poll is not None and not selector._poll(0):
-            self._virtual += timeout  # _VirtualSelector.select's jump, without the calls
-        else:
-            event_list = selector.select(timeout)
-            if event_list:
-                st._process_events(event_list)
-            event_list = None
+        event_list = st._selector.select(timeout)  # the clock's jump, or real events
+        if event_list:
+            st._process_events(event_list)
+        event_list = None
 
         end_time = self._virtual + st._clock_resolution
         while scheduled and scheduled[0][0] < end_time:

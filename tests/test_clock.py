@@ -5,6 +5,9 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import gc
+import os
+import signal
+import socket
 import sys
 import threading
 import time
@@ -209,6 +212,61 @@ def test_to_thread_result_arrives_on_an_idle_loop() -> None:
     thread.join(timeout=5.0)
     assert not thread.is_alive()
     assert box["v"] == 7
+
+
+def test_a_signal_is_handled_within_milliseconds_while_the_clock_jumps() -> None:
+    """With only its wake-up pipe registered the loop polls it every few ms of real
+    time, not at every jump: a signal must still be handled, at once in real terms."""
+
+    async def main() -> tuple[float, int]:
+        loop = asyncio.get_running_loop()
+        handled = loop.create_future()
+        loop.add_signal_handler(signal.SIGUSR1, lambda: handled.set_result(time.monotonic()))
+        try:
+            jumps = 0
+
+            async def jumper() -> None:
+                nonlocal jumps
+                while True:
+                    await asyncio.sleep(0.01)
+                    jumps += 1
+
+            task = asyncio.create_task(jumper())
+            await asyncio.sleep(1.0)
+            sent = time.monotonic()
+            os.kill(os.getpid(), signal.SIGUSR1)
+            # 100 s of clock is 10 000 jumps: far more real time than a poll period
+            at = await asyncio.wait_for(handled, 100.0)
+            task.cancel()
+            return at - sent, jumps
+        finally:
+            loop.remove_signal_handler(signal.SIGUSR1)
+
+    delay, jumps = run_virtual(main)
+    assert jumps >= 100  # the clock was jumping all along
+    assert delay < 0.5  # QUIET_POLL_S is 2 ms; generous for a loaded machine
+
+
+def test_a_file_of_its_own_is_polled_before_every_jump() -> None:
+    """Data waiting on a registered socket is read before the clock moves at all."""
+
+    async def main() -> float:
+        loop = asyncio.get_running_loop()
+        a, b = socket.socketpair()
+        got = loop.create_future()
+        try:
+            loop.add_reader(a.fileno(), lambda: got.done() or got.set_result(loop.time()))
+            b.send(b"x")
+            sleeper = asyncio.ensure_future(asyncio.sleep(100.0))
+            at = await got
+            sleeper.cancel()
+            return at
+        finally:
+            loop.remove_reader(a.fileno())
+            a.close()
+            b.close()
+
+    assert run_virtual(main) == 0.0
 
 
 # -- the loop at a finite speed ----------------------------------------------------------
