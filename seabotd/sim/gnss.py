@@ -190,8 +190,8 @@ class GnssEmulator:
         self.bursts += 1
         rng = self._rng
         fix = antenna_out and math.isfinite(lat) and math.isfinite(lon)
-        hms = f"{utc:%H%M%S}.{utc.microsecond // 10_000:02d}"
-        date = f"{utc:%d%m%y}"
+        hms = f"{utc.hour:02d}{utc.minute:02d}{utc.second:02d}.{utc.microsecond // 10_000:02d}"
+        date = f"{utc.day:02d}{utc.month:02d}{utc.year % 100:02d}"
         sats = max(4, self._satellites + rng.randint(-2, 2)) if fix else 0
         hdop = round(rng.uniform(0.7, 1.3), 2) if fix else 99.99
         if fix:
