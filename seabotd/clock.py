@@ -89,6 +89,9 @@ class _VirtualSelector(selectors.BaseSelector):
             # before the clock moves, so none waits longer than a busy stretch.
             return []
         if loop.speed is None:
+            if loop._working:
+                # A thread works for a task: wait for it in real time, the clock still.
+                return self._real.select(min(timeout, _WORK_POLL_S))
             if self.quiet():
                 loop._advance(timeout)
                 return []
@@ -122,6 +125,9 @@ _MAX_LAG_S = 0.1
 
 QUIET_POLL_S = 0.002
 """Real seconds between two polls of the wake-up pipe alone on a loop at full speed."""
+
+_WORK_POLL_S = 0.05
+"""Longest real wait for an executor job's end before the loop looks again."""
 
 _MIN_SCHEDULED_TIMER_HANDLES = 100
 _MIN_CANCELLED_TIMER_HANDLES_FRACTION = 0.5
@@ -188,6 +194,8 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
             raise ValueError("speed must be positive")
         self.speed = speed
         self._virtual = start
+        self._working = 0
+        """Executor jobs in flight (`run_in_executor`): the clock waits for them."""
         self._virtual_anchor = start
         self._real_anchor = time.monotonic()
         super().__init__(_VirtualSelector(self))
@@ -197,6 +205,25 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
 
     def _advance(self, dt: float) -> None:
         self._virtual += dt
+
+    def run_in_executor(  # type: ignore[override]
+        self, executor: Any, func: Any, *args: Any
+    ) -> asyncio.Future[Any]:
+        """As the stock loop's, and the clock stands still until the job is done.
+
+        A thread's work for a task (`asyncio.to_thread`: a mission checked, a file
+        scanned) is code running, which costs no simulated time: at full speed the
+        clock would otherwise jump on through every timer while the thread works, and
+        a mission accepted over Iridium would arrive thousands of simulated seconds
+        late, after the surfacing it was meant for.
+        """
+        future = super().run_in_executor(executor, func, *args)
+        self._working += 1
+        future.add_done_callback(self._work_done)
+        return future
+
+    def _work_done(self, _future: asyncio.Future[Any]) -> None:
+        self._working -= 1
 
     # -- the timer heap and one iteration, made cheap for a clock that jumps -----------
     #

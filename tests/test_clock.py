@@ -269,6 +269,35 @@ def test_a_file_of_its_own_is_polled_before_every_jump() -> None:
     assert run_virtual(main) == 0.0
 
 
+def test_the_clock_stands_still_while_a_thread_works_for_a_task() -> None:
+    """`asyncio.to_thread` work is code running: it costs no simulated time, however
+    long the thread takes, and no timer fires meanwhile."""
+
+    async def main() -> tuple[float, int, int]:
+        loop = asyncio.get_running_loop()
+        ticks = 0
+
+        async def ticker() -> None:
+            nonlocal ticks
+            while True:
+                await asyncio.sleep(0.01)
+                ticks += 1
+
+        task = asyncio.create_task(ticker())
+        await asyncio.sleep(0.1)
+        t0, before = loop.time(), ticks
+        await asyncio.to_thread(time.sleep, 0.2)
+        elapsed, during = loop.time() - t0, ticks - before
+        await asyncio.sleep(0.1)  # and the clock runs on afterwards
+        after = ticks
+        task.cancel()
+        return elapsed, during, after
+
+    elapsed, during, after = run_virtual(main)
+    assert elapsed < 0.011 and during <= 1  # at most the tick due as the job began
+    assert after >= 18
+
+
 # -- the loop at a finite speed ----------------------------------------------------------
 
 
