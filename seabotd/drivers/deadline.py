@@ -31,44 +31,43 @@ class _Within(Generic[T]):
         except StopIteration as done:
             value: T = done.value  # answered without waiting: no timer
             return value
-        # It waits: from here on under the deadline, as under asyncio.timeout.
-        value = yield from _bounded(coro, waiting, self._deadline).__await__()
-        return value
-
-
-async def _bounded(coro: Coroutine[Any, Any, Any], waiting: Any, deadline: float) -> Any:
-    async with asyncio.timeout_at(deadline):
-        return await _Resumed(coro, waiting)
-
-
-class _Resumed:
-    """Awaits the rest of a coroutine that has already yielded `waiting` once."""
-
-    __slots__ = ("_coro", "_waiting")
-
-    def __init__(self, coro: Coroutine[Any, Any, Any], waiting: Any) -> None:
-        self._coro = coro
-        self._waiting = waiting
-
-    def __await__(self) -> Generator[Any, Any, Any]:
-        coro, waiting = self._coro, self._waiting
-        self._waiting = None
-        while True:
-            try:
-                sent = yield waiting
-            except GeneratorExit:
-                coro.close()
-                raise
-            except BaseException as exc:  # thrown in by the task: a cancellation
+        # It waits: from here on under the deadline, as in ``async with
+        # asyncio.timeout_at(deadline)``, the protocol spelt out in this one frame.
+        timeout = asyncio.timeout_at(self._deadline)
+        yield from timeout.__aenter__().__await__()
+        try:
+            while True:
                 try:
-                    waiting = coro.throw(exc)
-                except StopIteration as done:
-                    return done.value
-            else:
+                    sent = yield waiting
+                except GeneratorExit:  # abandoned: no timer left behind
+                    timeout.reschedule(None)
+                    coro.close()
+                    raise
+                except BaseException as exc:  # thrown in by the task: a cancellation
+                    try:
+                        waiting = coro.throw(exc)
+                    except StopIteration as done:
+                        value = done.value
+                        break
+                    continue
+                if sent is None:
+                    # Resumed as a task resumes: from here on the interpreter delegates
+                    # (`yield from` sends None first, as the task just did).
+                    value = yield from coro.__await__()
+                    break
                 try:
                     waiting = coro.send(sent)
                 except StopIteration as done:
-                    return done.value
+                    value = done.value
+                    break
+        except GeneratorExit:
+            raise
+        except BaseException as exc:
+            # The timeout's own cancellation becomes TimeoutError here; never suppressed.
+            yield from timeout.__aexit__(type(exc), exc, exc.__traceback__).__await__()
+            raise
+        yield from timeout.__aexit__(None, None, None).__await__()
+        return value
 
 
 def within(coro: Coroutine[Any, Any, T], timeout_s: float) -> _Within[T]:
