@@ -4,7 +4,8 @@
 data, and a register write followed by a block read (smbus2 `read_i2c_block_data`
 semantics). `Smbus2Bus` is the Linux backend; `seabotd.sim.i2c.EmulatedI2CBus` is the
 simulated one. Both raise `DeviceIOError` on NACK or bus error; drivers put every
-transfer under `asyncio.timeout()` and turn its expiry into `DeviceTimeout`.
+transfer under a timeout (`asyncio.timeout`, or `drivers.deadline.within`, whose timer
+is armed only if the transfer waits) and turn its expiry into `DeviceTimeout`.
 
 `HealthReporter` and `Ticker` are the frontend side (ArduPilot AP_Baro style): availability
 published on each change only, and a drift-free period on the loop clock.
