@@ -142,6 +142,17 @@ def _tie() -> float:
     return _NAN * 1.0
 
 
+def _fill(handle: Any, callback: Any, args: Any, loop: Any, context: Any) -> None:
+    """What the stock `Handle.__init__` sets, without its debug checks."""
+    handle._context = contextvars.copy_context() if context is None else context
+    handle._loop = loop
+    handle._callback = callback
+    handle._args = args
+    handle._cancelled = False
+    handle._repr = None
+    handle._source_traceback = None
+
+
 class _Handle(asyncio.Handle):
     """`asyncio.Handle` built without the stock constructor's debug checks (a loop in
     debug mode uses the stock one)."""
@@ -151,13 +162,7 @@ class _Handle(asyncio.Handle):
     def __init__(
         self, callback: Any, args: Any, loop: Any, context: contextvars.Context | None
     ) -> None:
-        self._context = contextvars.copy_context() if context is None else context
-        self._loop = loop
-        self._callback = callback
-        self._args = args
-        self._cancelled = False
-        self._repr = None
-        self._source_traceback = None
+        _fill(self, callback, args, loop, context)
 
 
 class _Timer(asyncio.TimerHandle):
@@ -173,13 +178,7 @@ class _Timer(asyncio.TimerHandle):
         loop: Any,
         context: contextvars.Context | None,
     ) -> None:
-        self._context = contextvars.copy_context() if context is None else context
-        self._loop = loop
-        self._callback = callback
-        self._args = args
-        self._cancelled = False
-        self._repr = None
-        self._source_traceback = None
+        _fill(self, callback, args, loop, context)
         self._when = when
         self._scheduled = False
 
