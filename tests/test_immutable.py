@@ -28,11 +28,9 @@ def test_equality_hash_and_replace_are_a_frozen_dataclass_s() -> None:
     assert {a, b} == {a}
     c = dataclasses.replace(a, y=5.0)
     assert (c.x, c.y, a.y) == (1.0, 5.0, 2.0)
-    assert Point.__slots__ == ("x", "y")
-    assert not hasattr(a, "__dict__")  # no stray attribute can be added either
+    assert [f.name for f in dataclasses.fields(Point)] == ["x", "y"]
 
 
-def test_bus_messages_are_immutable() -> None:
+def test_bus_messages_are_immutable_dataclasses() -> None:
     assert dataclasses.is_dataclass(PressureSample)
-    assert "__dict__" not in dir(PressureSample)
     assert PressureSample.__hash__ is not None

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 
 from seabotd.bus import Bus
 from seabotd.messages import DepthEstimate, PistonCommand, SafetyStatus
@@ -117,7 +118,7 @@ def test_rules_in_order_of_precedence() -> None:
         reason = _reason(inputs, limits)
         assert reason is not None
         order.append(reason.split(" ")[0:2])
-        inputs = SafetyInputs(**{**{k: getattr(inputs, k) for k in inputs.__slots__}, **cleared})
+        inputs = dataclasses.replace(inputs, **cleared)
     assert _reason(inputs, limits) is None
     assert order == [
         ["depth", "7.00"],
