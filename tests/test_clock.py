@@ -214,6 +214,22 @@ def test_to_thread_result_arrives_on_an_idle_loop() -> None:
     assert box["v"] == 7
 
 
+class _Ticks:
+    """A task counting 10 ms sleeps on the running loop: how often the clock jumped."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self._task = asyncio.create_task(self._run())
+
+    async def _run(self) -> None:
+        while True:
+            await asyncio.sleep(0.01)
+            self.count += 1
+
+    def stop(self) -> None:
+        self._task.cancel()
+
+
 def test_a_signal_is_handled_within_milliseconds_while_the_clock_jumps() -> None:
     """With only its wake-up pipe registered the loop polls it every few ms of real
     time, not at every jump: a signal must still be handled, at once in real terms."""
@@ -223,22 +239,14 @@ def test_a_signal_is_handled_within_milliseconds_while_the_clock_jumps() -> None
         handled = loop.create_future()
         loop.add_signal_handler(signal.SIGUSR1, lambda: handled.set_result(time.monotonic()))
         try:
-            jumps = 0
-
-            async def jumper() -> None:
-                nonlocal jumps
-                while True:
-                    await asyncio.sleep(0.01)
-                    jumps += 1
-
-            task = asyncio.create_task(jumper())
+            jumps = _Ticks()
             await asyncio.sleep(1.0)
             sent = time.monotonic()
             os.kill(os.getpid(), signal.SIGUSR1)
             # 100 s of clock is 10 000 jumps: far more real time than a poll period
             at = await asyncio.wait_for(handled, 100.0)
-            task.cancel()
-            return at - sent, jumps
+            jumps.stop()
+            return at - sent, jumps.count
         finally:
             loop.remove_signal_handler(signal.SIGUSR1)
 
@@ -275,22 +283,14 @@ def test_the_clock_stands_still_while_a_thread_works_for_a_task() -> None:
 
     async def main() -> tuple[float, int, int]:
         loop = asyncio.get_running_loop()
-        ticks = 0
-
-        async def ticker() -> None:
-            nonlocal ticks
-            while True:
-                await asyncio.sleep(0.01)
-                ticks += 1
-
-        task = asyncio.create_task(ticker())
+        ticks = _Ticks()
         await asyncio.sleep(0.1)
-        t0, before = loop.time(), ticks
+        t0, before = loop.time(), ticks.count
         await asyncio.to_thread(time.sleep, 0.2)
-        elapsed, during = loop.time() - t0, ticks - before
+        elapsed, during = loop.time() - t0, ticks.count - before
         await asyncio.sleep(0.1)  # and the clock runs on afterwards
-        after = ticks
-        task.cancel()
+        after = ticks.count
+        ticks.stop()
         return elapsed, during, after
 
     elapsed, during, after = run_virtual(main)

@@ -47,6 +47,15 @@ async def _fail() -> int:
     raise OSError("NACK")
 
 
+async def _hangs(cleaned: list[bool]) -> int:
+    """Sleeps far past any deadline; notes that it was cancelled (or closed)."""
+    try:
+        await asyncio.sleep(10.0)
+    finally:
+        cleaned.append(True)
+    return 1
+
+
 def test_a_call_that_never_waits_returns_its_value_and_arms_no_timer(run: Any) -> None:
     async def main() -> tuple[int, int]:
         armed = _timers_armed(asyncio.get_running_loop())
@@ -76,18 +85,11 @@ def test_its_errors_come_through_unchanged_before_and_after_a_wait(run: Any) -> 
 def test_a_call_that_waits_is_bounded_from_the_moment_within_was_called(run: Any) -> None:
     cleaned: list[bool] = []
 
-    async def hangs() -> int:
-        try:
-            await asyncio.sleep(10.0)
-        finally:
-            cleaned.append(True)  # cancelled, as under asyncio.timeout
-        return 1
-
     async def main() -> tuple[float, float]:
         loop = asyncio.get_running_loop()
         t0 = loop.time()
         with pytest.raises(TimeoutError):
-            await within(hangs(), 0.2)
+            await within(_hangs(cleaned), 0.2)
         return t0, loop.time()
 
     t0, t1 = run(main())
@@ -133,15 +135,8 @@ def test_the_deadline_counts_time_spent_before_the_first_wait() -> None:
 def test_a_cancellation_from_outside_is_a_cancellation_not_a_timeout(run: Any) -> None:
     cleaned: list[bool] = []
 
-    async def hangs() -> int:
-        try:
-            await asyncio.sleep(10.0)
-        finally:
-            cleaned.append(True)
-        return 1
-
     async def main() -> str:
-        task = asyncio.ensure_future(within(hangs(), 5.0))
+        task = asyncio.ensure_future(within(_hangs(cleaned), 5.0))
         await asyncio.sleep(0.1)
         task.cancel()
         try:
@@ -174,15 +169,8 @@ def test_a_call_that_catches_the_cancellation_keeps_its_answer(run: Any) -> None
 def test_an_abandoned_call_is_closed() -> None:
     closed: list[bool] = []
 
-    async def hangs() -> int:
-        try:
-            await asyncio.sleep(10.0)
-        finally:
-            closed.append(True)
-        return 1
-
     async def main() -> None:
-        awaitable = within(hangs(), 5.0).__await__()
+        awaitable = within(_hangs(closed), 5.0).__await__()
         next(awaitable)  # suspended in its first wait
         awaitable.close()
 
