@@ -819,17 +819,25 @@ def read_toml(path: Path, error: type[Exception]) -> dict[str, Any]:
     At most `MAX_FILE_BYTES` are accepted: a larger file, or an endless one such as
     /dev/zero, is refused after reading one byte more than that.
     """
-    text = read_capped(path, MAX_FILE_BYTES, "a TOML file to read", error)
+    data = read_capped(path, MAX_FILE_BYTES, "a TOML file to read", error)
     try:
-        return tomllib.loads(text.decode("utf-8"))
-    except RecursionError:
-        # tomllib recurses into nested arrays and inline tables: a small file of
-        # `[[[[...` would otherwise be a traceback.
-        raise error(f"{path}: malformed TOML: nested too deeply to read") from None
+        text = data.decode("utf-8")
     except UnicodeDecodeError:
         raise error(f"{path}: not UTF-8 text") from None
+    return loads_toml(text, str(path), error)
+
+
+def loads_toml(text: str, source: str, error: type[Exception]) -> dict[str, Any]:
+    """TOML text (a file's, or a mission uploaded over a link) as data; every failure
+    is `error` with a one-line message naming `source`."""
+    try:
+        return tomllib.loads(text)
+    except RecursionError:
+        # tomllib recurses into nested arrays and inline tables: a small text of
+        # `[[[[...` would otherwise be a traceback.
+        raise error(f"{source}: malformed TOML: nested too deeply to read") from None
     except tomllib.TOMLDecodeError as exc:
-        raise error(f"{path}: malformed TOML: {exc}") from None
+        raise error(f"{source}: malformed TOML: {exc}") from None
 
 
 def load_config(path: Path | None = None) -> Config:

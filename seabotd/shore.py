@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from seabotd.errors import SeabotError
+from seabotd.net.commands import load_json
 
 EXIT_OK, EXIT_REFUSED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 DEFAULT_ROUTER = "tcp/0.0.0.0:7447"
@@ -102,7 +103,15 @@ def _wait_for_stop() -> None:
 
 
 def _number(value: Any) -> float | None:
-    return float(value) if isinstance(value, int | float) and math.isfinite(value) else None
+    """A finite number from a reply, else None (never raises: an integer of hundreds of
+    digits is no number a float sends)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    try:
+        number = float(value)
+    except OverflowError:
+        return None
+    return number if math.isfinite(number) else None
 
 
 def _safety_cell(emergency: Any, action: Any, get: Callable[[str, str], Any]) -> str | None:
@@ -120,7 +129,9 @@ def _safety_cell(emergency: Any, action: Any, get: Callable[[str, str], Any]) ->
 
 def float_row(state: dict[str, Any]) -> dict[str, Any]:
     """One row of `watch` from a float's `state` answer (missing topics give None)."""
-    topics = state.get("topics") or {}
+    topics = state.get("topics")
+    if not isinstance(topics, dict):
+        topics = {}
 
     def get(topic: str, name: str) -> Any:
         msg = topics.get(topic)
@@ -166,9 +177,9 @@ def survey(session: Any, timeout_s: float) -> list[dict[str, Any]]:
         if reply.ok is None:
             continue
         try:
-            state = json.loads(reply.ok.payload.to_bytes())
+            state = load_json(reply.ok.payload.to_bytes())
         except ValueError:
-            continue
+            continue  # not a float's answer: one bad node must not blind the watch
         if isinstance(state, dict) and isinstance(state.get("float_id"), str):
             rows[state["float_id"]] = float_row(state)
     for fid in alive - set(rows):
@@ -236,25 +247,44 @@ def _counter(args: argparse.Namespace) -> int:
     return int(args.counter) if args.counter is not None else time.time_ns() // 1000
 
 
+def is_answer(data: Any, float_id: str, counter: int) -> bool:
+    """Whether a reply is `float_id`'s answer to the command signed with `counter`: an
+    object with that float id, a boolean `accepted`, and the counter (a refusal of an
+    envelope the float could not read carries none)."""
+    if not isinstance(data, dict) or data.get("float_id") != float_id:
+        return False
+    accepted, answered = data.get("accepted"), data.get("counter")
+    if type(accepted) is not bool:
+        return False
+    return (type(answered) is int and answered == counter) or (answered is None and not accepted)
+
+
 def send(
-    session: Any, float_id: str, where: str, payload: bytes, timeout_s: float
-) -> dict[str, Any] | None:
-    """Send a signed envelope to a float's `command` or `mission/put`; its answer."""
+    session: Any, float_id: str, where: str, payload: bytes, counter: int, timeout_s: float
+) -> tuple[dict[str, Any] | None, int]:
+    """Send a signed envelope to a float's `command` or `mission/put`: its answer (None
+    without one), and how many replies were ignored as not being that answer."""
+    ignored = 0
     for reply in session.get(f"seabot/{float_id}/{where}", payload=payload, timeout=timeout_s):
         if reply.ok is None:
             continue
         try:
-            data = json.loads(reply.ok.payload.to_bytes())
+            data = load_json(reply.ok.payload.to_bytes())
         except ValueError:
-            continue
-        if isinstance(data, dict):
-            return data
-    return None
+            data = None
+        if is_answer(data, float_id, counter):
+            return data, ignored
+        ignored += 1
+    return None, ignored
 
 
-def _print_answer(answer: dict[str, Any] | None, float_id: str, timeout_s: float) -> int:
+def _print_answer(sent: tuple[dict[str, Any] | None, int], float_id: str, timeout_s: float) -> int:
+    answer, ignored = sent
     if answer is None:
-        return _fail(f"no answer from float {float_id!r} within {timeout_s:g} s", EXIT_REFUSED)
+        why = f"no answer from float {float_id!r} within {timeout_s:g} s"
+        if ignored:
+            why += f" ({ignored} replies that are not its answer ignored)"
+        return _fail(why, EXIT_REFUSED)
     print(json.dumps(answer))
     if not answer.get("accepted"):
         print(f"seabotd: refused by {float_id}: {answer.get('reason')}", file=sys.stderr)
@@ -298,10 +328,11 @@ def command_main(args: argparse.Namespace) -> int:
         fields = {"until": until.isoformat().replace("+00:00", "Z")}
     elif args.assignment is not None:
         return _fail(f"{args.verb} takes no argument (got {args.assignment!r})")
-    body = make_body(args.float, _counter(args), args.verb, **fields)
+    counter = _counter(args)
+    body = make_body(args.float, counter, args.verb, **fields)
     with open_session(args.connect) as session:
-        answer = send(session, args.float, "command", sign(key, body), args.timeout)
-    return _print_answer(answer, args.float, args.timeout)
+        sent = send(session, args.float, "command", sign(key, body), counter, args.timeout)
+    return _print_answer(sent, args.float, args.timeout)
 
 
 def upload_main(args: argparse.Namespace) -> int:
@@ -311,12 +342,13 @@ def upload_main(args: argparse.Namespace) -> int:
     load_mission(args.file)  # refuse locally what the float would refuse as malformed
     text = args.file.read_text()
     key = _load_key(args.key_file)
-    payload = sign(key, make_body(args.float, _counter(args), "mission", mission=text))
+    counter = _counter(args)
+    payload = sign(key, make_body(args.float, counter, "mission", mission=text))
     if len(payload) > MAX_COMMAND_BYTES:
         return _fail(f"{args.file}: over {MAX_COMMAND_BYTES} bytes once signed")
     with open_session(args.connect) as session:
-        answer = send(session, args.float, "mission/put", payload, args.timeout)
-    return _print_answer(answer, args.float, args.timeout)
+        sent = send(session, args.float, "mission/put", payload, counter, args.timeout)
+    return _print_answer(sent, args.float, args.timeout)
 
 
 # -- router, record, foxglove, keygen ------------------------------------------------------
@@ -433,15 +465,18 @@ def foxglove_main(args: argparse.Namespace) -> int:
             channel_for(key).log(data)
             if key.endswith("/gnss_fix"):
                 try:
-                    fix = json.loads(data)
+                    fix = load_json(data)
                 except ValueError:
                     return
-                if fix.get("fix_quality"):
+                if not isinstance(fix, dict) or not fix.get("fix_quality"):
+                    return
+                lat, lon = _number(fix.get("lat_deg")), _number(fix.get("lon_deg"))
+                if lat is not None and lon is not None:
                     where = key.rsplit("/", 1)[0] + "/location"
                     loc = channels.get(where)
                     if loc is None:
                         loc = channels[where] = LocationFixChannel(where)
-                    loc.log(LocationFix(latitude=fix["lat_deg"], longitude=fix["lon_deg"]))
+                    loc.log(LocationFix(latitude=lat, longitude=lon))
 
     with open_session(args.connect) as session:
         sub = session.declare_subscriber("seabot/**", on_sample)

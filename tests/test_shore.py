@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from seabotd.keys import write_new_key
-from seabotd.shore import float_row, format_table, shore_main
+from seabotd.shore import float_row, format_table, is_answer, shore_main
 
 
 def one_error(capsys: pytest.CaptureFixture[str]) -> str:
@@ -33,6 +33,8 @@ def key(tmp_path: Path) -> Path:
         (["command", "f1", "set", "safety.min_pack_v=ten"], "not a number"),
         (["command", "f1", "set"], "set needs KEY=VALUE"),
         (["command", "f1", "ping", "extra"], "ping takes no argument"),
+        (["command", "f1", "sleep", "9999-12-31T23:59:59-01:00"], "out of range in UTC"),
+        (["command", "f1", "sleep", "0001-01-01T00:00:00+01:00"], "out of range in UTC"),
     ],
 )
 def test_bad_commands_are_one_line_and_exit_2(
@@ -95,3 +97,37 @@ def test_a_row_from_a_state_and_from_nothing() -> None:
     table = format_table([row, empty]).splitlines()
     assert table[0].startswith("float") and table[1].startswith("f1") and "4.20" in table[1]
     assert format_table([]).endswith("(no float seen yet)")
+
+
+def test_a_row_from_garbage_is_a_row_of_nothing() -> None:
+    """What one misbehaving node answers must not break the watch of every float."""
+    for state in (
+        {"float_id": "f1", "topics": [1]},
+        {"float_id": "f1", "topics": "x", "time_s": 10**400},
+        {"float_id": "f1", "topics": {"depth_estimate": {"depth_m": 10**400}}},
+        {"float_id": "f1", "topics": {"depth_estimate": {"depth_m": True}}},
+        {"float_id": "f1", "topics": {"gnss_fix": {"fix_quality": 1, "lat_deg": "north"}}},
+    ):
+        row = float_row(state)
+        assert row["float_id"] == "f1"
+        assert row["depth_m"] is None and row["lat_deg"] is None and row["fix_age_s"] is None
+        format_table([row])
+
+
+def test_only_the_floats_answer_to_this_counter_is_its_answer() -> None:
+    good = {"float_id": "f1", "command": "ping", "counter": 7, "accepted": True, "reason": ""}
+    assert is_answer(good, "f1", 7)
+    refusal = {**good, "counter": None, "accepted": False, "reason": "malformed"}
+    assert is_answer(refusal, "f1", 7)
+    for bad in (
+        {"accepted": True},
+        {**good, "float_id": "f2"},
+        {**good, "counter": 6},
+        {**good, "counter": None},  # an acceptance always names the counter it took
+        {**good, "counter": True},
+        {**good, "accepted": "yes"},
+        {**good, "accepted": None},
+        [good],
+        None,
+    ):
+        assert not is_answer(bad, "f1", 7), bad

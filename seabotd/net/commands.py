@@ -18,6 +18,7 @@ shares its key.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import hmac
 import json
@@ -108,32 +109,66 @@ def _field(body: dict[str, Any], name: str, kind: type, counter: int | None) -> 
     return value
 
 
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    data = dict(pairs)
+    if len(data) != len(pairs):
+        keys = [k for k, _ in pairs]
+        raise ValueError(f"key {next(k for k in keys if keys.count(k) > 1)!r} is repeated")
+    return data
+
+
+def load_json(data: bytes | str) -> Any:
+    """JSON that came over a link, read strictly: ValueError (with the reason) for what
+    is not JSON or not UTF-8, for nesting too deep for the parser, and for an object
+    with a repeated key (two readers may take different values from it: which one
+    would the float obey?)."""
+    try:
+        return json.loads(data, object_pairs_hook=_unique_keys)
+    except RecursionError:
+        raise ValueError("nested too deeply") from None
+
+
 def verify(payload: bytes, key: bytes | None, float_id: str, last_counter: int) -> Command:
     """The command in `payload`, checked; raises CommandRefused with the reason.
 
     Checked in this order, so that nothing unauthenticated is interpreted: size,
     envelope, signature, then the body (float id, counter, command and its fields).
+    Any input a check did not foresee is refused as malformed, never raised otherwise:
+    the sender gets an answer, and nothing runs.
     """
+    try:
+        return _verify(payload, key, float_id, last_counter)
+    except CommandRefused:
+        raise
+    except Exception as exc:
+        raise CommandRefused(f"malformed: {type(exc).__name__}: {exc}"[:200]) from None
+
+
+def _verify(payload: bytes, key: bytes | None, float_id: str, last_counter: int) -> Command:
     if key is None:
         raise CommandRefused("this float has no command key ([commands] key_file)")
     if len(payload) > MAX_COMMAND_BYTES:
         raise CommandRefused(f"malformed: over {MAX_COMMAND_BYTES} bytes")
     try:
-        envelope = json.loads(payload)
-    except (ValueError, UnicodeDecodeError):
-        raise CommandRefused("malformed: not a JSON envelope") from None
+        envelope = load_json(payload)
+    except ValueError as exc:
+        raise CommandRefused(f"malformed: not a JSON envelope ({exc})"[:200]) from None
     if not isinstance(envelope, dict) or set(envelope) != {"body", "hmac"}:
         raise CommandRefused('unsigned: expected {"body": ..., "hmac": ...}')
     text, mac = envelope["body"], envelope["hmac"]
     if not isinstance(text, str) or not isinstance(mac, str):
         raise CommandRefused("malformed: body and hmac must be strings")
-    expected = hmac.new(key, text.encode(), hashlib.sha256).hexdigest()
-    if not hmac.compare_digest(expected, mac.lower()):
+    try:
+        signed = text.encode()
+    except UnicodeEncodeError:  # a lone surrogate (a JSON \ud800): no UTF-8 bytes to sign
+        raise CommandRefused("malformed: the body is not valid Unicode text") from None
+    expected = hmac.new(key, signed, hashlib.sha256).hexdigest()
+    if not (mac.isascii() and hmac.compare_digest(expected, mac.lower())):
         raise CommandRefused("bad signature")
     try:
-        body = json.loads(text)
-    except ValueError:
-        raise CommandRefused("malformed: the body is not JSON") from None
+        body = load_json(text)
+    except ValueError as exc:
+        raise CommandRefused(f"malformed: the body is not JSON ({exc})"[:200]) from None
     if not isinstance(body, dict):
         raise CommandRefused("malformed: the body is not an object")
     raw_counter = body.get("counter")
@@ -153,9 +188,12 @@ def verify(payload: bytes, key: bytes | None, float_id: str, last_counter: int) 
     if command == "set":
         name = _field(body, "key", str, counter)
         raw = body.get("value")
-        if type(raw) not in (int, float) or not math.isfinite(float(raw or 0)):
+        value = math.nan
+        if isinstance(raw, int | float) and not isinstance(raw, bool):
+            with contextlib.suppress(OverflowError):  # an integer of hundreds of digits
+                value = float(raw)
+        if not math.isfinite(value):
             raise CommandRefused("malformed: 'value' must be a finite number", counter)
-        value = float(raw or 0)
         settable = SETTABLE.get(name)
         if settable is None:
             raise CommandRefused(
@@ -188,7 +226,12 @@ def parse_utc(text: str, counter: int | None = None) -> datetime:
         ) from None
     if when.tzinfo is None:
         raise CommandRefused(f"malformed: 'until' {text[:40]!r} has no UTC offset (add Z)", counter)
-    return when.astimezone(UTC)
+    try:
+        return when.astimezone(UTC)
+    except OverflowError:  # 9999-12-31T23:59:59-01:00 is in the year 10000
+        raise CommandRefused(
+            f"malformed: 'until' {text[:40]!r} is out of range in UTC", counter
+        ) from None
 
 
 def answer(

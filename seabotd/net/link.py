@@ -34,7 +34,7 @@ import orjson
 
 from seabotd.bus import Bus, Subscription
 from seabotd.clock import UtcClock
-from seabotd.config import Config, ZenohConfig
+from seabotd.config import Config, ZenohConfig, loads_toml
 from seabotd.errors import MissionError, SeabotError
 from seabotd.messages import (
     DepthSetpoint,
@@ -53,6 +53,9 @@ EVENTS: tuple[type, ...] = (DeviceHealth, DepthSetpoint, OperatorCommand)
 
 QUERYABLES = ("state", "config", "mission", "command", "mission/put")
 CLOSE_TIMEOUT_S = 5.0
+MAX_QUEUED_MISSIONS = 8
+"""Missions waiting to run, beyond which an upload is refused (nobody plans more
+ahead; a flood of signed uploads must not grow the float's memory without bound)."""
 
 
 def zenoh_config(
@@ -429,6 +432,9 @@ class FloatLink:
             from seabotd.drivers.power import sleep_problem
 
             return sleep_problem(cmd.until, self.utc.now(), safety)
+        if cmd.command == "mission" and len(self.desk.pending) >= MAX_QUEUED_MISSIONS:
+            queued = len(self.desk.pending)
+            return f"{queued} missions are queued already (at most {MAX_QUEUED_MISSIONS})"
         return None
 
     async def _execute(self, cmd: Command) -> dict[str, Any]:
@@ -470,17 +476,11 @@ class FloatLink:
     def _accept(self, cmd: Command) -> tuple[Mission, list[str]]:
         """The uploaded mission through the same gate as a file (in a thread: the
         envelope checks can take a second)."""
-        import tomllib
-
         from seabotd.mission.accept import accept_mission
 
         source = f"mission upload {cmd.counter}"
         try:
-            data = tomllib.loads(cmd.mission)
-        except tomllib.TOMLDecodeError as exc:
-            raise CommandRefused(f"{source}: malformed TOML: {exc}", cmd.counter) from None
-        try:
-            mission = parse_mission(data, source)
+            mission = parse_mission(loads_toml(cmd.mission, source, MissionError), source)
             warnings = accept_mission(mission, self.cfg, source)
         except MissionError as exc:
             raise CommandRefused(str(exc), cmd.counter) from None

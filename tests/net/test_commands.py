@@ -49,10 +49,10 @@ def test_replayed_and_older_counters_are_refused() -> None:
 
 def test_unsigned_wrongly_signed_and_malformed_are_refused() -> None:
     body = make_body(FID, 5, "surface")
-    assert refused(b"surface") == "malformed: not a JSON envelope"
+    assert refused(b"surface").startswith("malformed: not a JSON envelope")
     assert refused(json.dumps(body).encode()).startswith("unsigned")
     assert refused(sign(b"x" * 32, body)) == "bad signature"
-    assert refused(b"\xff\xfe") == "malformed: not a JSON envelope"
+    assert refused(b"\xff\xfe").startswith("malformed: not a JSON envelope")
     assert refused(b"[]").startswith("unsigned")
     assert refused(b'{"body": 1, "hmac": 2}').startswith("malformed")
     assert refused(b"{" * 10 + b"}" * 10).startswith("malformed")
@@ -100,6 +100,10 @@ def test_a_command_for_another_float_is_refused() -> None:
         ({"command": "sleep"}, "'until' must be a str"),
         ({"command": "sleep", "until": "tomorrow"}, "is not an ISO 8601 time"),
         ({"command": "sleep", "until": "2026-12-18T06:00:00"}, "has no UTC offset"),
+        ({"command": "sleep", "until": "9999-12-31T23:59:59-01:00"}, "out of range in UTC"),
+        ({"command": "sleep", "until": "0001-01-01T00:00:00+01:00"}, "out of range in UTC"),
+        ({"command": "set", "key": "safety.min_pack_v", "value": 10**400}, "finite number"),
+        ({"command": "set", "key": "safety.min_pack_v", "value": {"x": [1]}}, "finite number"),
     ],
 )
 def test_bad_bodies_are_refused(fields: dict[str, object], reason: str) -> None:
@@ -132,3 +136,33 @@ def test_a_sleep_carries_its_wake_up_time_in_utc() -> None:
     cmd = verify(sign(KEY, body), KEY, FID, 4)
     assert cmd.command == "sleep"
     assert cmd.until is not None and cmd.until.isoformat() == "2026-12-18T06:00:00+00:00"
+
+
+def test_what_breaks_a_parser_is_refused_never_raised() -> None:
+    """Inputs that once escaped `verify` as TypeError, UnicodeEncodeError, RecursionError."""
+    assert refused(b"[" * 100_000).startswith("malformed: not a JSON envelope (nested")
+    assert refused(json.dumps({"body": "{}", "hmac": "\u00e9"}).encode()) == "bad signature"
+    assert "not valid Unicode" in refused(b'{"body": "\\ud800", "hmac": "00"}')
+    deep = "[" * 100_000
+    mac = hmac.new(KEY, deep.encode(), hashlib.sha256).hexdigest()
+    reason = refused(json.dumps({"body": deep, "hmac": mac}).encode())
+    assert reason.startswith("malformed: the body is not JSON (nested")
+
+
+def test_a_repeated_key_is_refused_in_the_envelope_and_the_body() -> None:
+    """Two readers may take either value of a repeated key: the float takes neither."""
+    text = '{"float_id":"seabot-7","counter":7,"command":"ping","command":"abort"}'
+    mac = hmac.new(KEY, text.encode(), hashlib.sha256).hexdigest()
+    reason = refused(json.dumps({"body": text, "hmac": mac}).encode())
+    assert reason == "malformed: the body is not JSON (key 'command' is repeated)"
+    good = sign(KEY, make_body(FID, 8, "ping")).decode()
+    twice = good[:-1] + ',"hmac":"00"}'
+    assert "key 'hmac' is repeated" in refused(twice.encode())
+
+
+def test_a_check_that_breaks_unforeseen_is_a_refusal(monkeypatch: pytest.MonkeyPatch) -> None:
+    def broken(*args: object) -> None:
+        raise KeyError("surprise")
+
+    monkeypatch.setattr("seabotd.net.commands._verify", broken)
+    assert refused(sign(KEY, make_body(FID, 1, "ping"))) == "malformed: KeyError: 'surprise'"

@@ -1,0 +1,90 @@
+"""The float side of a command: every input gets an answer, and a refusal runs nothing."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from datetime import UTC, datetime
+from typing import Any
+
+import pytest
+
+from seabotd.bus import Bus
+from seabotd.clock import SimulatedUtcClock
+from seabotd.config import Config
+from seabotd.messages import OperatorCommand
+from seabotd.net.commands import make_body, sign
+from seabotd.net.link import MAX_QUEUED_MISSIONS, CounterStore, FloatLink
+
+KEY = bytes(range(32))
+MISSION = "version = 1\n[[waypoint]]\ndepth_m = 2.0\nduration_s = 600\n"
+
+
+def link() -> FloatLink:
+    loop = asyncio.get_running_loop()
+    utc = SimulatedUtcClock(loop.time, datetime(2026, 12, 17, tzinfo=UTC))
+    return FloatLink(Config(), Bus(), utc, KEY, CounterStore(None))
+
+
+async def ask(fl: FloatLink, payload: bytes, upload: bool = False) -> dict[str, Any]:
+    data: dict[str, Any] = json.loads(await fl.command(payload, upload=upload))
+    return data
+
+
+def signed(counter: int, command: str, **fields: Any) -> bytes:
+    return sign(KEY, make_body(Config().float_id, counter, command, **fields))
+
+
+@pytest.mark.parametrize(
+    "payload",
+    [
+        b"[" * 100_000,
+        b'{"body": "{}", "hmac": "\\u00e9"}',
+        b'{"body": "\\ud800", "hmac": "00"}',
+        b'{"body": "{}", "body": "{}", "hmac": "00"}',
+    ],
+    ids=["deep", "non-ascii-hmac", "lone-surrogate", "repeated-key"],
+)
+async def test_an_unreadable_envelope_is_answered_refused(payload: bytes) -> None:
+    fl = link()
+    sub = fl.bus.subscribe(OperatorCommand)
+    data = await ask(fl, payload)
+    assert data["accepted"] is False and data["reason"]
+    assert fl.counters.last == 0 and len(sub) == 0
+
+
+@pytest.mark.parametrize(
+    ("mission", "reason"),
+    [
+        ("x = " + "[" * 5000 + "]" * 5000, "nested too deeply"),
+        ("x = " + "{a = " * 3000 + "1" + "}" * 3000, "nested too deeply"),
+        ("version = ", "malformed TOML"),
+    ],
+    ids=["deep-array", "deep-table", "bad"],
+)
+async def test_an_unreadable_mission_upload_is_answered_refused(mission: str, reason: str) -> None:
+    fl = link()
+    data = await ask(fl, signed(1, "mission", mission=mission), upload=True)
+    assert data["accepted"] is False and reason in data["reason"]
+    assert fl.desk.pending == [] and fl.counters.last == 0
+
+
+async def test_the_queue_of_uploaded_missions_is_bounded() -> None:
+    fl = link()
+    for n in range(1, MAX_QUEUED_MISSIONS + 1):
+        assert (await ask(fl, signed(n, "mission", mission=MISSION), upload=True))["accepted"]
+    full = await ask(fl, signed(100, "mission", mission=MISSION), upload=True)
+    assert full["accepted"] is False and "queued already" in full["reason"]
+    assert len(fl.desk.pending) == MAX_QUEUED_MISSIONS
+    assert fl.counters.last == MAX_QUEUED_MISSIONS  # the refused one used up no counter
+    fl.desk.take()
+    assert (await ask(fl, signed(101, "mission", mission=MISSION), upload=True))["accepted"]
+
+
+async def test_a_signed_command_is_still_executed() -> None:
+    fl = link()
+    sub = fl.bus.subscribe(OperatorCommand)
+    data = await ask(fl, signed(5, "surface"))
+    assert data["accepted"] is True and data["counter"] == 5
+    msg = sub.get_nowait()
+    assert msg is not None and msg.command == "surface" and fl.counters.last == 5
