@@ -564,7 +564,17 @@ async def run_daemon(
             # The end of mission's session, while every task still runs (control keeps
             # the piston out, safety watches, systemd's watchdog is fed). After a
             # replacement the surface waypoint's session just took place.
+            latched_before = _emergency(bus)
             await iridium.final_session()
+            if _emergency(bus) and not latched_before:
+                # Latched during the session, whose message said all was well: the
+                # shore hears of it in a session of its own.
+                await iridium.emergency_session()
+        status = bus.latest(SafetyStatus)
+        if outcome[0] is None and status is not None and status.emergency:
+            # The mission had ended well, but an emergency latched before the run did:
+            # the run failed, and says why.
+            outcome[0] = f"{status.reason} (after the mission's end)"
         raise _MissionOver
 
     notifier.ready(f"running mission: {len(mission.waypoint)} waypoints")
@@ -666,6 +676,11 @@ async def run_daemon(
         wall_time_s=time.perf_counter() - wall0,
         failure=outcome[0] if outcome else None,
     )
+
+
+def _emergency(bus: Bus) -> bool:
+    status = bus.latest(SafetyStatus)
+    return status is not None and status.emergency
 
 
 def _surface_pressure(bus: Bus, cfg: Config) -> float:

@@ -188,7 +188,6 @@ class IridiumTask:
     async def run(self, surface_left_s: Callable[[int], float]) -> None:
         """Watch the mission for surface waypoints and emergencies; open the sessions.
         `surface_left_s(waypoint)` is how long the surface waypoint has left."""
-        loop = asyncio.get_running_loop()
         done_waypoints: set[int] = set()
         dived: set[int] = set()
         while True:
@@ -204,11 +203,8 @@ class IridiumTask:
             safety = self.bus.latest(SafetyStatus)
             if not self.at_surface():
                 continue
-            now = loop.time()
             if safety is not None and safety.emergency:
-                if now - self._last_emergency_session >= self.idle_period_s:
-                    self._last_emergency_session = now
-                    await self.session(self.cfg.iridium.session_budget_s, "emergency")
+                await self.emergency_session()
                 continue
             if sp is not None and sp.phase == "surface" and sp.waypoint not in done_waypoints:
                 done_waypoints.add(sp.waypoint)
@@ -219,6 +215,16 @@ class IridiumTask:
     async def final_session(self) -> None:
         """The session at the end of a mission (the float at the surface)."""
         await self.session(self.cfg.iridium.session_budget_s, "end of mission")
+
+    async def emergency_session(self) -> None:
+        """A session for the emergency latched now, unless one took place within
+        `idle_period_s` (checked once the modem is free: two callers make one session)."""
+        loop = asyncio.get_running_loop()
+        async with self._lock:
+            if loop.time() - self._last_emergency_session < self.idle_period_s:
+                return
+            self._last_emergency_session = loop.time()
+            await self._session(self.cfg.iridium.session_budget_s, "emergency")
 
     # -- a session -----------------------------------------------------------------------
 

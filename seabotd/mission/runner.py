@@ -238,8 +238,12 @@ async def run_mission(
                 ):
                     reached.add(target.waypoint)
             if safety is not None and safety.emergency:
-                emergency_up_s = emergency_up_s + PERIOD_S if safety.surfaced else 0.0
+                # Up, or past the surfacing deadline (deep or not: nothing more to wait for).
+                ended = safety.surfaced or safety.confirmed_by == "deadline"
+                emergency_up_s = emergency_up_s + PERIOD_S if ended else 0.0
                 if emergency_up_s >= emergency_surfaced_s:
+                    if safety.confirmed_by == "deadline" and not safety.surfaced:
+                        return f"{safety.reason} (still deep at the surfacing deadline)"
                     if safety.confirmed_by == "deadline":
                         return f"{safety.reason} (surfacing not confirmed before the deadline)"
                     return safety.reason

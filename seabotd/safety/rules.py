@@ -366,7 +366,8 @@ class Since:
 class Surfacing:
     surfaced: bool
     confirmed_by: str
-    """'piston out' (confirmed), 'deadline' (the piston could not be confirmed out), or ''."""
+    """'piston out' (confirmed), 'deadline' (the deadline passed without the piston
+    confirmed out: `surfaced` unless a reading says the float is deep), or ''."""
     sinking: bool = False
     """The piston has been out for the ascent time, yet a reading says the float is deep."""
 
@@ -411,5 +412,7 @@ class SurfacingMonitor:
         else:
             self._out_since = math.nan
         if time_s - self._commanded_since >= self._blind_s:
-            return Surfacing(True, "deadline", sinking)
+            # The deadline takes the float to be up only when nothing says otherwise: a
+            # trustworthy deep reading outvotes it as it outvotes the piston.
+            return Surfacing(not deep, "deadline", sinking)
         return Surfacing(False, "", sinking)

@@ -179,6 +179,8 @@ class _Watch:
         """(time, Pa) of the last valid pressure sample."""
         self.gap = False
         self.jumped = False
+        self.deep_when_valid = False
+        """The last trustworthy reading (a valid estimate or sample) said the float was deep."""
 
     def take(
         self, m: InternalSample | BatteryState | DeviceHealth | GnssFix | PressureSample
@@ -273,7 +275,8 @@ class _Watch:
         if not self.piston_fault and (fresh or state is None):
             self.piston_bad_since = now
         sample = bus.latest(PressureSample)
-        if sample is None or not sample.over_range:
+        over_range = sample is not None and sample.over_range
+        if not over_range:
             self.in_range_since = now
         piston_out = (
             state.position_ticks <= 0 and state.switch_out
@@ -281,16 +284,24 @@ class _Watch:
             else None
         )
         depth = est.depth_m if est is not None and valid else None
+        trusted_pa = sample.pressure_pa if sample is not None and sample.valid else math.nan
+        if depth is not None or math.isfinite(trusted_pa):
+            self.deep_when_valid = (depth is not None and depth > DEEP_M) or (
+                trusted_pa > SURFACE_MAX_PA
+            )
         bound = (
             (sample.pressure_pa - SURFACE_MAX_PA) / ctx.rho_g
             if sample is not None and sample.valid and math.isfinite(sample.pressure_pa)
             else None
         )
         # Deep, whatever the surface reference: a valid estimate, readings over range
-        # for a while, or a trustworthy absolute pressure no weather gives at the surface.
+        # for a while (at once when the last trustworthy reading was deep: the float
+        # sank past the sensor's full scale), or a trustworthy absolute pressure no
+        # weather gives at the surface.
         deep = (
             (depth is not None and depth > DEEP_M)
             or now - self.in_range_since > limits.max_over_range_s
+            or (over_range and self.deep_when_valid)
             or (sample is not None and sample.valid and sample.pressure_pa > SURFACE_MAX_PA)
         )
         up = surfacing.update(now, commanded_out, piston_out, deep)

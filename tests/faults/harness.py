@@ -140,6 +140,15 @@ class Run:
                 bad.append((e["time_s"], err, sigma))
         return bad
 
+    def surfaced_while_deep(self, depth_m: float = 1.0) -> list[tuple[float, float, str]]:
+        """(time, true depth, how) of every `safety_status` that said the float was up
+        while it was more than `depth_m` deep."""
+        return [
+            (s["time_s"], self.true_depth_at(s["time_s"]), s["confirmed_by"])
+            for s in self.topic("safety_status")
+            if s["surfaced"] and self.true_depth_at(s["time_s"]) > depth_m
+        ]
+
 
 def fault(
     device: str, kind: str, start_s: float, duration_s: float | None = None

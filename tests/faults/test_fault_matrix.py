@@ -37,6 +37,8 @@ def check_common(run: Run, deepest_m: float) -> None:
     assert run.max_true_depth_m <= deepest_m + 1.0
     lies = run.lying_estimates()
     assert not lies, f"{len(lies)} valid estimates off the truth, first {lies[:3]}"
+    wrong = run.surfaced_while_deep()
+    assert not wrong, f"reported up while deep: {wrong[:3]}"
 
 
 def check_failed(run: Run, cause: str) -> None:
@@ -172,6 +174,32 @@ def test_every_emergency_ends_the_run_with_exit_1(simulate: Simulate, cfg: dict[
     assert "Traceback" not in run.stderr
     lies = run.lying_estimates()
     assert not lies, lies[:3]
+    # Too heavy, it sinks with its piston out: never reported up, by the deadline either.
+    wrong = run.surfaced_while_deep()
+    assert not wrong, wrong[:3]
+    assert run.failure_line.endswith("(still deep at the surfacing deadline)")
+
+
+def test_an_emergency_during_the_end_of_mission_session_fails_the_run(simulate: Simulate) -> None:
+    """The mission ended well; a leak latches while the float waits at the surface for
+    Iridium (no service: the session lasts its whole budget). The run must not exit 0,
+    and the shore must hear of the emergency: the end-of-mission message said nominal."""
+    cfg = faults(leak_m3_s=1e-5, leak_start_s=400.0, iridium={"no_service": True})
+    run = simulate(cfg, SHORT)
+    check_failed(run, "leak")
+    assert run.failure_line.endswith("(after the mission's end)")
+    assert [s["why"] for s in run.topic("iridium_session")] == ["end of mission", "emergency"]
+    assert run.mcap_complete
+
+
+def test_a_piston_jammed_deep_is_never_reported_at_the_surface(simulate: Simulate) -> None:
+    """The piston jams at a stop: the float sinks, the board still answers, the pressure
+    says deep. The surfacing deadline must not claim it is up."""
+    run = simulate(faults(fault("piston", "jam", 200.0)), TWO_STOPS)
+    check_failed(run, "piston jam")
+    wrong = run.surfaced_while_deep()
+    assert not wrong, wrong[:3]
+    assert run.failure_line.endswith("(still deep at the surfacing deadline)")
 
 
 def test_a_silent_piston_board_is_an_emergency(simulate: Simulate) -> None:
@@ -212,8 +240,8 @@ def test_every_piston_fault_is_detected(
     assert not lies, f"{len(lies)} valid estimates off the truth, first {lies[:3]}"
     if kind == "jam" and start_s > 100.0:
         # Jammed in below neutral, nothing can bring the float up (it has no drop
-        # weight): it says so, and the run ends.
-        assert "surfacing not confirmed" in run.failure_line
+        # weight): it says so, and the run ends; it is never reported up.
+        assert "still deep at the surfacing deadline" in run.failure_line
     else:
         assert run.max_true_depth_m <= 6.0
         assert run.truth[-1]["depth_m"] < 0.05

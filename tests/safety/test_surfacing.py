@@ -39,6 +39,14 @@ def test_a_trustworthy_deep_reading_outvotes_the_piston() -> None:
     assert not any(s for s, _ in seen)
 
 
+def test_a_trustworthy_deep_reading_outvotes_the_deadline() -> None:
+    """Past the deadline, deep: not up, but the deadline is said to have passed."""
+    for piston_out in (None, False, True):
+        m = SurfacingMonitor(ascent_s=30.0, blind_s=200.0)
+        seen = feed(m, range(0, 260), commanded_out=True, piston_out=piston_out, deep=True)
+        assert not any(s for s, _ in seen) and seen[-1] == (False, "deadline")
+
+
 def test_nothing_is_confirmed_while_the_piston_is_not_sent_out() -> None:
     m = SurfacingMonitor(ascent_s=1.0, blind_s=2.0)
     assert not any(s for s, _ in feed(m, range(0, 10), commanded_out=False, piston_out=True))
