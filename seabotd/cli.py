@@ -13,9 +13,9 @@
 Exit status: 0 done; 1 a failure while running (a device, or the mission did not run as
 planned: ``seabotd: mission failed: <cause>`` after the log and summary); 2 bad input
 (a file, ``--speed`` outside 0.01..10000, a ``--log-dir`` that cannot be written or has
-less than 16 MiB free); 130 interrupted (Ctrl-C), 143 terminated (SIGTERM), whenever it
-comes. Every error is one ``seabotd: ...`` line on stderr, never a traceback. A stop
-while the mission runs is clean: piston sent out, MCAP file closed.
+less than 16 MiB free); 130 interrupted (Ctrl-C), 143 terminated (SIGTERM), 129 hung up
+(SIGHUP), whenever it comes. Every error is one ``seabotd: ...`` line on stderr, never a
+traceback. A stop while the mission runs is clean: piston sent out, MCAP file closed.
 """
 
 from __future__ import annotations
@@ -476,24 +476,32 @@ def _failed(result: RunResult | None, code: int) -> int:
     return EXIT_FAILED if code == EXIT_OK else code
 
 
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
+"""Signals that stop the daemon as cleanly as Ctrl-C: SIGTERM (how systemd stops the
+service) and SIGHUP (the ssh session that started it dropped); exit 128 + the signal."""
+_STOPPED_HOW: dict[int, str] = {signal.SIGTERM: "terminated", signal.SIGHUP: "hung up"}
+
+
 async def _stoppable(main: Callable[[], Any], stopped: list[int]) -> Any:
-    """Run `main`, cancelling it cleanly on SIGTERM (how systemd stops the service)."""
+    """Run `main`, cancelling it cleanly on a stop signal (`STOP_SIGNALS`)."""
     loop = asyncio.get_running_loop()
     task = asyncio.current_task()
     assert task is not None
 
-    def stop() -> None:
-        stopped.append(signal.SIGTERM)
+    def stop(signum: int) -> None:
+        stopped.append(signum)
         task.cancel()
 
-    previous = signal.getsignal(signal.SIGTERM)
-    loop.add_signal_handler(signal.SIGTERM, stop)
+    previous = {signum: signal.getsignal(signum) for signum in STOP_SIGNALS}
+    for signum in STOP_SIGNALS:
+        loop.add_signal_handler(signum, stop, signum)
     try:
         return await main()
     finally:
-        loop.remove_signal_handler(signal.SIGTERM)  # which leaves SIGTERM's default action
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for signum, handler in previous.items():
+            loop.remove_signal_handler(signum)  # which leaves the default action
+            if handler is not None:
+                signal.signal(signum, handler)
 
 
 def _execute(
@@ -504,9 +512,9 @@ def _execute(
         with asyncio.Runner(loop_factory=factory) as runner:
             return EXIT_OK, runner.run(_stoppable(main, stopped))
     except (KeyboardInterrupt, asyncio.CancelledError):
-        how = "terminated" if stopped else "interrupted"
+        how = _STOPPED_HOW.get(stopped[0], "terminated") if stopped else "interrupted"
         print(f"seabotd: {how}; piston sent out, log closed", file=sys.stderr)
-        return (EXIT_TERMINATED if stopped else EXIT_INTERRUPTED), None
+        return (128 + stopped[0] if stopped else EXIT_INTERRUPTED), None
     except BaseException as exc:
         # A SeabotError, else an OSError (an I/O error, a full disk): no traceback either.
         err: Exception | None = _first_error(exc, SeabotError) or _first_error(exc, OSError)
@@ -576,24 +584,29 @@ def _print_logs(logs: list[Path]) -> None:
 
 
 class _Terminated(BaseException):
-    """SIGTERM outside a running mission (which has its own, clean, handler)."""
+    """A stop signal outside a running mission (which has its own, clean, handler)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
 
 
 def _raise_terminated(signum: int, frame: FrameType | None) -> None:
-    raise _Terminated
+    raise _Terminated(signum)
 
 
 @contextmanager
 def _sigterm_raises() -> Iterator[None]:
-    """Inside, SIGTERM raises `_Terminated` (only the main thread may set handlers)."""
+    """Inside, a stop signal raises `_Terminated` (only the main thread may set handlers)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    previous = {signum: signal.signal(signum, _raise_terminated) for signum in STOP_SIGNALS}
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, signal.SIG_DFL if handler is None else handler)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -604,9 +617,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("seabotd: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
-    except _Terminated:
-        print("seabotd: terminated", file=sys.stderr)
-        return EXIT_TERMINATED
+    except _Terminated as stop:
+        print(f"seabotd: {_STOPPED_HOW.get(stop.signum, 'terminated')}", file=sys.stderr)
+        return 128 + stop.signum
     except BrokenPipeError:
         # The reader went away (`seabotd probe --json | head`): nothing left to say to it.
         devnull = os.open(os.devnull, os.O_WRONLY)

@@ -813,13 +813,13 @@ def format_validation_error(source: str, err: ValidationError) -> str:
     return "; ".join(lines)
 
 
-def read_toml(path: Path, error: type[Exception]) -> dict[str, Any]:
+def read_toml(path: Path, error: type[Exception], regular_only: bool = False) -> dict[str, Any]:
     """Read a TOML file, turning every failure into `error` with a one-line message.
 
     At most `MAX_FILE_BYTES` are accepted: a larger file, or an endless one such as
     /dev/zero, is refused after reading one byte more than that.
     """
-    data = read_capped(path, MAX_FILE_BYTES, "a TOML file to read", error)
+    data = read_capped(path, MAX_FILE_BYTES, "a TOML file to read", error, regular_only)
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError:

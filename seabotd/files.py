@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import stat
 from pathlib import Path
 
 
@@ -10,13 +12,26 @@ def size_text(n: int) -> str:
     return f"{n // 1024} KiB" if n >= 1024 and n % 1024 == 0 else f"{n} bytes"
 
 
-def read_capped(path: Path, limit: int, what: str, error: type[Exception]) -> bytes:
+def read_capped(
+    path: Path, limit: int, what: str, error: type[Exception], regular_only: bool = False
+) -> bytes:
     """At most `limit` bytes of `path`, else `error` with one line naming the file: it is
     missing, a directory, unreadable, or larger (an endless file such as /dev/zero is
     refused after reading one byte more than `limit`). `what` names what it should be,
-    e.g. "a key file"."""
+    e.g. "a key file". `regular_only`: anything but a regular file (a FIFO, a device) is
+    refused, and opening never waits (a FIFO nobody writes would block for ever: what the
+    daemon reads unattended, the spool, must never hang on it)."""
     try:
-        with path.open("rb") as f:
+        if regular_only:
+            fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+            if not stat.S_ISREG(os.fstat(fd).st_mode):
+                os.close(fd)
+                raise error(f"{path}: not a regular file, not {what}")
+            os.set_blocking(fd, True)
+            f = os.fdopen(fd, "rb")
+        else:
+            f = path.open("rb")
+        with f:
             data = f.read(limit + 1)
     except FileNotFoundError:
         raise error(f"{path}: no such file") from None

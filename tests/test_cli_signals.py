@@ -1,4 +1,4 @@
-"""Ctrl-C and SIGTERM stop a running daemon cleanly: exit status, a finished log."""
+"""Ctrl-C, SIGTERM and SIGHUP stop a running daemon cleanly: exit status, a finished log."""
 
 from __future__ import annotations
 
@@ -23,6 +23,7 @@ def _default_sigint() -> None:
     [
         (signal.SIGINT, 130, "interrupted"),
         (signal.SIGTERM, 143, "terminated"),
+        (signal.SIGHUP, 129, "hung up"),  # the ssh session that started it dropped
     ],
 )
 def test_stop_is_clean(tmp_path: Path, sig: int, code: int, word: str) -> None:

@@ -22,8 +22,9 @@ import os
 from pathlib import Path
 from typing import Any
 
-from seabotd.config import Config, read_toml
+from seabotd.config import MAX_FILE_BYTES, Config, read_toml
 from seabotd.errors import MissionError, SeabotError
+from seabotd.files import read_capped
 from seabotd.mission.model import Mission, parse_mission
 from seabotd.net.link import MissionDesk
 
@@ -84,7 +85,8 @@ class Spool:
         from seabotd.mission.accept import accept_mission
 
         try:
-            mission = parse_mission(read_toml(path, MissionError), str(path))
+            data = read_toml(path, MissionError, regular_only=True)  # a FIFO never blocks
+            mission = parse_mission(data, str(path))
             warnings = accept_mission(mission, self.cfg, path.name)
         except SeabotError as exc:
             return None, {"file": path.name, "accepted": False, "errors": str(exc).split("; ")}
@@ -108,7 +110,9 @@ class Spool:
             result_path = path.with_name(name + RESULT_SUFFIX)
             if result_path.exists():
                 try:
-                    answered = json.loads(result_path.read_text())
+                    answered = json.loads(
+                        read_capped(result_path, MAX_FILE_BYTES, "a result", ValueError, True)
+                    )
                 except (OSError, ValueError):
                     answered = {}
                 if not answered.get("accepted"):

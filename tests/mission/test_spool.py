@@ -80,3 +80,30 @@ def test_a_mission_left_running_by_a_crash_is_done_unless_resumed(tmp_path: Path
     assert (tmp_path / "running" / "m.toml").exists()
     spool.finish_interrupted(resumed=False)
     assert (tmp_path / "done" / "m.toml").exists()
+
+
+def test_a_fifo_or_a_device_in_the_spool_is_refused_and_never_blocks(tmp_path: Path) -> None:
+    """A FIFO nobody writes once froze the daemon (the scan's thread blocked in open, and
+    SIGTERM could not stop it); a FIFO named as a result file too."""
+    import os
+    import threading
+
+    spool_dir = tmp_path / "spool"
+    desk = MissionDesk()
+    spool = Spool(spool_dir, Config(), desk)
+    assert spool.problem() is None
+    os.mkfifo(spool_dir / "a-fifo.toml")
+    (spool_dir / "dev.toml").symlink_to("/dev/zero")
+    (spool_dir / "m.toml").write_text(GOOD)
+    os.mkfifo(spool_dir / "n.toml")
+    os.mkfifo(spool_dir / "n.toml.result.json")
+    scan = threading.Thread(target=spool.scan, daemon=True)
+    scan.start()
+    scan.join(timeout=10.0)
+    assert not scan.is_alive(), "the spool scan blocked"
+    for name in ("a-fifo.toml", "dev.toml"):
+        result = json.loads((spool_dir / f"{name}.result.json").read_text())
+        assert result["accepted"] is False
+        assert "not a regular file" in result["errors"][0], result
+    assert json.loads((spool_dir / "m.toml.result.json").read_text())["accepted"] is True
+    assert len(desk.pending) == 1
