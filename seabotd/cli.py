@@ -250,7 +250,7 @@ def run(args: argparse.Namespace) -> int:
     except ArithmeticError as exc:  # the envelope's rules overflow at extreme values
         return _fail(f"{mission_path}: the mission check cannot be computed ({exc})", EXIT_USAGE)
     try:
-        kept = _state(args, mission, mission_path)
+        kept = _state(args, cfg, mission, mission_path)
     except SeabotError as exc:
         return _fail(str(exc), EXIT_USAGE)
     if kept.already_done and not args.serve:
@@ -375,7 +375,7 @@ class _Kept:
     already_done: bool = False
 
 
-def _state(args: argparse.Namespace, mission: Mission, mission_path: Path) -> _Kept:
+def _state(args: argparse.Namespace, cfg: Config, mission: Mission, mission_path: Path) -> _Kept:
     """Read `--state-dir`: an unfinished mission is resumed (whatever `--mission` says),
     the mission given is not dived again when the state says it ran to its end, and a
     latched emergency is carried into whatever runs."""
@@ -391,11 +391,7 @@ def _state(args: argparse.Namespace, mission: Mission, mission_path: Path) -> _K
     if previous is None or not previous.mission_toml:
         return _Kept(file, mission, latched=previous.emergency if previous else "")
     if not previous.done:
-        import tomllib
-
-        from seabotd.mission.model import parse_mission
-
-        resumed = parse_mission(tomllib.loads(previous.mission_toml), f"{file.path}: mission")
+        resumed = _resumed_mission(file.path, previous, cfg)
         print(
             f"seabotd: resuming the unfinished mission of {file.path} (waypoint "
             f"{previous.waypoint}, {previous.phase or 'starting'}, started {previous.start_utc})",
@@ -410,6 +406,30 @@ def _state(args: argparse.Namespace, mission: Mission, mission_path: Path) -> _K
         )
         return _Kept(file, mission, already_done=True)
     return _Kept(file, mission, latched=previous.emergency)
+
+
+def _resumed_mission(path: Path, previous: FloatState, cfg: Config) -> Mission:
+    """The unfinished mission of a state, checked as a new one is: its text against its
+    digest, and through the gate of today's configuration (`accept_mission`), so a
+    damaged or tampered state is refused (StateError, MissionError), never dived."""
+    from seabotd.config import loads_toml
+    from seabotd.mission.model import parse_mission
+    from seabotd.state import StateError, mission_digest
+
+    source = f"{path}: mission"
+    if mission_digest(previous.mission_toml) != previous.mission_sha256:
+        raise StateError(f"{path}: the mission does not match its digest: the state is damaged")
+    resumed = parse_mission(loads_toml(previous.mission_toml, source, StateError), source)
+    try:
+        accept_mission(resumed, cfg, source)
+    except ArithmeticError as exc:
+        raise StateError(f"{source}: cannot be checked ({exc})") from None
+    if not -1 <= previous.waypoint < len(resumed.waypoint):
+        raise StateError(
+            f"{path}: waypoint {previous.waypoint} is not one of the mission's "
+            f"{len(resumed.waypoint)}: the state is damaged"
+        )
+    return resumed
 
 
 def _announce_link(link: FloatLink) -> None:

@@ -30,7 +30,7 @@ from typing import Any
 
 from seabotd.bus import Bus
 from seabotd.errors import SeabotError
-from seabotd.estimation.depth import surface_pressure_pa
+from seabotd.estimation.depth import SURFACE_MAX_PA, surface_pressure_pa
 from seabotd.messages import (
     DepthEstimate,
     DepthSetpoint,
@@ -135,7 +135,18 @@ def decode(raw: bytes, source: str) -> FloatState:
         elif type(value) is not type(default):
             raise StateError(f"{source}: {name} is not a {type(default).__name__}")
         kwargs[name] = value
+    surface_pa = kwargs.get("surface_pa", math.nan)
+    if math.isfinite(surface_pa) and not SURFACE_MIN_PA <= surface_pa <= SURFACE_MAX_PA:
+        # Depths would be measured from it: a restart must not resume on a wrong one.
+        raise StateError(
+            f"{source}: surface_pa {surface_pa:g} Pa is no surface pressure "
+            f"({SURFACE_MIN_PA:g}..{SURFACE_MAX_PA:g} Pa): the state is damaged"
+        )
     return FloatState(**kwargs)
+
+
+SURFACE_MIN_PA = 50_000.0
+"""The lowest surface pressure a state may carry (a lake at 5 500 m of altitude)."""
 
 
 class StateFile:

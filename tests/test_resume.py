@@ -12,6 +12,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from seabotd.logfiles import run_files
 from seabotd.recorder import read_messages
 
@@ -47,8 +49,17 @@ def truth(log_dir: Path) -> list[tuple[int, float]]:
 def test_kill_9_mid_stop_resumes_the_same_waypoint(tmp_path: Path) -> None:
     mission, state_dir, logs = tmp_path / "m.toml", tmp_path / "state", tmp_path / "logs"
     mission.write_text(MISSION)
-    argv = [*SEABOTD, "--speed", "20", "--mission", str(mission), "--state-dir", str(state_dir),
-            "--log-dir", str(logs)]
+    argv = [
+        *SEABOTD,
+        "--speed",
+        "20",
+        "--mission",
+        str(mission),
+        "--state-dir",
+        str(state_dir),
+        "--log-dir",
+        str(logs),
+    ]
     first = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 90
     state: dict[str, object] = {}
@@ -109,8 +120,17 @@ def test_a_latched_emergency_survives_a_restart(tmp_path: Path) -> None:
     mission = tmp_path / "m.toml"
     mission.write_text(MISSION)
     out = subprocess.run(
-        [*SEABOTD, "--speed", "max", "--mission", str(mission), "--state-dir", str(state_dir),
-         "--log-dir", str(logs)],
+        [
+            *SEABOTD,
+            "--speed",
+            "max",
+            "--mission",
+            str(mission),
+            "--state-dir",
+            str(state_dir),
+            "--log-dir",
+            str(logs),
+        ],
         capture_output=True,
         text=True,
         timeout=120,
@@ -137,8 +157,16 @@ def test_a_latched_emergency_survives_a_restart(tmp_path: Path) -> None:
     # A refused mission never began: asked again, it is checked again (and refused again),
     # neither resumed without its checks nor taken for one "run to its end already".
     again = subprocess.run(
-        [*SEABOTD, "--speed", "max", "--mission", str(mission), "--state-dir", str(state_dir),
-         "--no-log"],
+        [
+            *SEABOTD,
+            "--speed",
+            "max",
+            "--mission",
+            str(mission),
+            "--state-dir",
+            str(state_dir),
+            "--no-log",
+        ],
         capture_output=True,
         text=True,
         timeout=120,
@@ -165,8 +193,16 @@ def test_a_damaged_state_is_one_line_and_exit_2(tmp_path: Path) -> None:
 def test_a_spooled_mission_killed_mid_dive_is_resumed_once_then_done(tmp_path: Path) -> None:
     state_dir, logs = tmp_path / "state", tmp_path / "logs"
     spool = state_dir / "spool"
-    argv = [*SEABOTD, "--speed", "50", "--serve", "--state-dir", str(state_dir),
-            "--log-dir", str(logs)]
+    argv = [
+        *SEABOTD,
+        "--speed",
+        "50",
+        "--serve",
+        "--state-dir",
+        str(state_dir),
+        "--log-dir",
+        str(logs),
+    ]
     first = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 30
@@ -208,3 +244,50 @@ def test_a_spooled_mission_killed_mid_dive_is_resumed_once_then_done(tmp_path: P
     assert sum(z > 1.0 for z in starts) == 1, starts
     resumed = next(i for i, z in enumerate(starts) if z > 1.0)
     assert all(max(z for _, z in r) < 0.5 for r in logged[resumed + 1 :])
+
+
+def _state_with(tmp_path: Path, text: str, **fields: object) -> Path:
+    """A state directory holding an unfinished mission (as a kill -9 leaves it)."""
+    from dataclasses import replace
+
+    from seabotd.state import FloatState, encode, mission_digest
+
+    state = FloatState(
+        mission_sha256=mission_digest(text),
+        mission_toml=text,
+        start_utc="2026-12-17T06:00:00Z",
+        waypoint=0,
+        phase="dive",
+        surface_pa=101_325.0,
+    )
+    state_dir = tmp_path / "state"
+    state_dir.mkdir()
+    (state_dir / "state.json").write_bytes(encode(replace(state, **fields)))
+    return state_dir
+
+
+@pytest.mark.parametrize(
+    ("mission_toml", "fields", "message"),
+    [
+        (MISSION, {"mission_toml": MISSION.replace("4.0", "40.0")}, "does not match its digest"),
+        (MISSION.replace("4.0", "300.0"), {}, "beyond the configured limit of 50 m"),
+        ("garbage = [", {}, "malformed TOML"),
+        (MISSION, {"surface_pa": -5.0}, "surface_pa -5 Pa is no surface pressure"),
+        (MISSION, {"waypoint": 7}, "waypoint 7 is not one of the mission's 2"),
+    ],
+    ids=["tampered", "beyond-the-limits", "not-toml", "surface-pressure", "waypoint"],
+)
+def test_a_damaged_unfinished_mission_is_refused_never_dived(
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    mission_toml: str,
+    fields: dict[str, object],
+    message: str,
+) -> None:
+    from seabotd.cli import main
+
+    state_dir = _state_with(tmp_path, mission_toml, **fields)
+    code = main(["--sim", "--speed", "max", "--no-log", "--state-dir", str(state_dir)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2, err
+    assert len(err) == 1 and err[0].startswith("seabotd: error: ") and message in err[0], err

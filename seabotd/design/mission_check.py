@@ -59,6 +59,8 @@ RULES = {
     "temperature_mode": "the depth of a temperature mode depends on the water (warning)",
     "goto_time": "a goto's target is farther than its time limit at the cruise speed (warning)",
     "wait": "a surface wait at its longest leaves the next waypoint no time",
+    "surface_only": "a wait or a goto on a waypoint below the transition depth",
+    "goto_time_limit": "a goto's time limit is longer than its waypoint",
 }
 """The rule ids of `Finding.rule`: stable, for scripts reading `--json`."""
 
@@ -287,6 +289,46 @@ def _longest_waits(mission: Mission, session_budget_s: float) -> tuple[Mission, 
     return mission.model_copy(update={"waypoint": tuple(waypoints)}), findings
 
 
+def _surface_only(mission: Mission, z_f: float) -> list[Finding]:
+    """A `wait` and a `goto` belong to surface waypoints (shallower than [control]
+    transition_depth_m, `z_f`: the thrusters and the antenna work only there), and a
+    goto's time limit within its waypoint."""
+    out: list[Finding] = []
+    for i, w in enumerate(mission.waypoint):
+        label = f"waypoint {i} ({w.depth_m:g} m)"
+        if w.wait is not None and w.depth_m >= z_f:
+            out.append(
+                Finding(
+                    i,
+                    "surface_only",
+                    f"{label}: wait at {w.depth_m:g} m: only a surface waypoint (shallower "
+                    f"than [control] transition_depth_m, {z_f:g} m) waits",
+                )
+            )
+        if w.goto is None:
+            continue
+        if w.depth_m >= z_f:
+            out.append(
+                Finding(
+                    i,
+                    "surface_only",
+                    f"{label}: goto at {w.depth_m:g} m: the thrusters work only at the surface "
+                    f"(a waypoint shallower than [control] transition_depth_m, {z_f:g} m)",
+                )
+            )
+        limit = w.goto.time_limit_s
+        if limit is not None and limit > w.duration_s:
+            out.append(
+                Finding(
+                    i,
+                    "goto_time_limit",
+                    f"{label}: goto.time_limit_s = {limit:g} s is longer than the waypoint "
+                    f"({w.duration_s:g} s)",
+                )
+            )
+    return out
+
+
 def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
     """Check every waypoint of `mission` against `cfg`; never raises for a bad mission.
 
@@ -301,6 +343,7 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
     and the electronics over the whole duration, against the battery's capacity. A
     surface `wait` is checked at its longest (taken from the next waypoint).
     """
+    surface_findings = _surface_only(mission, cfg.control.transition_depth_m)
     mission, wait_findings = _longest_waits(mission, cfg.iridium.session_budget_s)
     fl, ctl = cfg.float, cfg.control
     a, b, chi = fl.a, fl.b, fl.chi_m2
@@ -327,7 +370,7 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
     # each distinct leg is checked once (its interval enclosure is the costly part).
     legs: dict[tuple[float, ...], tuple[tuple[tuple[str, str], ...], float]] = {}
     advice: dict[tuple[float, ...], str] = {}
-    findings: list[Finding] = list(wait_findings)
+    findings: list[Finding] = [*surface_findings, *wait_findings]
     piston_wh = electronics_wh = duration_s = 0.0
     exhausted = False
     previous = 0.0

@@ -15,27 +15,6 @@ def accept_mission(mission: Mission, cfg: Config, source: str) -> list[str]:
     from seabotd.design.mission_check import check_mission
 
     check_limits(mission, cfg.mission, source)
-    z_f = cfg.control.transition_depth_m
-    for i, w in enumerate(mission.waypoint):
-        if w.wait is not None and w.depth_m >= z_f:
-            raise MissionError(
-                f"{source}: waypoint {i}: wait at {w.depth_m:g} m: only a surface waypoint "
-                f"(shallower than [control] transition_depth_m, {z_f:g} m) waits"
-            )
-        if w.goto is None:
-            continue
-        if w.depth_m >= z_f:
-            raise MissionError(
-                f"{source}: waypoint {i}: goto at {w.depth_m:g} m: the thrusters work only at "
-                f"the surface (a waypoint shallower than [control] transition_depth_m, "
-                f"{z_f:g} m)"
-            )
-        limit = w.goto.time_limit_s
-        if limit is not None and limit > w.duration_s:
-            raise MissionError(
-                f"{source}: waypoint {i}: goto.time_limit_s = {limit:g} s is longer than the "
-                f"waypoint ({w.duration_s:g} s)"
-            )
     result = check_mission(mission, cfg)
     if not result.ok:
         raise MissionError(f"{source}: " + "; ".join(result.violations))

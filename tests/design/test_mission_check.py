@@ -133,6 +133,44 @@ def test_limit_velocity_beyond_the_configured_limit() -> None:
     )
 
 
+@pytest.mark.parametrize(
+    ("waypoint", "rule", "text"),
+    [
+        (
+            {"depth_m": 5.0, "duration_s": 600, "goto": {"lat_deg": 48.0, "lon_deg": -3.0}},
+            "surface_only",
+            "waypoint 0 (5 m): goto at 5 m: the thrusters work only at the surface",
+        ),
+        (
+            {
+                "version": 2,
+                "step": [{"depth_m": 5.0, "duration_s": 600, "wait": {"iridium": True}}],
+            },
+            "surface_only",
+            "waypoint 0 (5 m): wait at 5 m: only a surface waypoint",
+        ),
+        (
+            {
+                "depth_m": 0.0,
+                "duration_s": 600,
+                "goto": {"lat_deg": 48.2, "lon_deg": -3.0, "time_limit_s": 601},
+            },
+            "goto_time_limit",
+            "waypoint 0 (0 m): goto.time_limit_s = 601 s is longer than the waypoint (600 s)",
+        ),
+    ],
+)
+def test_what_the_daemon_refuses_mission_check_refuses(
+    waypoint: dict[str, Any], rule: str, text: str
+) -> None:
+    """`mission check` once said "fits" for these, which the daemon then refused."""
+    given = parse_mission(waypoint) if "version" in waypoint else mission(waypoint)
+    check = check_mission(given, REF)
+    assert not check.ok
+    assert [f.rule for f in check.findings if f.severity == "violation"] == [rule]
+    assert any(v.startswith(text) for v in check.violations), check.violations
+
+
 def test_vector_field_beyond_the_piston_rate() -> None:
     slow = Config.model_validate({"float": {"piston_rate_max_m3_s": 2e-7}})
     check = check_mission(
