@@ -161,7 +161,11 @@ class DepthEkf:
         return True
 
     def coast(self, dt: float) -> None:
-        """Time passes at the surface without a reading: the held depth ages out of `valid`."""
+        """Time passes at the surface, or on the way up to it, without a reading: the
+        depth is neither predicted nor pinned, so it ages out of `valid` as a held one
+        does, after `max_hold_s` (an estimate last updated under water, frozen while
+        the float rises, would otherwise stay valid `max_prediction_s` long)."""
+        self._held = True
         self._since_update_s += dt
 
     def unobserved(self, dt: float) -> None:

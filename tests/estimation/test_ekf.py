@@ -451,3 +451,19 @@ def test_observe_v0_moves_correlated_components_through_the_covariance() -> None
         assert ekf.x[i] == pytest.approx(x[i] + p[i][2] / s * (obs - x[2]), rel=1e-9, abs=1e-18)
     assert ekf.p[2][2] < p[2][2]
     check_covariance(ekf)
+
+
+def test_an_estimate_left_without_readings_when_told_to_surface_is_invalid_at_once() -> None:
+    """Pressure lost just as the ascent begins: the pilot coasts (the float is told to be
+    at the surface, where eq. 18 does not hold). The estimate was updated under water,
+    not pinned at the surface, and once stayed valid, frozen, for `max_prediction_s`
+    while the float rose 0.8 m."""
+    ekf = make_ekf()
+    ekf.start_at(3.0)
+    for _ in range(10):
+        ekf.predict(0.0, 0.2)
+        assert ekf.update(0.0, 3.0)
+    assert ekf.valid
+    ekf.coast(0.2)
+    assert CFG.max_hold_s < 0.2
+    assert not ekf.valid

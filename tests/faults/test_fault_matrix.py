@@ -192,6 +192,20 @@ def test_an_emergency_during_the_end_of_mission_session_fails_the_run(simulate: 
     assert run.mcap_complete
 
 
+@pytest.mark.parametrize("start_s", [290.0, 298.0, 299.5, 300.0])
+def test_pressure_lost_as_the_ascent_begins_gives_no_stale_valid_depth(
+    simulate: Simulate, start_s: float
+) -> None:
+    """The last stop ends at 300 s: a sensor lost in its last seconds once left a valid,
+    frozen estimate for 20 s of the ascent, up to 0.78 m off. The float still surfaces
+    (the piston confirms it)."""
+    run = simulate(faults(fault("pressure", "nack", start_s)), SHORT)
+    assert run.mcap_complete and "Traceback" not in run.stderr
+    lies = run.lying_estimates()
+    assert not lies, f"{len(lies)} valid estimates off the truth, first {lies[:3]}"
+    assert run.truth[-1]["depth_m"] < 0.05
+
+
 def test_a_piston_jammed_deep_is_never_reported_at_the_surface(simulate: Simulate) -> None:
     """The piston jams at a stop: the float sinks, the board still answers, the pressure
     says deep. The surfacing deadline must not claim it is up."""
