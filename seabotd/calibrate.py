@@ -44,6 +44,7 @@ from seabotd.estimation.attitude import (
 from seabotd.immutable import immutable
 from seabotd.sim.icm20948 import Icm20948Emulator, ImuTruth
 from seabotd.sim.spi import EmulatedSpiDevice
+from seabotd.usage import OneLineParser
 
 EXIT_OK, EXIT_REFUSED, EXIT_USAGE = 0, 1, 2
 SAMPLE_PERIOD_S = 0.05
@@ -232,7 +233,7 @@ def report(cal: Calibration, duration_s: float, out: TextIO) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="seabotd calibrate imu",
         description="Measure the hull's hard and soft iron for the IMU's magnetometer: turn "
         "the float through every orientation while it runs.",

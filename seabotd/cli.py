@@ -50,6 +50,7 @@ from seabotd.mission.model import Mission, format_mission, load_mission
 from seabotd.mission.runner import REFUSED
 from seabotd.sim.report import format_summary
 from seabotd.state import FloatState, StateFile
+from seabotd.usage import OneLineParser
 
 if TYPE_CHECKING:
     from seabotd.daemon import RunResult
@@ -86,7 +87,7 @@ def _speed(text: str) -> float | None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="seabotd",
         description=(
             "SeaBot profiling float daemon. Subcommands: design, mission check, probe, "
@@ -515,6 +516,8 @@ async def _stoppable(main: Callable[[], Any], stopped: list[int]) -> Any:
     previous = {signum: signal.getsignal(signum) for signum in STOP_SIGNALS}
     for signum in STOP_SIGNALS:
         loop.add_signal_handler(signum, stop, signum)
+    if _deferred:  # it came while the loop started, before these handlers
+        stop(_deferred.pop(0))
     try:
         return await main()
     finally:
@@ -528,9 +531,17 @@ def _execute(
     factory: Callable[[], asyncio.AbstractEventLoop] | None, main: Callable[[], Any]
 ) -> tuple[int, Any]:
     stopped: list[int] = []
+    _deferred.clear()
+    _in_loop[0] = True
     try:
         with asyncio.Runner(loop_factory=factory) as runner:
-            return EXIT_OK, runner.run(_stoppable(main, stopped))
+            result = runner.run(_stoppable(main, stopped))
+        _in_loop[0] = False
+        if _deferred:  # it came while the loop shut down, the work done and closed
+            signum = _deferred[0]
+            print(f"seabotd: {_STOPPED_HOW.get(signum, 'terminated')}", file=sys.stderr)
+            return 128 + signum, result
+        return EXIT_OK, result
     except (KeyboardInterrupt, asyncio.CancelledError):
         how = _STOPPED_HOW.get(stopped[0], "terminated") if stopped else "interrupted"
         print(f"seabotd: {how}; piston sent out, log closed", file=sys.stderr)
@@ -541,6 +552,8 @@ def _execute(
         if err is None:
             raise
         return _fail(str(err), EXIT_FAILED), None
+    finally:
+        _in_loop[0] = False
 
 
 def _run_hardware(
@@ -611,7 +624,18 @@ class _Terminated(BaseException):
         self.signum = signum
 
 
+_in_loop = [False]
+"""`_execute`'s event loop runs: a stop signal is not raised then (a loop swallows what
+its callbacks raise, and the daemon would not stop) but deferred."""
+_deferred: list[int] = []
+"""Stop signals that came while the loop ran without `_stoppable`'s handlers (as it
+starts, as it shuts down): acted on by `_stoppable`, or once the loop is done."""
+
+
 def _raise_terminated(signum: int, frame: FrameType | None) -> None:
+    if _in_loop[0]:
+        _deferred.append(signum)
+        return
     raise _Terminated(signum)
 
 
@@ -684,6 +708,9 @@ def _main(argv: Sequence[str] | None) -> int:
         from seabotd.design.cli import mission_check_main
 
         return mission_check_main(argv[2:])
+    if argv[:1] == ["mission"]:
+        print("seabotd: error: mission what? (seabotd mission check|import)", file=sys.stderr)
+        return EXIT_USAGE
     args = build_parser().parse_args(argv)
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.WARNING,

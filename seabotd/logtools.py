@@ -31,6 +31,7 @@ import orjson
 from seabotd.errors import SeabotError
 from seabotd.immutable import immutable
 from seabotd.logread import LogFileError, load
+from seabotd.usage import OneLineParser
 
 __all__ = ["StopRow", "log_main", "stop_rows"]
 
@@ -494,7 +495,7 @@ def _track(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="seabotd log",
         description="Read MCAP logs of the float (finished, or left unfinished by a crash).",
     )

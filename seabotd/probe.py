@@ -8,7 +8,6 @@ the device, the bus, the address and what was expected.
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import json
 import math
@@ -34,6 +33,7 @@ from seabotd.errors import SeabotError
 from seabotd.estimation.attitude import MagnetometerCorrection
 from seabotd.hardware import Hardware, hardware_devices
 from seabotd.immutable import immutable
+from seabotd.usage import OneLineParser
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 IMU_TRIES = 5
@@ -259,7 +259,7 @@ async def _probe(cfg: Config, simulated: bool) -> list[ProbeRow]:
 
 def probe_main(argv: list[str]) -> int:
     """`seabotd probe [--config FILE] [--sim] [--json]`."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="seabotd probe", description="Check each of the float's devices once."
     )
     parser.add_argument("--config", type=Path, metavar="FILE", help="float configuration")

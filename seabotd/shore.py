@@ -30,6 +30,7 @@ from typing import Any
 
 from seabotd.errors import SeabotError
 from seabotd.net.commands import load_json
+from seabotd.usage import OneLineParser
 
 EXIT_OK, EXIT_REFUSED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 DEFAULT_ROUTER = "tcp/0.0.0.0:7447"
@@ -511,7 +512,7 @@ def keygen_main(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="seabotd shore", description="Shore tools over Zenoh.")
+    p = OneLineParser(prog="seabotd shore", description="Shore tools over Zenoh.")
     sub = p.add_subparsers(dest="tool", required=True)
 
     def connectable(q: argparse.ArgumentParser) -> None:

@@ -55,3 +55,49 @@ def test_stop_is_clean(tmp_path: Path, sig: int, code: int, word: str) -> None:
     with log.open("rb") as f:
         f.seek(-8, 2)
         assert f.read() == b"\x89MCAP0\r\n"
+
+
+def test_a_stop_signal_as_the_loop_starts_still_stops_the_run(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """SIGTERM in the moment the event loop starts, before its own handlers: raised
+    there, it could be swallowed by the loop (1 run in 8 at 0.23 s once kept running)."""
+    import asyncio
+
+    from seabotd import cli
+
+    async def forever() -> None:
+        await asyncio.sleep(3600.0)
+
+    def factory() -> asyncio.AbstractEventLoop:
+        cli._raise_terminated(signal.SIGTERM, None)  # as the signal would, now
+        return asyncio.new_event_loop()
+
+    code, result = cli._execute(factory, forever)
+    assert (code, result) == (143, None)
+    assert "seabotd: terminated; piston sent out, log closed" in capsys.readouterr().err
+
+
+def test_the_entry_point_imports_the_command_line_under_its_own_handlers() -> None:
+    """Ctrl-C or SIGTERM while `seabotd` still imports its modules: one line, no traceback."""
+    code = (
+        "import os, signal, sys\n"
+        "import seabotd.entry as e\n"
+        "real = __import__\n"
+        "def slow(name, *a, **k):\n"
+        "    if name == 'seabotd.cli':\n"
+        "        os.kill(os.getpid(), signal.SIG)\n"
+        "    return real(name, *a, **k)\n"
+        "import builtins; builtins.__import__ = slow\n"
+        "sys.exit(e.main())\n"
+    )
+    for name, status, word in (("SIGTERM", 143, "terminated"), ("SIGINT", 130, "interrupted")):
+        out = subprocess.run(
+            [sys.executable, "-c", code.replace("signal.SIG)", f"signal.{name})")],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            preexec_fn=_default_sigint,
+        )
+        assert out.returncode == status, out.stderr
+        assert out.stderr.strip() == f"seabotd: {word}", out.stderr

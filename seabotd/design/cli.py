@@ -20,6 +20,7 @@ from seabotd.design.mission_check import MissionCheck, check_mission
 from seabotd.design.rules import DesignReport, design_report
 from seabotd.errors import SeabotError
 from seabotd.mission.model import load_mission
+from seabotd.usage import OneLineParser
 
 EXIT_OK = 0
 EXIT_FAILS = 1
@@ -148,7 +149,7 @@ def _common_options(parser: argparse.ArgumentParser) -> None:
 
 def design_main(argv: list[str]) -> int:
     """`seabotd design [--config FILE] [--json]`."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="seabotd design",
         description="Check the float against the design rules of the SeaBot paper "
         "(sections 3.1 and 6).",
@@ -174,7 +175,7 @@ def design_main(argv: list[str]) -> int:
 
 def mission_check_main(argv: list[str]) -> int:
     """`seabotd mission check MISSION.toml [--config FILE] [--json]`."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="seabotd mission check",
         description="Check a mission against the float's envelope and battery.",
     )

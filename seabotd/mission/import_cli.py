@@ -27,13 +27,14 @@ from seabotd.mission.xml_import import (
     format_conversion,
     parse_utc_offset,
 )
+from seabotd.usage import OneLineParser
 
 EXIT_OK = 0
 EXIT_ERROR = 2
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="seabotd mission import",
         description="Convert a SeaBot XML mission (the first SeaBot's ROS 1 software, or "
         "its ROS 2 successor) to a seabotd TOML mission. What the TOML format cannot "

@@ -734,6 +734,14 @@ class Mission(Section):
             "step": program.step,
         }
 
+    @field_validator("version", mode="before")
+    @classmethod
+    def _integer_version(cls, value: object) -> object:
+        # A float or a string that looks like one is a typo, refused as the config's is.
+        if type(value) is not int:
+            raise ValueError(f"must be the integer 1 or 2, not {value!r}")
+        return value
+
     @field_validator("waypoint", mode="before")
     @classmethod
     def _size(cls, value: object, info: ValidationInfo) -> object:
