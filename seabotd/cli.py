@@ -425,6 +425,8 @@ def _resumed_mission(path: Path, previous: FloatState, cfg: Config) -> Mission:
         accept_mission(resumed, cfg, source)
     except ArithmeticError as exc:
         raise StateError(f"{source}: cannot be checked ({exc})") from None
+    if any(i >= len(resumed.waypoint) for i in previous.reached):
+        raise StateError(f"{path}: a reached stop is not the mission's: the state is damaged")
     if not -1 <= previous.waypoint < len(resumed.waypoint):
         raise StateError(
             f"{path}: waypoint {previous.waypoint} is not one of the mission's "

@@ -94,6 +94,9 @@ class FloatState:
     measure it again)."""
     world: dict[str, Any] = field(default_factory=dict)
     """The simulated world at `utc` (empty on the float)."""
+    reached: list[int] = field(default_factory=list)
+    """The stops (waypoint indices) the mission has reached: a restart after the last
+    one, on the way up, still knows the mission ran as planned."""
 
     @property
     def warm(self) -> bool:
@@ -135,6 +138,9 @@ def decode(raw: bytes, source: str) -> FloatState:
         elif type(value) is not type(default):
             raise StateError(f"{source}: {name} is not a {type(default).__name__}")
         kwargs[name] = value
+    reached = kwargs.get("reached", [])
+    if not all(type(i) is int and i >= 0 for i in reached):
+        raise StateError(f"{source}: reached is not a list of waypoint indices")
     surface_pa = kwargs.get("surface_pa", math.nan)
     if math.isfinite(surface_pa) and not SURFACE_MIN_PA <= surface_pa <= SURFACE_MAX_PA:
         # Depths would be measured from it: a restart must not resume on a wrong one.
@@ -247,6 +253,7 @@ class StateKeeper:
             done=False,
             aborted=self.state.aborted if self._resuming else "",
             pre_dive_passed=self.state.pre_dive_passed if self._resuming else False,
+            reached=self.state.reached if self._resuming else [],
         )
 
     @property
@@ -269,6 +276,15 @@ class StateKeeper:
 
     def keep_hull_reference(self, reference: tuple[float, float]) -> None:
         self.save(hull_p0_pa=reference[0], hull_t0_k=reference[1])
+
+    def resume_reached(self) -> set[int]:
+        """The stops the resumed mission had reached (none for a new mission)."""
+        return set(self.state.reached) if self._resuming else set()
+
+    def reached_stop(self, waypoint: int) -> None:
+        """A stop is reached: written at once (a kill on the way up must not forget it)."""
+        if waypoint not in self.state.reached:
+            self.save(reached=sorted({*self.state.reached, waypoint}))
 
     def resume_ticks(self) -> int | None:
         """The piston count to find the board at (None: not a resumed dive)."""

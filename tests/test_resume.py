@@ -274,8 +274,18 @@ def _state_with(tmp_path: Path, text: str, **fields: object) -> Path:
         ("garbage = [", {}, "malformed TOML"),
         (MISSION, {"surface_pa": -5.0}, "surface_pa -5 Pa is no surface pressure"),
         (MISSION, {"waypoint": 7}, "waypoint 7 is not one of the mission's 2"),
+        (MISSION, {"reached": [0, 7]}, "a reached stop is not the mission's"),
+        (MISSION, {"reached": [-1]}, "reached is not a list of waypoint indices"),
     ],
-    ids=["tampered", "beyond-the-limits", "not-toml", "surface-pressure", "waypoint"],
+    ids=[
+        "tampered",
+        "beyond-the-limits",
+        "not-toml",
+        "surface-pressure",
+        "waypoint",
+        "reached",
+        "reached-negative",
+    ],
 )
 def test_a_damaged_unfinished_mission_is_refused_never_dived(
     tmp_path: Path,
@@ -291,3 +301,35 @@ def test_a_damaged_unfinished_mission_is_refused_never_dived(
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2, err
     assert len(err) == 1 and err[0].startswith("seabotd: error: ") and message in err[0], err
+
+
+def test_kill_9_on_the_final_ascent_then_a_restart_ends_as_planned(tmp_path: Path) -> None:
+    """The state keeps the stops reached: a restart on the way up once said "stops
+    never reached" (exit 1, and systemd would restart it again)."""
+    mission, state_dir = tmp_path / "m.toml", tmp_path / "state"
+    mission.write_text(MISSION)
+    argv = [*SEABOTD, "--mission", str(mission), "--state-dir", str(state_dir), "--no-log"]
+    first = subprocess.Popen([*argv, "--speed", "50"], stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    state: dict[str, object] = {}
+    try:
+        while time.monotonic() < deadline and first.poll() is None:
+            time.sleep(0.2)
+            path = state_dir / "state.json"
+            if path.exists():
+                try:
+                    state = json.loads(path.read_text())
+                except ValueError:
+                    continue
+                if state.get("phase") == "surfacing":
+                    break
+        first.send_signal(signal.SIGKILL)
+        first.wait(timeout=10)
+    finally:
+        first.kill()
+    assert state.get("phase") == "surfacing", state
+    assert state.get("done") is False and state.get("reached") == [0, 1]
+    second = subprocess.run([*argv, "--speed", "max"], capture_output=True, text=True, timeout=120)
+    assert "resuming the unfinished mission" in second.stderr
+    assert second.returncode == 0, second.stderr
+    assert "stops never reached" not in second.stderr

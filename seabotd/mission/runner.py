@@ -112,6 +112,8 @@ async def run_mission(
     resumed: bool = False,
     iridium_busy: Callable[[], bool] | None = None,
     iridium_wait_s: float = 0.0,
+    reached: set[int] | None = None,
+    on_reached: Callable[[int], None] | None = None,
 ) -> str | None:
     """Publish the active target until the run is over; return None when the mission ran
     as planned, else why it ended (an emergency).
@@ -133,7 +135,9 @@ async def run_mission(
     ends the run (`REFUSED`: the reasons) before any dive, and so does a fact still
     unknown after `pre_dive_wait_s`. A waypoint's `approach_velocity_m_s` caps the
     published limit velocity once the float is within `alpha_m` of its stop. `resumed`:
-    taken up after a restart (a temperature mode goes on from where the float is).
+    taken up after a restart (a temperature mode goes on from where the float is);
+    `reached`: the stops it had reached before (`on_reached(waypoint)` is told of each
+    new one, for the state to keep).
 
     A surface waypoint with a `wait` goes on beyond its end, taken from the next
     waypoint, until the float has had a GNSS fix during it (at most `wait.gnss_fix_s`
@@ -143,7 +147,7 @@ async def run_mission(
     last: Target | None = None
     surfaced_s = 0.0
     emergency_up_s = 0.0
-    reached: set[int] = set()
+    reached = set() if reached is None else set(reached)
     fixed_start = plan.mission.start != "now"
     orders = bus.subscribe(OperatorCommand, maxsize=16)
     recalled = False
@@ -237,6 +241,8 @@ async def run_mission(
                     )
                 ):
                     reached.add(target.waypoint)
+                    if on_reached is not None:
+                        on_reached(target.waypoint)
             if safety is not None and safety.emergency:
                 # Up, or past the surfacing deadline (deep or not: nothing more to wait for).
                 ended = safety.surfaced or safety.confirmed_by == "deadline"
