@@ -29,6 +29,11 @@ duration_s = 600
 SEABOTD = [sys.executable, "-m", "seabotd.cli", "--sim", "--no-progress"]
 
 
+def seabotd(speed: str, state_dir: Path, *more: str | Path) -> list[str]:
+    """The simulated daemon's command line at `speed` on `state_dir`, then `more`."""
+    return [*SEABOTD, "--speed", speed, "--state-dir", str(state_dir), *map(str, more)]
+
+
 def runs(log_dir: Path) -> list[list[tuple[int, float]]]:
     """(UTC ns, true depth) of each run in `log_dir` (its files in order), run by run."""
     out = []
@@ -49,17 +54,7 @@ def truth(log_dir: Path) -> list[tuple[int, float]]:
 def test_kill_9_mid_stop_resumes_the_same_waypoint(tmp_path: Path) -> None:
     mission, state_dir, logs = tmp_path / "m.toml", tmp_path / "state", tmp_path / "logs"
     mission.write_text(MISSION)
-    argv = [
-        *SEABOTD,
-        "--speed",
-        "20",
-        "--mission",
-        str(mission),
-        "--state-dir",
-        str(state_dir),
-        "--log-dir",
-        str(logs),
-    ]
+    argv = seabotd("20", state_dir, "--mission", mission, "--log-dir", logs)
     first = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 90
     state: dict[str, object] = {}
@@ -120,17 +115,7 @@ def test_a_latched_emergency_survives_a_restart(tmp_path: Path) -> None:
     mission = tmp_path / "m.toml"
     mission.write_text(MISSION)
     out = subprocess.run(
-        [
-            *SEABOTD,
-            "--speed",
-            "max",
-            "--mission",
-            str(mission),
-            "--state-dir",
-            str(state_dir),
-            "--log-dir",
-            str(logs),
-        ],
+        seabotd("max", state_dir, "--mission", mission, "--log-dir", logs),
         capture_output=True,
         text=True,
         timeout=120,
@@ -157,16 +142,7 @@ def test_a_latched_emergency_survives_a_restart(tmp_path: Path) -> None:
     # A refused mission never began: asked again, it is checked again (and refused again),
     # neither resumed without its checks nor taken for one "run to its end already".
     again = subprocess.run(
-        [
-            *SEABOTD,
-            "--speed",
-            "max",
-            "--mission",
-            str(mission),
-            "--state-dir",
-            str(state_dir),
-            "--no-log",
-        ],
+        seabotd("max", state_dir, "--mission", mission, "--no-log"),
         capture_output=True,
         text=True,
         timeout=120,
@@ -193,16 +169,7 @@ def test_a_damaged_state_is_one_line_and_exit_2(tmp_path: Path) -> None:
 def test_a_spooled_mission_killed_mid_dive_is_resumed_once_then_done(tmp_path: Path) -> None:
     state_dir, logs = tmp_path / "state", tmp_path / "logs"
     spool = state_dir / "spool"
-    argv = [
-        *SEABOTD,
-        "--speed",
-        "50",
-        "--serve",
-        "--state-dir",
-        str(state_dir),
-        "--log-dir",
-        str(logs),
-    ]
+    argv = seabotd("50", state_dir, "--serve", "--log-dir", logs)
     first = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 30
@@ -308,8 +275,8 @@ def test_kill_9_on_the_final_ascent_then_a_restart_ends_as_planned(tmp_path: Pat
     never reached" (exit 1, and systemd would restart it again)."""
     mission, state_dir = tmp_path / "m.toml", tmp_path / "state"
     mission.write_text(MISSION)
-    argv = [*SEABOTD, "--mission", str(mission), "--state-dir", str(state_dir), "--no-log"]
-    first = subprocess.Popen([*argv, "--speed", "50"], stderr=subprocess.PIPE, text=True)
+    argv = ["--mission", str(mission), "--no-log"]
+    first = subprocess.Popen(seabotd("50", state_dir, *argv), stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
     state: dict[str, object] = {}
     try:
@@ -329,7 +296,9 @@ def test_kill_9_on_the_final_ascent_then_a_restart_ends_as_planned(tmp_path: Pat
         first.kill()
     assert state.get("phase") == "surfacing", state
     assert state.get("done") is False and state.get("reached") == [0, 1]
-    second = subprocess.run([*argv, "--speed", "max"], capture_output=True, text=True, timeout=120)
+    second = subprocess.run(
+        seabotd("max", state_dir, *argv), capture_output=True, text=True, timeout=120
+    )
     assert "resuming the unfinished mission" in second.stderr
     assert second.returncode == 0, second.stderr
     assert "stops never reached" not in second.stderr
