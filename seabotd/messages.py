@@ -110,6 +110,9 @@ class SafetyStatus:
     action: str = ""
     rule: str = ""
     warnings: str = ""
+    pressure_untrusted: bool = False
+    """The pressure readings jumped to where no float can have gone: from then on they
+    say nothing of the depth (the estimate stops using them)."""
 
 
 @immutable

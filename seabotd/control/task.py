@@ -67,6 +67,8 @@ async def run_depth_control(
                 resume_surface_pa = math.nan
             v_m = piston.volume_m3 if piston is not None else 0.0
             safety = bus.latest(SafetyStatus)
+            if safety is not None and safety.pressure_untrusted:
+                pressure = None  # no estimate built on readings that jumped
             if safety is not None and safety.emergency:
                 target = surfacing
             else:

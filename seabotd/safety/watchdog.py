@@ -284,9 +284,16 @@ class _Watch:
             else None
         )
         depth = est.depth_m if est is not None and valid else None
-        trusted_pa = sample.pressure_pa if sample is not None and sample.valid else math.nan
-        if depth is not None or math.isfinite(trusted_pa):
-            self.deep_when_valid = (depth is not None and depth > DEEP_M) or (
+        # After readings that jumped to where no float can have gone, neither they nor
+        # an estimate built on them say where the float is: the piston does.
+        believed = None if self.jumped else depth
+        trusted_pa = (
+            sample.pressure_pa
+            if sample is not None and sample.valid and not self.jumped
+            else math.nan
+        )
+        if believed is not None or math.isfinite(trusted_pa):
+            self.deep_when_valid = (believed is not None and believed > DEEP_M) or (
                 trusted_pa > SURFACE_MAX_PA
             )
         bound = (
@@ -299,10 +306,10 @@ class _Watch:
         # sank past the sensor's full scale), or a trustworthy absolute pressure no
         # weather gives at the surface.
         deep = (
-            (depth is not None and depth > DEEP_M)
+            (believed is not None and believed > DEEP_M)
             or now - self.in_range_since > limits.max_over_range_s
             or (over_range and self.deep_when_valid)
-            or (sample is not None and sample.valid and sample.pressure_pa > SURFACE_MAX_PA)
+            or trusted_pa > SURFACE_MAX_PA
         )
         up = surfacing.update(now, commanded_out, piston_out, deep)
         at_surface = up.surfaced or (depth is not None and depth < DEEP_M)
@@ -470,6 +477,7 @@ async def run_safety(
                 action=action,
                 rule=by,
                 warnings="; ".join(warnings.values()),
+                pressure_untrusted=watch.jumped,
             )
             bus.publish(status)
             if ctx.arbiter is not None:

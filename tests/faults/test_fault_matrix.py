@@ -206,6 +206,20 @@ def test_pressure_lost_as_the_ascent_begins_gives_no_stale_valid_depth(
     assert run.truth[-1]["depth_m"] < 0.05
 
 
+@pytest.mark.parametrize("bias_pa", [20_000.0, -20_000.0])
+def test_readings_that_jump_are_no_longer_believed(simulate: Simulate, bias_pa: float) -> None:
+    """A sensor that jumps by 2 m at a stop (a bias, readings otherwise plausible): the
+    emergency is raised, and from then on no estimate built on those readings is
+    valid (1397 were, 2 m off), nor do they keep the float 'deep' at the surface."""
+    row = {**fault("pressure", "wrong", 200.0), "bias": bias_pa}
+    run = simulate(faults(row), TWO_STOPS)
+    check_failed(run, "jumped")
+    assert "deadline" not in run.failure_line  # confirmed up by the piston
+    statuses = run.topic("safety_status")
+    assert statuses[-1]["pressure_untrusted"] and statuses[-1]["surfaced"]
+    check_common(run, 5.0)
+
+
 def test_a_piston_jammed_deep_is_never_reported_at_the_surface(simulate: Simulate) -> None:
     """The piston jams at a stop: the float sinks, the board still answers, the pressure
     says deep. The surfacing deadline must not claim it is up."""
