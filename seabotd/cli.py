@@ -718,7 +718,15 @@ def _main(argv: Sequence[str] | None) -> int:
         level=logging.DEBUG if args.verbose else logging.WARNING,
         format="%(levelname)s %(name)s: %(message)s",
     )
+    for handler in logging.getLogger().handlers:
+        handler.addFilter(quiet_foxglove)
     return run(args)
+
+
+def quiet_foxglove(record: logging.LogRecord) -> bool:
+    """Leave out foxglove-sdk's warnings: a failed write (a full disk) is one that quotes
+    a Python traceback, and the recorder reports that failure itself, in one line."""
+    return not record.name.startswith("foxglove") or record.levelno >= logging.ERROR
 
 
 if __name__ == "__main__":

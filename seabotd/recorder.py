@@ -55,9 +55,6 @@ except ImportError:
     _HAVE_FOXGLOVE = False
 else:
     _HAVE_FOXGLOVE = True
-    # foxglove-sdk logs a failed write (a full disk) as a warning that quotes a Python
-    # traceback; the recorder reports that failure itself, in one line.
-    logging.getLogger("foxglove").setLevel(logging.ERROR)
 
 from seabotd.bus import Bus, Subscription
 from seabotd.config import RecorderConfig

@@ -518,3 +518,18 @@ def test_a_stop_too_short_to_settle_is_a_warning_and_the_mission_runs(
     warnings = [line for line in lines if line.startswith("seabotd: warning: ")]
     assert len(warnings) == 1 and "waypoint 0 (13.5 m)" in warnings[0], lines
     assert "settles (within 2 cm) only after" in warnings[0]
+
+
+def test_foxglove_sdks_warnings_are_left_out_of_the_console() -> None:
+    """On a full disk foxglove-sdk warns with a quoted traceback; the recorder says it
+    in one line of its own."""
+    import logging
+
+    from seabotd.cli import quiet_foxglove
+
+    def record(name: str, level: int) -> logging.LogRecord:
+        return logging.LogRecord(name, level, __file__, 1, "McapError(...)", None, None)
+
+    assert not quiet_foxglove(record("foxglove.log_sink_set", logging.WARNING))
+    assert quiet_foxglove(record("foxglove.log_sink_set", logging.ERROR))
+    assert quiet_foxglove(record("seabotd.recorder", logging.WARNING))
