@@ -533,16 +533,13 @@ def _execute(
     factory: Callable[[], asyncio.AbstractEventLoop] | None, main: Callable[[], Any]
 ) -> tuple[int, Any]:
     stopped: list[int] = []
-    _deferred.clear()
-    _in_loop[0] = True
+    if _deferred:  # it came while the daemon was being set up: nothing runs yet
+        return _deferred_stop(), None
     try:
         with asyncio.Runner(loop_factory=factory) as runner:
             result = runner.run(_stoppable(main, stopped))
-        _in_loop[0] = False
         if _deferred:  # it came while the loop shut down, the work done and closed
-            signum = _deferred[0]
-            print(f"seabotd: {_STOPPED_HOW.get(signum, 'terminated')}", file=sys.stderr)
-            return 128 + signum, result
+            return _deferred_stop(), result
         return EXIT_OK, result
     except (KeyboardInterrupt, asyncio.CancelledError):
         how = _STOPPED_HOW.get(stopped[0], "terminated") if stopped else "interrupted"
@@ -554,8 +551,6 @@ def _execute(
         if err is None:
             raise
         return _fail(str(err), EXIT_FAILED), None
-    finally:
-        _in_loop[0] = False
 
 
 def _run_hardware(
@@ -626,19 +621,28 @@ class _Terminated(BaseException):
         self.signum = signum
 
 
-_in_loop = [False]
-"""`_execute`'s event loop runs: a stop signal is not raised then (a loop swallows what
-its callbacks raise, and the daemon would not stop) but deferred."""
+_deferring = [False]
+"""The daemon is being set up, runs, or winds down (`run`): a stop signal is not raised
+then but deferred. Raised, it could land in a loop callback (which swallows it), or in
+an import (which may swallow or rewrap it), and the daemon would not stop."""
 _deferred: list[int] = []
-"""Stop signals that came while the loop ran without `_stoppable`'s handlers (as it
-starts, as it shuts down): acted on by `_stoppable`, or once the loop is done."""
+"""Stop signals deferred: acted on by `_execute` before its loop starts, by `_stoppable`
+once it has its own handlers, or once the daemon is done."""
 
 
 def _raise_terminated(signum: int, frame: FrameType | None) -> None:
-    if _in_loop[0]:
+    if _deferring[0]:
         _deferred.append(signum)
         return
     raise _Terminated(signum)
+
+
+def _deferred_stop() -> int:
+    """Say which deferred signal stopped the daemon; its exit status."""
+    signum = _deferred[0]
+    _deferred.clear()
+    print(f"seabotd: {_STOPPED_HOW.get(signum, 'terminated')}", file=sys.stderr)
+    return 128 + signum
 
 
 @contextmanager
@@ -720,7 +724,13 @@ def _main(argv: Sequence[str] | None) -> int:
     )
     for handler in logging.getLogger().handlers:
         handler.addFilter(quiet_foxglove)
-    return run(args)
+    _deferred.clear()
+    _deferring[0] = True
+    try:
+        code = run(args)
+    finally:
+        _deferring[0] = False
+    return _deferred_stop() if _deferred else code
 
 
 def quiet_foxglove(record: logging.LogRecord) -> bool:

@@ -11,29 +11,26 @@ from types import FrameType
 _HOW: dict[int, str] = {signal.SIGTERM: "terminated", signal.SIGHUP: "hung up"}
 
 
-class _Stopped(BaseException):
-    def __init__(self, signum: int) -> None:
-        super().__init__(signum)
-        self.signum = signum
-
-
-def _stop(signum: int, frame: FrameType | None) -> None:
-    raise _Stopped(signum)
-
-
 def main() -> int:
-    """Import the command line under this module's own signal handlers, then run it
-    (`seabotd.cli.main` installs its own)."""
-    previous = {signum: signal.signal(signum, _stop) for signum in _HOW}
+    """Import the command line with stop signals held (not raised: an exception raised
+    inside an import can be swallowed or rewrapped by the module being imported, and
+    the signal lost), then act on one, or run it (`seabotd.cli.main` installs its own
+    handlers)."""
+    held: list[int] = []
+
+    def hold(signum: int, frame: FrameType | None) -> None:
+        held.append(signum)
+
+    previous = {signum: signal.signal(signum, hold) for signum in _HOW}
     try:
         from seabotd.cli import main as cli_main
     except KeyboardInterrupt:
         print("seabotd: interrupted", file=sys.stderr)
         return 130
-    except _Stopped as stop:
-        print(f"seabotd: {_HOW[stop.signum]}", file=sys.stderr)
-        return 128 + stop.signum
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, signal.SIG_DFL if handler is None else handler)
+    if held:
+        print(f"seabotd: {_HOW[held[0]]}", file=sys.stderr)
+        return 128 + held[0]
     return cli_main()

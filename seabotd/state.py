@@ -31,6 +31,7 @@ from typing import Any
 from seabotd.bus import Bus
 from seabotd.errors import SeabotError
 from seabotd.estimation.depth import SURFACE_MAX_PA, surface_pressure_pa
+from seabotd.files import read_capped
 from seabotd.messages import (
     DepthEstimate,
     DepthSetpoint,
@@ -116,9 +117,14 @@ def encode(state: FloatState) -> bytes:
     return json.dumps(clean, indent=1, allow_nan=False).encode()
 
 
+def _no_constant(name: str) -> float:
+    raise ValueError(f"{name} is not a JSON number")
+
+
 def decode(raw: bytes, source: str) -> FloatState:
     try:
-        data = json.loads(raw)
+        # NaN and Infinity are not JSON (the state writes null for a number not known).
+        data = json.loads(raw, parse_constant=_no_constant)
     except (ValueError, UnicodeDecodeError):
         raise StateError(f"{source}: not JSON: the state is damaged") from None
     if not isinstance(data, dict) or data.get("version") != STATE_VERSION:
@@ -178,15 +184,10 @@ class StateFile:
 
     def load(self) -> FloatState | None:
         """The state, None when there is none yet; StateError when it is damaged."""
-        try:
-            with self.path.open("rb") as f:
-                raw = f.read(MAX_STATE_BYTES + 1)
-        except FileNotFoundError:
+        if not self.path.exists() and not self.path.is_symlink():
             return None
-        except OSError as exc:
-            raise StateError(f"{self.path}: cannot read: {exc.strerror or exc}") from None
-        if len(raw) > MAX_STATE_BYTES:
-            raise StateError(f"{self.path}: over {MAX_STATE_BYTES} bytes: not a state file")
+        # Read as the spool reads: a FIFO there must not hang the start for ever.
+        raw = read_capped(self.path, MAX_STATE_BYTES, "a state file", StateError, True)
         return decode(raw, str(self.path))
 
     def save(self, state: FloatState) -> None:

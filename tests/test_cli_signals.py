@@ -58,13 +58,15 @@ def test_stop_is_clean(tmp_path: Path, sig: int, code: int, word: str) -> None:
 
 
 def test_a_stop_signal_as_the_loop_starts_still_stops_the_run(
-    capsys: pytest.CaptureFixture[str],
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """SIGTERM in the moment the event loop starts, before its own handlers: raised
     there, it could be swallowed by the loop (1 run in 8 at 0.23 s once kept running)."""
     import asyncio
 
     from seabotd import cli
+
+    monkeypatch.setattr(cli, "_deferring", [True])  # as `_main` sets it around `run`
 
     async def forever() -> None:
         await asyncio.sleep(3600.0)
@@ -101,3 +103,22 @@ def test_the_entry_point_imports_the_command_line_under_its_own_handlers() -> No
         )
         assert out.returncode == status, out.stderr
         assert out.stderr.strip() == f"seabotd: {word}", out.stderr
+
+
+def test_a_stop_signal_while_the_daemon_is_set_up_stops_it_before_it_runs(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Deferred while the daemon is set up (config, mission checks, imports): acted on
+    before the loop starts; the mission never begins."""
+    from seabotd import cli
+
+    ran: list[bool] = []
+
+    async def mission() -> None:
+        ran.append(True)
+
+    monkeypatch.setattr(cli, "_deferring", [True])
+    cli._raise_terminated(signal.SIGHUP, None)
+    code, result = cli._execute(None, mission)
+    assert (code, result, ran) == (129, None, [])
+    assert capsys.readouterr().err.strip() == "seabotd: hung up"

@@ -125,3 +125,31 @@ def test_an_abort_is_kept_for_the_mission_it_ended_and_only_for_it(tmp_path: Pat
     fresh = StateKeeper(file, resumed.state, datetime.now, None)
     fresh.begin("def", 'version = 1\nstart = "now"\n', start)
     assert fresh.state.aborted == "" and fresh.resume_aborted() == ""
+
+
+def test_nan_and_infinity_are_not_json_numbers_in_a_state() -> None:
+    """A NaN written as a number once let `surface_pa = Infinity` through its range
+    check (the state itself writes null for a number it does not know)."""
+    for word in ("Infinity", "-Infinity", "NaN"):
+        with pytest.raises(StateError, match="not JSON"):
+            decode(b'{"version": 1, "surface_pa": ' + word.encode() + b"}", "s")
+    assert math.isnan(decode(b'{"version": 1, "surface_pa": null}', "s").surface_pa)
+
+
+def test_a_fifo_as_the_state_file_is_refused_without_waiting(tmp_path: Path) -> None:
+    import os
+    import threading
+
+    os.mkfifo(tmp_path / "state.json")
+    failures: list[str] = []
+
+    def load() -> None:
+        with pytest.raises(StateError) as info:
+            StateFile(tmp_path).load()
+        failures.append(str(info.value))
+
+    reader = threading.Thread(target=load, daemon=True)
+    reader.start()
+    reader.join(timeout=10.0)
+    assert not reader.is_alive(), "loading the state blocked on a FIFO"
+    assert failures and "not a regular file" in failures[0]

@@ -103,6 +103,9 @@ REQUIRED_SILENT = frozenset({"power"})
 KELVIN = 273.15
 WARN_QUIET_S = 30.0
 """A warning is logged as over once it has not held for this long."""
+NEAR_FULL_SCALE_M = 3.0
+"""A trusted reading this close to the sensor's full scale, then readings over range:
+the float sank past the full scale (it sinks at most about 1 m/s)."""
 JUMP_SPEED_M_S = 0.05
 """How much faster than estimated the float may have moved while its readings were
 invalid (a jump is judged against that)."""
@@ -125,6 +128,9 @@ class SafetyContext:
     jump_noise_pa: float = 300.0
     max_rate_pa_s: float = 5000.0
     """The pressure sensor's plausibility bounds (`[pressure_sensor]`)."""
+    full_scale_pa: float = math.inf
+    """The pressure sensor's full scale: readings over range right after a trusted one
+    near it say the float sank past it."""
     rho_g: float = 1025.0 * 9.81
     """Water density times gravity (Pa per metre)."""
     arbiter: Arbiter | None = None
@@ -179,8 +185,8 @@ class _Watch:
         """(time, Pa) of the last valid pressure sample."""
         self.gap = False
         self.jumped = False
-        self.deep_when_valid = False
-        """The last trustworthy reading (a valid estimate or sample) said the float was deep."""
+        self.last_trusted_pa = math.nan
+        """The last trustworthy pressure reading (a valid sample, not after a jump)."""
 
     def take(
         self, m: InternalSample | BatteryState | DeviceHealth | GnssFix | PressureSample
@@ -292,23 +298,23 @@ class _Watch:
             if sample is not None and sample.valid and not self.jumped
             else math.nan
         )
-        if believed is not None or math.isfinite(trusted_pa):
-            self.deep_when_valid = (believed is not None and believed > DEEP_M) or (
-                trusted_pa > SURFACE_MAX_PA
-            )
+        if math.isfinite(trusted_pa):
+            self.last_trusted_pa = trusted_pa
         bound = (
             (sample.pressure_pa - SURFACE_MAX_PA) / ctx.rho_g
             if sample is not None and sample.valid and math.isfinite(sample.pressure_pa)
             else None
         )
         # Deep, whatever the surface reference: a valid estimate, readings over range
-        # for a while (at once when the last trustworthy reading was deep: the float
-        # sank past the sensor's full scale), or a trustworthy absolute pressure no
-        # weather gives at the surface.
+        # for a while (at once when the last trustworthy reading was within
+        # `NEAR_FULL_SCALE_M` of the sensor's full scale: the float sank past it; a
+        # garbage reading over range elsewhere is not evidence), or a trustworthy
+        # absolute pressure no weather gives at the surface.
+        near_full_scale = self.last_trusted_pa > ctx.full_scale_pa - NEAR_FULL_SCALE_M * ctx.rho_g
         deep = (
             (believed is not None and believed > DEEP_M)
             or now - self.in_range_since > limits.max_over_range_s
-            or (over_range and self.deep_when_valid)
+            or (over_range and near_full_scale)
             or trusted_pa > SURFACE_MAX_PA
         )
         up = surfacing.update(now, commanded_out, piston_out, deep)

@@ -206,6 +206,17 @@ def test_pressure_lost_as_the_ascent_begins_gives_no_stale_valid_depth(
     assert run.truth[-1]["depth_m"] < 0.05
 
 
+def test_garbage_over_range_on_the_ascent_is_no_evidence_of_depth(simulate: Simulate) -> None:
+    """Garbage from the last second of the stop, for good: a garbage reading over the
+    sensor's range, far from its full scale, once counted as 'deep at once' and gave a
+    false 'too heavy' emergency to a float at the surface."""
+    run = simulate(faults(fault("pressure", "garbage", 299.0)), SHORT)
+    assert run.code == 0, run.stderr
+    assert run.emergency_at() is None
+    assert run.truth[-1]["depth_m"] < 0.05
+    check_common(run, 2.0)
+
+
 @pytest.mark.parametrize("bias_pa", [20_000.0, -20_000.0])
 def test_readings_that_jump_are_no_longer_believed(simulate: Simulate, bias_pa: float) -> None:
     """A sensor that jumps by 2 m at a stop (a bias, readings otherwise plausible): the
