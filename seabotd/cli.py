@@ -533,11 +533,12 @@ def _execute(
     factory: Callable[[], asyncio.AbstractEventLoop] | None, main: Callable[[], Any]
 ) -> tuple[int, Any]:
     stopped: list[int] = []
-    if _deferred:  # it came while the daemon was being set up: nothing runs yet
-        return _deferred_stop(), None
+    _deferred.clear()
+    _deferring[0] = True
     try:
         with asyncio.Runner(loop_factory=factory) as runner:
             result = runner.run(_stoppable(main, stopped))
+        _deferring[0] = False
         if _deferred:  # it came while the loop shut down, the work done and closed
             return _deferred_stop(), result
         return EXIT_OK, result
@@ -551,6 +552,8 @@ def _execute(
         if err is None:
             raise
         return _fail(str(err), EXIT_FAILED), None
+    finally:
+        _deferring[0] = False
 
 
 def _run_hardware(
@@ -622,12 +625,27 @@ class _Terminated(BaseException):
 
 
 _deferring = [False]
-"""The daemon is being set up, runs, or winds down (`run`): a stop signal is not raised
-then but deferred. Raised, it could land in a loop callback (which swallows it), or in
-an import (which may swallow or rewrap it), and the daemon would not stop."""
+"""A stop signal is not raised now but deferred: while the daemon's modules are
+imported (an import may swallow or rewrap what is raised in it) and while `_execute`'s
+loop runs (a loop swallows what its callbacks raise), the daemon would not stop."""
 _deferred: list[int] = []
-"""Stop signals deferred: acted on by `_execute` before its loop starts, by `_stoppable`
-once it has its own handlers, or once the daemon is done."""
+"""Stop signals deferred: acted on by `_signals_held`'s end, by `_stoppable` once it has
+its own handlers, or once the loop is done."""
+
+
+@contextmanager
+def _signals_held() -> Iterator[None]:
+    """Stop signals held inside, then raised (`_Terminated`) if one came."""
+    _deferred.clear()
+    _deferring[0] = True
+    try:
+        yield
+    finally:
+        _deferring[0] = False
+    if _deferred:
+        signum = _deferred[0]
+        _deferred.clear()
+        raise _Terminated(signum)
 
 
 def _raise_terminated(signum: int, frame: FrameType | None) -> None:
@@ -718,19 +736,30 @@ def _main(argv: Sequence[str] | None) -> int:
         print("seabotd: error: mission what? (seabotd mission check|import)", file=sys.stderr)
         return EXIT_USAGE
     args = build_parser().parse_args(argv)
-    logging.basicConfig(
+    console = logging.StreamHandler()
+    console.addFilter(quiet_foxglove)
+    logging.basicConfig(  # a no-op where logging is set up already (a test's runner)
         level=logging.DEBUG if args.verbose else logging.WARNING,
         format="%(levelname)s %(name)s: %(message)s",
+        handlers=[console],
     )
-    for handler in logging.getLogger().handlers:
-        handler.addFilter(quiet_foxglove)
-    _deferred.clear()
-    _deferring[0] = True
-    try:
-        code = run(args)
-    finally:
-        _deferring[0] = False
-    return _deferred_stop() if _deferred else code
+    with _signals_held():
+        _preload()
+    return run(args)
+
+
+def _preload() -> None:
+    """Import the daemon's modules at once, with stop signals held (`_signals_held`):
+    imported later, inside `run`, a signal could land in an import, which may swallow
+    or rewrap it."""
+    import seabotd.daemon
+    import seabotd.hardware
+    import seabotd.keys
+    import seabotd.logfiles
+    import seabotd.mission.spool
+    import seabotd.net.link
+    import seabotd.notify
+    import seabotd.sim.hardware  # noqa: F401
 
 
 def quiet_foxglove(record: logging.LogRecord) -> bool:

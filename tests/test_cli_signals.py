@@ -58,15 +58,13 @@ def test_stop_is_clean(tmp_path: Path, sig: int, code: int, word: str) -> None:
 
 
 def test_a_stop_signal_as_the_loop_starts_still_stops_the_run(
-    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+    capsys: pytest.CaptureFixture[str],
 ) -> None:
     """SIGTERM in the moment the event loop starts, before its own handlers: raised
     there, it could be swallowed by the loop (1 run in 8 at 0.23 s once kept running)."""
     import asyncio
 
     from seabotd import cli
-
-    monkeypatch.setattr(cli, "_deferring", [True])  # as `_main` sets it around `run`
 
     async def forever() -> None:
         await asyncio.sleep(3600.0)
@@ -105,20 +103,14 @@ def test_the_entry_point_imports_the_command_line_under_its_own_handlers() -> No
         assert out.stderr.strip() == f"seabotd: {word}", out.stderr
 
 
-def test_a_stop_signal_while_the_daemon_is_set_up_stops_it_before_it_runs(
-    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """Deferred while the daemon is set up (config, mission checks, imports): acted on
-    before the loop starts; the mission never begins."""
+def test_a_stop_signal_while_the_modules_load_is_held_then_raised() -> None:
+    """Raised inside an import, a signal could be swallowed or rewrapped (a traceback
+    once: RuntimeError: Error calling __set_name__); held, it is raised after it."""
     from seabotd import cli
 
-    ran: list[bool] = []
-
-    async def mission() -> None:
-        ran.append(True)
-
-    monkeypatch.setattr(cli, "_deferring", [True])
-    cli._raise_terminated(signal.SIGHUP, None)
-    code, result = cli._execute(None, mission)
-    assert (code, result, ran) == (129, None, [])
-    assert capsys.readouterr().err.strip() == "seabotd: hung up"
+    with pytest.raises(cli._Terminated) as info, cli._signals_held():
+        cli._raise_terminated(signal.SIGHUP, None)  # as the signal would, now
+        import seabotd.daemon  # noqa: F401  (what the hold is for)
+    assert info.value.signum == signal.SIGHUP
+    with pytest.raises(cli._Terminated):  # outside, raised at once again
+        cli._raise_terminated(signal.SIGTERM, None)
