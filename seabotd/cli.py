@@ -43,6 +43,7 @@ from pydantic import ValidationError
 
 from seabotd.clock import VirtualTimeLoop
 from seabotd.config import Config, format_validation_error, load_config
+from seabotd.entry import STOPPED_HOW
 from seabotd.errors import ConfigError, SeabotError
 from seabotd.hardware import hardware_devices
 from seabotd.mission.accept import accept_mission
@@ -499,10 +500,9 @@ def _failed(result: RunResult | None, code: int) -> int:
     return EXIT_FAILED if code == EXIT_OK else code
 
 
-STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
+STOP_SIGNALS = tuple(STOPPED_HOW)
 """Signals that stop the daemon as cleanly as Ctrl-C: SIGTERM (how systemd stops the
 service) and SIGHUP (the ssh session that started it dropped); exit 128 + the signal."""
-_STOPPED_HOW: dict[int, str] = {signal.SIGTERM: "terminated", signal.SIGHUP: "hung up"}
 
 
 async def _stoppable(main: Callable[[], Any], stopped: list[int]) -> Any:
@@ -543,7 +543,7 @@ def _execute(
             return _deferred_stop(), result
         return EXIT_OK, result
     except (KeyboardInterrupt, asyncio.CancelledError):
-        how = _STOPPED_HOW.get(stopped[0], "terminated") if stopped else "interrupted"
+        how = STOPPED_HOW.get(stopped[0], "terminated") if stopped else "interrupted"
         print(f"seabotd: {how}; piston sent out, log closed", file=sys.stderr)
         return (128 + stopped[0] if stopped else EXIT_INTERRUPTED), None
     except BaseException as exc:
@@ -659,7 +659,7 @@ def _deferred_stop() -> int:
     """Say which deferred signal stopped the daemon; its exit status."""
     signum = _deferred[0]
     _deferred.clear()
-    print(f"seabotd: {_STOPPED_HOW.get(signum, 'terminated')}", file=sys.stderr)
+    print(f"seabotd: {STOPPED_HOW.get(signum, 'terminated')}", file=sys.stderr)
     return 128 + signum
 
 
@@ -686,7 +686,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("seabotd: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except _Terminated as stop:
-        print(f"seabotd: {_STOPPED_HOW.get(stop.signum, 'terminated')}", file=sys.stderr)
+        print(f"seabotd: {STOPPED_HOW.get(stop.signum, 'terminated')}", file=sys.stderr)
         return 128 + stop.signum
     except BrokenPipeError:
         # The reader went away (`seabotd probe --json | head`): nothing left to say to it.

@@ -8,7 +8,9 @@ import signal
 import sys
 from types import FrameType
 
-_HOW: dict[int, str] = {signal.SIGTERM: "terminated", signal.SIGHUP: "hung up"}
+STOPPED_HOW: dict[int, str] = {signal.SIGTERM: "terminated", signal.SIGHUP: "hung up"}
+"""The signals that stop seabotd as cleanly as Ctrl-C, and the word each is reported
+with (exit 128 + the signal); `seabotd.cli` uses the same."""
 
 
 def main() -> int:
@@ -21,7 +23,7 @@ def main() -> int:
     def hold(signum: int, frame: FrameType | None) -> None:
         held.append(signum)
 
-    previous = {signum: signal.signal(signum, hold) for signum in _HOW}
+    previous = {signum: signal.signal(signum, hold) for signum in STOPPED_HOW}
     try:
         from seabotd.cli import main as cli_main
     except KeyboardInterrupt:
@@ -31,6 +33,6 @@ def main() -> int:
         for signum, handler in previous.items():
             signal.signal(signum, signal.SIG_DFL if handler is None else handler)
     if held:
-        print(f"seabotd: {_HOW[held[0]]}", file=sys.stderr)
+        print(f"seabotd: {STOPPED_HOW[held[0]]}", file=sys.stderr)
         return 128 + held[0]
     return cli_main()

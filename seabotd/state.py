@@ -47,6 +47,10 @@ STATE_FILE = "state.json"
 MAX_STATE_BYTES = 4 * 1024 * 1024
 
 
+SURFACE_MIN_PA = 50_000.0
+"""The lowest surface pressure a state may carry (a lake at 5 500 m of altitude)."""
+
+
 class StateError(SeabotError):
     """The state file cannot be read or written."""
 
@@ -155,10 +159,6 @@ def decode(raw: bytes, source: str) -> FloatState:
             f"({SURFACE_MIN_PA:g}..{SURFACE_MAX_PA:g} Pa): the state is damaged"
         )
     return FloatState(**kwargs)
-
-
-SURFACE_MIN_PA = 50_000.0
-"""The lowest surface pressure a state may carry (a lake at 5 500 m of altitude)."""
 
 
 class StateFile:
