@@ -63,6 +63,9 @@ EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 1
 SPEED_MIN, SPEED_MAX = 0.01, 10_000.0
 """The factors of real time `--speed` accepts (beyond, use `--speed max`)."""
 
+MIN_TIMED_WALL_S = 0.05
+"""A run shorter than this in wall time gets no speed-up figure (it would be noise)."""
+
 MIN_FREE_BYTES = 16 * 1024 * 1024
 """A run is refused when the log directory's filesystem has less free space (16 MiB)."""
 
@@ -359,10 +362,12 @@ def run(args: argparse.Namespace) -> int:
             print("no stop table: the mission never dived")  # its cause is printed below
         elif result.summary is not None:
             print(format_summary(result.summary))
-        print(
-            f"simulated {result.sim_time_s:.0f} s in {result.wall_time_s:.1f} s "
-            f"({result.sim_time_s / max(result.wall_time_s, 1e-9):.0f}x real time)"
+        speed = (
+            f" ({result.sim_time_s / result.wall_time_s:.0f}x real time)"
+            if result.wall_time_s >= MIN_TIMED_WALL_S
+            else ""  # too short to time: no absurd ratio
         )
+        print(f"simulated {result.sim_time_s:.0f} s in {result.wall_time_s:.1f} s{speed}")
     return _failed(result, code)
 
 

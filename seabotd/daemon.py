@@ -29,7 +29,7 @@ from seabotd.drivers.bsd89 import full_scale_pa, run_pressure_sensor
 from seabotd.drivers.gnss import run_gnss
 from seabotd.drivers.i2c import HealthReporter, init_until_ready
 from seabotd.drivers.icm20948 import run_imu
-from seabotd.drivers.piston import KEEP_REFERENCE, run_piston
+from seabotd.drivers.piston import KEEP_REFERENCE, PistonNotReady, run_piston
 from seabotd.drivers.power import led_pattern, run_power
 from seabotd.drivers.serial import ByteStream
 from seabotd.drivers.spi import SpiDevice
@@ -581,6 +581,30 @@ async def run_daemon(
             outcome[0] = f"{status.reason} (after the mission's end)"
         raise _MissionOver
 
+    not_ready: list[str] = []
+
+    async def piston_task() -> None:
+        try:
+            await run_piston(
+                bus,
+                i2c,
+                cfg.piston,
+                cfg.float.piston_tick_volume_m3,
+                stroke_ticks=cfg.float.piston_stroke_ticks,
+                resume_ticks=(
+                    keeper.resume_ticks()
+                    if keeper is not None and keeper.resume_ticks() is not None
+                    else piston_ticks
+                ),
+            )
+        except PistonNotReady as exc:
+            # The float cannot be driven: a device problem, as a failed preflight is
+            # (its reset drives the piston out, so the float is up or on its way).
+            not_ready.append(f"refusing to dive: {exc}")
+            _log.error("%s", not_ready[0])
+            notifier.status(not_ready[0])
+            raise _MissionOver from None
+
     notifier.ready(f"running mission: {len(mission.waypoint)} waypoints")
     try:
         async with asyncio.TaskGroup() as tg:
@@ -590,21 +614,7 @@ async def run_daemon(
             if report is not None:
                 tg.create_task(_feed_report(bus, report, cfg), name="report")
             tg.create_task(run_pressure_sensor(bus, i2c, cfg.pressure_sensor), name="pressure")
-            tg.create_task(
-                run_piston(
-                    bus,
-                    i2c,
-                    cfg.piston,
-                    cfg.float.piston_tick_volume_m3,
-                    stroke_ticks=cfg.float.piston_stroke_ticks,
-                    resume_ticks=(
-                        keeper.resume_ticks()
-                        if keeper is not None and keeper.resume_ticks() is not None
-                        else piston_ticks
-                    ),
-                ),
-                name="piston",
-            )
+            tg.create_task(piston_task(), name="piston")
             tg.create_task(
                 run_internal_sensor(bus, i2c, cfg.internal_sensor), name="internal_sensor"
             )
@@ -673,6 +683,15 @@ async def run_daemon(
             notifier.stopping()
         if recorder is not None and not recorder.closed:
             recorder.close()
+    if not_ready:
+        return RunResult(
+            mcap_path=log_path if recorder is not None else None,
+            summary=None,
+            sim_time_s=loop.time() - t0,
+            wall_time_s=time.perf_counter() - wall0,
+            failure=not_ready[0],
+            failure_is_preflight=True,
+        )
     return RunResult(
         mcap_path=log_path if recorder is not None else None,
         summary=report.summary() if report is not None else None,

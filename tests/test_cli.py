@@ -212,7 +212,9 @@ def test_an_endless_mission_file_is_refused_on_one_line(
 # -- the log directory, checked before the run ---------------------------------------------
 
 
-def fake_daemon(monkeypatch: pytest.MonkeyPatch, failure: str | None = None) -> list[Any]:
+def fake_daemon(
+    monkeypatch: pytest.MonkeyPatch, failure: str | None = None, wall_s: float = 0.5
+) -> list[Any]:
     """Replace the daemon by one that writes an empty log and returns at once."""
     calls: list[Any] = []
 
@@ -221,7 +223,7 @@ def fake_daemon(monkeypatch: pytest.MonkeyPatch, failure: str | None = None) -> 
         calls.append(log_path)
         if log_path is not None:
             log_path.write_bytes(b"")
-        return RunResult(log_path, None, 400.0, 0.5, failure=failure)
+        return RunResult(log_path, None, 400.0, wall_s, failure=failure)
 
     monkeypatch.setattr(seabotd.daemon, "run_daemon", run_daemon)
     return calls
@@ -465,6 +467,22 @@ def test_a_failed_mission_prints_its_cause_after_the_log_and_exits_1(
     assert lines.index(f"mcap: {mcap}") < summary < len(lines) - 1
     assert lines[-1] == f"seabotd: mission failed: {cause}"
     assert not any("Traceback" in line for line in lines)
+
+
+@pytest.mark.parametrize(
+    ("wall_s", "line"),
+    [(0.5, "simulated 400 s in 0.5 s (800x real time)"), (1e-6, "simulated 400 s in 0.0 s")],
+)
+def test_the_speed_up_is_printed_only_for_a_run_long_enough_to_time(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, wall_s: float, line: str
+) -> None:
+    """A run refused at once (simulated time passes, no wall time) gets no absurd ratio."""
+    fake_daemon(monkeypatch, failure="refusing to dive: piston board did not answer", wall_s=wall_s)
+    mission = write(tmp_path, "m.toml", GOOD)
+    _, lines = run_merged(
+        monkeypatch, ["--sim", "--speed", "max", "--no-log", "--mission", str(mission)]
+    )
+    assert line in lines
 
 
 def test_a_mission_without_failure_exits_0(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

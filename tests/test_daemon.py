@@ -295,6 +295,18 @@ def test_no_dive_without_a_required_device(
     assert result.mcap_path is None and not (tmp_path / "refused.mcap").exists()
 
 
+def test_a_piston_reset_that_never_finishes_refuses_the_dive(run_virtual: RunVirtual) -> None:
+    """The board answers the preflight but is not referenced within `reset_timeout_s`:
+    the float cannot be driven, and the run ends as a device problem (exit 1 with the
+    cause, the float's life in recovery), not as a daemon error."""
+    cfg = Config()
+    cfg = cfg.model_copy(update={"piston": cfg.piston.model_copy(update={"reset_timeout_s": 0.05})})
+    result = run(run_virtual, cfg, SHORT)
+    assert result.failure == "refusing to dive: piston board did not finish its reset within 0.05 s"
+    assert result.failure_is_preflight and result.summary is None
+    assert result.sim_time_s < 1.0
+
+
 def test_a_required_device_late_to_answer_is_waited_for(run_virtual: RunVirtual) -> None:
     fault = FaultConfig(device="piston", kind="off", start_s=0.0, duration_s=5.0)
     cfg = with_sim(Config(), faults=(fault,))

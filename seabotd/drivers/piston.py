@@ -550,9 +550,14 @@ async def _start(
                 if previous is not None and _agrees(*previous, *last):
                     health.up(time_s)
     except TimeoutError:
-        raise DeviceTimeout(
+        raise PistonNotReady(
             f"piston board did not finish its reset within {cfg.reset_timeout_s} s"
         ) from None
+
+
+class PistonNotReady(DeviceTimeout):
+    """The board did not start (version, motor, reset) within `reset_timeout_s`: the
+    float cannot be driven, and the run ends as a failed mission."""
 
 
 async def _safe_state(board: PistonBoard) -> None:
