@@ -378,7 +378,7 @@ class IridiumTask:
         loop_time = asyncio.get_running_loop().time()
         _log.warning("MT %d accepted: %s", mt.counter, type(command).__name__)
         if mission is not None:
-            self.desk.pending.append(mission)
+            await self.desk.queue_upload(mission, f"iridium-{mt.counter}")
             return
         if isinstance(command, SleepUntil):
             self.desk.sleep_until = command.until

@@ -10,6 +10,8 @@ when it has ended to `done/` (its result file with it, saying how it ended), so 
 restart never dives it again (an unfinished one is resumed from the state directory,
 `seabotd.state`).
 A refused one stays where it is, with its answer, and is not read again.
+A mission accepted from Zenoh or Iridium is kept here too (`keep_upload`), as
+`upload-<seq>-<source>.toml`, so that a restart does not lose the queue.
 """
 
 from __future__ import annotations
@@ -19,18 +21,22 @@ import contextlib
 import json
 import logging
 import os
+import re
+import threading
 from pathlib import Path
 from typing import Any
 
 from seabotd.config import MAX_FILE_BYTES, Config, read_toml
 from seabotd.errors import MissionError, SeabotError
 from seabotd.files import read_capped
-from seabotd.mission.model import Mission, parse_mission
+from seabotd.mission.model import Mission, format_mission, parse_mission
 from seabotd.net.link import MissionDesk
 
 _log = logging.getLogger("seabotd.spool")
 SCAN_S = 1.0
 RESULT_SUFFIX = ".result.json"
+UPLOAD_PREFIX = "upload-"
+_UPLOAD = re.compile(r"upload-(\d{6})-")
 
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:
@@ -52,6 +58,8 @@ class Spool:
         self.done_dir = directory / "done"
         self._files: dict[int, Path] = {}
         self._queued: set[str] = set()
+        self._lock = threading.Lock()  # scan and keep_upload run in threads
+        desk.keep = self.keep_upload
 
     def problem(self) -> str | None:
         """Why the spool cannot be used, or None (it is created when missing)."""
@@ -101,8 +109,50 @@ class Spool:
             "duration_s": mission.duration_s,
         }
 
+    def keep_upload(self, mission: Mission, source: str) -> Path:
+        """Keep a mission accepted from Zenoh or Iridium (`source`, as `zenoh-17`) as a
+        spool file, answered accepted, so that a restart queues it again; it then moves
+        to `running/` and `done/` as any spooled mission. The caller queues it. Blocking:
+        a thread."""
+        with self._lock:
+            seq = 1 + max(
+                (
+                    int(m.group(1))
+                    for d in (self.directory, self.running_dir, self.done_dir)
+                    for p in d.glob(UPLOAD_PREFIX + "*.toml")
+                    if (m := _UPLOAD.match(p.name))
+                ),
+                default=0,
+            )
+            name = f"{UPLOAD_PREFIX}{seq:06d}-{source}.toml"
+            path = self.directory / name
+            hidden = self.directory / f".{name}.tmp"  # the scan ignores it until renamed
+            with hidden.open("w") as f:
+                f.write(format_mission(mission))
+                f.flush()
+                os.fsync(f.fileno())
+            _write_json(
+                path.with_name(name + RESULT_SUFFIX),
+                {
+                    "file": name,
+                    "accepted": True,
+                    "waypoints": len(mission.waypoint),
+                    "duration_s": mission.duration_s,
+                    "source": source,
+                },
+            )
+            os.replace(hidden, path)
+            self._queued.add(name)
+            self._files[id(mission)] = path
+        _log.warning("spool: %s kept as %s", source, name)
+        return path
+
     def scan(self) -> None:
         """Answer every new mission file; queue the accepted ones (blocking: a thread)."""
+        with self._lock:
+            self._scan()
+
+    def _scan(self) -> None:
         for path in sorted(self.directory.glob("*.toml")):
             name = path.name
             if name.startswith(".") or name in self._queued:

@@ -159,9 +159,24 @@ class MissionDesk:
     sleep_until: datetime | None = None
     """A sleep through the power board asked by command: taken at the next safe point
     (the surface), instead of the next mission."""
+    keep: Callable[[Mission, str], object] | None = None
+    """Where an uploaded mission is kept across a restart (the spool's `keep_upload`,
+    blocking: call it in a thread), None without a spool."""
 
     def take(self) -> Mission | None:
         return self.pending.pop(0) if self.pending else None
+
+    async def queue_upload(self, mission: Mission, source: str) -> None:
+        """Queue a mission accepted from Zenoh or Iridium, kept in the spool first (when
+        there is one), so that a restart does not lose it."""
+        if self.keep is not None:
+            try:
+                await asyncio.to_thread(self.keep, mission, source)
+            except OSError as exc:
+                _log.error(
+                    "%s: mission not kept in the spool (a restart loses it): %s", source, exc
+                )
+        self.pending.append(mission)
 
 
 def _hidden(data: dict[str, Any]) -> dict[str, Any]:
@@ -453,7 +468,7 @@ class FloatLink:
             sp = self.bus.latest(DepthSetpoint)
             return {"time_s": loop_time, "phase": sp.phase if sp is not None else None}
         if mission is not None:
-            self.desk.pending.append(mission)
+            await self.desk.queue_upload(mission, f"zenoh-{cmd.counter}")
             return {"warnings": warnings, "waypoints": len(mission.waypoint), "queued": True}
         if cmd.command == "set" and cmd.key == "zenoh.rate_hz":
             self.rate_hz = cmd.value

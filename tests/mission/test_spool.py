@@ -107,3 +107,36 @@ def test_a_fifo_or_a_device_in_the_spool_is_refused_and_never_blocks(tmp_path: P
         assert "not a regular file" in result["errors"][0], result
     assert json.loads((spool_dir / "m.toml.result.json").read_text())["accepted"] is True
     assert len(desk.pending) == 1
+
+
+def test_uploads_kept_in_the_spool_keep_their_order_and_run_once(tmp_path: Path) -> None:
+    """Missions from Zenoh or Iridium kept as spool files: after a restart they are queued
+    again in the order they came; once started and ended they are in done/, never again."""
+    import tomllib
+
+    from seabotd.mission.model import parse_mission
+
+    desk = MissionDesk()
+    spool = Spool(tmp_path, Config(), desk)
+    assert spool.problem() is None
+    first = parse_mission(tomllib.loads(GOOD))
+    second = parse_mission(tomllib.loads(GOOD.replace("2.0", "3.0")))
+    asyncio.run(desk.queue_upload(first, "zenoh-1"))
+    asyncio.run(desk.queue_upload(second, "iridium-4"))
+    assert desk.pending == [first, second]
+    names = sorted(p.name for p in tmp_path.glob("upload-*.toml"))
+    assert names == ["upload-000001-zenoh-1.toml", "upload-000002-iridium-4.toml"]
+
+    again = Spool(tmp_path, Config(), MissionDesk())
+    again.scan()
+    assert again.desk.pending == [first, second]
+
+    spool.started(first)
+    spool.ended(first, None)
+    done = json.loads((tmp_path / "done" / (names[0] + ".result.json")).read_text())
+    assert done["ended"] == {"ok": True, "failure": None}
+    restarted = Spool(tmp_path, Config(), MissionDesk())
+    restarted.scan()
+    assert restarted.desk.pending == [second]
+    asyncio.run(restarted.desk.queue_upload(first, "zenoh-2"))  # numbered after done/ too
+    assert (tmp_path / "upload-000003-zenoh-2.toml").exists()

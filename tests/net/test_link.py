@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import json
 from datetime import UTC, datetime
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -13,8 +14,9 @@ from seabotd.bus import Bus
 from seabotd.clock import SimulatedUtcClock
 from seabotd.config import Config
 from seabotd.messages import OperatorCommand
+from seabotd.mission.spool import Spool
 from seabotd.net.commands import make_body, sign
-from seabotd.net.link import MAX_QUEUED_MISSIONS, CounterStore, FloatLink
+from seabotd.net.link import MAX_QUEUED_MISSIONS, CounterStore, FloatLink, MissionDesk
 
 KEY = bytes(range(32))
 MISSION = "version = 1\n[[waypoint]]\ndepth_m = 2.0\nduration_s = 600\n"
@@ -88,3 +90,25 @@ async def test_a_signed_command_is_still_executed() -> None:
     assert data["accepted"] is True and data["counter"] == 5
     msg = sub.get_nowait()
     assert msg is not None and msg.command == "surface" and fl.counters.last == 5
+
+
+async def test_an_uploaded_mission_is_kept_in_the_spool_and_survives_a_restart(
+    tmp_path: Path,
+) -> None:
+    """Queued in memory only, an upload was lost when the float restarted (a crash, the
+    power board's watchdog) before it ran: with a spool it is kept there first."""
+    loop = asyncio.get_running_loop()
+    utc = SimulatedUtcClock(loop.time, datetime(2026, 12, 17, tzinfo=UTC))
+    spool = Spool(tmp_path, Config(), MissionDesk())
+    assert spool.problem() is None
+    fl = FloatLink(Config(), Bus(), utc, KEY, CounterStore(None), spool.desk)
+    assert (await ask(fl, signed(7, "mission", mission=MISSION), upload=True))["accepted"]
+    (kept,) = tmp_path.glob("upload-*.toml")
+    assert kept.name == "upload-000001-zenoh-7.toml"
+    assert json.loads((tmp_path / (kept.name + ".result.json")).read_text())["accepted"]
+    spool.scan()
+    assert len(fl.desk.pending) == 1  # not queued twice
+
+    after_restart = Spool(tmp_path, Config(), MissionDesk())
+    after_restart.scan()
+    assert after_restart.desk.pending == fl.desk.pending
