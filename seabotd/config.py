@@ -15,6 +15,7 @@ import math
 import tomllib
 import types
 import typing
+from collections.abc import Collection
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -801,14 +802,21 @@ class Config(Section):
         return self
 
 
-def format_validation_error(source: str, err: ValidationError) -> str:
-    """One line per problem: `file: key.path: reason`."""
+def format_validation_error(
+    source: str, err: ValidationError, only: Collection[str] | None = None
+) -> str:
+    """One line per problem: `file: key.path: reason` (pydantic's "Value error, " left
+    out: the reason is ours). `only`: the problems of these top-level keys alone."""
     lines = []
     for e in err.errors():
+        if only is not None and (not e["loc"] or e["loc"][0] not in only):
+            continue
         loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
         msg = e["msg"]
         if e["type"] == "extra_forbidden":
             msg = "unknown key"
+        elif e["type"] == "value_error":
+            msg = msg.removeprefix("Value error, ")
         lines.append(f"{source}: {loc}: {msg}")
     return "; ".join(lines)
 

@@ -858,7 +858,10 @@ def parse_mission(data: dict[str, object], source: str = "mission") -> Mission:
     try:
         return Mission.model_validate(data)
     except ValidationError as exc:
-        raise MissionError(format_validation_error(source, exc)) from None
+        # A wrong version makes the rest read against the wrong format: say that alone.
+        bad_version = any(e["loc"][:1] == ("version",) for e in exc.errors())
+        only = ("version",) if bad_version else None
+        raise MissionError(format_validation_error(source, exc, only)) from None
 
 
 def load_mission(path: Path) -> Mission:

@@ -289,7 +289,7 @@ HUGE = 10**12
         (program(wp(1, seafloor=1)), "step.0.seafloor: Input should be a valid boolean"),
         (
             program(wp(1), start="2019-10-10T15:06:00"),
-            "start: Value error, start must be 'now' or an RFC 3339 UTC time "
+            "start: start must be 'now' or an RFC 3339 UTC time "
             "('2019-10-10T15:06:00' has no time zone (write it in UTC, ending in Z))",
         ),
         (

@@ -291,7 +291,7 @@ def test_too_many_waypoints_is_refused_in_one_line() -> None:
         parse_mission({"version": 1, "waypoint": stops(MAX_WAYPOINTS + 1)}, "big.toml")
     message = str(info.value)
     assert message == (
-        f"big.toml: waypoint: Value error, {MAX_WAYPOINTS + 1} waypoints, more than the "
+        f"big.toml: waypoint: {MAX_WAYPOINTS + 1} waypoints, more than the "
         f"limit of {MAX_WAYPOINTS} (docs/mission.md)"
     )
 
@@ -310,7 +310,7 @@ def test_too_many_distinct_legs_is_refused() -> None:
     with pytest.raises(MissionError) as info:
         parse_mission({"version": 1, "waypoint": stops(MAX_LEGS + 1, more)}, "m")
     assert str(info.value) == (
-        f"m: waypoint: Value error, {MAX_LEGS + 1} distinct legs (from depth, to depth, "
+        f"m: waypoint: {MAX_LEGS + 1} distinct legs (from depth, to depth, "
         f"limit velocity), more than the limit of {MAX_LEGS} (docs/mission.md)"
     )
 
@@ -336,7 +336,7 @@ def test_distinct_legs_counts_depth_changes_and_velocities() -> None:
 def test_the_empty_waypoint_list_is_one_line() -> None:
     with pytest.raises(MissionError) as info:
         parse_mission({"version": 1, "waypoint": []}, "m")
-    assert str(info.value) == "m: waypoint: Value error, at least one waypoint is required"
+    assert str(info.value) == "m: waypoint: at least one waypoint is required"
 
 
 def test_an_invalid_waypoint_is_not_also_reported_as_missing() -> None:
@@ -368,7 +368,7 @@ def test_start_bounds_as_toml_datetimes(tmp_path: Path) -> None:
     for year in ("0001", "9999"):
         text = VALID.replace('start = "now"', f"start = {year}-06-01T00:00:00Z")
         _, message = refusal(tmp_path, text)
-        assert f"start: Value error, {year}-06-01T00:00:00+00:00 is not between" in message
+        assert f"start: {year}-06-01T00:00:00+00:00 is not between" in message
 
 
 @pytest.mark.parametrize(
@@ -391,7 +391,7 @@ def test_a_stop_longer_than_30_days_is_refused() -> None:
     with pytest.raises(MissionError) as info:
         parse_mission(long, "m")
     assert str(info.value) == (
-        "m: waypoint.0.duration_s: Value error, 2592001 s is longer than 30 days "
+        "m: waypoint.0.duration_s: 2592001 s is longer than 30 days "
         "(2592000 s), the longest stop"
     )
 
@@ -542,3 +542,11 @@ def test_a_surface_wait_is_version_2_and_says_what_it_waits_for() -> None:
     )
     assert check_mission(far.model_copy(update={"waypoint": (far.waypoint[1],)}), cfg).ok
     assert not check_mission(far, cfg).ok
+
+
+def test_a_wrong_version_is_the_only_problem_named() -> None:
+    """`version = 2.0` with version-2 steps: the steps are not also said to need version 2,
+    nor the waypoints to be missing (they read against the wrong format)."""
+    with pytest.raises(MissionError) as info:
+        parse_mission({"version": 2.0, "step": [{"depth_m": 2.0, "duration_s": 400}]}, "m")
+    assert str(info.value) == "m: version: must be the integer 1 or 2, not 2.0"
