@@ -424,15 +424,17 @@ class FloatLink:
             return await self._command(fid, payload, upload)
 
     async def _command(self, fid: str, payload: bytes, upload: bool) -> bytes:
+        # Until the envelope is read and verified, the command is named by where it came.
+        what = "mission" if upload else "command"
         try:
             cmd = verify(payload, self.key, fid, self.counters.last)
+            what = cmd.command
             if upload != (cmd.command == "mission"):
                 where = "mission/put" if cmd.command == "mission" else "command"
                 raise CommandRefused(f"{cmd.command!r} goes to {self.prefix}/{where}", cmd.counter)
             detail = await self._execute(cmd)
         except CommandRefused as refused:
             _log.warning("command refused: %s", refused.reason)
-            what = "mission" if upload else "command"
             return answer(fid, what, False, refused.reason, refused.counter)
         return answer(fid, cmd.command, True, "", cmd.counter, **detail)
 

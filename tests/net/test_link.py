@@ -112,3 +112,14 @@ async def test_an_uploaded_mission_is_kept_in_the_spool_and_survives_a_restart(
     after_restart = Spool(tmp_path, Config(), MissionDesk())
     after_restart.scan()
     assert after_restart.desk.pending == fl.desk.pending
+
+
+async def test_a_refusal_names_the_command_it_read() -> None:
+    """A verified command sent to the wrong key is refused under its own name; an
+    unreadable payload is named by the key it came on."""
+    fl = link()
+    misrouted = await ask(fl, signed(1, "surface"), upload=True)
+    assert misrouted["accepted"] is False and misrouted["command"] == "surface"
+    assert misrouted["counter"] == 1 and "goes to" in misrouted["reason"]
+    assert (await ask(fl, b"garbage", upload=True))["command"] == "mission"
+    assert (await ask(fl, b"garbage"))["command"] == "command"
