@@ -225,13 +225,14 @@ def energy_need(cfg: Config, end_s: float) -> Callable[[float], float]:
 
 
 async def _gnss(bus: Bus, cfg: Config, open_gnss: Callable[[], Awaitable[ByteStream]]) -> None:
-    """The GNSS task on the receiver's stream, opened (and reopened after a failure)
-    every `GNSS_REOPEN_S`: no fix is needed to dive."""
+    """The GNSS task on the receiver's stream, opened (and reopened after a failure: a
+    port at end of stream or in error, which `run_gnss` returns on) every
+    `GNSS_REOPEN_S` until it opens: no fix is needed to dive."""
     health = HealthReporter(bus, "gnss", _gnss_log)
     while True:
         stream = await init_until_ready(open_gnss, health, retry_s=GNSS_REOPEN_S, prefix="")
         try:
-            await run_gnss(bus, stream, cfg.gnss)
+            await run_gnss(bus, stream, cfg.gnss, health)
         finally:
             await stream.close()
 

@@ -23,20 +23,24 @@ RETRY_S = 1.0
 _log = logging.getLogger("seabotd.gnss")
 
 
-async def run_gnss(bus: Bus, stream: ByteStream, cfg: GnssConfig) -> None:
+async def run_gnss(
+    bus: Bus, stream: ByteStream, cfg: GnssConfig, health: HealthReporter | None = None
+) -> None:
     """Read the receiver forever and publish one `GnssFix` per epoch.
 
     Health (`DeviceHealth(device="gnss")`, on change only) goes down when no valid
     sentence arrived for `cfg.timeout_s` (silence, or only garbage), at end of stream and
     on a `DeviceError`, and back up with the next valid sentence. After end of stream or
-    an error it waits `RETRY_S` and reads again. An epoch still waiting for its second
-    sentence when the receiver falls silent is published then. A fix's `time_s` is the
-    loop time at which the first sentence of its epoch was received.
+    an error it waits `RETRY_S` and returns: a port that failed once (a USB receiver
+    unplugged) stays at end of stream, and the caller reopens it. `health`: the caller's
+    reporter, kept across reopenings (a new one otherwise). An epoch still waiting for
+    its second sentence when the receiver falls silent is published then. A fix's
+    `time_s` is the loop time at which the first sentence of its epoch was received.
     """
     loop = asyncio.get_running_loop()
     reader = NmeaReader()
     assembler = FixAssembler()
-    health = HealthReporter(bus, "gnss", _log)
+    health = HealthReporter(bus, "gnss", _log) if health is None else health
     deadline = loop.time() + cfg.timeout_s  # no valid sentence by then: down
     while True:
         try:
@@ -51,13 +55,11 @@ async def run_gnss(bus: Bus, stream: ByteStream, cfg: GnssConfig) -> None:
             continue
         except (DeviceError, OSError) as exc:
             await _lost(bus, assembler, health, loop.time(), str(exc) or type(exc).__name__)
-            deadline = loop.time() + cfg.timeout_s
-            continue
+            return
         now = loop.time()
         if not data:
             await _lost(bus, assembler, health, now, "end of stream")
-            deadline = loop.time() + cfg.timeout_s
-            continue
+            return
         sentences = reader.feed(data)
         if sentences:
             health.up(now)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import os
 import random
@@ -15,10 +16,12 @@ from pathlib import Path
 import pytest
 
 from seabotd.bus import Bus
-from seabotd.config import GnssConfig
+from seabotd.config import Config, GnssConfig
+from seabotd.daemon import _gnss
 from seabotd.drivers.gnss import run_gnss
 from seabotd.drivers.serial import ByteStream, open_serial
 from seabotd.errors import DeviceIOError
+from seabotd.hardware import serial_opener
 from seabotd.messages import DeviceHealth, GnssFix
 from seabotd.sim.gnss import GnssEmulator, GnssState
 from tests.conftest import RunVirtual
@@ -46,15 +49,25 @@ def run_task(
     duration_s: float,
     make_stream: Callable[[Callable[[], float]], ByteStream],
     cfg: GnssConfig | None = None,
+    reopened: bool = False,
 ) -> Run:
+    """`run_gnss` on the stream for `duration_s`; `reopened`: the daemon's GNSS task,
+    which reopens the port (here: `make_stream` again) when `run_gnss` returns."""
     cfg = cfg or GnssConfig(timeout_s=3.0)
 
     async def main() -> Run:
         loop = asyncio.get_running_loop()
         bus = Bus()
         sub = bus.subscribe(GnssFix, DeviceHealth, maxsize=1_000_000)
+
+        async def opener() -> ByteStream:
+            return make_stream(loop.time)
+
         async with asyncio.TaskGroup() as tg:
-            task = tg.create_task(run_gnss(bus, make_stream(loop.time), cfg))
+            if reopened:
+                task = tg.create_task(_gnss(bus, Config().model_copy(update={"gnss": cfg}), opener))
+            else:
+                task = tg.create_task(run_gnss(bus, make_stream(loop.time), cfg))
             await asyncio.sleep(duration_s)
             task.cancel()
         msgs = sub.drain()
@@ -147,16 +160,22 @@ class Failing:
 
 
 @pytest.mark.parametrize("fail", ["eof", "error"])
-def test_end_of_stream_and_errors_are_retried_every_second(
+def test_end_of_stream_and_errors_reopen_the_port_every_second(
     run_virtual: RunVirtual, fail: str
 ) -> None:
+    """`run_gnss` returns on end of stream or an error (a port that failed stays at end of
+    stream) and the daemon's GNSS task reopens the port; health is one down, one up."""
     streams: list[Failing] = []
 
     def make(now: Callable[[], float]) -> ByteStream:
-        streams.append(Failing(now, fail, 4.5))
+        if not streams:
+            streams.append(Failing(now, fail, 4.5))
         return streams[0]
 
-    run = run_task(run_virtual, 10.5, make)
+    alone = run_task(run_virtual, 10.5, make)
+    assert streams[0].calls == [0.0] and alone.fixes == []  # returned: nothing reads on
+    streams.clear()
+    run = run_task(run_virtual, 10.5, make, reopened=True)
     assert streams[0].calls == [0.0, 1.0, 2.0, 3.0, 4.0]
     assert [(h.healthy, h.time_s) for h in run.health] == [(False, 0.0), (True, 5.0)]
     reason = run.health[0].reason
@@ -207,3 +226,72 @@ async def test_real_capture_through_a_pty_into_run_gnss() -> None:
     assert fixes[0].lat_deg == pytest.approx(47 + 39.71890 / 60, abs=1e-9)
     assert fixes[0].lon_deg == pytest.approx(-(122 + 19.58362 / 60), abs=1e-9)
     assert [h.healthy for h in health] == [True, False]
+
+
+async def test_a_receiver_unplugged_and_plugged_back_is_read_again(tmp_path: Path) -> None:
+    """A USB receiver that goes away (the port at end of stream, EIO) and comes back under
+    the same name: the daemon's GNSS task reopens the port and fixes come again (it once
+    read the dead stream for ever)."""
+    data = QUECTEL.read_bytes()[:20_000]
+    link = tmp_path / "gnss0"
+    bus = Bus()
+    sub = bus.subscribe(GnssFix, DeviceHealth, maxsize=100_000)
+    cfg = Config().model_copy(
+        update={"gnss": GnssConfig(backend="hardware", port=str(link), baud=115200, timeout_s=0.5)}
+    )
+
+    def plug() -> tuple[int, int]:
+        master, slave = os.openpty()
+        tty.setraw(master)
+        os.set_blocking(master, False)
+        with contextlib.suppress(FileNotFoundError):
+            link.unlink()
+        link.symlink_to(os.ttyname(slave))
+        return master, slave
+
+    async def stream(master: int) -> None:
+        """A receiver talks all the time: the capture, again and again."""
+        pos = 0
+        while True:
+            try:
+                pos += os.write(master, data[pos % len(data) : pos % len(data) + 512])
+            except BlockingIOError:
+                await asyncio.sleep(0.002)
+            except OSError:
+                return  # unplugged
+            await asyncio.sleep(0.001)
+
+    seen: list[GnssFix | DeviceHealth] = []
+
+    async def fixes_after(t0: float) -> int:
+        async with asyncio.timeout(15.0):
+            while True:
+                await sub.wait_message(0.05)
+                seen.extend(sub.drain())
+                got = [m for m in seen if isinstance(m, GnssFix) and m.time_s > t0]
+                if got:
+                    return len(got)
+
+    loop = asyncio.get_running_loop()
+    master, slave = plug()
+    task = asyncio.create_task(_gnss(bus, cfg, serial_opener(str(link), 115200, "GNSS")))
+    talk = asyncio.create_task(stream(master))
+    try:
+        assert await fixes_after(0.0)
+        talk.cancel()
+        os.close(master)  # unplugged
+        os.close(slave)
+        await asyncio.sleep(0.2)
+        master, slave = plug()  # back, under the same name
+        t0 = loop.time()
+        talk = asyncio.create_task(stream(master))
+        assert await fixes_after(t0)
+        # Health said once that it was gone and once that it was back.
+        assert [m.healthy for m in seen if isinstance(m, DeviceHealth)] == [True, False, True]
+    finally:
+        for t in (task, talk):
+            t.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await t
+        os.close(master)
+        os.close(slave)
