@@ -508,3 +508,24 @@ def test_the_float_configuration_loads_and_enables_the_links() -> None:
     assert cfg.commands.key_file == "/etc/seabotd/command.key"
     assert cfg.iridium.key_file == "/etc/seabotd/iridium.key"
     assert cfg.commands.counter_file != cfg.iridium.counter_file
+
+
+@pytest.mark.parametrize(
+    ("section", "key", "value"),
+    [
+        ("estimation", "v0_sigma_m3", "1e308"),
+        ("estimation", "gate_sigmas", "1e308"),
+        ("estimation", "depth_noise_m", "1.0"),
+        ("estimation", "acceleration_noise_m_s2", "1e308"),
+        ("estimation", "v0_drift_m3_per_sqrt_s", "1e308"),
+        ("estimation", "chi_sigma_m2", "1e308"),
+        ("control", "deadband_ticks", "1e308"),
+        ("control", "transition_depth_m", "1e308"),
+    ],
+)
+def test_estimation_and_control_values_beyond_reason_are_refused(
+    tmp_path: Path, section: str, key: str, value: str
+) -> None:
+    """They overflowed the EKF (a traceback) or made a stop silently a surface stop."""
+    message = refusal(write(tmp_path, f"[{section}]\n{key} = {value}\n"))
+    assert f"{section}.{key}: Input should be less than or equal to" in message
