@@ -977,7 +977,7 @@ async def run_missions(
     )
     life = _enter(Life(serve=serve), Life(serve=serve).booted(), notifier)
     try:
-        t0 = loop.time()
+        t0, wall0 = loop.time(), time.perf_counter()
         refused = await preflight(cfg, hardware)
         life = _enter(
             life,
@@ -991,7 +991,7 @@ async def run_missions(
                     mcap_path=None,
                     summary=None,
                     sim_time_s=loop.time() - t0,
-                    wall_time_s=0.0,
+                    wall_time_s=time.perf_counter() - wall0,
                     failure=refused,
                     failure_is_preflight=True,
                 )

@@ -98,13 +98,13 @@ def hardware_devices(cfg: Config) -> tuple[str, ...]:
 
 
 def float_hardware(cfg: Config) -> Hardware:
-    """The float's devices. Raises DeviceError when the I2C bus cannot be opened."""
-    from seabotd.drivers.i2c import Smbus2Bus
+    """The float's devices; the I2C bus is opened at its first transfer (`LateI2CBus`)."""
+    from seabotd.drivers.i2c import LateI2CBus
 
     imu, modem = cfg.imu, cfg.modem
     # The default event loop's clock is time.monotonic; UTC is learnt from GNSS fixes.
     return Hardware(
-        i2c=Smbus2Bus(cfg.i2c.device),
+        i2c=LateI2CBus(cfg.i2c.device),
         utc=GnssUtcClock(time.monotonic),
         serial={
             "gnss": serial_opener(cfg.gnss.port, cfg.gnss.baud, "GNSS"),

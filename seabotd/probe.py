@@ -274,12 +274,6 @@ def probe_main(argv: list[str]) -> int:
     except SeabotError as exc:
         print(f"seabotd: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    if not args.sim and not Path(cfg.i2c.device).exists():
-        print(
-            f"seabotd: error: no I2C bus {cfg.i2c.device} here; on a laptop use --sim",
-            file=sys.stderr,
-        )
-        return EXIT_FAILED
     try:
         if args.sim:
             from seabotd.clock import VirtualTimeLoop
@@ -296,6 +290,8 @@ def probe_main(argv: list[str]) -> int:
     except SeabotError as exc:
         print(f"seabotd: error: {exc}", file=sys.stderr)
         return EXIT_FAILED
+    if not args.sim and not Path(cfg.i2c.device).exists():
+        print(f"seabotd: no I2C bus {cfg.i2c.device} here; on a laptop use --sim", file=sys.stderr)
     if args.json:
         out: list[dict[str, Any]] = [asdict(r) for r in rows]
         print(json.dumps(out, indent=2, allow_nan=False))

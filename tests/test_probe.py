@@ -54,6 +54,40 @@ def test_a_gnss_port_that_does_not_exist_is_named(
     assert "FAIL" in out.out
 
 
+@pytest.mark.parametrize("sim", [True, False], ids=["sim-with-a-real-power-board", "hardware"])
+def test_a_missing_i2c_bus_fails_each_device_on_it_and_probes_the_rest(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], sim: bool
+) -> None:
+    """No I2C bus: one row per device, each on that bus failing with why (it was one line
+    for the whole probe, no row, and nothing else checked)."""
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[i2c]\ndevice = "/nonexistent/i2c-9"\n[power]\nbackend = "hardware"\n')
+    args = ["probe", "--json", "--config", str(cfg)]
+    assert main([*args, "--sim"] if sim else args) == 1
+    rows = {r["device"]: r for r in json.loads(capsys.readouterr().out)}
+    assert set(rows) == DEVICES
+    on_the_bus = {"power"} if sim else {d for d in DEVICES if rows[d]["bus"] == "i2c-9"}
+    if not sim:
+        assert on_the_bus == {
+            "pressure",
+            "piston",
+            "internal_sensor",
+            "water_temperature",
+            "power",
+            "thrusters",
+        }
+    for device in on_the_bus:
+        row = rows[device]
+        assert not row["ok"] and not row["found"]
+        where = f"{device} on i2c-9 at {row['address']}: "
+        assert (
+            row["problem"]
+            == where + "cannot open I2C bus '/nonexistent/i2c-9': No such file or directory"
+        )
+    if sim:
+        assert all(r["ok"] for d, r in rows.items() if d != "power"), rows
+
+
 def test_a_bad_config_is_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     cfg = tmp_path / "c.toml"
     cfg.write_text("[power]\nwatchdog_min = 0\n")

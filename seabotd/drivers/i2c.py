@@ -89,6 +89,48 @@ class Smbus2Bus:
         self._smbus.close()
 
 
+I2C_REOPEN_S = 1.0
+"""How often a transfer on a bus that could not be opened tries to open it again."""
+
+
+class LateI2CBus:
+    """The Pi's bus opened at its first transfer, and tried again at most every
+    `I2C_REOPEN_S` while it cannot be (no /dev/i2c-1: the kernel module not loaded yet,
+    a wrong `[i2c] device`): until then every transfer fails with why, so each device on
+    it is reported down by name, bus and address (`probe`, the preflight), not the
+    whole daemon stopped."""
+
+    def __init__(self, device: str) -> None:
+        self._device = device
+        self._bus: Smbus2Bus | None = None
+        self._why = ""
+        self._tried_s = -math.inf
+
+    def _open(self) -> Smbus2Bus:
+        if self._bus is not None:
+            return self._bus
+        now = asyncio.get_running_loop().time()
+        if now - self._tried_s >= I2C_REOPEN_S:
+            self._tried_s = now
+            try:
+                self._bus = Smbus2Bus(self._device)
+                return self._bus
+            except DeviceError as exc:
+                self._why = str(exc)
+        raise DeviceIOError(self._why)
+
+    async def write(self, address: int, register: int, data: bytes = b"") -> None:
+        await self._open().write(address, register, data)
+
+    async def read(self, address: int, register: int, length: int) -> bytes:
+        return await self._open().read(address, register, length)
+
+    def close(self) -> None:
+        if self._bus is not None:
+            self._bus.close()
+            self._bus = None
+
+
 class I2CRouter:
     """One `I2CBus` over several: each address to its own bus (a bench with one real
     sensor on the Pi's bus and the rest of the float emulated)."""

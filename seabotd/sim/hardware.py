@@ -53,9 +53,9 @@ def _i2c(cfg: Config, world: SimWorld, real: tuple[str, ...]) -> I2CBus:
     real_i2c = [d for d in DEVICES if d.bus == "i2c" and d.id in real]
     if not real_i2c:
         return world.i2c
-    from seabotd.drivers.i2c import Smbus2Bus
+    from seabotd.drivers.i2c import LateI2CBus
 
-    bus = Smbus2Bus(cfg.i2c.device)
+    bus = LateI2CBus(cfg.i2c.device)
     routes: dict[int, I2CBus] = {getattr(cfg, d.section).address: bus for d in real_i2c}
     return I2CRouter(routes, world.i2c)
 

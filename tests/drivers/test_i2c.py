@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 
 from seabotd.bus import Bus
-from seabotd.drivers.i2c import HealthReporter, I2CRouter, Smbus2Bus, Ticker
+from seabotd.drivers.i2c import HealthReporter, I2CRouter, LateI2CBus, Smbus2Bus, Ticker
 from seabotd.errors import DeviceIOError
 from seabotd.messages import DeviceHealth
 from tests.conftest import RunVirtual
@@ -150,3 +150,40 @@ def test_the_router_sends_each_address_to_its_bus(run_virtual: RunVirtual) -> No
 
     run_virtual(scenario())
     assert seen == [("real", 0x45), ("sim", 0x77), ("real", 0x45)]
+
+
+def test_a_bus_missing_at_start_fails_each_transfer_then_opens_when_it_appears(
+    run_virtual: RunVirtual, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """No /dev/i2c-1 yet (the module not loaded): each transfer fails with why, the bus
+    is tried again at most every second, and used once it opens."""
+    import smbus2
+
+    opened: list[float] = []
+    present = [False]
+
+    def open_bus(bus: int | str) -> FakeSMBus:
+        opened.append(asyncio.get_running_loop().time())
+        if not present[0]:
+            raise FileNotFoundError(2, "No such file or directory")
+        return FakeSMBus(bus)
+
+    monkeypatch.setattr(smbus2, "SMBus", open_bus)
+
+    async def scenario() -> bytes:
+        bus = LateI2CBus("/dev/i2c-1")
+        for _ in range(3):  # one attempt, then the same reason without trying again
+            with pytest.raises(DeviceIOError, match="cannot open I2C bus '/dev/i2c-1'"):
+                await bus.write(0x77, 0x1E)
+        assert opened == [0.0]
+        present[0] = True
+        await asyncio.sleep(0.5)
+        with pytest.raises(DeviceIOError):
+            await bus.read(0x77, 0x00, 3)
+        await asyncio.sleep(0.5)
+        data = await bus.read(0x77, 0x00, 3)
+        assert opened == [0.0, 1.0]
+        bus.close()
+        return data
+
+    assert run_virtual(scenario()) == b"\x00\x01\x02"
