@@ -20,7 +20,7 @@ from typing import Any
 from seabotd.config import Config, load_config
 from seabotd.devices import DEVICES
 from seabotd.drivers.bme280 import Bme280
-from seabotd.drivers.bsd89 import pressure_backend
+from seabotd.drivers.bsd89 import plausibility_limits, pressure_backend
 from seabotd.drivers.icm20948 import INIT_WAITS_S, Icm20948, attitude_of
 from seabotd.drivers.nmea import FixAssembler, NmeaReader
 from seabotd.drivers.piston import FIRMWARE_VERSION as PISTON_FIRMWARE
@@ -33,6 +33,7 @@ from seabotd.errors import SeabotError
 from seabotd.estimation.attitude import MagnetometerCorrection
 from seabotd.hardware import Hardware, hardware_devices
 from seabotd.immutable import immutable
+from seabotd.messages import GnssFix
 from seabotd.usage import OneLineParser
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
@@ -100,7 +101,7 @@ async def probe_devices(
         return (
             f"{name}, PROM ok",
             f"{reading.pressure_pa:.0f} Pa, {reading.temperature_c:.1f} degC",
-            "",
+            pressure_problem(reading.pressure_pa, reading.over_range, cfg),
         )
 
     async def piston() -> tuple[str, str, str]:
@@ -127,14 +128,14 @@ async def probe_devices(
         return (
             "BME280",
             f"{r.pressure_pa:.0f} Pa, {r.temperature_c:.1f} degC, {r.humidity_pct:.0f} %RH",
-            "",
+            hull_problem(r.pressure_pa, r.humidity_pct, cfg),
         )
 
     async def water() -> tuple[str, str, str]:
         sensor = Tsys01(i2c, cfg.water_temperature)
         await sensor.init()
         r = await sensor.measure()
-        return "TSYS01", f"{r.temperature_c:.2f} degC", ""
+        return "TSYS01", f"{r.temperature_c:.2f} degC", water_problem(r.temperature_c)
 
     async def power() -> tuple[str, str, str]:
         board = PowerBoard(i2c, cfg.power)
@@ -150,7 +151,7 @@ async def probe_devices(
         return (
             f"power board, firmware 0x{version:02x}",
             "packs " + " ".join(f"{v:.2f}" for v in volts) + " V",
-            problem,
+            problem or battery_problem(volts, cfg),
         )
 
     async def thrusters() -> tuple[str, str, str]:
@@ -182,19 +183,40 @@ async def probe_devices(
     async def gnss() -> tuple[str, str, str]:
         stream = await hardware.serial["gnss"]()
         reader, fixes = NmeaReader(), FixAssembler()
+        received = 0
+        half: tuple[str, GnssFix] | None = None  # a half epoch, if nothing better comes
+
+        def row(sentence: str, fix: GnssFix) -> tuple[str, str, str]:
+            where = (
+                f"{fix.lat_deg:.5f}, {fix.lon_deg:.5f}"
+                if fix.fix_quality > 0 and math.isfinite(fix.lat_deg)
+                else "no fix"
+            )
+            return f"NMEA 0183 ({sentence[1:6]})", f"{where}, {fix.satellites} satellites", ""
+
         try:
-            while True:
-                data = await stream.receive()
-                if not data:
-                    raise SeabotError("the port closed")
-                for s in reader.feed(data):
-                    for fix in fixes.add(s, 0.0):
-                        where = (
-                            f"{fix.lat_deg:.5f}, {fix.lon_deg:.5f}"
-                            if fix.fix_quality > 0 and math.isfinite(fix.lat_deg)
-                            else "no fix"
-                        )
-                        return f"NMEA 0183 ({s[1:6]})", f"{where}, {fix.satellites} satellites", ""
+            async with asyncio.timeout(GNSS_LISTEN_S):
+                while True:
+                    data = await stream.receive()
+                    if not data:
+                        raise SeabotError("the port closed")
+                    received += len(data)
+                    for s in reader.feed(data):
+                        for fix in fixes.add(s, 0.0):
+                            if not fixes.waiting:  # a whole epoch (GGA and RMC)
+                                return row(s, fix)
+                            half = half or (s, fix)
+        except TimeoutError:
+            if half is not None:
+                return row(*half)
+            if not received:
+                raise
+            st = reader.statistics()
+            raise SeabotError(
+                f"{received} bytes in {GNSS_LISTEN_S:g} s but no valid NMEA sentence "
+                f"({st.ubx_frames} UBX frames, {st.bad_checksum} bad checksums, "
+                f"{st.garbage_bytes} garbage bytes): wrong baud, or NMEA output off?"
+            ) from None
         finally:
             await stream.close()
 
@@ -231,6 +253,49 @@ async def probe_devices(
         timeout_s, check = checks[spec.id]
         rows.append(await _row(spec.id, bus, address, timeout_s, check))
     return rows
+
+
+WATER_RANGE_C = (-5.0, 45.0)
+"""Natural water, from brine below 0 degC to a warm lagoon: a TSYS01 outside is wrong."""
+
+
+def pressure_problem(pressure_pa: float, over_range: bool, cfg: Config) -> str:
+    """Why a pressure reading is not one the float can use ('' when it is). Pure."""
+    limits = plausibility_limits(cfg.pressure_sensor)
+    if over_range or not limits.min_pa <= pressure_pa <= limits.max_pa:
+        return (
+            f"reading {pressure_pa:.0f} Pa outside the plausible "
+            f"{limits.min_pa:.0f}..{limits.max_pa:.0f} Pa"
+        )
+    return ""
+
+
+def hull_problem(pressure_pa: float, humidity_pct: float, cfg: Config) -> str:
+    """Why the hull's reading would refuse a dive (a leak), as the pre-dive checks do. Pure."""
+    if not humidity_pct <= cfg.safety.max_humidity_pct:
+        return f"humidity {humidity_pct:.0f} %RH above {cfg.safety.max_humidity_pct:g} % (a leak?)"
+    if not pressure_pa <= cfg.safety.max_internal_pressure_pa:
+        return (
+            f"hull pressure {pressure_pa:.0f} Pa above {cfg.safety.max_internal_pressure_pa:.0f}"
+            " Pa (a leak, or not pumped down?)"
+        )
+    return ""
+
+
+def water_problem(temperature_c: float) -> str:
+    """Why a water temperature cannot be true ('' when it can). Pure."""
+    low, high = WATER_RANGE_C
+    if not low <= temperature_c <= high:
+        return f"{temperature_c:.2f} degC is no natural water ({low:g}..{high:g} degC)"
+    return ""
+
+
+def battery_problem(volts: Sequence[float], cfg: Config) -> str:
+    """The packs below `[safety] min_pack_v` ('' when none is). Pure."""
+    low = [f"pack {i} {v:.2f} V" for i, v in enumerate(volts) if not v >= cfg.safety.min_pack_v]
+    if low:
+        return ", ".join(low) + f" below {cfg.safety.min_pack_v:g} V"
+    return ""
 
 
 def format_rows(rows: Sequence[ProbeRow]) -> str:

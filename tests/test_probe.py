@@ -181,3 +181,113 @@ def test_a_real_capture_on_a_pty_reaches_probe_through_the_hardware_backend(
     assert gnss["ok"] and gnss["identity"].startswith("NMEA 0183")
     # the capture's position (Seattle), not the simulated float's start (48.19830, -3.01680)
     assert gnss["reading"].startswith("47.66"), gnss["reading"]
+
+
+@pytest.mark.parametrize(
+    ("device", "fault", "expected"),
+    [
+        (
+            "pressure",
+            {"kind": "wrong", "bias": 600_000.0},
+            "outside the plausible 85000..600000 Pa",
+        ),
+        (
+            "power",
+            {"kind": "drop"},
+            "pack 0 8.41 V, pack 1 8.41 V, pack 2 8.41 V, pack 3 8.41 V below 10 V",
+        ),
+        (
+            "internal_sensor",
+            {"kind": "wrong", "bias": 80.0},
+            "humidity 100 %RH above 70 % (a leak?)",
+        ),
+        (
+            "water_temperature",
+            {"kind": "wrong", "bias": -600.0},
+            "is no natural water (-5..45 degC)",
+        ),
+    ],
+)
+def test_a_device_that_answers_with_a_reading_the_float_cannot_use_fails(
+    run_virtual: RunVirtual, device: str, fault: dict[str, object], expected: str
+) -> None:
+    """Identity right, reading wrong: a sensor beyond its range, flat batteries, a wet
+    hull, an impossible water temperature were all 'ok' (the daemon would refuse or
+    abort the dive on most of them)."""
+    cfg = Config.model_validate({"sim": {"faults": [{"device": device, "start_s": 0.0, **fault}]}})
+    rows = probe_sim(run_virtual, cfg)
+    bad = [r for r in rows if not r.ok]
+    assert [r.device for r in bad] == [device]
+    assert bad[0].found and bad[0].reading
+    assert bad[0].problem.startswith(f"{device} on sim-i2c at "), bad[0].problem
+    assert bad[0].problem.endswith(expected), bad[0].problem
+
+
+class Talker:
+    """A GNSS port that sends `chunks`, one every 0.1 s, then nothing."""
+
+    def __init__(self, chunks: list[bytes]) -> None:
+        self.chunks = chunks
+
+    async def receive(self, max_bytes: int = 4096) -> bytes:
+        await asyncio.sleep(0.1)
+        if self.chunks:
+            return self.chunks.pop(0)
+        await asyncio.Event().wait()
+        return b""
+
+    async def send(self, data: bytes) -> None:
+        pass
+
+    async def close(self) -> None:
+        pass
+
+
+def probe_gnss(run_virtual: RunVirtual, chunks: list[bytes]) -> ProbeRow:
+    cfg = Config()
+
+    async def scenario() -> list[ProbeRow]:
+        hardware, _ = sim_hardware(cfg, None, asyncio.get_running_loop())
+
+        async def talker() -> Talker:
+            return Talker(list(chunks))
+
+        hardware.serial["gnss"] = talker
+        return await probe_devices(cfg, hardware, only={"gnss"})
+
+    (row,) = run_virtual(scenario())
+    return row
+
+
+def nmea(body: str) -> bytes:
+    checksum = 0
+    for c in body.encode():
+        checksum ^= c
+    return f"${body}*{checksum:02X}\r\n".encode()
+
+
+def test_a_receiver_that_talks_without_valid_nmea_is_not_said_silent(
+    run_virtual: RunVirtual,
+) -> None:
+    """Bytes but no sentence (a wrong baud, UBX only): named as such, not 'no answer'."""
+    row = probe_gnss(run_virtual, [bytes(range(256))] * 4 + [b"$GPGGA,1,2*00\r\n"])
+    assert not row.ok and not row.found
+    assert "1039 bytes in 3 s but no valid NMEA sentence" in row.problem, row.problem
+    assert "1 bad checksums" in row.problem and "wrong baud" in row.problem
+
+
+def test_the_gnss_reading_is_a_whole_epoch_not_the_half_one_before_it(
+    run_virtual: RunVirtual,
+) -> None:
+    """Listening began after an epoch's GGA: its RMC alone (no satellites) was given."""
+    rmc = "GNRMC,{t},A,4811.898,N,00301.008,W,0.1,90.0,170626,,,A"
+    gga = "GNGGA,{t},4811.898,N,00301.008,W,1,14,0.9,10.0,M,50.0,M,,"
+    row = probe_gnss(
+        run_virtual,
+        [
+            nmea(rmc.format(t="120000.00")),
+            nmea(gga.format(t="120001.00")) + nmea(rmc.format(t="120001.00")),
+        ],
+    )
+    assert row.ok, row.problem
+    assert row.reading == "48.19830, -3.01680, 14 satellites", row.reading

@@ -343,6 +343,12 @@ class FixAssembler:
     def statistics(self) -> AssemblerStatistics:
         return AssemblerStatistics(self._used, self._parse_errors, self._ignored, self._fixes)
 
+    @property
+    def waiting(self) -> bool:
+        """An epoch has one of its sentences and waits for the other: a fix just given
+        while one waits was a half epoch, flushed by the next epoch's first sentence."""
+        return self._pending is not None
+
     def add(self, sentence: str, time_s: float) -> list[GnssFix]:
         """Take one sentence; return the fixes it completes (zero, one, or rarely two)."""
         try:
