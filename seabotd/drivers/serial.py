@@ -48,6 +48,8 @@ _REASONS = {
     errno.EPERM: "permission denied",
     errno.EBUSY: "device busy",
     errno.EIO: "I/O error",
+    errno.EISDIR: "a directory, not a serial port",
+    errno.ENOTTY: "not a serial port",
 }
 
 
@@ -59,6 +61,8 @@ def _reason(exc: BaseException) -> str:
     text = " ".join(str(exc).split()) or type(exc).__name__
     if "returned no data" in text:
         return "device disconnected (readable but no data)"
+    if "Inappropriate ioctl" in text:  # pyserial wraps termios' ENOTTY in its own text
+        return "not a serial port"
     return text
 
 

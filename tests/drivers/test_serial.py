@@ -7,6 +7,7 @@ import contextlib
 import os
 import tty
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
@@ -99,3 +100,25 @@ async def test_a_hangup_is_a_device_io_error(pty: tuple[int, str]) -> None:
                     pass
     finally:
         await stream.close()
+
+
+@pytest.mark.parametrize(
+    ("port", "why"),
+    [
+        ("dir", "a directory, not a serial port"),
+        ("file", "not a serial port"),
+        ("/dev/null", "not a serial port"),
+    ],
+)
+async def test_a_port_that_is_no_serial_port_is_named_in_a_few_words(
+    tmp_path: Path, port: str, why: str
+) -> None:
+    """It read "[Errno 21] could not open port /tmp: [Errno 21] Is a directory"."""
+    if port == "dir":
+        port = str(tmp_path)
+    elif port == "file":
+        (tmp_path / "f").write_text("x")
+        port = str(tmp_path / "f")
+    with pytest.raises(DeviceIOError) as info:
+        await open_serial(port, 9600)
+    assert str(info.value) == f"GNSS port {port}: {why}"
