@@ -829,7 +829,8 @@ def read_toml(path: Path, error: type[Exception], regular_only: bool = False) ->
     """
     data = read_capped(path, MAX_FILE_BYTES, "a TOML file to read", error, regular_only)
     try:
-        text = data.decode("utf-8")
+        # A byte order mark (some Windows editors write one) is no TOML, but harmless.
+        text = data.decode("utf-8").removeprefix("\ufeff")
     except UnicodeDecodeError:
         raise error(f"{path}: not UTF-8 text") from None
     return loads_toml(text, str(path), error)

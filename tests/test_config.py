@@ -529,3 +529,10 @@ def test_estimation_and_control_values_beyond_reason_are_refused(
     """They overflowed the EKF (a traceback) or made a stop silently a surface stop."""
     message = refusal(write(tmp_path, f"[{section}]\n{key} = {value}\n"))
     assert f"{section}.{key}: Input should be less than or equal to" in message
+
+
+def test_a_file_with_a_byte_order_mark_is_read(tmp_path: Path) -> None:
+    """Some Windows editors begin UTF-8 with a BOM; tomllib refused it at line 1, column 1."""
+    path = tmp_path / "c.toml"
+    path.write_bytes(b"\xef\xbb\xbf[power]\nwatchdog_min = 30\n")
+    assert load_config(path).power.watchdog_min == 30
