@@ -264,7 +264,14 @@ async def run_mission(
                         return REPLACED
                     if aborted:
                         return aborted
-                    return RECALLED if recalled else _missed(plan, reached)
+                    if recalled:
+                        return RECALLED
+                    missed = _missed(plan, reached)
+                    if missed is not None and safety is not None and safety.warnings:
+                        # Why, as far as safety saw it (a sensor that never became
+                        # trustworthy keeps the float at the surface, waiting).
+                        missed += f" (warnings: {safety.warnings})"
+                    return missed
             # Wake on the next waypoint boundary if it comes before the next period.
             boundary = plan.next_boundary_s(elapsed)
             period = PRE_DIVE_POLL_S if held else PERIOD_S

@@ -167,10 +167,16 @@ class SafetyInputs:
     jumped: bool = False
     """Under water the pressure readings, trusted again after invalid ones, came back
     where no float can have gone meanwhile (a sensor offset that appeared)."""
-    silent: tuple[tuple[str, float, float], ...] = ()
-    """(device, silent for s, its limit s) of each device that has said nothing too long."""
-    required_silent: tuple[tuple[str, float, float], ...] = ()
+    silent: tuple[tuple[str, float, float, str], ...] = ()
+    """(device, silent for s, its limit s, why: its driver's last reason for being down,
+    or '') of each device that has said nothing too long."""
+    required_silent: tuple[tuple[str, float, float, str], ...] = ()
     """The same for the devices a dive needs (the power board)."""
+
+
+def _silence(device: str, silent_s: float, limit_s: float, why: str) -> str:
+    said = f"{device} silent for {silent_s:.0f} s (limit {limit_s:g} s)"
+    return f"{said}: {why}" if why else said
 
 
 def _causes(i: SafetyInputs, lim: SafetyLimits) -> list[tuple[str, str]]:
@@ -299,10 +305,10 @@ def _causes(i: SafetyInputs, lim: SafetyLimits) -> list[tuple[str, str]]:
                 "waypoint does not allow landing",
             )
         )
-    for device, silent_s, limit_s in i.required_silent:
-        out.append(("power_silent", f"{device} silent for {silent_s:.0f} s (limit {limit_s:g} s)"))
-    for device, silent_s, limit_s in i.silent:
-        out.append(("sensor_silent", f"{device} silent for {silent_s:.0f} s (limit {limit_s:g} s)"))
+    for device, silent_s, limit_s, why in i.required_silent:
+        out.append(("power_silent", _silence(device, silent_s, limit_s, why)))
+    for device, silent_s, limit_s, why in i.silent:
+        out.append(("sensor_silent", _silence(device, silent_s, limit_s, why)))
     if i.recorder_fault:
         out.append(("disk", f"recorder: {i.recorder_fault}"))
     elif i.free_disk_bytes is not None and i.free_disk_bytes < lim.min_free_disk_bytes:

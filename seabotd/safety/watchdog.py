@@ -187,6 +187,8 @@ class _Watch:
         self.jumped = False
         self.last_trusted_pa = math.nan
         """The last trustworthy pressure reading (a valid sample, not after a jump)."""
+        self.down: dict[str, str] = {}
+        """Device id -> why its driver last said it is down ('' once it is up again)."""
 
     def take(
         self, m: InternalSample | BatteryState | DeviceHealth | GnssFix | PressureSample
@@ -211,14 +213,16 @@ class _Watch:
         elif isinstance(m, GnssFix):
             if m.fix_quality > 0 and math.isfinite(m.lat_deg):
                 self.fixed = True
-        elif m.device == "piston":
-            if m.healthy:
-                self.piston_fault = ""
-            elif not self.piston_fault:
-                self.piston_fault = m.reason or "unhealthy"
-                self.piston_bad_since = m.time_s
-        elif m.device == "recorder":
-            self.recorder_fault = "" if m.healthy else (m.reason or "unhealthy")
+        else:
+            self.down[m.device] = "" if m.healthy else m.reason
+            if m.device == "piston":
+                if m.healthy:
+                    self.piston_fault = ""
+                elif not self.piston_fault:
+                    self.piston_fault = m.reason or "unhealthy"
+                    self.piston_bad_since = m.time_s
+            elif m.device == "recorder":
+                self.recorder_fault = "" if m.healthy else (m.reason or "unhealthy")
 
     def _pressure(self, m: PressureSample) -> None:
         """A valid reading after invalid ones must be one the float could have reached
@@ -244,9 +248,9 @@ class _Watch:
         self.gap = False
         self.trusted = (m.time_s, m.pressure_pa)
 
-    def silent(self, now: float) -> tuple[list[tuple[str, float, float]], ...]:
-        optional: list[tuple[str, float, float]] = []
-        required: list[tuple[str, float, float]] = []
+    def silent(self, now: float) -> tuple[list[tuple[str, float, float, str]], ...]:
+        optional: list[tuple[str, float, float, str]] = []
+        required: list[tuple[str, float, float, str]] = []
         for device, limit in self.context.silence_s.items():
             msg = self.bus.latest(SILENCE_TOPICS[device])
             t = getattr(msg, "time_s", -math.inf)
@@ -256,7 +260,7 @@ class _Watch:
             silent_s = now - max(t, self.started)
             if silent_s > limit:
                 (required if device in REQUIRED_SILENT else optional).append(
-                    (device, silent_s, limit)
+                    (device, silent_s, limit, self.down.get(device, ""))
                 )
         return optional, required
 

@@ -64,6 +64,16 @@ def test_pressure_lost_at_the_surface_never_sinks_the_float(simulate: Simulate) 
     check_common(run, 2.0)
 
 
+def test_a_stop_missed_for_a_sensor_never_trusted_says_why(simulate: Simulate) -> None:
+    """Garbage from the start: the float waits at the surface, and the exit line says the
+    stop was missed while the pressure sensor was down, and why its driver said so."""
+    run = simulate(faults(fault("pressure", "garbage", 0.0)), SHORT)
+    assert max(t["depth_m"] for t in run.truth) < 0.05
+    check_failed(run, "stops never reached: 0 (2 m) (warnings: pressure silent for ")
+    assert ": 89BSD at 0x77: " in run.failure_line, run.failure_line
+    check_common(run, 2.0)
+
+
 def test_pressure_lost_at_the_surface_gives_up_after_the_configured_wait(
     simulate: Simulate,
 ) -> None:

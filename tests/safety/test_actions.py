@@ -63,8 +63,8 @@ FIRES: dict[str, dict[str, Any]] = {
     "surface_wait": {"surface_wait_s": 601.0},
     "energy": {"energy_wh": 40.0, "energy_needed_wh": 41.0},
     "seafloor": {"seafloor_s": 20.0},
-    "power_silent": {"required_silent": (("power", 31.0, 30.0),)},
-    "sensor_silent": {"silent": (("internal_sensor", 3.5, 3.0),)},
+    "power_silent": {"required_silent": (("power", 31.0, 30.0, ""),)},
+    "sensor_silent": {"silent": (("internal_sensor", 3.5, 3.0, "I2C 0x76: NACK"),)},
     "disk": {"free_disk_bytes": 50e6},
     "no_gnss_fix": {"no_fix_s": 901.0},
     "loop_lag": {"loop_lag_s": 1.5},
@@ -153,3 +153,12 @@ def test_since_counts_how_long_a_condition_holds() -> None:
     assert since.update(5.0, False) == 0.0
     assert since.update(6.0, True) == 0.0
     assert math.isclose(since.update(26.0, True), 20.0)
+
+
+def test_a_silent_device_is_said_silent_with_its_drivers_reason() -> None:
+    """A pressure sensor that answers garbage is 'silent' to safety (no valid reading):
+    the cause says why its driver put it down, not only for how long."""
+    (found,) = evaluate(_with(**FIRES["sensor_silent"]), LIMITS)
+    assert found.cause == "internal_sensor silent for 4 s (limit 3 s): I2C 0x76: NACK"
+    (found,) = evaluate(_with(**FIRES["power_silent"]), LIMITS)
+    assert found.cause == "power silent for 31 s (limit 30 s)"
