@@ -31,7 +31,7 @@ import sys
 import tempfile
 import threading
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from importlib import resources
@@ -158,7 +158,8 @@ def _log_path(log_dir: Path, float_id: str, when: datetime) -> Path:
     rotates into ``-0002``...: `seabotd.logfiles`)."""
     from seabotd.logfiles import new_run_path
 
-    log_dir.mkdir(parents=True, exist_ok=True)
+    with suppress(OSError):  # the recorder will say why it cannot start; the run goes on
+        log_dir.mkdir(parents=True, exist_ok=True)
     return new_run_path(log_dir, float_id, when)
 
 
@@ -283,6 +284,17 @@ def run(args: argparse.Namespace) -> int:
     logging_on = not args.no_log and cfg.recorder.enabled
     if logging_on:
         problem = _log_dir_problem(args.log_dir)
+        if problem is not None and (not args.sim or kept.resume is not None):
+            # On the float, or with a mission to take up (the float may be under water),
+            # a log is not worth the float: old logs make room if they may, else the
+            # run goes on unrecorded, the recorder reported down (safety warns).
+            from seabotd.logfiles import enforce_dir_limit
+
+            if enforce_dir_limit(args.log_dir, cfg.recorder.max_dir_bytes):
+                problem = _log_dir_problem(args.log_dir)
+            if problem is not None:
+                print(f"seabotd: warning: {problem}: the log may fail", file=sys.stderr)
+                problem = None
         if problem is not None:
             return _fail(problem, EXIT_USAGE)
     if not args.sim:

@@ -42,6 +42,7 @@ from seabotd.messages import (
     BatteryState,
     DepthEstimate,
     DepthSetpoint,
+    DeviceHealth,
     GnssFix,
     InternalSample,
     NavigationResult,
@@ -104,6 +105,7 @@ MAX_ASCENT_S = 3600.0
 
 
 PREFLIGHT_RETRY_S = 2.0
+RECORDER_DOWN_AFTER_S = 1.0
 
 
 async def preflight(cfg: Config, hardware: Hardware) -> str | None:
@@ -472,10 +474,22 @@ async def run_daemon(
     start_loop = loop.time() + (start - utc.now()).total_seconds()
     report = MissionReport(plan, cfg.float, start_s=start_loop) if simulated else None
     recorder = None
+    no_log = ""  # why the run has no log, when it should have one
     if log_path is not None and cfg.recorder.enabled:
-        recorder = open_recorder(
-            log_path, cfg.float_id, cfg.recorder, utc.utc_ns, durable=not simulated, clock=loop.time
-        )
+        try:
+            recorder = open_recorder(
+                log_path,
+                cfg.float_id,
+                cfg.recorder,
+                utc.utc_ns,
+                durable=not simulated,
+                clock=loop.time,
+            )
+        except OSError as exc:
+            # A full or broken log disk never stops the float: it runs unrecorded, the
+            # recorder down, and safety decides (its disk rule warns).
+            no_log = f"cannot start the log {log_path}: {exc.strerror or exc}"
+            _log.error("recorder: %s: running without a log", no_log)
     limits, surfacing = safety_rules(cfg, mission)
     mission_end_s = start_loop + plan.duration_s + surfacing.ascent_s
 
@@ -612,6 +626,8 @@ async def run_daemon(
             tg.create_task(_feed_systemd(notifier, loops_alive), name="systemd")
             if recorder is not None:
                 tg.create_task(run_recorder(bus, recorder, cfg.recorder), name="recorder")
+            elif no_log:
+                tg.create_task(_recorder_down(bus, no_log), name="recorder")
             if report is not None:
                 tg.create_task(_feed_report(bus, report, cfg), name="report")
             tg.create_task(run_pressure_sensor(bus, i2c, cfg.pressure_sensor), name="pressure")
@@ -700,6 +716,12 @@ async def run_daemon(
         wall_time_s=time.perf_counter() - wall0,
         failure=outcome[0] if outcome else None,
     )
+
+
+async def _recorder_down(bus: Bus, reason: str) -> None:
+    """Say once, after every task subscribed, that the run has no recorder."""
+    await asyncio.sleep(RECORDER_DOWN_AFTER_S)
+    bus.publish(DeviceHealth(asyncio.get_running_loop().time(), "recorder", False, reason))
 
 
 def _emergency(bus: Bus) -> bool:

@@ -312,3 +312,35 @@ def test_a_required_device_late_to_answer_is_waited_for(run_virtual: RunVirtual)
     cfg = with_sim(Config(), faults=(fault,))
     result = run(run_virtual, cfg, SHORT)
     assert result.failure is None, result.failure
+
+
+def test_a_log_that_cannot_start_never_stops_the_float(
+    run_virtual: RunVirtual, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A full log disk at start (the recorder cannot open its file): the mission runs
+    unrecorded, the recorder is reported down and safety warns of it (it once stopped
+    the daemon, and systemd's restarts were refused for ever)."""
+    import errno
+
+    import seabotd.daemon as daemon
+    from seabotd.bus import Bus
+    from seabotd.messages import DeviceHealth, SafetyStatus
+
+    def full_disk(*args: object, **kwargs: object) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(daemon, "open_recorder", full_disk)
+    bus = Bus()
+    sub = bus.subscribe(DeviceHealth, SafetyStatus, maxsize=100_000)
+    result = run_virtual(run_daemon(Config(), SHORT, log_path=tmp_path / "a.mcap", bus=bus))
+    assert result.failure is None, result.failure
+    assert_bounds(result)
+    seen = sub.drain()
+    down = [m for m in seen if isinstance(m, DeviceHealth) and m.device == "recorder"]
+    assert [(m.healthy, m.reason) for m in down] == [
+        (False, f"cannot start the log {tmp_path / 'a.mcap'}: No space left on device")
+    ]
+    assert any(
+        isinstance(m, SafetyStatus) and "recorder: cannot start the log" in m.warnings
+        for m in seen
+    )

@@ -302,3 +302,24 @@ def test_kill_9_on_the_final_ascent_then_a_restart_ends_as_planned(tmp_path: Pat
     assert "resuming the unfinished mission" in second.stderr
     assert second.returncode == 0, second.stderr
     assert "stops never reached" not in second.stderr
+
+
+def test_a_mission_to_resume_is_resumed_even_when_its_log_cannot_be_written(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], caplog: pytest.LogCaptureFixture
+) -> None:
+    """A log directory that cannot be written (a full disk, here a file in its place)
+    refused the restart (exit 2), every time systemd tried, while the float may be
+    under water: a mission to take up runs unrecorded, and says so."""
+    from seabotd.cli import main
+
+    state_dir = _state_with(tmp_path, MISSION)
+    not_a_dir = tmp_path / "logs"
+    not_a_dir.write_text("a file where the log directory should be")
+    args = ["--sim", "--speed", "max", "--no-progress", "--state-dir", str(state_dir)]
+    code = main([*args, "--log-dir", str(not_a_dir)])
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert f"seabotd: warning: --log-dir {not_a_dir}: exists and is not a directory" in err
+    assert "running without a log" in caplog.text
+    assert "safety warning: recorder: cannot start the log" in caplog.text
+    assert json.loads((state_dir / "state.json").read_text())["done"] is True
