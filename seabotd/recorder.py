@@ -475,7 +475,11 @@ class McapRecorder:
         self._counts = self._per_topic()
         self._channels = {}  # each file registers its own channels
         self._open_file = True
+        # The header on disk at once: a crash before the first flush leaves a file that
+        # is a (short) MCAP, never an empty one that the log tools refuse.
+        out.flush()
         if self.durable:
+            os.fsync(file.fileno())
             _fsync_dir(path.parent)  # the new file's name survives a power cut too
 
     def _register(self, kind: type) -> _Channel:
@@ -866,8 +870,9 @@ async def run_recorder(
                     if rotation_due(now):
                         recorder.rotate()
                         file_started = now
+                        # Never a part of this run: only older runs make room.
                         enforce_dir_limit(
-                            recorder.path.parent, cfg.max_dir_bytes, keep=(recorder.path,)
+                            recorder.path.parent, cfg.max_dir_bytes, keep=recorder.paths
                         )
             except OSError as exc:
                 fault(exc)
@@ -923,7 +928,7 @@ def open_recorder(
     try:
         recover_directory(path.parent, cfg.recover_s)
         recorder = McapRecorder(path, float_id, utc_ns, durable=durable, backend=backend)
-        enforce_dir_limit(path.parent, cfg.max_dir_bytes, keep=(recorder.path,))
+        enforce_dir_limit(path.parent, cfg.max_dir_bytes, keep=recorder.paths)
     finally:
         if handler is not None:
             tree.removeHandler(handler)

@@ -391,6 +391,27 @@ def test_run_recorder_rotates_by_size(tmp_path: Path, backend: BackendName) -> N
         assert 65_536 <= f.stat().st_size < 65_536 + 20_000
 
 
+def test_the_room_made_at_a_rotation_never_takes_a_part_of_the_run(
+    tmp_path: Path, backend: BackendName
+) -> None:
+    """A directory over `max_dir_bytes` makes room from older runs only: the earlier
+    parts of the run being written were removed once (attack report), and the parts
+    left had no set points for `log summary`."""
+    older = tmp_path / "older-0001.mcap"
+    older.write_bytes(b"x" * 200_000)
+    os.utime(older, ns=(0, 0))
+    cfg = RecorderConfig(
+        flush_period_s=1.0, queue_size=1000, rotate_bytes=65_536, rotate_s=0, max_dir_bytes=2**20
+    )
+    rec = _run_task(tmp_path / "run-0001.mcap", cfg, 15_000, 1.0, backend)  # 3000 s at 5 Hz
+    files = rec.statistics().files
+    assert sum(f.stat().st_size for f in files) > 2**20  # this run alone is over the limit
+    assert all(f.exists() for f in files)
+    assert not older.exists()  # the older run made room
+    got = [t for f in files for t in times(f)]
+    assert got == pytest.approx([0.2 * (i + 1) for i in range(15_000)])
+
+
 def test_run_recorder_rotates_by_wall_clock_time(tmp_path: Path, backend: BackendName) -> None:
     # 0.5 s of wall time per wake-up (1 s of loop time): a new file every 10 s of wall time.
     cfg = RecorderConfig(flush_period_s=1.0, queue_size=1000, rotate_s=10.0)
