@@ -24,7 +24,6 @@ from pathlib import Path
 from typing import IO, Any
 
 from mcap.data_stream import ReadDataStream
-from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
 from mcap.records import (
@@ -257,7 +256,7 @@ def load(
         contents = LogContents(Path(path), finished=False)
         if has_footer(f):
             try:
-                reader = SeekingReader(f)
+                reader = SeekingReader(f, validate_crcs=True)
                 summary = reader.get_summary()
                 if summary is None:
                     raise ValueError("no summary")
@@ -276,9 +275,11 @@ def load(
                 ]
                 contents.finished = True
                 return contents
-            except (McapError, ValueError, struct.error, EOFError) as exc:
+            except Exception as exc:  # a damaged file fails in many ways
+                # A damaged index or chunk (a bad CRC, a length or an opcode that lies:
+                # KeyError, MemoryError, zstd's errors...): read it by scanning instead.
                 contents.topics.clear()
-                contents.problem = f"unreadable summary ({type(exc).__name__}: {exc})"
+                contents.problem = f"unreadable through its index ({type(exc).__name__}: {exc})"
                 f.seek(0)
         problem = contents.problem
         contents.messages = _scan(f, topics, contents)
@@ -303,17 +304,29 @@ def read_raw(
     with open_log(path) as f:
         summary = None
         if has_footer(f):
-            reader = SeekingReader(f)
+            reader = SeekingReader(f, validate_crcs=True)
             try:
                 summary = reader.get_summary()
-            except (McapError, ValueError, struct.error, EOFError):
+            except Exception:  # a damaged file fails in many ways
                 summary = None  # `load` scans it, and says so
         if summary is not None:
             accept = _accept(topics)
             wanted = [c.topic for c in summary.channels.values() if accept(c.topic)]
-            for _, channel, message in reader.iter_messages(topics=wanted, log_time_order=True):
-                yield channel.topic, message.log_time, message.data
-            return
+            n = 0
+            try:
+                for _, channel, message in reader.iter_messages(
+                    topics=wanted, log_time_order=True
+                ):
+                    yield channel.topic, message.log_time, message.data
+                    n += 1
+            except Exception as exc:  # a damaged chunk: see `load`
+                if n:  # what was given cannot be taken back: say where it stopped
+                    raise LogFileError(
+                        f"{path}: damaged after {n} messages ({type(exc).__name__}: {exc})"
+                    ) from None
+                # nothing given yet: read it by scanning instead, as `load` does
+            else:
+                return
     yield from load(path, topics, report=report).messages
 
 

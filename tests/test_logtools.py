@@ -388,3 +388,54 @@ def _has_matplotlib() -> bool:
     import importlib.util
 
     return importlib.util.find_spec("matplotlib") is not None
+
+
+def _damaged(log_dir: Path, how: str) -> tuple[Path, int]:
+    """A finished log whose second chunk is damaged (`how`: its compressed records
+    flipped, or an absurd uncompressed size); returns it and the depth estimates of its
+    first chunk."""
+    import struct
+
+    path = log_dir / f"damaged-{how}-0001.mcap"
+    msgs = messages()
+    with McapRecorder(path, FLOAT, utc_ns, backend="python") as rec:
+        for k in range(0, 260, 50):
+            rec.write_many([m for m in msgs if k <= m.time_s < k + 50])
+            rec.flush()  # one chunk per 50 s
+    data = bytearray(path.read_bytes())
+    pos, chunks = 8, 0
+    while True:
+        opcode, length = struct.unpack_from("<BQ", data, pos)
+        if opcode == 0x06:
+            chunks += 1
+            if chunks == 2:
+                break
+        pos += 9 + length
+    body = pos + 9
+    if how == "size":
+        data[body + 16 : body + 24] = struct.pack("<Q", 2**40)
+    else:
+        compression_length = struct.unpack_from("<I", data, body + 28)[0]
+        records = body + 32 + compression_length + 8
+        for i in range(200, 260):
+            data[records + i] ^= 0xFF
+    path.write_bytes(bytes(data))
+    return path, sum(isinstance(m, DepthEstimate) for m in msgs if m.time_s < 50)
+
+
+@pytest.mark.parametrize("how", ["bytes", "size"])
+def test_a_damaged_chunk_in_a_finished_file_is_read_up_to_it_without_a_traceback(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], how: str
+) -> None:
+    """A bad CRC was read silently; a lying length gave a MemoryError traceback."""
+    path, first_chunk = _damaged(tmp_path, how)
+    code, out, err = run(["export", str(path), "--topic", "depth_estimate"], capsys)
+    assert code == 0 and "Traceback" not in err, err
+    if how == "bytes":  # the CRC says so; a lying size may still decompress right
+        assert "unreadable through its index (CRCValidationError" in err, err
+        assert len(out.splitlines()) == 1 + first_chunk
+    else:
+        assert len(out.splitlines()) >= 1 + first_chunk
+    for tool in (["summary", str(path)], ["track", str(path)]):
+        code, _, err = run(tool, capsys)
+        assert code == 0 and "Traceback" not in err, err
