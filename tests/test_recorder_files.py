@@ -696,3 +696,16 @@ def test_an_mcap_that_is_garbage_past_its_magic_keeps_every_byte(tmp_path: Path)
     assert done.messages == 0
     assert finished(junk)  # a valid, empty file now
     assert (tmp_path / (junk.name + ".torn")).read_bytes() == garbage  # every byte kept
+
+
+def test_a_new_file_holds_its_header_before_any_flush(tmp_path: Path, backend: BackendName) -> None:
+    """A kill -9 just after a rotation left a 0-byte part, and the log tools refused the
+    whole run ("empty"): the header is written out as the file is started."""
+    from seabotd.logread import load
+
+    rec = McapRecorder(tmp_path / "run-0001.mcap", FLOAT_ID, utc_ns, backend=backend)
+    copy = tmp_path / "killed-0001.mcap"
+    shutil.copy(rec.path, copy)  # what a kill -9 leaves now
+    rec.close()
+    assert copy.stat().st_size > 8
+    assert load(copy, report=lambda _: None).messages == []
