@@ -36,3 +36,7 @@ def main() -> int:
         print(f"seabotd: {STOPPED_HOW[held[0]]}", file=sys.stderr)
         return 128 + held[0]
     return cli_main()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

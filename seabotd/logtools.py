@@ -35,7 +35,7 @@ from seabotd.usage import OneLineParser
 
 __all__ = ["StopRow", "log_main", "stop_rows"]
 
-EXIT_OK, EXIT_USAGE = 0, 2
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
 REACHED_M = 0.1
 """A stop is reached once a valid estimate comes within this of its depth (as the
@@ -380,6 +380,8 @@ def _plot(args: argparse.Namespace) -> int:
     ax_v.grid(True, alpha=0.3)
     ax_v.set_xlabel(f"time since {_utc(t0)} ({'min' if minutes else 's'})")
     out: Path = args.output or Path(args.files[0]).with_suffix(".png")
+    if not out.suffix:
+        out = out.with_name(out.name + ".png")  # as matplotlib would: say the real name
     try:
         fig.savefig(out, dpi=120)
     except (OSError, ValueError) as exc:
@@ -534,8 +536,19 @@ def log_main(argv: list[str]) -> int:
         args = build_parser().parse_args(argv)
     except SystemExit as exc:
         return EXIT_USAGE if exc.code else EXIT_OK
+    if sys.stdout is None and args.tool != "plot":
+        print("seabotd: error: standard output is closed: nowhere to write", file=sys.stderr)
+        return EXIT_USAGE
     try:
-        return _TOOLS[args.tool](args)
+        code = _TOOLS[args.tool](args)
+        if sys.stdout is not None:
+            sys.stdout.flush()  # a full disk says so here, not after the exit status
+        return code
     except (LogFileError, _Refused) as exc:
         print(f"seabotd: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except BrokenPipeError:
+        raise  # the reader went away: `seabotd.cli.main` ends quietly
+    except OSError as exc:  # writing the output: a full disk, /dev/full
+        print(f"seabotd: error: cannot write the output: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_FAILED

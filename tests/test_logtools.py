@@ -439,3 +439,39 @@ def test_a_damaged_chunk_in_a_finished_file_is_read_up_to_it_without_a_traceback
     for tool in (["summary", str(path)], ["track", str(path)]):
         code, _, err = run(tool, capsys)
         assert code == 0 and "Traceback" not in err, err
+
+
+def test_a_plot_named_without_a_suffix_says_the_file_it_wrote(
+    log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`-o out` wrote out.png and said "plot: out"."""
+    code, out, err = run(["plot", str(log), "-o", str(tmp_path / "out")], capsys)
+    assert code == 0, err
+    assert f"plot: {tmp_path / 'out.png'}" in out and (tmp_path / "out.png").exists()
+
+
+@pytest.mark.parametrize("tool", ["export", "track", "summary"])
+def test_output_that_cannot_be_written_is_one_line(tool: str, log: Path) -> None:
+    """> /dev/full gave a traceback (ENOSPC); a closed stdout a TypeError."""
+    import subprocess
+    import sys
+
+    argv = [sys.executable, "-m", "seabotd.cli", "log", tool, str(log)]
+    if tool == "export":
+        argv += ["--topic", "depth_estimate"]
+    with open("/dev/full", "w") as full:
+        done = subprocess.run(argv, stdout=full, stderr=subprocess.PIPE, text=True, timeout=60)
+    assert done.returncode == 1, done.stderr
+    assert done.stderr.strip().splitlines() == [
+        "seabotd: error: cannot write the output: No space left on device"
+    ]
+    closed = subprocess.run(
+        argv,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        timeout=60,
+        preexec_fn=lambda: __import__("os").close(1),
+    )
+    assert closed.returncode == 2, closed.stderr
+    assert "standard output is closed" in closed.stderr and "Traceback" not in closed.stderr
