@@ -653,6 +653,16 @@ class McapRecorder:
     def closed(self) -> bool:
         return self._closed
 
+    def removed(self) -> bool:
+        """The file being written is no longer in the directory (deleted, its directory
+        too): what is written goes nowhere anyone can read."""
+        if not self._open_file:
+            return False
+        try:
+            return os.fstat(self._file.fileno()).st_nlink == 0
+        except OSError:
+            return False
+
     @property
     def failure(self) -> OSError | None:
         """The write error (e.g. ENOSPC, a full disk) that stopped this recorder, if any.
@@ -867,7 +877,22 @@ async def run_recorder(
                 if now - last_flush >= cfg.flush_period_s * FLUSH_SLACK:
                     recorder.flush()
                     last_flush = now
-                    if rotation_due(now):
+                    if recorder.removed():
+                        gone = recorder.path
+                        recorder.rotate()  # into a new part, its directory made again
+                        file_started = now
+                        logger.error(
+                            "recorder: %s was removed while it was written (what it held "
+                            "is lost): going on in %s",
+                            gone,
+                            recorder.path,
+                        )
+                        reason = (
+                            f"{gone.name} removed while written; going on in {recorder.path.name}"
+                        )
+                        loop_time = asyncio.get_running_loop().time()
+                        bus.publish(DeviceHealth(loop_time, "recorder", False, reason))
+                    elif rotation_due(now):
                         recorder.rotate()
                         file_started = now
                         # Never a part of this run: only older runs make room.

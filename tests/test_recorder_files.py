@@ -709,3 +709,46 @@ def test_a_new_file_holds_its_header_before_any_flush(tmp_path: Path, backend: B
     rec.close()
     assert copy.stat().st_size > 8
     assert load(copy, report=lambda _: None).messages == []
+
+
+def test_a_log_removed_while_written_goes_on_in_a_new_part_and_says_so(
+    tmp_path: Path, backend: BackendName
+) -> None:
+    """`rm -rf` of the log directory mid-run lost the whole log silently (exit 0, no
+    file, the recorder never reported): the recorder notices at its next flush, makes
+    the directory again, goes on in the next part and reports itself down."""
+    from seabotd.clock import VirtualTimeLoop
+
+    log_dir = tmp_path / "logs"
+    loop = VirtualTimeLoop()
+    clock = SimulatedUtcClock(loop.time, EPOCH)
+    rec = McapRecorder(
+        log_dir / "run-0001.mcap", FLOAT_ID, clock.utc_ns, durable=False, backend=backend
+    )
+    cfg = RecorderConfig(flush_period_s=1.0, queue_size=1000, rotate_bytes=0, rotate_s=0)
+    health: list[DeviceHealth] = []
+
+    async def main() -> None:
+        bus = Bus()
+        sub = bus.subscribe(DeviceHealth)
+        task = asyncio.create_task(run_recorder(bus, rec, cfg, wall_clock=loop.time))
+        for i in range(500):
+            await asyncio.sleep(0.2)
+            bus.publish(PressureSample(loop.time(), 2e5, 15.0))
+            if i == 250:
+                shutil.rmtree(log_dir)
+        task.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await task
+        health.extend(sub.drain())
+
+    try:
+        loop.run_until_complete(main())
+    finally:
+        loop.close()
+    assert [p.name for p in rec.paths] == ["run-0001.mcap", "run-0002.mcap"]
+    assert not rec.paths[0].exists() and finished(rec.paths[1])
+    got = times(rec.paths[1])
+    assert got and got[-1] == pytest.approx(100.0) and got[0] <= 52.0  # at most a second lost more
+    assert [(h.device, h.healthy) for h in health] == [("recorder", False)]
+    assert health[0].reason == "run-0001.mcap removed while written; going on in run-0002.mcap"
