@@ -20,6 +20,7 @@ import argparse
 import contextlib
 import json
 import math
+import os
 import signal
 import sys
 import threading
@@ -387,6 +388,10 @@ def _message_types() -> dict[str, type]:
     return kinds
 
 
+RECORD_FLUSH_S = 1.0
+"""`shore record` ends its MCAP chunk and syncs the file this often (when it got any)."""
+
+
 def record_main(args: argparse.Namespace) -> int:
     """Everything received under ``seabot/**`` into one MCAP file in DIR."""
     from mcap.writer import CompressionType, Writer
@@ -420,6 +425,25 @@ def record_main(args: argparse.Namespace) -> int:
                 writer.add_message(channel, now, data, now)
                 counts[0] += 1
 
+        stop = threading.Event()
+        flushed = [0]
+
+        def flush_every_second() -> None:
+            """End the chunk and sync the file about once a second: a crash or a power cut
+            of the shore laptop loses about a second, as on the float."""
+            while not stop.wait(RECORD_FLUSH_S):
+                with lock:
+                    if counts[0] == flushed[0]:
+                        continue
+                    flushed[0] = counts[0]
+                    try:
+                        writer.flush()  # type: ignore[no-untyped-call]
+                        os.fsync(f.fileno())
+                    except OSError as exc:
+                        print(f"seabotd shore: cannot write {path}: {exc}", file=sys.stderr)
+
+        flusher = threading.Thread(target=flush_every_second, name="record-flush", daemon=True)
+        flusher.start()
         with open_session(args.connect) as session:
             sub = session.declare_subscriber("seabot/**", on_sample)
             print(f"seabotd shore: recording seabot/** into {path}", file=sys.stderr, flush=True)
@@ -429,6 +453,8 @@ def record_main(args: argparse.Namespace) -> int:
                 pass
             finally:
                 sub.undeclare()
+        stop.set()
+        flusher.join()
         with lock:
             writer.finish()  # type: ignore[no-untyped-call]
     print(f"mcap: {path} ({counts[0]} messages)")

@@ -41,6 +41,25 @@ def test_record_writes_everything_received_into_a_valid_mcap(shore: Shore, tmp_p
     assert topics.get("seabot/f1/safety_status", 0) >= 2
 
 
+def test_record_killed_keeps_what_it_received_a_second_before(
+    shore: Shore, tmp_path: Path
+) -> None:
+    """kill -9 (or the laptop's power) lost everything: the file is flushed each second."""
+    from seabotd.logread import load
+
+    out = tmp_path / "shore-logs"
+    recorder = shore.spawn([*SEABOTD, "shore", "record", str(out), "--connect", shore.endpoint])
+    shore.float("f1")
+    wait_for(lambda: shore.state("f1"), 30, "the float")
+    time.sleep(4.0)
+    recorder.send_signal(signal.SIGKILL)
+    recorder.communicate(timeout=20)
+    (path,) = out.glob("shore-*.mcap")
+    contents = load(path, report=lambda _: None)
+    estimates = [m for m in contents.messages if m[0] == "seabot/f1/depth_estimate"]
+    assert len(estimates) >= 2, contents.topics
+
+
 def _ws_frames(sock: socket.socket) -> Iterator[tuple[int, bytes]]:
     """Server frames (unmasked) of a WebSocket: (opcode, payload)."""
     buf = b""
