@@ -11,6 +11,7 @@ from pydantic import ValidationError
 from seabotd.cli import main
 from seabotd.config import Config, FaultConfig
 from seabotd.devices import BY_ID, DEVICES, device
+from seabotd.drivers.piston import FIRMWARE_VERSION as PISTON_FIRMWARE
 from seabotd.errors import DeviceIOError
 from seabotd.hardware import device_locations, hardware_devices
 from seabotd.probe import probe_devices
@@ -65,15 +66,19 @@ def test_hardware_backends_are_listed() -> None:
 
 
 def test_a_real_i2c_device_needs_the_real_bus(run_virtual: RunVirtual) -> None:
+    """Without the Pi's bus, the real device's transfers fail with why; the emulated
+    devices beside it still answer."""
     cfg = Config.model_validate(
         {"i2c": {"device": "/dev/i2c-nope"}, "water_temperature": {"backend": "hardware"}}
     )
 
-    async def scenario() -> None:
-        sim_hardware(cfg, None, asyncio.get_running_loop())
+    async def scenario() -> bytes:
+        hardware, _ = sim_hardware(cfg, None, asyncio.get_running_loop())
+        with pytest.raises(DeviceIOError, match="cannot open I2C bus '/dev/i2c-nope'"):
+            await hardware.i2c.write(cfg.water_temperature.address, 0x1E)
+        return await hardware.i2c.read(cfg.piston.address, 0xC0, 1)  # the emulated board
 
-    with pytest.raises(DeviceIOError, match="/dev/i2c-nope"):
-        run_virtual(scenario())
+    assert run_virtual(scenario()) == bytes([PISTON_FIRMWARE])
 
 
 def test_the_cli_refuses_max_speed_with_a_real_device(
