@@ -454,7 +454,13 @@ class McapRecorder:
     def _open(self, path: Path) -> None:
         """Start writing `path` (header, metadata): the next file of the run."""
         path.parent.mkdir(parents=True, exist_ok=True)
-        file: IO[bytes] = open(path, "wb")  # noqa: SIM115 (closed by _finish_file())
+        try:
+            # Never over a file that exists: two writers would make one file of both.
+            file: IO[bytes] = open(path, "xb")  # noqa: SIM115 (closed by _finish_file())
+        except FileExistsError:
+            raise FileExistsError(
+                errno.EEXIST, f"{path.name} exists already (another seabotd on this log directory?)"
+            ) from None
         lock(file)
         out = _GuardedFile(file)
         part = len(self.paths) + 1
@@ -596,15 +602,16 @@ class McapRecorder:
             if self._failure is not None:
                 raise self._failure
             n = len(self.paths) + 1
-            path = part_path(self.paths[0], n)
-            while path.exists():  # never over another file (a run that reused a name)
-                n += 1
+            while True:  # never over another file (a run that reused a name)
                 path = part_path(self.paths[0], n)
-            try:
-                self._open(path)
-            except OSError as exc:
-                self._failure = exc
-                raise
+                try:
+                    self._open(path)
+                    break
+                except FileExistsError:
+                    n += 1
+                except OSError as exc:
+                    self._failure = exc
+                    raise
         logger.info("recorder: %s finished, going on in %s", self.paths[-2].name, path.name)
         return path
 

@@ -484,8 +484,8 @@ def fill_disk_at(monkeypatch: pytest.MonkeyPatch, limit: list[int | None]) -> No
             return super().write(data)
 
     def fake_open(file: Any, mode: str = "r", *args: Any, **kwargs: Any) -> Any:
-        if mode == "wb":
-            return io.BufferedWriter(FillingFile(file, "wb"))
+        if mode == "xb":
+            return io.BufferedWriter(FillingFile(file, "xb"))
         return open(file, mode, *args, **kwargs)
 
     monkeypatch.setattr(recorder_module, "open", fake_open, raising=False)

@@ -429,7 +429,7 @@ async def test_a_disk_full_at_rotation_stops_the_recorder_not_the_float(
     import seabotd.recorder as recorder_module
 
     def full_for_new_files(file: Any, mode: str = "r", *args: Any, **kwargs: Any) -> Any:
-        if mode == "wb" and str(file).endswith("-0002.mcap"):
+        if mode == "xb" and str(file).endswith("-0002.mcap"):
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(file))
         return open(file, mode, *args, **kwargs)
 
@@ -752,3 +752,15 @@ def test_a_log_removed_while_written_goes_on_in_a_new_part_and_says_so(
     assert got and got[-1] == pytest.approx(100.0) and got[0] <= 52.0  # at most a second lost more
     assert [(h.device, h.healthy) for h in health] == [("recorder", False)]
     assert health[0].reason == "run-0001.mcap removed while written; going on in run-0002.mcap"
+
+
+def test_a_recorder_never_writes_over_a_file_that_exists(tmp_path: Path) -> None:
+    """Two daemons that picked one name (the same second, one log directory) wrote one
+    file of both: the second one is refused (and its run goes on unrecorded)."""
+    first = McapRecorder(tmp_path / "run-0001.mcap", FLOAT_ID, utc_ns, backend="python")
+    with pytest.raises(FileExistsError, match="another seabotd on this log directory"):
+        McapRecorder(tmp_path / "run-0001.mcap", FLOAT_ID, utc_ns, backend="python")
+    (tmp_path / "run-0002.mcap").write_bytes(b"someone else's")
+    assert first.rotate() == tmp_path / "run-0003.mcap"
+    first.close()
+    assert (tmp_path / "run-0002.mcap").read_bytes() == b"someone else's"
