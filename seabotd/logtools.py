@@ -19,6 +19,7 @@ import bisect
 import csv
 import json
 import math
+import os
 import sys
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -105,9 +106,11 @@ def _note(message: str) -> None:
 
 
 def _read(files: Sequence[Path], accept: Callable[[str], bool]) -> _Log:
-    log = _Log(list(files))
+    # A file named twice (`run-*.mcap run-0001.mcap`) is read once: no row twice.
+    unique = list({os.path.realpath(p): Path(p) for p in reversed(files)}.values())[::-1]
+    log = _Log(unique)
     raw: list[tuple[str, int, bytes]] = []
-    for path in files:
+    for path in unique:
         contents = load(path, accept, report=_note)
         raw.extend(contents.messages)
         for topic, n in contents.topics.items():
@@ -115,7 +118,14 @@ def _read(files: Sequence[Path], accept: Callable[[str], bool]) -> _Log:
         if not contents.finished:
             log.unfinished.append(path)
     raw.sort(key=lambda m: m[1])
-    log.messages = [(topic, t, orjson.loads(data)) for topic, t, data in raw]
+    bad = 0
+    for topic, t, data in raw:
+        try:
+            log.messages.append((topic, t, orjson.loads(data)))
+        except orjson.JSONDecodeError:
+            bad += 1  # a damaged message (its chunk's CRC may still have been right)
+    if bad:
+        _note(f"{bad} messages are not JSON (damaged): left out")
     return log
 
 
@@ -448,7 +458,7 @@ def _track(args: argparse.Namespace) -> int:
     by_float: dict[str, list[tuple[int, float, float]]] = {}
     for topic, t, m in log.messages:
         lat, lon = _num(m.get("lat_deg")), _num(m.get("lon_deg"))
-        if int(m.get("fix_quality") or 0) > 0 and math.isfinite(lat) and math.isfinite(lon):
+        if int(m.get("fix_quality") or 0) > 0 and abs(lat) <= 90 and abs(lon) <= 180:
             by_float.setdefault(topic.split("/")[1], []).append((t, lat, lon))
     features: list[dict[str, Any]] = []
     for float_id, fixes in sorted(by_float.items()):

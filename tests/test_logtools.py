@@ -475,3 +475,23 @@ def test_output_that_cannot_be_written_is_one_line(tool: str, log: Path) -> None
     )
     assert closed.returncode == 2, closed.stderr
     assert "standard output is closed" in closed.stderr and "Traceback" not in closed.stderr
+
+
+def test_a_file_named_twice_is_read_once(log: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`log export run-0001.mcap run-*.mcap` doubled every row."""
+    code, out, err = run(["export", str(log), str(log), "--topic", "depth_estimate"], capsys)
+    assert code == 0, err
+    assert len(out.splitlines()) == 1 + 260 * 5
+
+
+def test_track_leaves_out_positions_off_the_globe(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "odd.mcap"
+    with McapRecorder(path, FLOAT, utc_ns, backend="python") as rec:
+        rec.write(GnssFix(1.0, "", 95.0, 200.0, 1, 8, 1.0, 0.1, 90.0))
+        rec.write(GnssFix(2.0, "", 48.0, -3.0, 1, 8, 1.0, 0.1, 90.0))
+    code, out, err = run(["track", str(path)], capsys)
+    assert code == 0, err
+    points = [f["geometry"]["coordinates"] for f in json.loads(out)["features"]]
+    assert all(c == [-3.0, 48.0] for c in points), points
