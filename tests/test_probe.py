@@ -68,14 +68,7 @@ def test_a_missing_i2c_bus_fails_each_device_on_it_and_probes_the_rest(
     assert set(rows) == DEVICES
     on_the_bus = {"power"} if sim else {d for d in DEVICES if rows[d]["bus"] == "i2c-9"}
     if not sim:
-        assert on_the_bus == {
-            "pressure",
-            "piston",
-            "internal_sensor",
-            "water_temperature",
-            "power",
-            "thrusters",
-        }
+        assert on_the_bus == DEVICES - {"imu", "gnss", "modem"}
     for device in on_the_bus:
         row = rows[device]
         assert not row["ok"] and not row["found"]

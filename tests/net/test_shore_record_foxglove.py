@@ -17,16 +17,22 @@ from mcap.reader import make_reader
 from tests.net.test_zenoh_e2e import SEABOTD, Shore, free_port, wait_for
 
 
-def test_record_writes_everything_received_into_a_valid_mcap(shore: Shore, tmp_path: Path) -> None:
+def _record(shore: Shore, tmp_path: Path, stop: signal.Signals) -> tuple[int, str, Path]:
+    """`shore record` of one float for 4 s, then `stop`: (exit status, stdout, file)."""
     out = tmp_path / "shore-logs"
     recorder = shore.spawn([*SEABOTD, "shore", "record", str(out), "--connect", shore.endpoint])
     shore.float("f1")
     wait_for(lambda: shore.state("f1"), 30, "the float")
     time.sleep(4.0)
-    recorder.send_signal(signal.SIGTERM)
+    recorder.send_signal(stop)
     stdout, _ = recorder.communicate(timeout=20)
-    assert recorder.returncode == 0
     (path,) = out.glob("shore-*.mcap")
+    return recorder.returncode, stdout, path
+
+
+def test_record_writes_everything_received_into_a_valid_mcap(shore: Shore, tmp_path: Path) -> None:
+    code, stdout, path = _record(shore, tmp_path, signal.SIGTERM)
+    assert code == 0
     assert f"mcap: {path}" in stdout
     with path.open("rb") as f:
         reader = make_reader(f)
@@ -41,20 +47,11 @@ def test_record_writes_everything_received_into_a_valid_mcap(shore: Shore, tmp_p
     assert topics.get("seabot/f1/safety_status", 0) >= 2
 
 
-def test_record_killed_keeps_what_it_received_a_second_before(
-    shore: Shore, tmp_path: Path
-) -> None:
+def test_record_killed_keeps_what_it_received_a_second_before(shore: Shore, tmp_path: Path) -> None:
     """kill -9 (or the laptop's power) lost everything: the file is flushed each second."""
     from seabotd.logread import load
 
-    out = tmp_path / "shore-logs"
-    recorder = shore.spawn([*SEABOTD, "shore", "record", str(out), "--connect", shore.endpoint])
-    shore.float("f1")
-    wait_for(lambda: shore.state("f1"), 30, "the float")
-    time.sleep(4.0)
-    recorder.send_signal(signal.SIGKILL)
-    recorder.communicate(timeout=20)
-    (path,) = out.glob("shore-*.mcap")
+    _, _, path = _record(shore, tmp_path, signal.SIGKILL)
     contents = load(path, report=lambda _: None)
     estimates = [m for m in contents.messages if m[0] == "seabot/f1/depth_estimate"]
     assert len(estimates) >= 2, contents.topics
