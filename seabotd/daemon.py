@@ -597,6 +597,12 @@ async def run_daemon(
         raise _MissionOver
 
     not_ready: list[str] = []
+    # Taken now: `keeper.resumed()`, once the tasks are made, forgets what it resumes.
+    resume_ticks = (
+        keeper.resume_ticks()
+        if keeper is not None and keeper.resume_ticks() is not None
+        else piston_ticks
+    )
 
     async def piston_task() -> None:
         try:
@@ -606,11 +612,7 @@ async def run_daemon(
                 cfg.piston,
                 cfg.float.piston_tick_volume_m3,
                 stroke_ticks=cfg.float.piston_stroke_ticks,
-                resume_ticks=(
-                    keeper.resume_ticks()
-                    if keeper is not None and keeper.resume_ticks() is not None
-                    else piston_ticks
-                ),
+                resume_ticks=resume_ticks,
             )
         except PistonNotReady as exc:
             # The float cannot be driven: a device problem, as a failed preflight is
