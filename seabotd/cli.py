@@ -246,8 +246,12 @@ def run(args: argparse.Namespace) -> int:
     first_mission = not args.serve or args.mission is not None
     try:
         cfg: Config = _with_arguments(load_config(args.config), args)
-        key, counters = _key_and_counter(cfg.commands.key_file, cfg.commands.counter_file)
-        mt_key, mt_counters = _key_and_counter(cfg.iridium.key_file, cfg.iridium.counter_file)
+        key, counters = _key_and_counter(
+            cfg.commands.key_file, cfg.commands.counter_file, "[commands]"
+        )
+        mt_key, mt_counters = _key_and_counter(
+            cfg.iridium.key_file, cfg.iridium.counter_file, "[iridium]", MT_COUNTER_MAX
+        )
         mission: Mission = load_mission(mission_path)
         for warning in accept_mission(mission, cfg, str(mission_path)):
             print(f"seabotd: warning: {warning}", file=sys.stderr)
@@ -481,10 +485,15 @@ def _with_arguments(cfg: Config, args: argparse.Namespace) -> Config:
         raise ConfigError(format_validation_error("command line", exc)) from None
 
 
+MT_COUNTER_MAX = 2**32 - 1
+"""Iridium MT counters are 32-bit (docs/iridium.md)."""
+
+
 def _key_and_counter(
-    key_file: str | None, counter_file: str | None
+    key_file: str | None, counter_file: str | None, section: str, max_counter: int = 2**63 - 1
 ) -> tuple[bytes | None, CounterStore]:
-    """A key file and its counter file (a KeyFileError when the key is unreadable)."""
+    """A key file and its counter file (a KeyFileError when the key is unreadable, a
+    SeabotError when the counter file is)."""
     from seabotd.keys import load_key, world_readable
     from seabotd.net.link import CounterStore
 
@@ -497,7 +506,15 @@ def _key_and_counter(
                 f"seabotd: warning: {path}: anyone on this machine can read the key (chmod 600)",
                 file=sys.stderr,
             )
-    return key, CounterStore(Path(counter_file) if counter_file is not None else None)
+        if counter_file is None:
+            print(
+                f"seabotd: warning: {section} key_file without counter_file: the counter is "
+                "kept in memory only, and a command signed before a restart can be replayed "
+                "after it",
+                file=sys.stderr,
+            )
+    store = CounterStore(Path(counter_file) if counter_file is not None else None, max_counter)
+    return key, store
 
 
 def _failed(result: RunResult | None, code: int) -> int:

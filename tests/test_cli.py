@@ -551,3 +551,24 @@ def test_foxglove_sdks_warnings_are_left_out_of_the_console() -> None:
     assert not quiet_foxglove(record("foxglove.log_sink_set", logging.WARNING))
     assert quiet_foxglove(record("foxglove.log_sink_set", logging.ERROR))
     assert quiet_foxglove(record("seabotd.recorder", logging.WARNING))
+
+
+@pytest.mark.parametrize("section", ["commands", "iridium"])
+def test_a_key_without_a_counter_file_is_warned_of(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, section: str
+) -> None:
+    """Without a counter file, a command signed before a restart is accepted again after
+    it: said at start, once."""
+    from seabotd.keys import write_new_key
+
+    fake_daemon(monkeypatch)
+    write_new_key(tmp_path / "k.key")
+    cfg = write(tmp_path, "c.toml", f'[{section}]\nkey_file = "{tmp_path / "k.key"}"\n')
+    mission = write(tmp_path, "m.toml", GOOD)
+    argv = ["--sim", "--speed", "max", "--no-log", "--config", str(cfg), "--mission", str(mission)]
+    _, lines = run_merged(monkeypatch, argv)
+    warned = [line for line in lines if "without counter_file" in line]
+    assert warned == [
+        f"seabotd: warning: [{section}] key_file without counter_file: the counter is kept in "
+        "memory only, and a command signed before a restart can be replayed after it"
+    ]

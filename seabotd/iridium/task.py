@@ -373,7 +373,15 @@ class IridiumTask:
                 cause = MtRefusal.UNSUPPORTED if "emergency" in problem else MtRefusal.OUT_OF_BOUNDS
                 self._refuse(cause, f"sleep until {command.until.isoformat()}: {problem}")
                 return
-        await asyncio.to_thread(self.counters.save, mt.counter)
+        try:
+            await asyncio.to_thread(self.counters.save, mt.counter)
+        except OSError as exc:
+            # Not remembered, it could be replayed: not executed (the shore hears why).
+            self._refuse(
+                MtRefusal.OTHER,
+                f"MT {mt.counter}: cannot keep its counter ({exc.strerror or exc}): not executed",
+            )
+            return
         self.log.last_mt_counter = mt.counter
         loop_time = asyncio.get_running_loop().time()
         _log.warning("MT %d accepted: %s", mt.counter, type(command).__name__)

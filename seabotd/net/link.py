@@ -36,6 +36,7 @@ from seabotd.bus import Bus, Subscription
 from seabotd.clock import UtcClock
 from seabotd.config import Config, ZenohConfig, loads_toml
 from seabotd.errors import MissionError, SeabotError
+from seabotd.files import read_capped
 from seabotd.messages import (
     DepthSetpoint,
     DeviceHealth,
@@ -121,19 +122,34 @@ def _in_thread(loop: asyncio.AbstractEventLoop, fn: Callable[[], Any]) -> asynci
     return future
 
 
-class CounterStore:
-    """The last accepted command counter, kept in a file when one is configured."""
+MAX_COUNTER_FILE_BYTES = 64
+"""A counter file holds one decimal number and a newline."""
 
-    def __init__(self, path: Path | None) -> None:
+
+class CounterStore:
+    """The last accepted command counter, kept in a file when one is configured.
+
+    Read once at start, as the state file is (a FIFO or a device is refused without
+    waiting for it); a number outside 0..`max_counter` is refused then, not when the
+    first message that carries it is encoded, mid-mission."""
+
+    def __init__(self, path: Path | None, max_counter: int = 2**63 - 1) -> None:
         self.path = path
         self.last = 0
         if path is not None:
+            if not path.exists() and not path.is_symlink():
+                return  # none yet: the first command makes it
+            raw = read_capped(
+                path, MAX_COUNTER_FILE_BYTES, "a command counter file", SeabotError, True
+            )
             try:
-                self.last = int(path.read_text().strip() or 0)
-            except FileNotFoundError:
-                self.last = 0
-            except (OSError, ValueError) as exc:
-                raise SeabotError(f"{path}: cannot read the command counter: {exc}") from None
+                self.last = int(raw.decode("ascii").strip() or 0)
+            except (UnicodeDecodeError, ValueError):
+                raise SeabotError(f"{path}: not a command counter (one decimal number)") from None
+            if not 0 <= self.last <= max_counter:
+                raise SeabotError(
+                    f"{path}: command counter {self.last} is outside 0..{max_counter}"
+                )
 
     def save(self, counter: int) -> None:
         """Remember `counter`: on disk (atomically, synced) before the command runs."""
@@ -462,8 +478,13 @@ class FloatLink:
         warnings: list[str] = []
         if cmd.command == "mission":
             mission, warnings = await asyncio.to_thread(self._accept, cmd)
-        # Remembered before it runs: a crash now cannot let it be replayed.
-        await asyncio.to_thread(self.counters.save, cmd.counter)
+        # Remembered before it runs: a crash now cannot let it be replayed (and what
+        # cannot be remembered is not run).
+        try:
+            await asyncio.to_thread(self.counters.save, cmd.counter)
+        except OSError as exc:
+            why = f"cannot keep its counter ({exc.strerror or exc}): not executed"
+            raise CommandRefused(why, cmd.counter) from None
         loop_time = asyncio.get_running_loop().time()
         _log.warning("command %d accepted: %s %s", cmd.counter, cmd.command, cmd.key)
         if cmd.command == "ping":

@@ -79,6 +79,7 @@ def run(
     before: Callable[[SimWorld], None] | None = None,
     key: bytes | None = KEY,
     speed: float | None = None,
+    counters: CounterStore | None = None,
 ) -> Run:
     cfg = cfg or Config()
 
@@ -108,7 +109,7 @@ def run(
                 hardware=hardware,
                 bus=bus,
                 iridium_key=key,
-                iridium_counters=CounterStore(None),
+                iridium_counters=counters or CounterStore(None),
             )
         finally:
             follower.cancel()
@@ -191,6 +192,25 @@ def test_a_forged_and_a_replayed_mt_are_refused_and_named_in_the_next_mo(
     second = decode_telemetry(r.world.modem.gateway.mo[1].payload)
     assert second.last_mt_counter == 5
     assert second.last_mt_refusal == MtRefusal.REPLAYED  # the last of the two refused
+
+
+def test_an_mt_whose_counter_cannot_be_kept_is_refused_not_run(
+    run_virtual: RunVirtual, tmp_path: Path
+) -> None:
+    """The counter file's directory gone (or read-only under ProtectSystem): the first
+    MT killed the daemon mid-mission. Now it is not executed (it could be replayed) and
+    the next MO names the refusal; the mission goes on."""
+
+    def queue(world: SimWorld) -> None:
+        assert world.modem is not None
+        world.modem.gateway.queue_mt(encode_mt(Surface(), KEY, 3))
+
+    store = CounterStore(tmp_path / "gone" / "mt-counter")
+    r = run(run_virtual, THREE_LEGS, before=queue, counters=store)
+    assert r.results[-1].failure is None and r.orders == []
+    assert r.world.modem is not None
+    second = decode_telemetry(r.world.modem.gateway.mo[1].payload)
+    assert second.last_mt_refusal == MtRefusal.OTHER and store.last == 0
 
 
 def test_without_a_key_every_mt_is_refused(run_virtual: RunVirtual) -> None:

@@ -123,3 +123,50 @@ async def test_a_refusal_names_the_command_it_read() -> None:
     assert misrouted["counter"] == 1 and "goes to" in misrouted["reason"]
     assert (await ask(fl, b"garbage", upload=True))["command"] == "mission"
     assert (await ask(fl, b"garbage"))["command"] == "command"
+
+
+async def test_a_command_whose_counter_cannot_be_kept_is_refused_not_run(tmp_path: Path) -> None:
+    """It could be replayed after a restart: not executed, and the answer says why (the
+    OSError once escaped the command handler)."""
+    loop = asyncio.get_running_loop()
+    utc = SimulatedUtcClock(loop.time, datetime(2026, 12, 17, tzinfo=UTC))
+    store = CounterStore(tmp_path / "gone" / "counter")
+    fl = FloatLink(Config(), Bus(), utc, KEY, store)
+    sub = fl.bus.subscribe(OperatorCommand)
+    data = await ask(fl, signed(4, "surface"))
+    assert data["accepted"] is False and "cannot keep its counter" in data["reason"]
+    assert len(sub) == 0 and store.last == 0
+
+
+@pytest.mark.parametrize(
+    ("content", "why"),
+    [
+        (b"-5\n", "command counter -5 is outside 0..4294967295"),
+        (b"4294967296\n", "command counter 4294967296 is outside 0..4294967295"),
+        (b"twelve\n", "not a command counter"),
+        (b"7" * 100, "larger than"),
+    ],
+)
+def test_a_counter_file_that_cannot_be_right_is_refused_at_start(
+    tmp_path: Path, content: bytes, why: str
+) -> None:
+    """-5 was accepted, and the daemon died at its first surface session encoding it."""
+    from seabotd.errors import SeabotError
+
+    path = tmp_path / "mt-counter"
+    path.write_bytes(content)
+    with pytest.raises(SeabotError, match=why):
+        CounterStore(path, 2**32 - 1)
+
+
+def test_a_counter_file_that_is_a_fifo_is_refused_without_waiting(tmp_path: Path) -> None:
+    """A FIFO hung the start for ever (systemd would time it out, and again)."""
+    import os
+
+    from seabotd.errors import SeabotError
+
+    path = tmp_path / "mt-counter"
+    os.mkfifo(path)
+    with pytest.raises(SeabotError, match="not a regular file"):
+        CounterStore(path)
+    assert CounterStore(tmp_path / "none-yet").last == 0
