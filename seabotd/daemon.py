@@ -720,6 +720,54 @@ async def run_daemon(
     )
 
 
+async def _distress(
+    cfg: Config,
+    hardware: Hardware,
+    bus: Bus,
+    iridium: IridiumTask,
+    notifier: SystemdNotifier | None,
+    problem: str,
+    serve: bool,
+) -> None:
+    """A float whose required devices failed at the surface: an Iridium session with its
+    position and the cause (`preflight`, code 21), and, serving, one every idle period
+    while the preflight keeps failing (the watchdog fed by this loop, the only one)."""
+    loop = asyncio.get_running_loop()
+    notifier = SystemdNotifier({}) if notifier is None else notifier
+    notifier.ready(f"recovery: {problem}; calling home over Iridium")
+    status = SafetyStatus(loop.time(), True, problem, True, "", "emergency", "preflight")
+    bus.publish(status)
+    gnss = asyncio.create_task(_gnss(bus, cfg, hardware.serial["gnss"]), name="gnss")
+    utc = hardware.utc
+    learn = (
+        asyncio.create_task(_learn_utc(bus, utc), name="utc")
+        if isinstance(utc, GnssUtcClock)
+        else None
+    )
+    period = notifier.watchdog_period_s()
+    try:
+        while True:
+            bus.publish(replace(status, time_s=loop.time()))
+            await iridium.session(cfg.iridium.session_budget_s, "devices missing")
+            if not serve:
+                return
+            until = loop.time() + cfg.iridium.idle_period_s
+            while loop.time() < until:
+                notifier.watchdog()
+                await asyncio.sleep(min(period / 2.0 if period else 5.0, until - loop.time()))
+            if await preflight(cfg, hardware) is None:
+                _log.warning(
+                    "recovery: the required devices answer again: ending for a fresh start"
+                )
+                return
+    finally:
+        for task in (gnss, learn):
+            if task is not None:
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await task
+
+
 async def _recorder_down(bus: Bus, reason: str) -> None:
     """Say once, after every task subscribed, that the run has no recorder."""
     await asyncio.sleep(RECORDER_DOWN_AFTER_S)
@@ -1145,6 +1193,17 @@ async def run_missions(
             # emergency latched: an idle period does not end on it, and no mission
             # replaces it until a signed clear-emergency; Iridium sessions go on every
             # idle period); otherwise its life is over.
+        if (
+            iridium is not None
+            and life.phase is Phase.RECOVERY
+            and results
+            and results[-1].failure_is_preflight
+            and results[-1].failure
+        ):
+            # The float cannot dive, but it is at the surface with a modem: it says so
+            # and where it is (serving: every idle period, until the devices answer
+            # again, when the daemon ends for a fresh start).
+            await _distress(cfg, hardware, bus, iridium, notifier, results[-1].failure, serve)
     finally:
         if notifier is not None:
             notifier.stopping()

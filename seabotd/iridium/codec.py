@@ -214,6 +214,9 @@ class EmergencyCause(IntEnum):
     """The depth readings jumped under water (the estimator had to re-lock onto them)."""
     ESTIMATOR_DIVERGED = 20
     """The EKF's V0 or chi out of its plausible range: the control law not trusted."""
+    DEVICES = 21
+    """A device the float cannot dive without is missing or wrong (the preflight): it
+    stays at the surface and calls home."""
     OTHER = 255
 
     @classmethod
@@ -276,6 +279,7 @@ _RULE_CAUSES: Final = {
     "power_silent": EmergencyCause.POWER_SILENT,
     "pressure_jump": EmergencyCause.PRESSURE_JUMP,
     "estimator_diverged": EmergencyCause.ESTIMATOR_DIVERGED,
+    "preflight": EmergencyCause.DEVICES,
 }
 
 

@@ -19,6 +19,7 @@ from seabotd.bus import Bus
 from seabotd.config import Config
 from seabotd.daemon import RunResult, run_missions
 from seabotd.iridium.codec import (
+    EmergencyCause,
     MtRefusal,
     NewMission,
     Phase,
@@ -387,3 +388,48 @@ def test_three_surface_legs_through_a_pty_modem_decode_to_the_true_positions(
         assert decoded["phase"] == ("surface" if n < 3 else "surfacing")
         assert all(10.0 < v < 13.0 for v in decoded["pack_v"])
         assert decoded["stops_done"] == [0, 1, 1, 0][n]  # dived since the last MO
+
+
+@pytest.mark.parametrize("serve", [False, True])
+def test_a_float_that_cannot_dive_calls_home_with_its_position(
+    run_virtual: RunVirtual, serve: bool
+) -> None:
+    """A required device dead at boot: the daemon ended without a single session, and
+    under systemd restarted, failed and ended again, for ever, silent. Now it sends the
+    cause (code 21) and a fresh position; serving, it calls again every idle period until
+    the device answers, and then ends for a fresh start."""
+    cfg = Config.model_validate(
+        {
+            "safety": {"preflight_s": 4.0},
+            "iridium": {"idle_period_s": 600},
+            "sim": {
+                "faults": [
+                    {"device": "pressure", "kind": "off", "start_s": 0.0, "duration_s": 1500.0}
+                ]
+            },
+        }
+    )
+
+    async def scenario() -> tuple[list[RunResult], SimWorld]:
+        loop = asyncio.get_running_loop()
+        bus = Bus()
+        hardware, world = sim_hardware(cfg, THREE_LEGS, loop, bus.publish)
+        results = await run_missions(
+            cfg,
+            THREE_LEGS,
+            hardware=hardware,
+            bus=bus,
+            iridium_key=KEY,
+            iridium_counters=CounterStore(None),
+            serve=serve,
+        )
+        return results, world
+
+    results, world = run_virtual(scenario())
+    assert results[-1].failure is not None and results[-1].failure.startswith("refusing to dive")
+    assert world.modem is not None
+    mos = [decode_telemetry(m.payload) for m in world.modem.gateway.mo]
+    assert len(mos) == (3 if serve else 1)  # at 0, 600 and 1200 s; at 1800 s it answers
+    for mo in mos:
+        assert mo.emergency_cause == EmergencyCause.DEVICES
+        assert mo.fix_quality > 0 and math.isfinite(mo.lat_deg) and math.isfinite(mo.lon_deg)
