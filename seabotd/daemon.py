@@ -688,8 +688,11 @@ async def run_daemon(
                 extra = cfg.iridium.session_budget_s if wait is not None and wait.iridium else 0
                 return surface_left_s(waypoint) + extra
 
+            def start_left_s() -> float:
+                return (start - utc.now()).total_seconds()
+
             if iridium is not None:
-                tg.create_task(iridium.run(session_left_s), name="iridium")
+                tg.create_task(iridium.run(session_left_s, start_left_s), name="iridium")
             if any(w.goto is not None for w in mission.waypoint):
                 tg.create_task(
                     _navigate(bus, cfg, mission, surface_left_s, arbiter.thrusters),

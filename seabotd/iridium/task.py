@@ -185,11 +185,20 @@ class IridiumTask:
         known = safety is not None and safety.surfaced and safety.confirmed_by != "deadline"
         return up or known
 
-    async def run(self, surface_left_s: Callable[[int], float]) -> None:
+    async def run(
+        self,
+        surface_left_s: Callable[[int], float],
+        start_left_s: Callable[[], float] | None = None,
+    ) -> None:
         """Watch the mission for surface waypoints and emergencies; open the sessions.
-        `surface_left_s(waypoint)` is how long the surface waypoint has left."""
+        `surface_left_s(waypoint)` is how long the surface waypoint has left;
+        `start_left_s()` how long until the mission starts: while the float waits for it
+        at the surface, a session every `idle_period_s` (a correction can reach it), each
+        ending before the start."""
         done_waypoints: set[int] = set()
         dived: set[int] = set()
+        loop = asyncio.get_running_loop()
+        waited_session_s = -math.inf
         while True:
             await asyncio.sleep(PERIOD_S)
             est = self.bus.latest(DepthEstimate)
@@ -205,6 +214,18 @@ class IridiumTask:
                 continue
             if safety is not None and safety.emergency:
                 await self.emergency_session()
+                continue
+            if (
+                start_left_s is not None
+                and sp is not None
+                and sp.phase == "waiting"
+                and sp.waypoint == -1
+                and loop.time() - waited_session_s >= self.idle_period_s
+            ):
+                left = min(self.cfg.iridium.session_budget_s, start_left_s())
+                if left >= MIN_BUDGET_S:
+                    waited_session_s = loop.time()
+                    await self.session(left, "waiting for the start")
                 continue
             if sp is not None and sp.phase == "surface" and sp.waypoint not in done_waypoints:
                 done_waypoints.add(sp.waypoint)

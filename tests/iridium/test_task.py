@@ -433,3 +433,28 @@ def test_a_float_that_cannot_dive_calls_home_with_its_position(
     for mo in mos:
         assert mo.emergency_cause == EmergencyCause.DEVICES
         assert mo.fix_quality > 0 and math.isfinite(mo.lat_deg) and math.isfinite(mo.lon_deg)
+
+
+def test_a_float_waiting_for_its_start_calls_every_idle_period(run_virtual: RunVirtual) -> None:
+    """A start an hour ahead (a typo, or a planned one): the float waited silent at the
+    surface, and a correcting MT reached it only at the start. Now a session every
+    `idle_period_s`, each over before the start; the MT is taken at the session after it
+    was queued, and the dive is not delayed."""
+    late = mission((2.0, 300)).model_copy(update={"start": SIM_START + timedelta(hours=1)})
+
+    def queue(world: SimWorld) -> None:
+        assert world.modem is not None
+        world.modem.gateway.queue_mt(
+            encode_mt(SetParameters((("safety.min_pack_v", 9.0),)), KEY, 7)
+        )
+
+    cfg = Config.model_validate(
+        {"sim": {"start_utc": "2026-12-17T08:00:00Z"}, "iridium": {"idle_period_s": 900}}
+    )
+    r = run(run_virtual, late, cfg=cfg, before=queue)
+    assert r.results[-1].failure is None
+    waiting = [s for s in r.sessions if s.why == "waiting for the start"]
+    assert len(waiting) == 4, [(s.time_s, s.why) for s in r.sessions]  # 0, 900, 1800, 2700 s
+    assert all(s.time_s + 1.0 < 3600.0 for s in waiting)
+    assert [(o.command, o.key) for o in r.orders] == [("set", "safety.min_pack_v")]
+    # (No failure: the stop, 300 s from the start, was reached: the dive was on time.)
