@@ -415,6 +415,7 @@ async def run_daemon(
     until: Callable[[], bool] | None = None,
     self_test: bool = True,
     hull: HullReference | None = None,
+    latched: str = "",
 ) -> RunResult:
     """Run `mission` to its end on `hardware`: the simulated float when None (on the
     running loop's clock, virtual when it is a `VirtualTimeLoop`). `notifier` tells
@@ -655,7 +656,8 @@ async def run_daemon(
             tg.create_task(
                 run_depth_control(bus, cfg, resume_pa, arbiter.piston), name="depth_control"
             )
-            latched = keeper.state.emergency if keeper is not None else ""
+            if keeper is not None:
+                latched = keeper.state.emergency
             # A resumed mission that safety had aborted stays aborted.
             aborted = keeper.resume_aborted() if keeper is not None else ""
             tg.create_task(
@@ -1051,6 +1053,7 @@ async def run_missions(
         keeper.keep_hull_reference if keeper is not None else None,
     )
     life = _enter(Life(serve=serve), Life(serve=serve).booted(), notifier)
+    in_memory_latched = latched if keeper is None else ""
     try:
         t0, wall0 = loop.time(), time.perf_counter()
         refused = await preflight(cfg, hardware)
@@ -1137,7 +1140,12 @@ async def run_missions(
                     pre_dive=pre_dive,
                     self_test=not tested,
                     hull=hull,
+                    # Without a state, the emergency the last run latched (held in memory).
+                    latched=in_memory_latched,
                 )
+                status = bus.latest(SafetyStatus)
+                if keeper is None and status is not None:
+                    in_memory_latched = status.reason if status.emergency else ""
             tested = False
             runs += 1
             ending = _ending(result)

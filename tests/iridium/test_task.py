@@ -5,6 +5,7 @@ the next MO, no sky, a ring in a reply, corrupted MTs, and a modem on a real pty
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import math
 from collections.abc import Callable
@@ -458,3 +459,44 @@ def test_a_float_waiting_for_its_start_calls_every_idle_period(run_virtual: RunV
     assert all(s.time_s + 1.0 < 3600.0 for s in waiting)
     assert [(o.command, o.key) for o in r.orders] == [("set", "safety.min_pack_v")]
     # (No failure: the stop, 300 s from the start, was reached: the dive was on time.)
+
+
+def test_an_emergency_stays_latched_through_idle_periods_without_a_state(
+    run_virtual: RunVirtual,
+) -> None:
+    """Serving without `--state-dir`: an MT abort latched the emergency for the mission,
+    and the idle periods after it forgot it (their MOs said nominal, and a new mission
+    would have dived without a clear). It is held in memory from run to run."""
+    from seabotd.iridium.codec import Abort, SafetyState
+
+    cfg = Config.model_validate({"iridium": {"idle_period_s": 600}})
+    plan = mission((0.0, 200), (2.0, 400), (0.0, 200))
+
+    async def scenario() -> SimWorld:
+        loop = asyncio.get_running_loop()
+        bus = Bus()
+        hardware, world = sim_hardware(cfg, plan, loop, bus.publish)
+        assert world.modem is not None
+        world.modem.gateway.queue_mt(encode_mt(Abort(), KEY, 1))
+        task = asyncio.create_task(
+            run_missions(
+                cfg,
+                plan,
+                hardware=hardware,
+                bus=bus,
+                iridium_key=KEY,
+                iridium_counters=CounterStore(None),
+                serve=True,
+            )
+        )
+        await asyncio.sleep(3000.0)
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+        return world
+
+    world = run_virtual(scenario())
+    assert world.modem is not None
+    mos = [decode_telemetry(m.payload) for m in world.modem.gateway.mo]
+    assert len(mos) >= 4  # the abort's session and those of the idle periods after it
+    assert all(mo.safety != SafetyState.NOMINAL for mo in mos[1:]), [mo.safety for mo in mos]
