@@ -424,7 +424,9 @@ async def run_daemon(
     not begun yet) its first dive waits at the surface for the pre-dive checks
     (`seabotd.mission.life`); `until()` true ends the run at its next safe point, as a
     new mission would. Without `self_test` the required devices are not probed first
-    (the caller just did). `hull` carries the hull's gas-law reference from run to run."""
+    (the caller just did). `hull` carries the hull's gas-law reference from run to run;
+    `latched` an emergency latched before this run, when there is no `keeper` (whose
+    state holds it otherwise)."""
     loop = asyncio.get_running_loop()
     wall0 = time.perf_counter()
     t0 = loop.time()
