@@ -166,18 +166,23 @@ class IridiumModem:
         self._buffer.clear()
 
     async def wait_ready(self, timeout_s: float = BOOT_TIMEOUT_S) -> None:
-        """Send `AT` until the modem answers `OK`, for at most `timeout_s`."""
+        """Send `AT` until the modem answers `OK`, for at most `timeout_s`. Each `AT`
+        waits `BOOT_POLL_S`, then twice as long as the one before (up to the command
+        timeout): a link slower than one poll (a late `OK` is dropped as stale) still
+        boots."""
         loop = asyncio.get_running_loop()
         deadline = loop.time() + timeout_s
+        poll_s = BOOT_POLL_S
         while True:
             left = deadline - loop.time()
             if left <= 0:
                 raise ModemTimeout(self._label, "AT (boot)", timeout_s)
             try:
-                await self.command("AT", timeout_s=min(BOOT_POLL_S, left))
+                await self.command("AT", timeout_s=min(poll_s, left))
                 return
             except (ModemTimeout, ModemCommandError):
                 self.discard_input()
+                poll_s = min(2.0 * poll_s, max(self._timeout_s, BOOT_POLL_S))
 
     async def init(self, ring_alerts: bool = True, *, timeout_s: float | None = None) -> None:
         """Echo off (`ATE0`) and ring alerts on (`AT+SBDMTA=1`) or off."""

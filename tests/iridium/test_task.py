@@ -500,3 +500,14 @@ def test_an_emergency_stays_latched_through_idle_periods_without_a_state(
     mos = [decode_telemetry(m.payload) for m in world.modem.gateway.mo]
     assert len(mos) >= 4  # the abort's session and those of the idle periods after it
     assert all(mo.safety != SafetyState.NOMINAL for mo in mos[1:]), [mo.safety for mo in mos]
+
+
+@pytest.mark.parametrize("latency_s", [0.3, 1.0])
+def test_a_slow_modem_link_still_boots_and_sends(run_virtual: RunVirtual, latency_s: float) -> None:
+    """0.3 s each way: every boot `AT` timed out at its 0.5 s poll and its late `OK` was
+    dropped as stale, for the whole deployment. The polls now grow."""
+    fault = {"device": "modem", "kind": "slow", "start_s": 0.0, "latency_s": latency_s}
+    cfg = Config.model_validate({"sim": {"faults": [fault]}})
+    r = run(run_virtual, THREE_LEGS, cfg)
+    assert r.results[-1].failure is None
+    assert r.world.modem is not None and len(r.world.modem.gateway.mo) == 4
