@@ -285,6 +285,10 @@ class MissionLimits(Section):
     max_depth_m: float = Field(50.0, gt=0, le=11_000)
     max_limit_velocity_m_s: float = Field(0.3, gt=0, le=1)
     max_surface_wait_s: float = Field(600.0, gt=0, le=86_400)
+    chi_margin: float = Field(1.5, ge=1, le=10)
+    """Stops are limited to where the piston still compensates `[float] chi_m2` times
+    this: the float is more compressible deep than its linear chi says, and chi is known
+    to tens of percent; without a margin the piston has no authority left there."""
     spool_dir: str | None = Field(None, min_length=1, max_length=4096)
     """Missions dropped here are run (docs/mission.md "The spool"); with `--serve` and
     `--state-dir` it defaults to `<state-dir>/spool`."""

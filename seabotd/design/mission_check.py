@@ -213,14 +213,34 @@ COARSE_REL_TOL = 0.2
 """Tolerance of the first, cheap enclosure of a leg's control rate."""
 
 
+SURFACE_PRESSURE_MAX_PA = 105_000.0
+"""The highest atmospheric pressure a float may surface in (a strong anticyclone)."""
+
+
 def _limit(cfg: Config) -> tuple[float, str]:
-    """The deepest a waypoint may be, and which limit that is."""
+    """The deepest a waypoint may be, and which limit that is: the configured ones, the
+    depth where the piston can no longer compensate compressibility (section 6, with
+    `[mission] chi_margin`), and the deepest the pressure sensor reads, less
+    `[safety] depth_margin_m` (beyond its full scale the float is blind)."""
+    from seabotd.drivers.bsd89 import full_scale_pa
+
     fl = cfg.float
-    physical = max_depth(fl.chi_m2, fl.piston_volume_min_m3, fl.piston_volume_max_m3)
+    margin = cfg.mission.chi_margin
+    physical = max_depth(fl.chi_m2 * margin, fl.piston_volume_min_m3, fl.piston_volume_max_m3)
+    rho_g = fl.water_density_kg_m3 * fl.gravity_m_s2
+    sensor = (full_scale_pa(cfg.pressure_sensor) - SURFACE_PRESSURE_MAX_PA) / rho_g
     limits = [
         (cfg.mission.max_depth_m, "mission.max_depth_m"),
         (fl.max_depth_m, "float.max_depth_m"),
-        (physical, "the depth where the piston can no longer compensate compressibility"),
+        (
+            physical,
+            "the depth where the piston can no longer compensate compressibility "
+            f"(chi x {margin:g}, [mission] chi_margin)",
+        ),
+        (
+            sensor - cfg.safety.depth_margin_m,
+            "the deepest the pressure sensor reads, less [safety] depth_margin_m",
+        ),
     ]
     return min(limits, key=lambda limit: limit[0])
 

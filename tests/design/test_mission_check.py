@@ -69,7 +69,8 @@ def test_too_deep_names_the_waypoint() -> None:
     )
     assert not check.ok
     assert check.violations == (
-        "waypoint 1 (60 m): depth 60 m is beyond the limit of 50 m (mission.max_depth_m)",
+        "waypoint 1 (60 m): depth 60 m is beyond the limit of 46.6 m (the depth where the "
+        "piston can no longer compensate compressibility (chi x 1.5, [mission] chi_margin))",
     )
     assert [(f.waypoint, f.rule, f.severity) for f in check.findings] == [
         (1, "depth_limit", "violation")
@@ -77,8 +78,14 @@ def test_too_deep_names_the_waypoint() -> None:
 
 
 def test_beyond_the_compressibility_limit() -> None:
+    """Section 6's limit (69.9 m for the reference float), with no margin asked and a
+    sensor that reads deeper."""
     deep = Config.model_validate(
-        {"float": {"max_depth_m": 100.0}, "mission": {"max_depth_m": 100.0}}
+        {
+            "float": {"max_depth_m": 100.0},
+            "mission": {"max_depth_m": 100.0, "chi_margin": 1.0},
+            "pressure_sensor": {"full_scale_bar": 30.0},
+        }
     )
     check = check_mission(mission({"depth_m": 75.0, "duration_s": 60}), deep)
     assert check.depth_limit_m == pytest.approx(69.91, abs=0.01)
@@ -226,7 +233,7 @@ def test_mission_check_main_exit_status(tmp_path: Path, capsys: pytest.CaptureFi
     deep.write_text("version = 1\n[[waypoint]]\ndepth_m = 65.0\nduration_s = 600\n")
     assert mission_check_main([str(deep)]) == 1
     out = capsys.readouterr().out
-    assert "waypoint 0 (65 m): depth 65 m is beyond the limit of 50 m" in out
+    assert "waypoint 0 (65 m): depth 65 m is beyond the limit of 46.6 m" in out
 
 
 @pytest.mark.parametrize(
@@ -273,7 +280,8 @@ PINNED = {
         "max_depth_m": 50.0,
     },
     "control": {"alpha_m": 1.0, "pole_s": -1.0, "limit_velocity_m_s": 0.04},
-    "mission": {"max_depth_m": 50.0, "max_limit_velocity_m_s": 0.3},
+    "mission": {"max_depth_m": 50.0, "max_limit_velocity_m_s": 0.3, "chi_margin": 1.0},
+    "pressure_sensor": {"full_scale_bar": 10.0},
 }
 
 # 15 stops: repeated depths, the default and explicit velocities, too deep, too fast down
@@ -754,8 +762,9 @@ def test_the_depth_limit_applies_to_the_window_bottom() -> None:
     )
     assert not check.ok
     assert check.violations[0] == (
-        "waypoint 0 (10 m): isotherm.max_depth_m 60 m is beyond the limit of 50 m "
-        "(mission.max_depth_m)"
+        "waypoint 0 (10 m): isotherm.max_depth_m 60 m is beyond the limit of 46.6 m "
+        "(the depth where the piston can no longer compensate compressibility "
+        "(chi x 1.5, [mission] chi_margin))"
     )
     deep = check_mission(program({"depth_m": 55.0, "duration_s": 1800}), REF)
     assert deep.violations[0].startswith("waypoint 0 (55 m): depth 55 m is beyond the limit")
@@ -871,3 +880,16 @@ def test_a_target_within_reach_has_no_warning() -> None:
     check = check_mission(mission, Config())
     assert check.gotos[1].drive_s == pytest.approx((111.2 - 5.0) / 0.4, abs=2.0)
     assert not check.warnings
+
+
+def test_stops_are_limited_by_a_compressibility_margin_and_by_the_sensor() -> None:
+    """A 49.4 m stop passed the check and the simulated float (more compressible deep)
+    ran away past the sensor's full scale; a 49.8 m stop passed with no margin and went
+    beyond what the 6 bar sensor reads."""
+    check = check_mission(mission({"depth_m": 49.4, "duration_s": 1000}), REF)
+    assert check.depth_limit_m == pytest.approx(46.6, abs=0.05)
+    assert "chi x 1.5, [mission] chi_margin" in check.violations[0]
+    no_margin = Config.model_validate({"mission": {"chi_margin": 1.0}})
+    check = check_mission(mission({"depth_m": 49.8, "duration_s": 1000}), no_margin)
+    assert check.depth_limit_m == pytest.approx((600_000 - 105_000) / (1025 * 9.81) - 1.0, abs=0.01)
+    assert "the deepest the pressure sensor reads" in check.violations[0]
