@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import stat
 import sys
 import tempfile
 from pathlib import Path
@@ -75,14 +76,39 @@ def _read(path: Path) -> str:
         raise XmlImportError(f"{path}:{line}: not UTF-8 text (byte {exc.start})") from None
 
 
+def _umask() -> int:
+    """The process's umask, read without changing it (`os.umask` sets it to read it)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    return 0o022
+
+
 def _write(path: Path, text: str) -> None:
-    """`text` into `path`, whole or not at all (a temporary file renamed over it)."""
+    """`text` into `path`, whole or not at all (a temporary file renamed over it), with
+    the mode a new file gets (the umask's), never over anything but a regular file: a
+    device (`-o /dev/null` as root) or a symbolic link would be replaced by the file."""
+    if not path.name:
+        raise MissionError(f"{path}: not a file name")
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        st = None
+    except OSError as exc:
+        raise MissionError(f"{path}: cannot write: {exc.strerror or exc}") from None
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        what = "a symbolic link" if stat.S_ISLNK(st.st_mode) else "not a regular file"
+        raise MissionError(f"{path}: {what}: name a new or a regular file")
     directory = path.parent if str(path.parent) else Path(".")
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
     except OSError as exc:
         raise MissionError(f"{path}: cannot write: {exc.strerror or exc}") from None
     try:
+        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes it 0600: the service reads it too
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
             f.write(text)
         os.replace(tmp, path)

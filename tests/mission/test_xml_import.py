@@ -817,3 +817,31 @@ def test_a_seabot2_temperature_profile_the_model_refuses_names_its_line(tmp_path
     assert err == (
         f"seabotd: error: {path}:5: step.0.yoyo.warm_c: warm_c 11 °C must be above cold_c 14 °C"
     )
+
+
+def test_output_never_replaces_a_device_or_a_link_and_is_readable(tmp_path: Path) -> None:
+    """`-o /dev/null` as root turned the machine's /dev/null into a 0600 file; a link was
+    replaced by the file; every output was 0600 (the service, another user, could not
+    read it from the spool)."""
+    import os
+    import stat
+
+    fifo = tmp_path / "fifo.toml"
+    os.mkfifo(fifo)
+    link = tmp_path / "link.toml"
+    target = tmp_path / "target.toml"
+    target.write_text("kept")
+    link.symlink_to(target)
+    for path, what in ((fifo, "not a regular file"), (link, "a symbolic link")):
+        code, _, err = run([str(SEABOT1), "-o", str(path)])
+        assert code == 2 and what in err, err
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode) and link.is_symlink()
+    assert target.read_text() == "kept"
+    out_path = tmp_path / "out.toml"
+    old = os.umask(0o022)
+    try:
+        code, _, err = run([str(SEABOT1), "-o", str(out_path)])
+    finally:
+        os.umask(old)
+    assert code == 0, err
+    assert stat.S_IMODE(out_path.stat().st_mode) == 0o644
