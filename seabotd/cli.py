@@ -14,8 +14,9 @@ Exit status: 0 done; 1 a failure while running (a device, or the mission did not
 planned: ``seabotd: mission failed: <cause>`` after the log and summary); 2 bad input
 (a file, ``--speed`` outside 0.01..10000, a ``--log-dir`` that cannot be written or has
 less than 16 MiB free); 130 interrupted (Ctrl-C), 143 terminated (SIGTERM), 129 hung up
-(SIGHUP), whenever it comes. Every error is one ``seabotd: ...`` line on stderr, never a
-traceback. A stop while the mission runs is clean: piston sent out, MCAP file closed.
+(SIGHUP), whenever it comes; 141 when the reader of the output went away. Every error
+is one ``seabotd: ...`` line on stderr, never a traceback. A stop while the mission runs
+is clean: piston sent out, MCAP file closed.
 """
 
 from __future__ import annotations
@@ -59,6 +60,7 @@ if TYPE_CHECKING:
     from seabotd.net.link import CounterStore, FloatLink
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 130, 143
+EXIT_BROKEN_PIPE = 128 + 13  # SIGPIPE
 
 SPEED_MIN, SPEED_MAX = 0.01, 10_000.0
 """The factors of real time `--speed` accepts (beyond, use `--speed max`)."""
@@ -723,10 +725,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"seabotd: {STOPPED_HOW.get(stop.signum, 'terminated')}", file=sys.stderr)
         return 128 + stop.signum
     except BrokenPipeError:
-        # The reader went away (`seabotd probe --json | head`): nothing left to say to it.
+        # The reader went away (`seabotd mission check F | head -1`): nothing left to say
+        # to it, and no verdict either: 141 (128 + SIGPIPE), as a tool killed by the
+        # pipe gives, never 0 (a script with pipefail would read "fits").
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
-        return EXIT_OK
+        return EXIT_BROKEN_PIPE
 
 
 def _main(argv: Sequence[str] | None) -> int:

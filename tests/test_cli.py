@@ -572,3 +572,24 @@ def test_a_key_without_a_counter_file_is_warned_of(
         f"seabotd: warning: [{section}] key_file without counter_file: the counter is kept in "
         "memory only, and a command signed before a restart can be replayed after it"
     ]
+
+
+def test_a_reader_gone_away_is_no_success(tmp_path: Path) -> None:
+    """`seabotd mission check F | head -1` exited 0 for a mission that does not fit: a
+    script with pipefail read "fits". Now 141, as a tool killed by SIGPIPE."""
+    import subprocess
+    import sys
+
+    legs = "[[waypoint]]\ndepth_m = 80.0\nduration_s = 60\n" * 3000  # 3000 violations
+    mission = write(tmp_path, "m.toml", "version = 1\n" + legs)
+    check = subprocess.Popen(
+        [sys.executable, "-m", "seabotd.cli", "mission", "check", str(mission)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    assert check.stdout is not None and check.stderr is not None
+    check.stdout.readline()
+    check.stdout.close()  # as `head -1` does
+    err = check.stderr.read().decode()
+    assert check.wait(timeout=60) == 141, err
+    assert "Traceback" not in err
