@@ -302,8 +302,10 @@ class _Converter:
                 )
 
     def text(self, element: _Element) -> str:
+        """A value element's text; its attributes (`unit="min"`) are not read: warned."""
         if len(element):
             self.fail(element.line, f"<{element.tag}> has elements in it: a value was expected")
+        self.attributes(element)
         return (element.text or "").strip()
 
     def number(self, element: _Element, unit: str, *, minimum: float | None = None) -> float:

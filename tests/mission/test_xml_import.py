@@ -845,3 +845,15 @@ def test_output_never_replaces_a_device_or_a_link_and_is_readable(tmp_path: Path
         os.umask(old)
     assert code == 0, err
     assert stat.S_IMODE(out_path.stat().st_mode) == 0o644
+
+
+def test_an_attribute_of_a_value_is_named_not_dropped(tmp_path: Path) -> None:
+    """`<duration unit="min">10</duration>` became 10 s without a word."""
+    text = SEABOT1.read_text(encoding="utf-8")
+    marked = text.replace("<duration>", '<duration unit="min">', 1)
+    assert marked != text
+    path = tmp_path / "units.xml"
+    path.write_text(marked, encoding="utf-8")
+    code, _, err = run([str(path)])
+    assert code == 0, err
+    assert 'attribute unit="min" of <duration> is not read' in err
