@@ -391,6 +391,40 @@ def test_three_surface_legs_through_a_pty_modem_decode_to_the_true_positions(
         assert decoded["stops_done"] == [0, 1, 1, 0][n]  # dived since the last MO
 
 
+async def _missions(
+    cfg: Config,
+    plan: Mission,
+    *,
+    serve: bool,
+    before: Callable[[SimWorld], None] | None = None,
+    until_s: float | None = None,
+) -> tuple[list[RunResult], SimWorld]:
+    """`run_missions` on the simulated float (serving or not) to its end, or cancelled
+    after `until_s` of loop time (then no result)."""
+    loop = asyncio.get_running_loop()
+    bus = Bus()
+    hardware, world = sim_hardware(cfg, plan, loop, bus.publish)
+    if before is not None:
+        before(world)
+    call = run_missions(
+        cfg,
+        plan,
+        hardware=hardware,
+        bus=bus,
+        iridium_key=KEY,
+        iridium_counters=CounterStore(None),
+        serve=serve,
+    )
+    if until_s is None:
+        return await call, world
+    task = asyncio.create_task(call)
+    await asyncio.sleep(until_s)
+    task.cancel()
+    with contextlib.suppress(asyncio.CancelledError):
+        await task
+    return [], world
+
+
 @pytest.mark.parametrize("serve", [False, True])
 def test_a_float_that_cannot_dive_calls_home_with_its_position(
     run_virtual: RunVirtual, serve: bool
@@ -411,22 +445,7 @@ def test_a_float_that_cannot_dive_calls_home_with_its_position(
         }
     )
 
-    async def scenario() -> tuple[list[RunResult], SimWorld]:
-        loop = asyncio.get_running_loop()
-        bus = Bus()
-        hardware, world = sim_hardware(cfg, THREE_LEGS, loop, bus.publish)
-        results = await run_missions(
-            cfg,
-            THREE_LEGS,
-            hardware=hardware,
-            bus=bus,
-            iridium_key=KEY,
-            iridium_counters=CounterStore(None),
-            serve=serve,
-        )
-        return results, world
-
-    results, world = run_virtual(scenario())
+    results, world = run_virtual(_missions(cfg, THREE_LEGS, serve=serve))
     assert results[-1].failure is not None and results[-1].failure.startswith("refusing to dive")
     assert world.modem is not None
     mos = [decode_telemetry(m.payload) for m in world.modem.gateway.mo]
@@ -472,30 +491,11 @@ def test_an_emergency_stays_latched_through_idle_periods_without_a_state(
     cfg = Config.model_validate({"iridium": {"idle_period_s": 600}})
     plan = mission((0.0, 200), (2.0, 400), (0.0, 200))
 
-    async def scenario() -> SimWorld:
-        loop = asyncio.get_running_loop()
-        bus = Bus()
-        hardware, world = sim_hardware(cfg, plan, loop, bus.publish)
+    def queue(world: SimWorld) -> None:
         assert world.modem is not None
         world.modem.gateway.queue_mt(encode_mt(Abort(), KEY, 1))
-        task = asyncio.create_task(
-            run_missions(
-                cfg,
-                plan,
-                hardware=hardware,
-                bus=bus,
-                iridium_key=KEY,
-                iridium_counters=CounterStore(None),
-                serve=True,
-            )
-        )
-        await asyncio.sleep(3000.0)
-        task.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await task
-        return world
 
-    world = run_virtual(scenario())
+    _, world = run_virtual(_missions(cfg, plan, serve=True, before=queue, until_s=3000.0))
     assert world.modem is not None
     mos = [decode_telemetry(m.payload) for m in world.modem.gateway.mo]
     assert len(mos) >= 4  # the abort's session and those of the idle periods after it
