@@ -1,7 +1,7 @@
 """The mission spool (docs/mission.md "The spool"): missions dropped in a directory.
 
 A mission is a `*.toml` file moved into the spool directory atomically (written
-elsewhere, or as a dotfile or `*.tmp`, then renamed: those are ignored). Within a second
+elsewhere, or as a dotfile or `*.tmp`, then renamed: those are ignored). Within two seconds
 the daemon checks it with the same acceptance as `seabotd mission check` and answers with
 `<name>.result.json` beside it: `{"accepted": true, "warnings": [...], ...}` or
 `{"accepted": false, "errors": [...]}`. An accepted mission is queued: it replaces the
@@ -9,7 +9,9 @@ current one at the next safe point (the surface). When it starts it moves to `ru
 when it has ended to `done/` (its result file with it, saying how it ended), so a
 restart never dives it again (an unfinished one is resumed from the state directory,
 `seabotd.state`).
-A refused one stays where it is, with its answer, and is not read again.
+A refused one stays where it is, with its answer, and is not read again. A file is
+read once it has not changed between two scans (a second apart), so one copied straight
+in is read whole.
 A mission accepted from Zenoh or Iridium is kept here too (`keep_upload`), as
 `upload-<seq>-<source>.toml`, so that a restart does not lose the queue.
 """
@@ -58,6 +60,10 @@ class Spool:
         self.done_dir = directory / "done"
         self._files: dict[int, Path] = {}
         self._queued: set[str] = set()
+        self._settling: dict[str, tuple[int, int]] = {}
+        """(size, mtime) of each new file at the scan before: one is read only once it
+        has not changed between two scans (a `cp` or `scp` straight into the spool is
+        read whole, not half written and refused for good)."""
         self._lock = threading.Lock()  # scan and keep_upload run in threads
         desk.keep = self.keep_upload
 
@@ -167,6 +173,14 @@ class Spool:
                     answered = {}
                 if not answered.get("accepted"):
                     continue  # refused: not read again
+            try:
+                st = path.stat()
+            except OSError:
+                continue  # gone meanwhile, or a link to nothing: not a mission yet
+            if self._settling.get(name) != (st.st_size, st.st_mtime_ns):
+                self._settling[name] = (st.st_size, st.st_mtime_ns)
+                continue  # new, or still being written: read at the next scan
+            del self._settling[name]
             mission, result = self._check(path)
             try:
                 _write_json(result_path, result)

@@ -69,6 +69,7 @@ def test_a_dropped_mission_runs_once_and_a_refused_one_is_answered(
     desk = MissionDesk()
     again = Spool(spool, Config(), desk)
     again.scan()
+    again.scan()  # a file is read once unchanged between two scans
     assert desk.pending == []
 
 
@@ -97,7 +98,12 @@ def test_a_fifo_or_a_device_in_the_spool_is_refused_and_never_blocks(tmp_path: P
     (spool_dir / "m.toml").write_text(GOOD)
     os.mkfifo(spool_dir / "n.toml")
     os.mkfifo(spool_dir / "n.toml.result.json")
-    scan = threading.Thread(target=spool.scan, daemon=True)
+
+    def scan_twice() -> None:  # a new file is read once unchanged between two scans
+        spool.scan()
+        spool.scan()
+
+    scan = threading.Thread(target=scan_twice, daemon=True)
     scan.start()
     scan.join(timeout=10.0)
     assert not scan.is_alive(), "the spool scan blocked"
@@ -129,6 +135,7 @@ def test_uploads_kept_in_the_spool_keep_their_order_and_run_once(tmp_path: Path)
 
     again = Spool(tmp_path, Config(), MissionDesk())
     again.scan()
+    again.scan()  # a file is read once unchanged between two scans
     assert again.desk.pending == [first, second]
 
     spool.started(first)
@@ -137,6 +144,26 @@ def test_uploads_kept_in_the_spool_keep_their_order_and_run_once(tmp_path: Path)
     assert done["ended"] == {"ok": True, "failure": None}
     restarted = Spool(tmp_path, Config(), MissionDesk())
     restarted.scan()
+    restarted.scan()  # a file is read once unchanged between two scans
     assert restarted.desk.pending == [second]
     asyncio.run(restarted.desk.queue_upload(first, "zenoh-2"))  # numbered after done/ too
     assert (tmp_path / "upload-000003-zenoh-2.toml").exists()
+
+
+def test_a_file_still_being_written_is_read_once_whole(tmp_path: Path) -> None:
+    """A mission copied straight into the spool (cp, scp: not moved in whole) was read
+    half written, refused, and never read again."""
+    desk = MissionDesk()
+    spool = Spool(tmp_path, Config(), desk)
+    assert spool.problem() is None
+    path = tmp_path / "m.toml"
+    path.write_text(GOOD[:20])  # the copy has begun
+    spool.scan()
+    assert not (tmp_path / "m.toml.result.json").exists()
+    with path.open("a") as f:
+        f.write(GOOD[20:])  # and goes on
+    spool.scan()  # changed since the last scan: still not read
+    assert not (tmp_path / "m.toml.result.json").exists()
+    spool.scan()
+    assert json.loads((tmp_path / "m.toml.result.json").read_text())["accepted"] is True
+    assert len(desk.pending) == 1

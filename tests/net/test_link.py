@@ -107,9 +107,11 @@ async def test_an_uploaded_mission_is_kept_in_the_spool_and_survives_a_restart(
     assert kept.name == "upload-000001-zenoh-7.toml"
     assert json.loads((tmp_path / (kept.name + ".result.json")).read_text())["accepted"]
     spool.scan()
+    spool.scan()  # a file is read once unchanged between two scans
     assert len(fl.desk.pending) == 1  # not queued twice
 
     after_restart = Spool(tmp_path, Config(), MissionDesk())
+    after_restart.scan()
     after_restart.scan()
     assert after_restart.desk.pending == fl.desk.pending
 
