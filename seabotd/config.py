@@ -203,6 +203,10 @@ class I2cConfig(Section):
         return self.device.rsplit("/", 1)[-1]
 
 
+MS5837_FULL_SCALE_BAR = 30.0
+"""The MS5837-30BA's range: its `full_scale_bar` is fixed (the 89BSD's is configured)."""
+
+
 class PressureSensorConfig(Section):
     """External pressure sensor: the TE 89BSD (0-6 bar) or the MS5837-30BA (0-30 bar)."""
 
@@ -221,6 +225,12 @@ class PressureSensorConfig(Section):
     jump_noise_pa: float = Field(300.0, ge=0, le=1e5)
     confirm_samples: int = Field(5, ge=2, le=100)
     confirm_gap_s: float = Field(1.0, gt=0, le=60)
+
+    @property
+    def full_scale_pa(self) -> float:
+        """The configured sensor's full scale (the MS5837-30BA's is fixed: 30 bar)."""
+        bar = MS5837_FULL_SCALE_BAR if self.model == "ms5837" else self.full_scale_bar
+        return bar * 1e5
 
 
 class PistonConfig(Section):

@@ -25,7 +25,7 @@ from seabotd.control.task import run_depth_control
 from seabotd.design.rules import ascent_time_s
 from seabotd.devices import DEVICES
 from seabotd.drivers.bme280 import run_internal_sensor
-from seabotd.drivers.bsd89 import full_scale_pa, run_pressure_sensor
+from seabotd.drivers.bsd89 import run_pressure_sensor
 from seabotd.drivers.gnss import run_gnss
 from seabotd.drivers.i2c import HealthReporter, init_until_ready
 from seabotd.drivers.icm20948 import run_imu
@@ -517,7 +517,7 @@ async def run_daemon(
         disk_path=log_path.parent if log_path is not None and recorder is not None else None,
         silence_s=silence_limits(cfg),
         jump_noise_pa=cfg.pressure_sensor.jump_noise_pa,
-        full_scale_pa=full_scale_pa(cfg.pressure_sensor),
+        full_scale_pa=cfg.pressure_sensor.full_scale_pa,
         max_rate_pa_s=cfg.pressure_sensor.max_rate_pa_s,
         rho_g=cfg.float.water_density_kg_m3 * cfg.float.gravity_m_s2,
         arbiter=arbiter,

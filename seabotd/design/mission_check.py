@@ -222,13 +222,11 @@ def _limit(cfg: Config) -> tuple[float, str]:
     depth where the piston can no longer compensate compressibility (section 6, with
     `[mission] chi_margin`), and the deepest the pressure sensor reads, less
     `[safety] depth_margin_m` (beyond its full scale the float is blind)."""
-    from seabotd.drivers.bsd89 import full_scale_pa
-
     fl = cfg.float
     margin = cfg.mission.chi_margin
     physical = max_depth(fl.chi_m2 * margin, fl.piston_volume_min_m3, fl.piston_volume_max_m3)
     rho_g = fl.water_density_kg_m3 * fl.gravity_m_s2
-    sensor = (full_scale_pa(cfg.pressure_sensor) - SURFACE_PRESSURE_MAX_PA) / rho_g
+    sensor = (cfg.pressure_sensor.full_scale_pa - SURFACE_PRESSURE_MAX_PA) / rho_g
     limits = [
         (cfg.mission.max_depth_m, "mission.max_depth_m"),
         (fl.max_depth_m, "float.max_depth_m"),

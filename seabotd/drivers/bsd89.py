@@ -347,15 +347,6 @@ class PressureBackend(Protocol):
     async def sample(self) -> Bsd89Reading: ...
 
 
-def full_scale_pa(cfg: PressureSensorConfig) -> float:
-    """The configured sensor's full scale (the MS5837-30BA's is fixed: 30 bar)."""
-    if cfg.model == "ms5837":
-        from seabotd.drivers.ms5837 import FULL_SCALE_BAR
-
-        return FULL_SCALE_BAR * PA_PER_BAR
-    return cfg.full_scale_bar * PA_PER_BAR
-
-
 def pressure_backend(i2c: I2CBus, cfg: PressureSensorConfig) -> PressureBackend:
     """The driver of `[pressure_sensor] model`."""
     if cfg.model == "ms5837":
@@ -368,7 +359,7 @@ def pressure_backend(i2c: I2CBus, cfg: PressureSensorConfig) -> PressureBackend:
 def plausibility_limits(cfg: PressureSensorConfig) -> PlausibilityLimits:
     return PlausibilityLimits(
         min_pa=cfg.min_pressure_pa,
-        max_pa=full_scale_pa(cfg),
+        max_pa=cfg.full_scale_pa,
         max_rate_pa_s=cfg.max_rate_pa_s,
         jump_noise_pa=cfg.jump_noise_pa,
         confirm_samples=cfg.confirm_samples,

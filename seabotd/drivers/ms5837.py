@@ -19,7 +19,7 @@ from __future__ import annotations
 import asyncio
 from collections.abc import Callable, Sequence
 
-from seabotd.config import PressureSensorConfig
+from seabotd.config import MS5837_FULL_SCALE_BAR, PressureSensorConfig
 from seabotd.drivers.bsd89 import Bsd89Reading, TemperatureConfirmation
 from seabotd.drivers.i2c import I2CBus, read_exact
 from seabotd.errors import ProtocolError
@@ -47,7 +47,7 @@ PROM_FIRST = 0xA0
 PROM_WORDS = 7
 PROM_ADDRESSES = tuple(PROM_FIRST + 2 * i for i in range(PROM_WORDS))
 ADC_MAX = (1 << 24) - 1
-FULL_SCALE_BAR = 30.0
+FULL_SCALE_BAR = MS5837_FULL_SCALE_BAR
 """The 30BA's range: `PressureSensorConfig.full_scale_bar` (the 89BSD's 6 bar) is ignored."""
 PA_PER_BAR = 1e5
 PA_PER_COUNT = 10.0
