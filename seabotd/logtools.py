@@ -107,7 +107,10 @@ def _note(message: str) -> None:
 
 def _read(files: Sequence[Path], accept: Callable[[str], bool]) -> _Log:
     # A file named twice (`run-*.mcap run-0001.mcap`) is read once: no row twice.
-    unique = list({os.path.realpath(p): Path(p) for p in reversed(files)}.values())[::-1]
+    named: dict[str, Path] = {}
+    for path in files:
+        named.setdefault(os.path.realpath(path), Path(path))
+    unique = list(named.values())
     log = _Log(unique)
     raw: list[tuple[str, int, bytes]] = []
     for path in unique:
