@@ -709,21 +709,14 @@ async def run_daemon(
             notifier.stopping()
         if recorder is not None and not recorder.closed:
             recorder.close()
-    if not_ready:
-        return RunResult(
-            mcap_path=log_path if recorder is not None else None,
-            summary=None,
-            sim_time_s=loop.time() - t0,
-            wall_time_s=time.perf_counter() - wall0,
-            failure=not_ready[0],
-            failure_is_preflight=True,
-        )
+    # A piston that never got ready is a device problem, as a failed preflight: no stops.
     return RunResult(
         mcap_path=log_path if recorder is not None else None,
-        summary=report.summary() if report is not None else None,
+        summary=report.summary() if report is not None and not not_ready else None,
         sim_time_s=loop.time() - t0,
         wall_time_s=time.perf_counter() - wall0,
-        failure=outcome[0] if outcome else None,
+        failure=not_ready[0] if not_ready else outcome[0] if outcome else None,
+        failure_is_preflight=bool(not_ready),
     )
 
 
