@@ -1,4 +1,5 @@
-"""Reading the small files a user hands seabotd (configuration, missions, keys, messages)."""
+"""Reading the small files a user hands seabotd (configuration, missions, keys, messages),
+and writing small files whole (`write_atomic`)."""
 
 from __future__ import annotations
 
@@ -42,3 +43,16 @@ def read_capped(
     if len(data) > limit:
         raise error(f"{path}: larger than {size_text(limit)}: not {what}")
     return data
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """`text` into `path` whole or not at all: written to a dotfile beside it, synced,
+    then renamed over it (a crash leaves the old file or the new one, never half of
+    one; readers that skip dotfiles never see the temporary). OSError as raised."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with tmp.open("w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+

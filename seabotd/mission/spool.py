@@ -30,7 +30,7 @@ from typing import Any
 
 from seabotd.config import MAX_FILE_BYTES, Config, read_toml
 from seabotd.errors import MissionError, SeabotError
-from seabotd.files import read_capped
+from seabotd.files import read_capped, write_atomic
 from seabotd.mission.model import Mission, format_mission, parse_mission
 from seabotd.net.link import MissionDesk
 
@@ -42,13 +42,7 @@ _UPLOAD = re.compile(r"upload-(\d{6})-")
 
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:
-    tmp = path.with_name("." + path.name + ".tmp")
-    with tmp.open("w") as f:
-        json.dump(data, f, indent=1)
-        f.write("\n")
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    write_atomic(path, json.dumps(data, indent=1) + "\n")
 
 
 class Spool:
@@ -132,11 +126,7 @@ class Spool:
             )
             name = f"{UPLOAD_PREFIX}{seq:06d}-{source}.toml"
             path = self.directory / name
-            hidden = self.directory / f".{name}.tmp"  # the scan ignores it until renamed
-            with hidden.open("w") as f:
-                f.write(format_mission(mission))
-                f.flush()
-                os.fsync(f.fileno())
+            # Its answer first, then the mission: the scan never sees it unanswered.
             _write_json(
                 path.with_name(name + RESULT_SUFFIX),
                 {
@@ -147,7 +137,7 @@ class Spool:
                     "source": source,
                 },
             )
-            os.replace(hidden, path)
+            write_atomic(path, format_mission(mission))
             self._queued.add(name)
             self._files[id(mission)] = path
         _log.warning("spool: %s kept as %s", source, name)

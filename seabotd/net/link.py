@@ -21,7 +21,6 @@ import contextlib
 import json
 import logging
 import math
-import os
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -36,7 +35,7 @@ from seabotd.bus import Bus, Subscription
 from seabotd.clock import UtcClock
 from seabotd.config import Config, ZenohConfig, loads_toml
 from seabotd.errors import MissionError, SeabotError
-from seabotd.files import read_capped
+from seabotd.files import read_capped, write_atomic
 from seabotd.messages import (
     DepthSetpoint,
     DeviceHealth,
@@ -154,12 +153,7 @@ class CounterStore:
     def save(self, counter: int) -> None:
         """Remember `counter`: on disk (atomically, synced) before the command runs."""
         if self.path is not None:
-            tmp = self.path.with_name(self.path.name + ".tmp")
-            with tmp.open("w") as f:
-                f.write(f"{counter}\n")
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, self.path)
+            write_atomic(self.path, f"{counter}\n")
         self.last = counter
 
 
