@@ -23,11 +23,12 @@ the stop begins at which the float is within `ARRIVAL_TOLERANCE_M` of the target
   with the piston fully out, is by definition the float's buoyancy at the surface).
   Then it sinks by d = `control.departure_depth_m` in (6 d / (A r))^(1/3) (eq. 7 near
   z = 0), confirmed by two readings, at a speed A r t^2 / 2. The piston then goes back
-  at the piston rate to just below neutral, -(B/A) (v/2)^2, while the float, still
-  heavy, gains speed; from there to z_f its speed relaxes under quadratic drag toward
-  the terminal speed sqrt((v/2)^2 + (A/B) chi z) (chi z at mid-way), in closed form.
-  Below z_f the field takes over, from z_f, with the start lag computed from the speed
-  the float has there.
+  at the piston rate to just below neutral, -(B/A) v_d^2, while the float, still
+  heavy, gains speed; from there to the handover depth z_h (z_f, or 5 cm above a
+  nearer target) its speed relaxes under quadratic drag toward the terminal speed
+  sqrt(v_d^2 + (A/B) chi z) (chi z at mid-way), in closed form. v_d is the descent
+  speed: v/2, and no more than the field asks for at z_h (`control.law`). Below z_h
+  the field takes over, with the start lag computed from the speed the float has there.
 * **To a surface stop** (depth shallower than z_f): the piston goes fully out at
   `float.piston_rate_max_m3_s` from neutral at the previous depth; eq. 7 with that
   piston ramp is integrated (implicit drag, coarse steps) until the piston is out,
@@ -48,6 +49,7 @@ from collections.abc import Iterable, Mapping
 from typing import Any
 
 from seabotd.config import Config
+from seabotd.control.law import descent_speed, handover_depth
 from seabotd.immutable import immutable
 
 ARRIVAL_TOLERANCE_M = 0.05
@@ -165,8 +167,9 @@ class Sinking:
         return self.reference_s + self.retract_s + self.departure_s + self.descent_s
 
 
-def sinking(model: FloatModel, v_m_s: float, *, first: bool) -> Sinking:
-    """From the surface, piston fully out, to z_f, for a stop at limit velocity v.
+def sinking(model: FloatModel, v_m_s: float, to_m: float, *, first: bool) -> Sinking:
+    """From the surface, piston fully out, to the handover depth (z_f, or 5 cm above a
+    nearer target: `law.handover_depth`), for a stop at `to_m` at limit velocity v.
 
     `first`: the mission's start, when the surface pressure is not yet measured."""
     a, b, r = model.a, model.b, model.sink_rate_m3_s
@@ -176,7 +179,8 @@ def sinking(model: FloatModel, v_m_s: float, *, first: bool) -> Sinking:
     t_d = (6.0 * d / (a * r)) ** (1.0 / 3.0)
     departure = t_d + 2.0 * model.reading_period_s
     speed = a * r * t_d * t_d / 2.0
-    vt = v_m_s / 2.0
+    z_h = handover_depth(to_m, model.transition_depth_m)
+    vt = descent_speed(v_m_s, to_m, model.transition_depth_m, model.alpha_m)
     # The piston goes back to -(B/A) vt^2 at the piston rate; the excess weight, falling
     # linearly to zero, adds A dV^2 / (2 rate) to the speed meanwhile.
     excess = r * t_d - b / a * vt * vt
@@ -184,10 +188,10 @@ def sinking(model: FloatModel, v_m_s: float, *, first: bool) -> Sinking:
         # At most the terminal speed of the heaviest the float was, V_p = -r t_d.
         gained = a * excess * excess / (2.0 * model.piston_rate_m3_s)
         speed = min(speed + gained, math.sqrt(a / b * r * t_d))
-    length = model.transition_depth_m - d
+    length = z_h - d
     if length <= 0.0:
         return Sinking(reference, retract, departure, 0.0, speed)
-    terminal2 = vt * vt + a / b * model.chi_m2 * (d + model.transition_depth_m) / 2.0
+    terminal2 = vt * vt + a / b * model.chi_m2 * (d + z_h) / 2.0
     if terminal2 <= 0.0:  # lighter than water below the surface: it never reaches z_f
         return Sinking(reference, retract, departure, math.inf, 0.0)
     descent, speed = _drag_relaxation(b, math.sqrt(terminal2), speed, length)
@@ -288,7 +292,7 @@ class Leg:
         model = self.model
         sink_s = speed = 0.0
         if self.from_surface:
-            sink = sinking(model, v_m_s, first=self.first)
+            sink = sinking(model, v_m_s, self.to_m, first=self.first)
             sink_s, speed = sink.total_s, sink.speed_m_s
         scale = model.alpha_m * math.pi / (2.0 * v_m_s)  # alpha / beta
         distance = abs(self.to_m - self.field_start_m)
@@ -303,7 +307,25 @@ class Leg:
             lag = max(lag, fastest - on_field)
         arrival = sink_s + lag + on_field
         settle = arrival + scale * (self.settle_integral - self.arrival_integral)
+        if speed > field_speed(distance, model.alpha_m, v_m_s):
+            # Faster than its field at the handover (a shallow stop): the law brakes it,
+            # and a target this near is reached before the field's slow approach.
+            settle = max(arrival, min(settle, sink_s + _braked_s(model, speed, distance, v_m_s)))
         return arrival, settle, sink_s
+
+
+def _braked_s(model: FloatModel, speed_m_s: float, distance_m: float, v_m_s: float) -> float:
+    """From the handover at `speed_m_s`, faster than the field, `distance_m` from the
+    target, until settled: the piston at its rate limit takes the excess speed off in
+    t1 = sqrt(2 dv / (A r)), the float covering u t1 - A r t1^3 / 6 meanwhile; then the
+    field for what is left (or, settled while braking, the distance at about u)."""
+    ar = model.a * model.piston_rate_m3_s
+    excess = speed_m_s - field_speed(distance_m, model.alpha_m, v_m_s)
+    t1 = math.sqrt(2.0 * excess / ar)
+    left = distance_m - (speed_m_s * t1 - ar * t1**3 / 6.0)
+    if left <= SETTLE_TOLERANCE_M:
+        return max(0.0, distance_m - SETTLE_TOLERANCE_M) / speed_m_s
+    return t1 + field_time_s(left, SETTLE_TOLERANCE_M, model.alpha_m, v_m_s)
 
 
 def leg(model: FloatModel, from_m: float, to_m: float, *, first: bool) -> Leg:
@@ -318,7 +340,7 @@ def leg(model: FloatModel, from_m: float, to_m: float, *, first: bool) -> Leg:
     if surface and not from_surface:
         arrival_s = surfacing_s(model, from_m, ARRIVAL_TOLERANCE_M)
         settle_s = arrival_s
-    start = z_f if from_surface else from_m
+    start = handover_depth(to_m, z_f) if from_surface else from_m
     distance = abs(to_m - start)
     alpha = model.alpha_m
     arrival_integral = settle_integral = 0.0

@@ -11,7 +11,7 @@ import pytest
 import seabotd.design.arrival as arrival
 from seabotd.bus import Bus
 from seabotd.config import Config
-from seabotd.daemon import run_daemon
+from seabotd.daemon import RunResult, run_daemon
 from seabotd.design.arrival import (
     ARRIVAL_TOLERANCE_M,
     SETTLE_TOLERANCE_M,
@@ -72,8 +72,8 @@ def test_field_time_against_integrating_the_field() -> None:
 def test_sinking_phases() -> None:
     fl, ctl = REF.float, REF.control
     r = ctl.sink_rate_m3_s
-    first = sinking(MODEL, 0.04, first=True)
-    later = sinking(MODEL, 0.04, first=False)
+    first = sinking(MODEL, 0.04, 10.0, first=True)
+    later = sinking(MODEL, 0.04, 10.0, first=False)
     # The piston retracts from fully out (V_p^+) to neutral at the sink rate: 105 s.
     assert first.retract_s == pytest.approx(fl.piston_volume_max_m3 / r)
     assert first.retract_s == pytest.approx(105.03, abs=0.01)
@@ -198,17 +198,42 @@ def test_predicted_arrivals_against_the_simulated_float(run_virtual: RunVirtual)
     """The daemon on the simulated float (whose compressibility is quadratic, not the
     configuration's linear chi): from the surface to 13.5 m at 0.02 m/s, up to 5 m,
     a surface stop, and from the surface again to 8 m at 0.06 m/s."""
-    mission = parse_mission(
-        {
-            "version": 1,
-            "waypoint": [
-                {"depth_m": 13.5, "duration_s": 1200, "limit_velocity_m_s": 0.02},
-                {"depth_m": 5.0, "duration_s": 450},
-                {"depth_m": 0.0, "duration_s": 150},
-                {"depth_m": 8.0, "duration_s": 420, "limit_velocity_m_s": 0.06},
-            ],
-        }
+    _check_against_the_simulation(
+        run_virtual,
+        [
+            {"depth_m": 13.5, "duration_s": 1200, "limit_velocity_m_s": 0.02},
+            {"depth_m": 5.0, "duration_s": 450},
+            {"depth_m": 0.0, "duration_s": 150},
+            {"depth_m": 8.0, "duration_s": 420, "limit_velocity_m_s": 0.06},
+        ],
     )
+
+
+def test_shallow_stops_are_predicted_and_not_overshot(run_virtual: RunVirtual) -> None:
+    """Stops at and just below the transition depth (0.3 m): the float reaches the
+    handover faster than the field asks for there (its compressibility speeds it up),
+    the law brakes it, it settles within seconds, and overshoots by less than 1 cm
+    (it was 8.5 cm at 0.30 m with the handover at z_f, 3.6 cm at 0.35 m)."""
+    result = _check_against_the_simulation(
+        run_virtual,
+        [
+            {"depth_m": 0.30, "duration_s": 300},
+            {"depth_m": 0.0, "duration_s": 150},
+            {"depth_m": 0.35, "duration_s": 300},
+            {"depth_m": 0.0, "duration_s": 150},
+            {"depth_m": 0.32, "duration_s": 300},
+        ],
+    )
+    assert result.summary is not None
+    dives = [s for s in result.summary.stops if not s.surface]
+    assert len(dives) == 3
+    assert max(s.overshoot_m for s in dives) < 0.01, [s.overshoot_m for s in dives]
+
+
+def _check_against_the_simulation(
+    run_virtual: RunVirtual, waypoints: list[dict[str, float]]
+) -> RunResult:
+    mission = parse_mission({"version": 1, "waypoint": waypoints})
     predictor = Predictor(REF)
     predicted = predictor.waypoints(
         (w.depth_m, w.duration_s, w.limit_velocity_m_s or REF.control.limit_velocity_m_s)
@@ -237,6 +262,7 @@ def test_predicted_arrivals_against_the_simulated_float(run_virtual: RunVirtual)
     assert predicted[0].sinking_s > 100.0
     # The settle compared is the simulator's: its band is the predictor's tolerance.
     assert MissionReport.__dataclass_fields__["settle_band_m"].default == SETTLE_TOLERANCE_M
+    return result
 
 
 def test_a_leg_may_start_where_a_temperature_mode_left_the_float() -> None:
