@@ -284,33 +284,53 @@ class Leg:
     field_start_m: float
     arrival_integral: float
     settle_integral: float
+    near_arrival_integral: float
+    near_settle_integral: float
+    """The parts of the two integrals within alpha of the target, where a waypoint's
+    `approach_velocity_m_s` caps the limit velocity (`mission.plan.approach`)."""
 
-    def times_s(self, v_m_s: float) -> tuple[float, float, float]:
-        """(arrival, settle, sinking): seconds after the stop begins, at limit velocity v."""
+    def times_s(
+        self, v_m_s: float, approach_m_s: float | None = None
+    ) -> tuple[float, float, float]:
+        """(arrival, settle, sinking): seconds after the stop begins, at limit velocity v
+        (capped at `approach_m_s` within alpha of the target, when that is lower)."""
         if self.surface:
             return self.surfacing_arrival_s, self.surfacing_settle_s, 0.0
         model = self.model
+        alpha = model.alpha_m
+        near_v = v_m_s if approach_m_s is None else min(v_m_s, approach_m_s)
         sink_s = speed = 0.0
         if self.from_surface:
-            sink = sinking(model, v_m_s, self.to_m, first=self.first)
+            # The cap holds from the surface when the target is within alpha of it.
+            v_sink = near_v if self.to_m <= alpha else v_m_s
+            sink = sinking(model, v_sink, self.to_m, first=self.first)
             sink_s, speed = sink.total_s, sink.speed_m_s
-        scale = model.alpha_m * math.pi / (2.0 * v_m_s)  # alpha / beta
+        far_scale = alpha * math.pi / (2.0 * v_m_s)  # alpha / beta
+        near_scale = alpha * math.pi / (2.0 * near_v)
         distance = abs(self.to_m - self.field_start_m)
-        on_field = scale * self.arrival_integral
+        v_start = v_m_s if distance > alpha else near_v
+        near_arrival = self.near_arrival_integral
+        on_field = far_scale * (self.arrival_integral - near_arrival) + near_scale * near_arrival
         # Already within the arrival tolerance (a target at z_f): no start to lose.
         lag = 0.0
         if distance > ARRIVAL_TOLERANCE_M:
-            lag = start_lag_s(model, speed, field_speed(distance, model.alpha_m, v_m_s))
+            lag = start_lag_s(model, speed, field_speed(distance, alpha, v_start))
             # A float faster than the field gains, but never covers the distance faster
             # than at the larger of its speed and the limit velocity.
-            fastest = (distance - ARRIVAL_TOLERANCE_M) / max(speed, v_m_s)
+            fastest = (distance - ARRIVAL_TOLERANCE_M) / max(speed, v_start)
             lag = max(lag, fastest - on_field)
         arrival = sink_s + lag + on_field
-        settle = arrival + scale * (self.settle_integral - self.arrival_integral)
-        if speed > field_speed(distance, model.alpha_m, v_m_s):
+        # The settling, from the arrival tolerance to the settle band, within alpha.
+        far_settle = (self.settle_integral - self.near_settle_integral) - (
+            self.arrival_integral - near_arrival
+        )
+        near_settle = self.near_settle_integral - near_arrival
+        settle = arrival + far_scale * far_settle + near_scale * near_settle
+        if speed > field_speed(distance, alpha, v_start):
             # Faster than its field at the handover (a shallow stop): the law brakes it,
             # and a target this near is reached before the field's slow approach.
-            settle = max(arrival, min(settle, sink_s + _braked_s(model, speed, distance, v_m_s)))
+            braked = _braked_s(model, speed, distance, v_start)
+            settle = max(arrival, min(settle, sink_s + braked))
         return arrival, settle, sink_s
 
 
@@ -343,10 +363,13 @@ def leg(model: FloatModel, from_m: float, to_m: float, *, first: bool) -> Leg:
     start = handover_depth(to_m, z_f) if from_surface else from_m
     distance = abs(to_m - start)
     alpha = model.alpha_m
-    arrival_integral = settle_integral = 0.0
+    arrival_integral = settle_integral = near_arrival = near_settle = 0.0
     if not surface:
         arrival_integral = field_integral(distance / alpha, ARRIVAL_TOLERANCE_M / alpha)
         settle_integral = field_integral(distance / alpha, SETTLE_TOLERANCE_M / alpha)
+        near = min(distance, alpha) / alpha
+        near_arrival = field_integral(near, ARRIVAL_TOLERANCE_M / alpha)
+        near_settle = field_integral(near, SETTLE_TOLERANCE_M / alpha)
     return Leg(
         model=model,
         from_m=from_m,
@@ -359,24 +382,36 @@ def leg(model: FloatModel, from_m: float, to_m: float, *, first: bool) -> Leg:
         field_start_m=start,
         arrival_integral=arrival_integral,
         settle_integral=settle_integral,
+        near_arrival_integral=near_arrival,
+        near_settle_integral=near_settle,
     )
 
 
-def velocity_for(leg: Leg, duration_s: float, v_m_s: float, v_max_m_s: float) -> float | None:
+def velocity_for(
+    leg: Leg,
+    duration_s: float,
+    v_m_s: float,
+    v_max_m_s: float,
+    approach_m_s: float | None = None,
+) -> float | None:
     """The smallest limit velocity in [v, v_max] at which the float settles within
     `duration_s`, rounded up to two significant digits; None when none does (or the
     stop is a surface stop, where the velocity plays no part).
 
-    The field's time is K / v; the rest (the sinking phases, the start lag) varies
-    slowly with v, so v = K / (duration - rest(v)) converges in a few steps."""
+    The field's time is K / v; the rest (the sinking phases, the start lag, the part
+    within alpha at an approach velocity) varies slowly with v, so
+    v = K / (duration - rest(v)) converges in a few steps."""
     if leg.surface or not v_max_m_s > 0.0:
         return None
     model = leg.model
-    k = leg.settle_integral * model.alpha_m * math.pi / 2.0  # the field's settle time x v
+    scaled = leg.settle_integral
+    if approach_m_s is not None:
+        scaled -= leg.near_settle_integral
+    k = scaled * model.alpha_m * math.pi / 2.0  # the field's settle time x v
 
     def room(v: float) -> float:
         """What the stop leaves the field once the rest (sinking, lag) is taken."""
-        return duration_s - (leg.times_s(v)[1] - k / v)
+        return duration_s - (leg.times_s(v, approach_m_s)[1] - k / v)
 
     v = v_m_s
     if not room(v) > 0.0:  # the rest shrinks as v grows (the sinking's descent): try v_max
@@ -390,7 +425,7 @@ def velocity_for(leg: Leg, duration_s: float, v_m_s: float, v_max_m_s: float) ->
     for _ in range(20):
         if candidate > v_max_m_s:
             return None
-        if leg.times_s(candidate)[1] <= duration_s:
+        if leg.times_s(candidate, approach_m_s)[1] <= duration_s:
             return candidate
         candidate = _round_up(candidate * 1.02, 2)
     return None
@@ -415,6 +450,7 @@ class WaypointArrival:
     depth_m: float
     from_depth_m: float
     limit_velocity_m_s: float
+    approach_velocity_m_s: float | None
     surface: bool
     start_s: float
     duration_s: float
@@ -439,6 +475,7 @@ class WaypointArrival:
             "depth_m": self.depth_m,
             "from_depth_m": self.from_depth_m,
             "limit_velocity_m_s": self.limit_velocity_m_s,
+            "approach_velocity_m_s": self.approach_velocity_m_s,
             "surface": self.surface,
             "start_s": self.start_s,
             "duration_s": self.duration_s,
@@ -459,7 +496,7 @@ class Predictor:
     def __init__(self, cfg: Config) -> None:
         self.model = FloatModel.of(cfg)
         self._legs: dict[tuple[float, float, bool], Leg] = {}
-        self._times: dict[tuple[float, float, bool, float], tuple[float, float, float]] = {}
+        self._times: dict[tuple[Any, ...], tuple[float, float, float]] = {}
 
     def leg(self, from_m: float, to_m: float, *, first: bool) -> Leg:
         key = (from_m, to_m, first)
@@ -470,29 +507,31 @@ class Predictor:
 
     def waypoints(
         self,
-        waypoints: Iterable[tuple[float, float, float]],
+        waypoints: Iterable[tuple[float, float, float] | tuple[float, float, float, float | None]],
         leaves: Mapping[int, float] | None = None,
     ) -> tuple[WaypointArrival, ...]:
-        """Per waypoint (depth_m, duration_s, limit velocity), in order, from the surface;
-        waypoint i begins at the sum of the durations before it. The leg to waypoint
-        i + 1 starts from `leaves[i]` when given (where a temperature mode may have taken
-        the float), else from waypoint i's depth."""
+        """Per waypoint (depth_m, duration_s, limit velocity[, approach velocity]), in
+        order, from the surface; waypoint i begins at the sum of the durations before it.
+        The leg to waypoint i + 1 starts from `leaves[i]` when given (where a temperature
+        mode may have taken the float), else from waypoint i's depth."""
         times = self._times
         out = []
         previous = 0.0
         start = 0.0
-        for i, (depth, duration, v) in enumerate(waypoints):
+        for i, (depth, duration, v, *rest) in enumerate(waypoints):
+            approach = rest[0] if rest else None
             first = i == 0
-            key = (previous, depth, first, v)
+            key = (previous, depth, first, v, approach)
             t = times.get(key)
             if t is None:
-                t = times[key] = self.leg(previous, depth, first=first).times_s(v)
+                t = times[key] = self.leg(previous, depth, first=first).times_s(v, approach)
             out.append(
                 WaypointArrival(
                     index=i,
                     depth_m=depth,
                     from_depth_m=previous,
                     limit_velocity_m_s=v,
+                    approach_velocity_m_s=approach,
                     surface=depth < self.model.transition_depth_m,
                     start_s=start,
                     duration_s=duration,
@@ -510,11 +549,17 @@ class Predictor:
         """The smallest limit velocity up to `v_max_m_s` at which `arrival`'s float
         settles before its stop ends (see `velocity_for`)."""
         shape = self.leg(arrival.from_depth_m, arrival.depth_m, first=arrival.index == 0)
-        return velocity_for(shape, arrival.duration_s, arrival.limit_velocity_m_s, v_max_m_s)
+        return velocity_for(
+            shape,
+            arrival.duration_s,
+            arrival.limit_velocity_m_s,
+            v_max_m_s,
+            arrival.approach_velocity_m_s,
+        )
 
 
 def predict_arrivals(
-    waypoints: Iterable[tuple[float, float, float]],
+    waypoints: Iterable[tuple[float, float, float] | tuple[float, float, float, float | None]],
     cfg: Config,
     leaves: Mapping[int, float] | None = None,
 ) -> tuple[WaypointArrival, ...]:

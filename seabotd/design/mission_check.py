@@ -377,7 +377,7 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
     leaves = _leaves(mission)
     arrivals = predictor.waypoints(
         (
-            (wp.depth_m, wp.duration_s, default_speed if v is None else v)
+            (wp.depth_m, wp.duration_s, default_speed if v is None else v, wp.approach_velocity_m_s)
             for wp in mission.waypoint
             for v in (wp.limit_velocity_m_s,)
         ),
@@ -387,7 +387,7 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
     # mission repeats a few legs many times (the Guerledan mission is 8 cycles of 7):
     # each distinct leg is checked once (its interval enclosure is the costly part).
     legs: dict[tuple[float, ...], tuple[tuple[tuple[str, str], ...], float]] = {}
-    advice: dict[tuple[float, ...], str] = {}
+    advice: dict[tuple[Any, ...], str] = {}
     findings: list[Finding] = [*surface_findings, *wait_findings]
     piston_wh = electronics_wh = duration_s = 0.0
     exhausted = False
@@ -437,7 +437,7 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
         arrival = arrivals[i]
         # A temperature mode moves the set point: only reaching depth_m in time matters.
         if not arrival.settles and (mode is None or not arrival.reachable):
-            akey = (previous, depth, speed, wp.duration_s, float(i == 0))
+            akey = (previous, depth, speed, wp.duration_s, i == 0, wp.approach_velocity_m_s)
             text = advice.get(akey)
             if text is None:
                 # Leaving the surface, the leg starts at 0 m whatever the stop's depth.
@@ -611,11 +611,17 @@ def _advice(predictor: Predictor, arrival: WaypointArrival, v_max_m_s: float) ->
     if arrival.surface:
         return longer
     v = predictor.velocity_for(arrival, v_max_m_s)
+    approach = arrival.approach_velocity_m_s
+    slow = (
+        f", or an approach_velocity_m_s above {approach:g} m/s"
+        if approach is not None and approach < arrival.limit_velocity_m_s
+        else ""
+    )
     if v is None:
         if not v_max_m_s > 0.0:
-            return f"{longer} (no limit velocity is enough)"
-        return f"{longer} (no limit velocity up to {v_max_m_s:.3g} m/s is enough)"
-    return f"{longer} or a limit velocity of at least {v:g} m/s"
+            return f"{longer} (no limit velocity is enough){slow}"
+        return f"{longer} (no limit velocity up to {v_max_m_s:.3g} m/s is enough){slow}"
+    return f"{longer} or a limit velocity of at least {v:g} m/s{slow}"
 
 
 def _arrival_finding(label: str, arrival: WaypointArrival, advice: str) -> Finding:

@@ -230,13 +230,38 @@ def test_shallow_stops_are_predicted_and_not_overshot(run_virtual: RunVirtual) -
     assert max(s.overshoot_m for s in dives) < 0.01, [s.overshoot_m for s in dives]
 
 
+def test_a_slow_approach_is_predicted(run_virtual: RunVirtual) -> None:
+    """`approach_velocity_m_s` caps the limit velocity within alpha of the stop: the
+    last metre at 0.01 m/s (instead of 0.04) takes minutes more, and the predictor
+    counts them (before, a stop that the approach made too short passed the check)."""
+    _check_against_the_simulation(
+        run_virtual,
+        [
+            {"depth_m": 5.0, "duration_s": 1500, "approach_velocity_m_s": 0.01},
+            {"depth_m": 8.0, "duration_s": 900, "approach_velocity_m_s": 0.01},
+        ],
+        version=2,
+    )
+    fast, slow = (
+        Predictor(REF).waypoints([(8.0, 900.0, 0.04, approach)])[0]
+        for approach in (None, 0.01)
+    )
+    assert slow.settle_s > fast.settle_s + 200.0
+
+
 def _check_against_the_simulation(
-    run_virtual: RunVirtual, waypoints: list[dict[str, float]]
+    run_virtual: RunVirtual, waypoints: list[dict[str, float]], *, version: int = 1
 ) -> RunResult:
-    mission = parse_mission({"version": 1, "waypoint": waypoints})
+    key = "waypoint" if version == 1 else "step"
+    mission = parse_mission({"version": version, key: waypoints})
     predictor = Predictor(REF)
     predicted = predictor.waypoints(
-        (w.depth_m, w.duration_s, w.limit_velocity_m_s or REF.control.limit_velocity_m_s)
+        (
+            w.depth_m,
+            w.duration_s,
+            w.limit_velocity_m_s or REF.control.limit_velocity_m_s,
+            w.approach_velocity_m_s,
+        )
         for w in mission.waypoint
     )
     bus = _Recorder()

@@ -498,6 +498,22 @@ def test_a_stop_reached_but_not_settled_is_a_warning() -> None:
     assert check.waypoints[0].reachable and not check.waypoints[0].settles
 
 
+def test_a_stop_made_too_short_by_its_approach_velocity() -> None:
+    """The last metre at 0.005 m/s: 8 m from 5 m in 900 s is out of reach, whatever
+    the limit velocity; the advice names the approach velocity."""
+    legs = [
+        {"depth_m": 5.0, "duration_s": 1500},
+        {"depth_m": 8.0, "duration_s": 900, "approach_velocity_m_s": 0.005},
+    ]
+    check = check_mission(parse_mission({"version": 2, "step": legs}), REF)
+    assert [(f.waypoint, f.rule) for f in check.findings] == [(1, "unreachable")]
+    (text,) = check.violations
+    assert "no limit velocity up to" in text
+    assert text.endswith("or an approach_velocity_m_s above 0.005 m/s")
+    del legs[1]["approach_velocity_m_s"]
+    assert check_mission(parse_mission({"version": 2, "step": legs}), REF).findings == ()
+
+
 def test_a_surface_stop_too_short_to_come_up() -> None:
     """From 40 m the piston takes 45 s to go out and the float 3 min to rise."""
     check = check_mission(
