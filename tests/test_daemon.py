@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import bisect
+import logging
 from pathlib import Path
 
 import pytest
@@ -256,6 +257,57 @@ def test_a_float_that_learns_utc_from_gnss_starts_a_scheduled_mission_on_time(
     assert result.failure is None
 
 
+@pytest.mark.parametrize(
+    ("now", "refused", "first_dive"),
+    [
+        ("2026-12-17T12:00:00Z", True, None),  # an hour after its end
+        ("2026-12-17T10:45:00Z", False, 1),  # 45 min into its first stop of 30 min
+    ],
+)
+def test_a_mission_taken_up_after_its_fixed_start(
+    run_virtual: RunVirtual,
+    caplog: pytest.LogCaptureFixture,
+    now: str,
+    refused: bool,
+    first_dive: int | None,
+) -> None:
+    """A fresh mission scheduled in UTC and uploaded (or started) late: one already over
+    is refused before any dive, saying so; one under way is joined where its schedule
+    is, with a warning naming the stops missed."""
+    from seabotd.bus import Bus
+    from seabotd.messages import DepthSetpoint
+
+    mission = parse_mission(
+        {
+            "version": 1,
+            "start": "2026-12-17T10:00:00Z",
+            "waypoint": [
+                {"depth_m": 5.0, "duration_s": 1800},
+                {"depth_m": 8.0, "duration_s": 1800},
+            ],
+        }
+    )
+    cfg = Config.model_validate({"sim": {"start_utc": now}})
+    bus = Bus()
+    sub = bus.subscribe(DepthSetpoint, maxsize=10_000)
+    with caplog.at_level(logging.WARNING, logger="seabotd.mission"):
+        result = run_virtual(run_daemon(cfg, mission, bus=bus))
+    dives = {s.waypoint for s in sub.drain() if s.phase == "dive"}
+    late = [r.getMessage() for r in caplog.records if r.name == "seabotd.mission"]
+    if refused:
+        assert result.failure == (
+            "refused before the dive: the mission starting 2026-12-17T10:00:00Z ended "
+            "3600 s ago (it lasts 3600 s): nothing of it is left to run"
+        )
+        assert dives == set()
+    else:
+        assert late == [
+            "the mission starting 2026-12-17T10:00:00Z is taken up 2700 s late: the float "
+            "joins it at waypoint 1 (8 m), the stops before it are missed"
+        ]
+        assert dives == {first_dive}
+
+
 def test_the_ms5837_alternative_sensor_flies_the_same_mission(run_virtual: RunVirtual) -> None:
     """[pressure_sensor] model = "ms5837" (0x76, the BME280 strapped to 0x77): the same
     driver frontend, plausibility and EKF; the stops meet the same bounds."""
@@ -341,6 +393,5 @@ def test_a_log_that_cannot_start_never_stops_the_float(
         (False, f"cannot start the log {tmp_path / 'a.mcap'}: No space left on device")
     ]
     assert any(
-        isinstance(m, SafetyStatus) and "recorder: cannot start the log" in m.warnings
-        for m in seen
+        isinstance(m, SafetyStatus) and "recorder: cannot start the log" in m.warnings for m in seen
     )

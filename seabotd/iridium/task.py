@@ -382,7 +382,12 @@ class IridiumTask:
             try:
                 from seabotd.mission.accept import accept_mission
 
-                await asyncio.to_thread(accept_mission, mission, self.cfg, source)
+                utc = self.hardware.utc
+                now = utc.now() if utc.synchronised else None
+                for warning in await asyncio.to_thread(
+                    accept_mission, mission, self.cfg, source, now
+                ):
+                    _log.warning("%s", warning)
             except (MissionError, ArithmeticError, RecursionError) as exc:
                 self._refuse(MtRefusal.MISSION_REFUSED, str(exc))
                 return

@@ -8,6 +8,7 @@ is a surface stop (piston out): the float cannot hold a depth above z_f.
 from __future__ import annotations
 
 from dataclasses import replace
+from datetime import datetime
 from itertools import accumulate
 from typing import Literal
 
@@ -86,3 +87,28 @@ def approach(
     ):
         return target
     return replace(target, limit_velocity_m_s=approach_velocity_m_s)
+
+
+LATE_START_S = 60.0
+"""A mission with a fixed start taken up this late (a fresh one, not a resumed one) is
+reported: the float joins it where its schedule is, the stops before are missed."""
+
+
+def late_start(plan: MissionPlan, elapsed_s: float) -> str:
+    """What to say of a fresh mission with a fixed start, `elapsed_s` after its start
+    ("" when it is on time)."""
+    if elapsed_s < LATE_START_S:
+        return ""
+    start = plan.mission.start
+    when = start.isoformat().replace("+00:00", "Z") if isinstance(start, datetime) else start
+    if elapsed_s >= plan.duration_s:
+        return (
+            f"the mission starting {when} ended {elapsed_s - plan.duration_s:.0f} s ago "
+            f"(it lasts {plan.duration_s:.0f} s): nothing of it is left to run"
+        )
+    target = plan.target(elapsed_s)
+    return (
+        f"the mission starting {when} is taken up {elapsed_s:.0f} s late: the float joins "
+        f"it at waypoint {target.waypoint} ({target.depth_m:g} m), the stops before it "
+        "are missed"
+    )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import logging
 from collections.abc import Callable
 from datetime import datetime
 
@@ -16,7 +17,7 @@ from seabotd.messages import (
     SafetyStatus,
 )
 from seabotd.mission.life import PreDive
-from seabotd.mission.plan import MissionPlan, Target, approach
+from seabotd.mission.plan import MissionPlan, Target, approach, late_start
 from seabotd.mission.temperature_feed import DEFAULT_ALPHA_M, TemperatureModes
 
 PERIOD_S = 1.0
@@ -26,6 +27,7 @@ REPLACED = "replaced at the surface by a new mission"
 ABORTED = "mission aborted"
 """How a mission safety gave up ends (`SafetyStatus.action` "abort"), before its cause."""
 REFUSED = "refused before the dive"
+_log = logging.getLogger("seabotd.mission")
 """How a mission its pre-dive checks refused ends, before the reasons."""
 PRE_DIVE_POLL_S = 0.1
 """How often the pre-dive checks look again while a fact is not known yet."""
@@ -159,6 +161,7 @@ async def run_mission(
     fixed: set[int] = set()  # surface waypoints during which a GNSS fix came
     released: set[int] = set()  # surface waypoints whose wait is over
     waited_s = 0.0
+    late_checked = False
     try:
         while True:
             for order in orders.drain():
@@ -190,6 +193,13 @@ async def run_mission(
             elif fixed_start and not utc.synchronised:
                 # Never start a mission scheduled in UTC on a clock that does not know UTC.
                 target = plan.target(-1.0)
+            elif fixed_start and not resumed and not late_checked:
+                late_checked = True
+                late = late_start(plan, elapsed)
+                if late and elapsed >= plan.duration_s:
+                    return f"{REFUSED}: {late}"
+                if late:
+                    _log.warning("%s", late)
             elif pre_dive is not None and not checked and target.phase != "waiting":
                 verdict = pre_dive()
                 if verdict.refused:

@@ -513,7 +513,8 @@ class FloatLink:
         source = f"mission upload {cmd.counter}"
         try:
             mission = parse_mission(loads_toml(cmd.mission, source, MissionError), source)
-            warnings = accept_mission(mission, self.cfg, source)
+            now = self.utc.now() if self.utc.synchronised else None
+            warnings = accept_mission(mission, self.cfg, source, now)
         except MissionError as exc:
             raise CommandRefused(str(exc), cmd.counter) from None
         except (ArithmeticError, RecursionError) as exc:

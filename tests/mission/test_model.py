@@ -391,8 +391,7 @@ def test_a_stop_longer_than_30_days_is_refused() -> None:
     with pytest.raises(MissionError) as info:
         parse_mission(long, "m")
     assert str(info.value) == (
-        "m: waypoint.0.duration_s: 2592001 s is longer than 30 days "
-        "(2592000 s), the longest stop"
+        "m: waypoint.0.duration_s: 2592001 s is longer than 30 days (2592000 s), the longest stop"
     )
 
 
@@ -550,3 +549,33 @@ def test_a_wrong_version_is_the_only_problem_named() -> None:
     with pytest.raises(MissionError) as info:
         parse_mission({"version": 2.0, "step": [{"depth_m": 2.0, "duration_s": 400}]}, "m")
     assert str(info.value) == "m: version: must be the integer 1 or 2, not 2.0"
+
+
+def test_an_upload_whose_fixed_start_is_over_is_refused() -> None:
+    """accept_mission with the float's UTC (an upload): a mission already over is refused
+    in one line, one under way is accepted with a warning; without a UTC (a clock not
+    synchronised) neither is judged."""
+    from seabotd.config import Config
+    from seabotd.errors import MissionError
+    from seabotd.mission.accept import accept_mission
+
+    scheduled = parse_mission(
+        {
+            "version": 1,
+            "start": "2026-12-17T10:00:00Z",
+            "waypoint": [
+                {"depth_m": 5.0, "duration_s": 1800},
+                {"depth_m": 8.0, "duration_s": 1800},
+            ],
+        }
+    )
+    cfg = Config()
+    with pytest.raises(MissionError, match=r"^MT 7: the mission starting .* ended 3600 s ago"):
+        accept_mission(scheduled, cfg, "MT 7", datetime(2026, 12, 17, 12, 0, tzinfo=UTC))
+    warnings = accept_mission(scheduled, cfg, "MT 7", datetime(2026, 12, 17, 10, 45, tzinfo=UTC))
+    assert warnings == [
+        "MT 7: the mission starting 2026-12-17T10:00:00Z is taken up 2700 s late: the float "
+        "joins it at waypoint 1 (8 m), the stops before it are missed"
+    ]
+    assert accept_mission(scheduled, cfg, "MT 7") == []
+    assert accept_mission(scheduled, cfg, "MT 7", datetime(2026, 12, 17, 9, 0, tzinfo=UTC)) == []

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from seabotd.mission.model import Mission, load_mission, parse_mission
-from seabotd.mission.plan import MissionPlan, Target, approach
+from seabotd.mission.plan import MissionPlan, Target, approach, late_start
 from tests.conftest import RunVirtual
 
 REPO = Path(__file__).resolve().parents[2]
@@ -207,3 +207,25 @@ def test_approach_velocity_caps_the_limit_within_alpha(
 def test_approach_velocity_leaves_surface_targets_alone() -> None:
     target = Target("surface", 0, 0.0, 0.04)
     assert approach(target, 0.01, 0.0, alpha_m=1.0) is target
+
+
+def test_a_fixed_start_taken_up_late_is_described() -> None:
+    """Late by less than a minute: on time. Later: which waypoint the float joins. After
+    the end: nothing left (the runner refuses it, accept_mission too)."""
+    scheduled = parse_mission(
+        {
+            "version": 1,
+            "start": "2026-12-17T10:00:00Z",
+            "waypoint": [{"depth_m": 5.0, "duration_s": 600}, {"depth_m": 8.0, "duration_s": 600}],
+        }
+    )
+    plan = MissionPlan(scheduled, DEFAULT_V, Z_F)
+    assert late_start(plan, -100.0) == late_start(plan, 59.9) == ""
+    assert late_start(plan, 700.0) == (
+        "the mission starting 2026-12-17T10:00:00Z is taken up 700 s late: the float joins "
+        "it at waypoint 1 (8 m), the stops before it are missed"
+    )
+    assert late_start(plan, 1300.0) == (
+        "the mission starting 2026-12-17T10:00:00Z ended 100 s ago (it lasts 1200 s): "
+        "nothing of it is left to run"
+    )
