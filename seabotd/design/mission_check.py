@@ -357,9 +357,13 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
     section 6 over the leg within the piston rate; the predicted arrival within the stop
     (`seabotd.design.arrival`), and the settling as a warning. Duration: the waypoints'
     durations (which include the transit) plus the final ascent at the terminal ascent
-    velocity. Energy: eq. 20 per depth change, the final stroke to V_p^+ at the surface,
-    and the electronics over the whole duration, against the battery's capacity. A
-    surface `wait` is checked at its longest (taken from the next waypoint).
+    velocity. Energy: eq. 20 per depth change between dives; leaving the surface, the
+    sinking state machine's stroke from the piston out to neutral (V_p^+) as well; to a
+    surface stop and at the end, the stroke from neutral at the depth left to V_p^+
+    (eq. 20 alone, the paper's under-approximation, saw a third to a half of what the
+    simulated float's piston runs); the electronics over the whole duration, against
+    the battery's capacity. A surface `wait` is checked at its longest (taken from the
+    next waypoint).
     """
     surface_findings = _surface_only(mission, cfg.control.transition_depth_m)
     mission, wait_findings = _longest_waits(mission, cfg.iridium.session_budget_s)
@@ -394,6 +398,10 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
     previous = 0.0
     label = "start"
     last = -1
+
+    def stroke_wh(volume_m3: float) -> float:
+        return volume_m3 / rate * fl.motor_power_w / 3600.0
+
     for i, wp in enumerate(mission.waypoint):
         depth = wp.depth_m
         label = f"waypoint {i} ({depth:g} m)"
@@ -429,7 +437,15 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
             if leg is None:
                 leg = legs[key] = _leg(cfg, previous, depth, speed, limited)
             findings.extend(Finding(i, rule, f"{label}: {v}") for rule, v in leg[0])
-            piston_wh += leg[1]
+            z_f = ctl.transition_depth_m
+            if depth < z_f <= previous:
+                # Up to a surface stop: from neutral at `previous` to the piston out.
+                piston_wh += stroke_wh(max(0.0, v_hi - chi * previous))
+            else:
+                piston_wh += leg[1]
+                if depth >= z_f and (i == 0 or previous < z_f):
+                    # Leaving the surface: the piston in from out to neutral first.
+                    piston_wh += stroke_wh(max(0.0, v_hi))
         if mode is not None:
             found, wh = _temperature_mode(cfg, wp, i, label, speed, limited, leaves[i], legs)
             findings.extend(found)
@@ -472,8 +488,7 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
     duration_s += ascent_s
     electronics_wh += fl.electronics_power_w * ascent_s / 3600.0
     # Surfacing: from neutral at the last depth (V_p = chi z) to the piston fully out.
-    stroke_m3 = min(max(0.0, v_hi - chi * previous), v_hi - v_lo)
-    piston_wh += stroke_m3 / rate * fl.motor_power_w / 3600.0
+    piston_wh += stroke_wh(min(max(0.0, v_hi - chi * previous), v_hi - v_lo))
     total_wh = piston_wh + electronics_wh
     if not exhausted and total_wh > capacity:
         findings.append(

@@ -25,6 +25,7 @@ from seabotd.design.arrival import (
     surfacing_s,
     velocity_for,
 )
+from seabotd.design.mission_check import check_mission
 from seabotd.design.rules import ascent_time_s
 from seabotd.messages import DepthSetpoint, SimTruth
 from seabotd.mission.model import parse_mission
@@ -198,14 +199,21 @@ def test_predicted_arrivals_against_the_simulated_float(run_virtual: RunVirtual)
     """The daemon on the simulated float (whose compressibility is quadratic, not the
     configuration's linear chi): from the surface to 13.5 m at 0.02 m/s, up to 5 m,
     a surface stop, and from the surface again to 8 m at 0.06 m/s."""
-    _check_against_the_simulation(
-        run_virtual,
-        [
-            {"depth_m": 13.5, "duration_s": 1200, "limit_velocity_m_s": 0.02},
-            {"depth_m": 5.0, "duration_s": 450},
-            {"depth_m": 0.0, "duration_s": 150},
-            {"depth_m": 8.0, "duration_s": 420, "limit_velocity_m_s": 0.06},
-        ],
+    waypoints: list[dict[str, float]] = [
+        {"depth_m": 13.5, "duration_s": 1200, "limit_velocity_m_s": 0.02},
+        {"depth_m": 5.0, "duration_s": 450},
+        {"depth_m": 0.0, "duration_s": 150},
+        {"depth_m": 8.0, "duration_s": 420, "limit_velocity_m_s": 0.06},
+    ]
+    result = _check_against_the_simulation(run_virtual, waypoints)
+    # The piston's energy too (mission check's battery rule): 2.55 Wh predicted, 2.66 Wh
+    # simulated; eq. 20 alone, without the surface strokes, predicted 0.93 Wh.
+    assert result.summary is not None
+    check = check_mission(parse_mission({"version": 1, "waypoint": waypoints}), REF)
+    simulated = result.summary.energy_wh
+    assert abs(check.piston_energy_wh - simulated) <= 0.15 * simulated, (
+        check.piston_energy_wh,
+        simulated,
     )
 
 

@@ -46,8 +46,10 @@ def test_basin_mission_fits() -> None:
         dive_energy(fl.a, fl.b, fl.chi_m2, dz, 0.04, fl.piston_rate_max_m3_s, 19.8).energy_wh
         for dz in (1.0, 4.0, 5.0, 5.0, 3.0)
     )
+    # From the surface the piston goes in from out to neutral (V_p^+) first.
+    leaving = fl.piston_volume_max_m3 / fl.piston_rate_max_m3_s
     surfacing = (fl.piston_volume_max_m3 - fl.chi_m2 * 18.0) / fl.piston_rate_max_m3_s
-    piston = legs + surfacing * 19.8 / 3600
+    piston = legs + (leaving + surfacing) * 19.8 / 3600
     assert check.piston_energy_wh == pytest.approx(piston)
     assert check.electronics_energy_wh == pytest.approx(2.5 * check.predicted_duration_s / 3600)
     assert check.predicted_energy_wh == pytest.approx(piston + check.electronics_energy_wh)
@@ -60,7 +62,10 @@ def test_guerledan_mission_fits_the_battery() -> None:
     check = check_mission(mission(*({"depth_m": z, "duration_s": 1200.0} for z in stops)), REF)
     assert check.ok, check.violations
     assert check.predicted_duration_s == pytest.approx(8 * 7 * 1200.0)
-    assert 42.0 < check.predicted_energy_wh < 60.0  # 2.5 W for 18.7 h plus the piston
+    # 2.5 W for 18.7 h plus the piston: 14.2 Wh predicted, 19.6 Wh simulated (`seabotd
+    # --sim --mission config/missions/guerledan.toml`; eq. 20 alone said 5.5 Wh).
+    assert 12.0 < check.piston_energy_wh < 20.0
+    assert 58.0 < check.predicted_energy_wh < 70.0
 
 
 def test_too_deep_names_the_waypoint() -> None:
@@ -208,12 +213,13 @@ def test_battery_exhausted_names_the_first_waypoint_past_capacity() -> None:
 
 
 def test_battery_exhausted_on_the_final_ascent() -> None:
-    # 0.82 Wh by the end of the stop, 1.29 Wh once surfaced (a 105 s stroke, 3 min up).
-    small = Config.model_validate({"float": {"battery_capacity_wh": 0.9}})
+    # 1.40 Wh by the end of the stop (the 105 s stroke in from the surface included),
+    # 1.87 Wh once surfaced (a 105 s stroke out, 3 min up).
+    small = Config.model_validate({"float": {"battery_capacity_wh": 1.6}})
     check = check_mission(mission({"depth_m": 20.0, "duration_s": 900}), small)
     assert check.violations == (
         f"waypoint 0 (20 m): battery exhausted during the final ascent: "
-        f"{check.predicted_energy_wh:.4g} Wh needed, capacity 0.9 Wh",
+        f"{check.predicted_energy_wh:.4g} Wh needed, capacity 1.6 Wh",
     )
     assert [(f.waypoint, f.rule) for f in check.findings] == [(0, "battery")]
 
@@ -337,7 +343,9 @@ def fingerprint(check: MissionCheck) -> tuple[int, str, tuple[str, ...]]:
 
 # Computed by check_mission before legs were cached (every leg enclosed anew): the
 # violations (count and SHA-256 of their lines) and the figures, bit for bit. The
-# arrival rules came later: they are left out here and checked below.
+# arrival rules came later: they are left out here and checked below. Re-pinned when
+# the piston's strokes at the surface were added to the energy: the energy figures and
+# the battery line (the battery runs out a few waypoints sooner) changed, nothing else.
 @pytest.mark.parametrize(
     ("rate", "expected"),
     [
@@ -345,11 +353,11 @@ def fingerprint(check: MissionCheck) -> tuple[int, str, tuple[str, ...]]:
             1.431e-6,
             (
                 241,
-                "8e7aab6791e2d13c162c528cb3d9ee37e950c423cf1687031de317454ebeefa9",
+                "b03b59b6599ec1cdcd8c24e235649f1178d2f2c513cd80a93210e8da22c372e8",
                 (
                     "0x1.49bcbc2e6cbb0p+18",
-                    "0x1.9080de55305b5p+8",
-                    "0x1.4c0c11bdaf51bp+7",
+                    "0x1.ce1058dd2d3a8p+8",
+                    "0x1.c72b06cda9100p+7",
                     "0x1.d4f5aaecb164fp+7",
                 ),
             ),
@@ -358,11 +366,11 @@ def fingerprint(check: MissionCheck) -> tuple[int, str, tuple[str, ...]]:
             2e-7,  # slow piston: the vector field is beyond it on most legs
             (
                 451,
-                "56e9eb436501489e756dd3419e7d2ed5256381f0e984bf68543e8d9b81333bb9",
+                "3599e8d699ecc75a5012444ae180b4839bf9a43101c7d840878b1f6ac91a4961",
                 (
                     "0x1.49bcbc2e6cbb0p+18",
-                    "0x1.6398391298935p+10",
-                    "0x1.28f983b50266bp+10",
+                    "0x1.d1b5fd87c39efp+10",
+                    "0x1.9717482a2d725p+10",
                     "0x1.d4f5aaecb164fp+7",
                 ),
             ),
@@ -714,12 +722,14 @@ def test_a_temperature_mode_is_checked_to_its_window() -> None:
         1800 + 600 + ascent_time_s(fl.a, fl.b, fl.chi_m2, fl.piston_volume_max_m3, 0.0)
     )
 
-    # One more leg's energy, depth_m to the far end (15 m), and the ascent from 25 m.
+    # One more leg's energy, depth_m to the far end (15 m), and the stroke out to the
+    # surface from neutral at 25 m instead of 10 m (15 m of chi less).
     def energy(dz: float) -> float:
         return dive_energy(fl.a, fl.b, fl.chi_m2, dz, 0.04, fl.piston_rate_max_m3_s, 19.8).energy_wh
 
+    stroke_15_m_wh = fl.chi_m2 * 15.0 / fl.piston_rate_max_m3_s * 19.8 / 3600
     assert check.piston_energy_wh == pytest.approx(
-        plain.piston_energy_wh + energy(15.0) + energy(-25.0) - energy(-10.0)
+        plain.piston_energy_wh + energy(15.0) - stroke_15_m_wh
     )
 
 
