@@ -94,6 +94,10 @@ class RunResult:
 
 
 _log = logging.getLogger("seabotd.daemon")
+
+ZENOH_READY_WAIT_S = 10.0
+"""Longest the serving daemon waits for its Zenoh session before its first run (and
+READY=1): a session normally opens in well under a second."""
 _gnss_log = logging.getLogger("seabotd.gnss")
 _imu_log = logging.getLogger("seabotd.imu")
 LOOPS_ALIVE_S = 5.0
@@ -1028,6 +1032,15 @@ async def run_missions(
         link_task = asyncio.create_task(link.run(), name="zenoh")
         if link_ready is not None:
             link_ready(link)
+        # READY=1 (sent once the devices answer) means Zenoh is up too: its session is
+        # opened first, but a network hop never holds the float back for long.
+        try:
+            await asyncio.wait_for(link.connected.wait(), ZENOH_READY_WAIT_S)
+        except TimeoutError:
+            _log.warning(
+                "zenoh session not open after %g s: going on without it (it is retried)",
+                ZENOH_READY_WAIT_S,
+            )
     iridium = None
     if cfg.iridium.enabled:
         from seabotd.iridium.task import IridiumTask

@@ -176,3 +176,69 @@ def test_missions_one_after_another_say_stopping_once_and_feed_through_the_last_
     feeds = [m for m in messages if m == "WATCHDOG=1"]
     # The end of mission's session (about 20 s) is inside the run: fed all along.
     assert len(feeds) == pytest.approx(result.sim_time_s / 5.0, abs=2)
+
+
+def test_ready_waits_for_the_zenoh_session(
+    run_virtual: RunVirtual, listener: tuple[str, socket.socket]
+) -> None:
+    """READY=1 once devices, state and Zenoh are up: the session (a peer on loopback,
+    no scouting) is open when systemd hears READY."""
+    from seabotd.daemon import run_missions
+    from seabotd.net.link import FloatLink
+
+    path, _ = listener
+    links: list[FloatLink] = []
+    at_ready: list[bool] = []
+
+    class Watching(SystemdNotifier):
+        def ready(self, status: str) -> bool:
+            at_ready.append(bool(links) and links[0].connected.is_set())
+            return super().ready(status)
+
+    cfg = Config.model_validate(
+        {
+            "zenoh": {
+                "enabled": True,
+                "mode": "peer",
+                "multicast_scouting": False,
+                "listen": ["tcp/127.0.0.1:0"],
+            }
+        }
+    )
+    notifier = Watching({"NOTIFY_SOCKET": path})
+    short = parse_mission({"version": 1, "waypoint": [{"depth_m": 0.0, "duration_s": 60}]})
+    (result,) = run_virtual(run_missions(cfg, short, notifier=notifier, link_ready=links.append))
+    assert result.failure is None
+    assert at_ready == [True]
+
+
+def test_ready_goes_out_without_a_zenoh_session_that_cannot_open(
+    run_virtual: RunVirtual, listener: tuple[str, socket.socket], caplog: pytest.LogCaptureFixture
+) -> None:
+    """A client with no router to reach: the float does not wait for the network for
+    more than ZENOH_READY_WAIT_S; it says so and goes on (the session is retried)."""
+    from seabotd.daemon import ZENOH_READY_WAIT_S, run_missions
+
+    path, _ = listener
+    with socket.socket() as closed:  # a port nobody listens on
+        closed.bind(("127.0.0.1", 0))
+        port = closed.getsockname()[1]
+    cfg = Config.model_validate(
+        {
+            "zenoh": {
+                "enabled": True,
+                "mode": "client",
+                "multicast_scouting": False,
+                "connect": [f"tcp/127.0.0.1:{port}"],
+                "reopen_s": 1.0,
+            }
+        }
+    )
+    messages: list[str] = []
+    notifier = SystemdNotifier({"NOTIFY_SOCKET": path})
+    short = parse_mission({"version": 1, "waypoint": [{"depth_m": 0.0, "duration_s": 60}]})
+    (result,) = run_virtual(run_missions(cfg, short, notifier=notifier))
+    messages += received(listener[1])
+    assert result.failure is None
+    assert any(m.startswith("READY=1") for m in messages)
+    assert f"zenoh session not open after {ZENOH_READY_WAIT_S:g} s" in caplog.text
