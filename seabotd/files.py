@@ -3,8 +3,10 @@ and writing small files whole (`write_atomic`)."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import stat
+import tempfile
 from pathlib import Path
 
 
@@ -45,14 +47,45 @@ def read_capped(
     return data
 
 
-def write_atomic(path: Path, text: str) -> None:
-    """`text` into `path` whole or not at all: written to a dotfile beside it, synced,
-    then renamed over it (a crash leaves the old file or the new one, never half of
-    one; readers that skip dotfiles never see the temporary). OSError as raised."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    with tmp.open("w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+def write_atomic(
+    path: Path, data: str | bytes, *, public: bool = False, sync_dir: bool = False
+) -> None:
+    """`data` into `path` whole or not at all: written to a temporary dotfile beside it
+    (unique: two writers never share one), synced, then renamed over it, so that a
+    crash leaves the old file or the new one, never half of one, and readers that skip
+    dotfiles never see the temporary. `public`: readable as a file the process creates
+    normally is (0666 less the umask) instead of the temporary's 0600. `sync_dir`: the
+    directory is synced after the rename too (the new name survives a power cut).
+    OSError as raised, the temporary removed."""
+    directory = path.parent if str(path.parent) else Path(".")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    try:
+        if public:
+            os.fchmod(fd, 0o666 & ~process_umask())
+        with os.fdopen(fd, "wb") as f:
+            f.write(data.encode("utf-8") if isinstance(data, str) else data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    if sync_dir:
+        dfd = os.open(directory, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
 
+
+def process_umask() -> int:
+    """The process's umask, read without changing it (`os.umask` sets it to read it,
+    which another thread could see)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    return 0o022

@@ -15,7 +15,6 @@ restart until an authenticated command clears it.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import hashlib
 import json
 import logging
@@ -31,7 +30,7 @@ from typing import Any
 from seabotd.bus import Bus
 from seabotd.errors import SeabotError
 from seabotd.estimation.depth import SURFACE_MAX_PA, surface_pressure_pa
-from seabotd.files import read_capped
+from seabotd.files import read_capped, write_atomic
 from seabotd.messages import (
     DepthEstimate,
     DepthSetpoint,
@@ -192,21 +191,9 @@ class StateFile:
 
     def save(self, state: FloatState) -> None:
         """Replace the state atomically (synced before and after the rename)."""
-        tmp = self.path.with_name(STATE_FILE + ".tmp")
         try:
-            with tmp.open("wb") as f:
-                f.write(encode(state))
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, self.path)
-            fd = os.open(self.directory, os.O_RDONLY)
-            try:
-                os.fsync(fd)
-            finally:
-                os.close(fd)
+            write_atomic(self.path, encode(state), sync_dir=True)
         except OSError as exc:
-            with contextlib.suppress(OSError):
-                tmp.unlink()
             raise StateError(f"{self.path}: cannot write: {exc.strerror or exc}") from None
 
 

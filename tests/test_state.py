@@ -39,7 +39,7 @@ def test_a_state_survives_its_file(tmp_path: Path) -> None:
     file = StateFile(tmp_path)
     file.save(state)
     assert file.load() == state
-    assert not (tmp_path / "state.json.tmp").exists()
+    assert [p.name for p in tmp_path.iterdir()] == ["state.json"]  # no temporary left
     assert state.warm and not FloatState().warm
 
 

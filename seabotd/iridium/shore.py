@@ -17,7 +17,6 @@ traceback).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import email
 import email.policy
 import json
@@ -25,7 +24,6 @@ import math
 import os
 import re
 import sys
-import tempfile
 from datetime import UTC, datetime
 from email.message import Message
 from pathlib import Path
@@ -34,7 +32,7 @@ from typing import Any, Literal, NoReturn
 from seabotd.clock import parse_utc
 from seabotd.config import load_config
 from seabotd.errors import SeabotError
-from seabotd.files import read_capped
+from seabotd.files import read_capped, write_atomic
 from seabotd.iridium.codec import (
     COUNTER_MAX,
     MO_MAX_BYTES,
@@ -86,21 +84,10 @@ def _read(path: Path, limit: int, what: str) -> bytes:
 
 
 def _write_atomically(path: Path, data: bytes) -> None:
-    """Replace `path` by `data` at once: a temporary file beside it, then os.replace."""
-    directory = path.parent
+    """Replace `path` by `data` at once (`files.write_atomic`)."""
     try:
-        fd, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+        write_atomic(path, data)
     except OSError as exc:
-        raise IridiumError(f"{path}: cannot write there: {exc.strerror or exc}") from None
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(temporary, path)
-    except OSError as exc:
-        with contextlib.suppress(OSError):
-            os.unlink(temporary)
         raise IridiumError(f"{path}: cannot write: {exc.strerror or exc}") from None
 
 

@@ -14,12 +14,11 @@ import argparse
 import os
 import stat
 import sys
-import tempfile
 from pathlib import Path
 from typing import TextIO
 
 from seabotd.errors import MissionError
-from seabotd.files import read_capped
+from seabotd.files import read_capped, write_atomic
 from seabotd.mission.xml_import import (
     DIALECTS,
     MAX_XML_BYTES,
@@ -76,17 +75,6 @@ def _read(path: Path) -> str:
         raise XmlImportError(f"{path}:{line}: not UTF-8 text (byte {exc.start})") from None
 
 
-def _umask() -> int:
-    """The process's umask, read without changing it (`os.umask` sets it to read it)."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("Umask:"):
-                return int(line.split()[1], 8)
-    except (OSError, ValueError, IndexError):
-        pass
-    return 0o022
-
-
 def _write(path: Path, text: str) -> None:
     """`text` into `path`, whole or not at all (a temporary file renamed over it), with
     the mode a new file gets (the umask's), never over anything but a regular file: a
@@ -102,18 +90,10 @@ def _write(path: Path, text: str) -> None:
     if st is not None and not stat.S_ISREG(st.st_mode):
         what = "a symbolic link" if stat.S_ISLNK(st.st_mode) else "not a regular file"
         raise MissionError(f"{path}: {what}: name a new or a regular file")
-    directory = path.parent if str(path.parent) else Path(".")
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+        # Public: mkstemp makes it 0600, and the service reads it too.
+        write_atomic(path, text, public=True)
     except OSError as exc:
-        raise MissionError(f"{path}: cannot write: {exc.strerror or exc}") from None
-    try:
-        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes it 0600: the service reads it too
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except OSError as exc:
-        Path(tmp).unlink(missing_ok=True)
         raise MissionError(f"{path}: cannot write: {exc.strerror or exc}") from None
 
 

@@ -42,7 +42,7 @@ _UPLOAD = re.compile(r"upload-(\d{6})-")
 
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:
-    write_atomic(path, json.dumps(data, indent=1) + "\n")
+    write_atomic(path, json.dumps(data, indent=1) + "\n", public=True)
 
 
 class Spool:
@@ -137,7 +137,7 @@ class Spool:
                     "source": source,
                 },
             )
-            write_atomic(path, format_mission(mission))
+            write_atomic(path, format_mission(mission), public=True)
             self._queued.add(name)
             self._files[id(mission)] = path
         _log.warning("spool: %s kept as %s", source, name)
