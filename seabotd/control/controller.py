@@ -7,9 +7,8 @@ Modes:
   At that moment it is close to neutral: V_p = -r t with t = (6 d / (A r))^(1/3) the
   time a float taking on volume at rate r needs to sink by d (eq. 7 near z = 0), so
   V0 = -V_m - r t is observed directly instead of trusting the prior. The piston then
-  goes back to just below neutral to sink slowly (`law.descent_speed`) to the transition
-  depth z_f, or to 5 cm above a target nearer than that (`law.handover_depth`).
-* ``control``: eq. 17 below the handover depth, on the economical choice of section 5.1, integrated
+  goes back to just below neutral to sink slowly to the transition depth z_f.
+* ``control``: eq. 17 below z_f, on the economical choice of section 5.1, integrated
   into a piston volume bounded by the piston's volume and rate limits.
 * ``hold``: the estimate cannot be trusted: keep the piston where it is.
 * ``wait``: a dive is asked for but the pressure stream cannot be trusted (or the
@@ -30,7 +29,7 @@ import math
 from typing import Literal
 
 from seabotd.config import ControlConfig, FloatConfig
-from seabotd.control.law import beta_for, descent_speed, economical_rate, handover_depth
+from seabotd.control.law import beta_for, economical_rate
 from seabotd.immutable import immutable
 
 Mode = Literal["surface", "wait", "sink", "descend", "control", "hold"]
@@ -128,14 +127,14 @@ class DepthController:
                 t = (6.0 * max(z, 1e-4) / (self.a * r)) ** (1.0 / 3.0)
                 v0_obs = -v_m_measured - r * t
                 departure = Departure(v0_obs, sigma_m3=max(r * t * 0.25, 2 * self.tick))
-                v_sink = descent_speed(limit_velocity, zbar, cfg.transition_depth_m, cfg.alpha_m)
+                v_sink = 0.5 * limit_velocity
                 self.mode = "descend"
                 self._set_volume(-v0_obs - self.b / self.a * v_sink * v_sink)
                 return self._command(0.0), departure
             self._set_volume(self.volume_m3 - cfg.sink_rate_m3_s * dt)
             return self._command(-cfg.sink_rate_m3_s), None
         if self.mode == "descend":
-            if z < handover_depth(zbar, cfg.transition_depth_m):
+            if z < cfg.transition_depth_m:
                 return self._command(0.0), None
             self.mode = "control"
         if not valid:

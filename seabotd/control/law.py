@@ -21,27 +21,6 @@ def beta_for(limit_velocity_m_s: float) -> float:
     return limit_velocity_m_s * 2.0 / math.pi
 
 
-HANDOVER_MARGIN_M = 0.05
-"""The sinking state machine hands the float to the law at the transition depth z_f,
-or this far above the target when the target is nearer: descending, a float gains the
-speed its own compressibility gives it (about 1 cm/s at z_f = 0.3 m for the reference
-float), and stopping from there takes about 4 cm."""
-
-
-def handover_depth(zbar: float, z_f: float) -> float:
-    """Where the sinking state machine hands over to the law for a target at `zbar`."""
-    return min(z_f, zbar - HANDOVER_MARGIN_M)
-
-
-def descent_speed(limit_velocity_m_s: float, zbar: float, z_f: float, alpha: float) -> float:
-    """The speed the sinking state machine aims at, from the surface to the handover:
-    half the limit velocity, and no more than the field asks for at the handover, so
-    that the law never takes over a float going faster than its field (a shallow stop
-    would be overshot)."""
-    field = vector_field(handover_depth(zbar, z_f), zbar, alpha, beta_for(limit_velocity_m_s))
-    return min(0.5 * limit_velocity_m_s, field)
-
-
 def vector_field(z: float, zbar: float, alpha: float, beta: float) -> float:
     """Eq. 13: the velocity the float should have at depth z."""
     return beta * math.atan((zbar - z) / alpha)

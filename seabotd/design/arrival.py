@@ -24,11 +24,10 @@ the stop begins at which the float is within `ARRIVAL_TOLERANCE_M` of the target
   Then it sinks by d = `control.departure_depth_m` in (6 d / (A r))^(1/3) (eq. 7 near
   z = 0), confirmed by two readings, at a speed A r t^2 / 2. The piston then goes back
   at the piston rate to just below neutral, -(B/A) v_d^2, while the float, still
-  heavy, gains speed; from there to the handover depth z_h (z_f, or 5 cm above a
-  nearer target) its speed relaxes under quadratic drag toward the terminal speed
-  sqrt(v_d^2 + (A/B) chi z) (chi z at mid-way), in closed form. v_d is the descent
-  speed: v/2, and no more than the field asks for at z_h (`control.law`). Below z_h
-  the field takes over, with the start lag computed from the speed the float has there.
+  heavy, gains speed; from there to z_f its speed relaxes under quadratic drag toward
+  the terminal speed sqrt((v/2)^2 + (A/B) chi z) (chi z at mid-way), in closed form.
+  Below z_f the field takes over, from z_f, with the start lag computed from the speed
+  the float has there (a float faster than its field there is braked by the law).
 * **To a surface stop** (depth shallower than z_f): the piston goes fully out at
   `float.piston_rate_max_m3_s` from neutral at the previous depth; eq. 7 with that
   piston ramp is integrated (implicit drag, coarse steps) until the piston is out,
@@ -49,7 +48,6 @@ from collections.abc import Iterable, Mapping
 from typing import Any
 
 from seabotd.config import Config
-from seabotd.control.law import descent_speed, handover_depth
 from seabotd.immutable import immutable
 
 ARRIVAL_TOLERANCE_M = 0.05
@@ -167,9 +165,8 @@ class Sinking:
         return self.reference_s + self.retract_s + self.departure_s + self.descent_s
 
 
-def sinking(model: FloatModel, v_m_s: float, to_m: float, *, first: bool) -> Sinking:
-    """From the surface, piston fully out, to the handover depth (z_f, or 5 cm above a
-    nearer target: `law.handover_depth`), for a stop at `to_m` at limit velocity v.
+def sinking(model: FloatModel, v_m_s: float, *, first: bool) -> Sinking:
+    """From the surface, piston fully out, to z_f, for a stop at limit velocity v.
 
     `first`: the mission's start, when the surface pressure is not yet measured."""
     a, b, r = model.a, model.b, model.sink_rate_m3_s
@@ -179,8 +176,8 @@ def sinking(model: FloatModel, v_m_s: float, to_m: float, *, first: bool) -> Sin
     t_d = (6.0 * d / (a * r)) ** (1.0 / 3.0)
     departure = t_d + 2.0 * model.reading_period_s
     speed = a * r * t_d * t_d / 2.0
-    z_h = handover_depth(to_m, model.transition_depth_m)
-    vt = descent_speed(v_m_s, to_m, model.transition_depth_m, model.alpha_m)
+    z_h = model.transition_depth_m
+    vt = v_m_s / 2.0
     # The piston goes back to -(B/A) vt^2 at the piston rate; the excess weight, falling
     # linearly to zero, adds A dV^2 / (2 rate) to the speed meanwhile.
     excess = r * t_d - b / a * vt * vt
@@ -196,6 +193,19 @@ def sinking(model: FloatModel, v_m_s: float, to_m: float, *, first: bool) -> Sin
         return Sinking(reference, retract, departure, math.inf, 0.0)
     descent, speed = _drag_relaxation(b, math.sqrt(terminal2), speed, length)
     return Sinking(reference, retract, departure, descent, speed)
+
+
+def stopping_distance_m(model: FloatModel, v_m_s: float) -> float:
+    """How far below z_f a float leaving the surface for a stop at limit velocity v
+    needs to stop: it reaches z_f at the sinking's speed u and the law, the piston at
+    its rate limit, takes u off in t1 = sqrt(2 u / (A r)), the float covering 2/3 u t1
+    meanwhile. A dive stop from the surface nearer than this below z_f is overshot
+    (measured for the reference float at 0.04 m/s: 8.7 cm predicted; 3.6, 1.6, 0.65 and
+    0.0 cm of overshoot at 0.35, 0.37, 0.38 and 0.39 m)."""
+    u = sinking(model, v_m_s, first=False).speed_m_s
+    if not u > 0.0:
+        return 0.0
+    return 2.0 / 3.0 * u * math.sqrt(2.0 * u / (model.a * model.piston_rate_m3_s))
 
 
 def _drag_relaxation(b: float, vt: float, v0: float, length_m: float) -> tuple[float, float]:
@@ -303,7 +313,7 @@ class Leg:
         if self.from_surface:
             # The cap holds from the surface when the target is within alpha of it.
             v_sink = near_v if self.to_m <= alpha else v_m_s
-            sink = sinking(model, v_sink, self.to_m, first=self.first)
+            sink = sinking(model, v_sink, first=self.first)
             sink_s, speed = sink.total_s, sink.speed_m_s
         far_scale = alpha * math.pi / (2.0 * v_m_s)  # alpha / beta
         near_scale = alpha * math.pi / (2.0 * near_v)
@@ -360,7 +370,7 @@ def leg(model: FloatModel, from_m: float, to_m: float, *, first: bool) -> Leg:
     if surface and not from_surface:
         arrival_s = surfacing_s(model, from_m, ARRIVAL_TOLERANCE_M)
         settle_s = arrival_s
-    start = handover_depth(to_m, z_f) if from_surface else from_m
+    start = z_f if from_surface else from_m
     distance = abs(to_m - start)
     alpha = model.alpha_m
     arrival_integral = settle_integral = near_arrival = near_settle = 0.0

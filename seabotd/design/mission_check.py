@@ -31,6 +31,7 @@ from seabotd.design.arrival import (
     SETTLE_TOLERANCE_M,
     Predictor,
     WaypointArrival,
+    stopping_distance_m,
 )
 from seabotd.design.rules import (
     ascent_time_s,
@@ -54,6 +55,7 @@ RULES = {
     "piston_rate": "following the vector field needs more than the piston rate",
     "battery": "the battery is exhausted",
     "unreachable": "the stop ends before the float arrives",
+    "shallow_stop": "a stop from the surface too near below the transition depth to stop at",
     "unsettled": "the float arrives but does not settle before the stop ends (warning)",
     "temperature_window": "a temperature mode's window reaches above the transition depth",
     "temperature_mode": "the depth of a temperature mode depends on the water (warning)",
@@ -392,6 +394,7 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
     # each distinct leg is checked once (its interval enclosure is the costly part).
     legs: dict[tuple[float, ...], tuple[tuple[tuple[str, str], ...], float]] = {}
     advice: dict[tuple[Any, ...], str] = {}
+    stopping: dict[float, float] = {}
     findings: list[Finding] = [*surface_findings, *wait_findings]
     piston_wh = electronics_wh = duration_s = 0.0
     exhausted = False
@@ -450,6 +453,22 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
             found, wh = _temperature_mode(cfg, wp, i, label, speed, limited, leaves[i], legs)
             findings.extend(found)
             piston_wh += wh
+        z_f = ctl.transition_depth_m
+        if (i == 0 or previous < z_f) and z_f <= depth and mode is None:
+            stop_m = stopping.get(speed)
+            if stop_m is None:
+                stop_m = stopping[speed] = stopping_distance_m(predictor.model, speed)
+            if depth < z_f + stop_m:
+                findings.append(
+                    Finding(
+                        i,
+                        "shallow_stop",
+                        f"{label}: from the surface the float reaches the transition depth "
+                        f"({z_f:g} m, [control] transition_depth_m) too fast to stop within "
+                        f"{depth - z_f:.2g} m: it needs {stop_m:.2g} m (a stop at "
+                        f"{z_f + stop_m:.2f} m or deeper, or a lower limit velocity)",
+                    )
+                )
         arrival = arrivals[i]
         # A temperature mode moves the set point: only reaching depth_m in time matters.
         if not arrival.settles and (mode is None or not arrival.reachable):

@@ -192,42 +192,6 @@ def test_descend_holds_the_volume_until_the_transition_depth() -> None:
     assert cmd.mode == "control"
 
 
-def test_descend_hands_over_5_cm_above_a_target_nearer_than_the_transition_depth() -> None:
-    """A float descending at the speed its compressibility gives it near z_f needs
-    about 4 cm to stop: for a target at z_f the law takes over at z_f - 5 cm."""
-    z_f = CTL.transition_depth_m
-    ctl = DepthController(FLT, CTL)
-    step(ctl, z=0.0, v_m=-1.4e-4, zbar=z_f)
-    step(ctl, z=0.02, v_m=-1.4e-4, zbar=z_f)
-    first, dep = step(ctl, z=0.02, v_m=-1.4e-4, zbar=z_f)
-    assert dep is not None and first.mode == "descend"
-    cmd, _ = step(ctl, z=z_f - 0.051, dz=0.01, v_m=first.volume_m3, zbar=z_f)
-    assert cmd.mode == "descend"
-    cmd, _ = step(ctl, z=z_f - 0.05, dz=0.01, v_m=first.volume_m3, v0=-first.volume_m3, zbar=z_f)
-    assert cmd.mode == "control"
-
-
-def test_the_descent_toward_a_shallow_target_is_no_faster_than_its_field() -> None:
-    """Leaving the surface the piston goes to -V0 - (B/A) v_d^2: v_d is half the limit
-    velocity for a deep target, the field's speed at the handover for a shallow one."""
-
-    def departure_volume(zbar: float) -> tuple[float, float]:
-        ctl = DepthController(FLT, CTL)
-        step(ctl, z=0.0, v_m=-1.4e-4, zbar=zbar)
-        step(ctl, z=0.02, v_m=-1.4e-4, zbar=zbar)
-        cmd, dep = step(ctl, z=0.02, v_m=-1.4e-4, zbar=zbar)
-        assert dep is not None
-        return cmd.volume_m3, dep.v0_m3
-
-    b_over_a = FLT.b / FLT.a
-    deep, v0 = departure_volume(5.0)
-    assert deep == pytest.approx(-v0 - b_over_a * (V_LIM / 2) ** 2)
-    shallow, v0 = departure_volume(0.35)
-    v_d = V_LIM * 2 / math.pi * math.atan(0.05 / CTL.alpha_m)
-    assert shallow == pytest.approx(-v0 - b_over_a * v_d**2)
-    assert shallow > deep
-
-
 def test_descend_ignores_validity_above_the_transition_depth_but_not_below() -> None:
     ctl, first = descending()
     cmd, _ = step(ctl, z=0.1, v_m=first.volume_m3, valid=False)

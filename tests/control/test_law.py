@@ -12,9 +12,7 @@ from seabotd.control.law import (
     acceleration,
     beta_for,
     control_rate,
-    descent_speed,
     economical_rate,
-    handover_depth,
     output,
     vector_field,
 )
@@ -257,15 +255,3 @@ def test_economical_rate_picks_the_middle_when_it_is_the_smallest() -> None:
     assert all(u > 0 for u in us)
     assert economical(0.05, 4.0, CHI * 4.0, betas) == min(us, key=abs)
     assert economical(0.05, 4.0, CHI * 4.0, betas) == us[0]
-
-
-def test_the_descent_aims_at_half_the_limit_velocity_or_the_field_at_the_handover() -> None:
-    assert handover_depth(5.0, 0.3) == 0.3
-    assert handover_depth(0.3, 0.3) == pytest.approx(0.25)
-    assert handover_depth(0.33, 0.3) == pytest.approx(0.28)
-    assert descent_speed(0.04, 5.0, 0.3, 1.0) == 0.02
-    # Within 5 cm of z_f the handover moves with the target: the same field speed.
-    near = 0.04 * 2 / math.pi * math.atan(0.05)
-    assert descent_speed(0.04, 0.3, 0.3, 1.0) == pytest.approx(near)
-    assert descent_speed(0.04, 0.35, 0.3, 1.0) == pytest.approx(near)
-    assert descent_speed(0.04, 0.8, 0.3, 1.0) == pytest.approx(0.04 * 2 / math.pi * math.atan(0.5))

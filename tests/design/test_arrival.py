@@ -73,8 +73,8 @@ def test_field_time_against_integrating_the_field() -> None:
 def test_sinking_phases() -> None:
     fl, ctl = REF.float, REF.control
     r = ctl.sink_rate_m3_s
-    first = sinking(MODEL, 0.04, 10.0, first=True)
-    later = sinking(MODEL, 0.04, 10.0, first=False)
+    first = sinking(MODEL, 0.04, first=True)
+    later = sinking(MODEL, 0.04, first=False)
     # The piston retracts from fully out (V_p^+) to neutral at the sink rate: 105 s.
     assert first.retract_s == pytest.approx(fl.piston_volume_max_m3 / r)
     assert first.retract_s == pytest.approx(105.03, abs=0.01)
@@ -217,24 +217,32 @@ def test_predicted_arrivals_against_the_simulated_float(run_virtual: RunVirtual)
     )
 
 
-def test_shallow_stops_are_predicted_and_not_overshot(run_virtual: RunVirtual) -> None:
-    """Stops at and just below the transition depth (0.3 m): the float reaches the
-    handover faster than the field asks for there (its compressibility speeds it up),
-    the law brakes it, it settles within seconds, and overshoots by less than 1 cm
-    (it was 8.5 cm at 0.30 m with the handover at z_f, 3.6 cm at 0.35 m)."""
+def test_shallow_stops_from_the_surface_need_the_stopping_distance(
+    run_virtual: RunVirtual,
+) -> None:
+    """From the surface the float reaches z_f at the sinking's speed (about 1.9 cm/s)
+    and needs `stopping_distance_m` (8.7 cm) to stop: mission check refuses a dive stop
+    nearer than that below z_f (one at 0.35 m was overshot by 3.6 cm); at 0.39 m and
+    deeper the stops are predicted and not overshot."""
+    from seabotd.design.arrival import stopping_distance_m
+
+    stop_m = stopping_distance_m(MODEL, 0.04)
+    assert 0.08 < stop_m < 0.095
+    near = check_mission(
+        parse_mission({"version": 1, "waypoint": [{"depth_m": 0.35, "duration_s": 300}]}), REF
+    )
+    assert [(f.waypoint, f.rule) for f in near.findings] == [(0, "shallow_stop")]
     result = _check_against_the_simulation(
         run_virtual,
         [
-            {"depth_m": 0.30, "duration_s": 300},
+            {"depth_m": 0.39, "duration_s": 400},
             {"depth_m": 0.0, "duration_s": 150},
-            {"depth_m": 0.35, "duration_s": 300},
-            {"depth_m": 0.0, "duration_s": 150},
-            {"depth_m": 0.32, "duration_s": 300},
+            {"depth_m": 0.5, "duration_s": 400},
         ],
     )
     assert result.summary is not None
     dives = [s for s in result.summary.stops if not s.surface]
-    assert len(dives) == 3
+    assert len(dives) == 2
     assert max(s.overshoot_m for s in dives) < 0.01, [s.overshoot_m for s in dives]
 
 
@@ -251,8 +259,7 @@ def test_a_slow_approach_is_predicted(run_virtual: RunVirtual) -> None:
         version=2,
     )
     fast, slow = (
-        Predictor(REF).waypoints([(8.0, 900.0, 0.04, approach)])[0]
-        for approach in (None, 0.01)
+        Predictor(REF).waypoints([(8.0, 900.0, 0.04, approach)])[0] for approach in (None, 0.01)
     )
     assert slow.settle_s > fast.settle_s + 200.0
 
