@@ -308,6 +308,34 @@ def test_a_mission_taken_up_after_its_fixed_start(
         assert dives == {first_dive}
 
 
+def test_a_late_start_still_goes_through_the_pre_dive_checks(run_virtual: RunVirtual) -> None:
+    """Joined late, the mission is still checked before its first dive: a battery too
+    small for it refuses it, and no dive set point ever goes out (the late-start check
+    once took the pre-dive check's turn, publishing a dive for one period)."""
+    from seabotd.bus import Bus
+    from seabotd.messages import DepthSetpoint
+
+    mission = parse_mission(
+        {
+            "version": 1,
+            "start": "2026-12-17T10:00:00Z",
+            "waypoint": [
+                {"depth_m": 5.0, "duration_s": 1800},
+                {"depth_m": 8.0, "duration_s": 1800},
+            ],
+        }
+    )
+    cfg = Config.model_validate(
+        {"sim": {"start_utc": "2026-12-17T10:45:00Z"}, "float": {"battery_capacity_wh": 1.0}}
+    )
+    bus = Bus()
+    sub = bus.subscribe(DepthSetpoint, maxsize=10_000)
+    result = run_virtual(run_daemon(cfg, mission, bus=bus, pre_dive=True))
+    assert result.failure is not None
+    assert result.failure.startswith("refused before the dive: the batteries hold")
+    assert [s for s in sub.drain() if s.phase == "dive"] == []
+
+
 def test_the_ms5837_alternative_sensor_flies_the_same_mission(run_virtual: RunVirtual) -> None:
     """[pressure_sensor] model = "ms5837" (0x76, the BME280 strapped to 0x77): the same
     driver frontend, plausibility and EKF; the stops meet the same bounds."""

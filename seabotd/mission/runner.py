@@ -186,6 +186,14 @@ async def run_mission(
                     iridium_busy,
                     iridium_wait_s,
                 )
+            if fixed_start and utc.synchronised and not resumed and not late_checked:
+                # Judged once, on a clock that knows UTC; then the checks below as ever.
+                late_checked = True
+                late = late_start(plan, elapsed)
+                if late and elapsed >= plan.duration_s:
+                    return f"{REFUSED}: {late}"
+                if late:
+                    _log.warning("%s", late)
             if recalled or aborted:
                 # An operator's `surface`, or safety's abort: the rest of the mission is
                 # given up, the float surfaces through the control law.
@@ -193,13 +201,6 @@ async def run_mission(
             elif fixed_start and not utc.synchronised:
                 # Never start a mission scheduled in UTC on a clock that does not know UTC.
                 target = plan.target(-1.0)
-            elif fixed_start and not resumed and not late_checked:
-                late_checked = True
-                late = late_start(plan, elapsed)
-                if late and elapsed >= plan.duration_s:
-                    return f"{REFUSED}: {late}"
-                if late:
-                    _log.warning("%s", late)
             elif pre_dive is not None and not checked and target.phase != "waiting":
                 verdict = pre_dive()
                 if verdict.refused:
