@@ -112,8 +112,13 @@ def _field(body: dict[str, Any], name: str, kind: type, counter: int | None) -> 
 def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     data = dict(pairs)
     if len(data) != len(pairs):
-        keys = [k for k, _ in pairs]
-        raise ValueError(f"key {next(k for k in keys if keys.count(k) > 1)!r} is repeated")
+        # Linear: an object of 30 000 keys, one repeated, is read in milliseconds (a
+        # quadratic search held the loop for 12 s, before any signature was checked).
+        seen: set[str] = set()
+        for k, _ in pairs:
+            if k in seen:
+                raise ValueError(f"key {k!r} is repeated")
+            seen.add(k)
     return data
 
 

@@ -18,11 +18,13 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import json
 import logging
 import math
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
@@ -54,6 +56,33 @@ EVENTS: tuple[type, ...] = (DeviceHealth, DepthSetpoint, OperatorCommand)
 QUERYABLES = ("state", "config", "mission", "command", "mission/put")
 CLOSE_TIMEOUT_S = 5.0
 MAX_QUEUED_MISSIONS = 8
+MAX_PENDING_QUERIES = 16
+"""Queries waiting for their answer at once; more are turned away on Zenoh's thread (a
+command refused as busy), so that a flood costs the control loop nothing."""
+MAX_COMMANDS_PER_S = 8
+"""Commands accepted within one second at most (more are refused as busy): the tasks
+take their orders about once a second from bounded queues, and what the float says it
+accepted it must carry out."""
+
+
+class _RateLimitedLog:
+    """A warning at most once a second (loop time), with how many were left unsaid: a
+    flood of refused commands must not flood the log and the MCAP."""
+
+    def __init__(self, logger: logging.Logger, fmt: str) -> None:
+        self._logger = logger
+        self._fmt = fmt
+        self._last = -math.inf
+        self._unsaid = 0
+
+    def warning(self, now_s: float, text: str) -> None:
+        if now_s - self._last < 1.0:
+            self._unsaid += 1
+            return
+        if self._unsaid:
+            text = f"{text} ({self._unsaid} more refused in the last second, not logged)"
+        self._logger.warning(self._fmt, text)
+        self._last, self._unsaid = now_s, 0
 """Missions waiting to run, beyond which an upload is refused (nobody plans more
 ahead; a flood of signed uploads must not grow the float's memory without bound)."""
 
@@ -230,6 +259,14 @@ class FloatLink:
         self._sent_at: dict[type, float] = {}
         self._last_safety: tuple[bool, str, str, str, bool] | None = None
         self._one_command = asyncio.Lock()
+        self._pending = 0
+        self._pending_lock = threading.Lock()
+        self.turned_away = 0
+        """Queries turned away because MAX_PENDING_QUERIES were waiting."""
+        self._accepted_at: deque[float] = deque(maxlen=MAX_COMMANDS_PER_S)
+        self.wall: Callable[[], float] = time.monotonic
+        """The wall clock commands are counted on (the float's real second)."""
+        self._refusals = _RateLimitedLog(_log, "command refused: %s")
 
     # -- the session ---------------------------------------------------------------------
 
@@ -266,10 +303,7 @@ class FloatLink:
         self._declared.append(session.liveliness().declare_token(f"{self.prefix}/alive"))
         for name in QUERYABLES:
 
-            def callback(query: Any, name: str = name) -> None:
-                with contextlib.suppress(RuntimeError):  # the loop is gone: stopping
-                    loop.call_soon_threadsafe(self._on_query, name, query)
-
+            callback = functools.partial(self._queried, loop, name)
             self._declared.append(session.declare_queryable(f"{self.prefix}/{name}", callback))
 
     def close(self) -> None:
@@ -371,10 +405,46 @@ class FloatLink:
 
     # -- queries -------------------------------------------------------------------------
 
+    def _queried(self, loop: asyncio.AbstractEventLoop, name: str, query: Any) -> None:
+        """A query arrived (on Zenoh's thread). A flood of them (signed or not) is turned
+        away here, before it costs the loop anything: at most MAX_PENDING_QUERIES wait
+        for an answer at once."""
+        with self._pending_lock:
+            busy = self._pending >= MAX_PENDING_QUERIES
+            if not busy:
+                self._pending += 1
+        if busy:
+            self._turn_away(name, query)
+            return
+        try:
+            loop.call_soon_threadsafe(self._on_query, name, query)
+        except RuntimeError:  # the loop is gone: stopping
+            self._query_done()
+
     def _on_query(self, name: str, query: Any) -> None:
         task = asyncio.get_running_loop().create_task(self._answer(name, query))
         self._answering.add(task)
         task.add_done_callback(self._answering.discard)
+        task.add_done_callback(lambda _task: self._query_done())
+
+    def _query_done(self) -> None:
+        with self._pending_lock:
+            self._pending -= 1
+
+    def _turn_away(self, name: str, query: Any) -> None:
+        """Answer a query the float has no room for (on Zenoh's thread): a command is
+        refused as busy, never executed; the others get nothing."""
+        self.turned_away += 1
+        try:
+            if name in ("command", "mission/put"):
+                what = "mission" if name == "mission/put" else "command"
+                reason = f"busy: {MAX_PENDING_QUERIES} queries are waiting already, try again"
+                query.reply(query.key_expr, answer(self.cfg.float_id, what, False, reason, None))
+        except Exception:  # a broken query: nothing to answer
+            pass
+        finally:
+            with contextlib.suppress(Exception):
+                query.drop()
 
     async def _answer(self, name: str, query: Any) -> None:
         try:
@@ -444,7 +514,7 @@ class FloatLink:
                 raise CommandRefused(f"{cmd.command!r} goes to {self.prefix}/{where}", cmd.counter)
             detail = await self._execute(cmd)
         except CommandRefused as refused:
-            _log.warning("command refused: %s", refused.reason)
+            self._refusals.warning(asyncio.get_running_loop().time(), refused.reason)
             return answer(fid, what, False, refused.reason, refused.counter)
         return answer(fid, cmd.command, True, "", cmd.counter, **detail)
 
@@ -462,6 +532,11 @@ class FloatLink:
         if cmd.command == "mission" and len(self.desk.pending) >= MAX_QUEUED_MISSIONS:
             queued = len(self.desk.pending)
             return f"{queued} missions are queued already (at most {MAX_QUEUED_MISSIONS})"
+        accepted = self._accepted_at
+        if len(accepted) == accepted.maxlen and self.wall() - accepted[0] < 1.0:
+            # What is accepted must be carried out: the tasks drain their orders about
+            # once a second from bounded queues, so a burst is refused, never dropped.
+            return f"busy: {MAX_COMMANDS_PER_S} commands accepted within the last second"
         return None
 
     async def _execute(self, cmd: Command) -> dict[str, Any]:
@@ -480,6 +555,7 @@ class FloatLink:
             why = f"cannot keep its counter ({exc.strerror or exc}): not executed"
             raise CommandRefused(why, cmd.counter) from None
         loop_time = asyncio.get_running_loop().time()
+        self._accepted_at.append(self.wall())
         _log.warning("command %d accepted: %s %s", cmd.counter, cmd.command, cmd.key)
         if cmd.command == "ping":
             sp = self.bus.latest(DepthSetpoint)
@@ -489,6 +565,10 @@ class FloatLink:
             return {"warnings": warnings, "waypoints": len(mission.waypoint), "queued": True}
         if cmd.command == "set" and cmd.key == "zenoh.rate_hz":
             self.rate_hz = cmd.value
+        if cmd.command == "set" and cmd.key is not None:
+            # For the missions that follow too, as an Iridium `set` (each run builds its
+            # limits from the configuration and these).
+            self.desk.overrides[cmd.key] = cmd.value
         if cmd.command == "sleep" and cmd.until is not None:
             # Taken at the next safe point (the surface), as an Iridium `sleep until`.
             self.desk.sleep_until = cmd.until

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import time
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -80,6 +81,8 @@ async def test_the_queue_of_uploaded_missions_is_bounded() -> None:
     assert len(fl.desk.pending) == MAX_QUEUED_MISSIONS
     assert fl.counters.last == MAX_QUEUED_MISSIONS  # the refused one used up no counter
     fl.desk.take()
+    later = time.monotonic() + 1.5  # past the second in which 8 commands were accepted
+    fl.wall = lambda: later
     assert (await ask(fl, signed(101, "mission", mission=MISSION), upload=True))["accepted"]
 
 
@@ -172,3 +175,90 @@ def test_a_counter_file_that_is_a_fifo_is_refused_without_waiting(tmp_path: Path
     with pytest.raises(SeabotError, match="not a regular file"):
         CounterStore(path)
     assert CounterStore(tmp_path / "none-yet").last == 0
+
+
+async def test_a_huge_envelope_with_a_repeated_key_is_refused_unread() -> None:
+    """30 000 keys, the last repeated, under the size cap: refused as malformed, nothing
+    interpreted (the repeated-key search is linear; it was quadratic: 12 s on the loop)."""
+    fl = link()
+    keys = ",".join(f'"{k:x}":0' for k in range(25_000))
+    payload = ("{" + keys + ',"61a7":0}').encode()
+    assert len(payload) < 256 * 1024
+    data = await ask(fl, payload)
+    assert data["accepted"] is False
+    assert data["reason"] == "malformed: not a JSON envelope (key '61a7' is repeated)"
+
+
+class _Query:
+    def __init__(self) -> None:
+        self.key_expr = "seabot/seabot1/command"
+        self.payload = None
+        self.replies: list[bytes] = []
+        self.dropped = False
+
+    def reply(self, key: str, payload: bytes) -> None:
+        self.replies.append(payload)
+
+    def drop(self) -> None:
+        self.dropped = True
+
+
+async def test_a_flood_of_queries_is_turned_away_before_it_reaches_the_loop() -> None:
+    """Queries arrive on Zenoh's thread: beyond MAX_PENDING_QUERIES waiting at once, a
+    command is answered busy there and then (never executed), the others dropped; the
+    loop sees no more than the bound, and room comes back as answers go out."""
+    from seabotd.net.link import MAX_PENDING_QUERIES
+
+    fl = link()
+    loop = asyncio.get_running_loop()
+    queries = [_Query() for _ in range(MAX_PENDING_QUERIES + 5)]
+    # All at once, before the loop takes any (as from Zenoh's thread while it is busy).
+    for q in queries:
+        fl._queried(loop, "command", q)
+    state = _Query()
+    fl._queried(loop, "state", state)
+    turned = [q for q in queries if q.replies]
+    assert len(turned) == 5 and fl.turned_away == 6
+    for q in turned:
+        data = json.loads(q.replies[0])
+        assert data["accepted"] is False and data["reason"].startswith("busy: ")
+        assert q.dropped
+    assert state.replies == [] and state.dropped
+    while fl._pending:
+        await asyncio.sleep(0)
+    # Every one let in was answered (refused: no payload), and the room is back.
+    assert all(len(q.replies) == 1 for q in queries)
+    late = _Query()
+    fl._queried(loop, "command", late)
+    while fl._pending:
+        await asyncio.sleep(0)
+    assert "busy" not in json.loads(late.replies[0])["reason"]
+
+
+async def test_a_burst_of_commands_is_refused_beyond_what_is_carried_out() -> None:
+    """Accepted means carried out: the tasks take their orders from bounded queues about
+    once a second, so beyond MAX_COMMANDS_PER_S accepted in a second the float answers
+    busy (an `abort` among 400 `set`s was answered accepted, then dropped)."""
+    from seabotd.net.link import MAX_COMMANDS_PER_S
+
+    fl = link()
+    sub = fl.bus.subscribe(OperatorCommand, maxsize=64)
+    now = [1000.0]
+    fl.wall = lambda: now[0]
+    answers = [
+        await ask(fl, signed(n, "set", key="safety.max_humidity_pct", value=80.0))
+        for n in range(1, MAX_COMMANDS_PER_S + 3)
+    ]
+    assert [a["accepted"] for a in answers] == [True] * MAX_COMMANDS_PER_S + [False, False]
+    assert all(a["reason"].startswith("busy: ") for a in answers[MAX_COMMANDS_PER_S:])
+    assert len(sub.drain()) == MAX_COMMANDS_PER_S
+    assert fl.counters.last == MAX_COMMANDS_PER_S  # the refused ones used up no counter
+    now[0] += 1.01
+    abort = await ask(fl, signed(100, "abort"))
+    assert abort["accepted"] and [c.command for c in sub.drain()] == ["abort"]
+
+
+async def test_a_set_over_zenoh_holds_for_the_missions_that_follow() -> None:
+    fl = link()
+    assert (await ask(fl, signed(1, "set", key="safety.max_humidity_pct", value=90.0)))["accepted"]
+    assert fl.desk.overrides == {"safety.max_humidity_pct": 90.0}
