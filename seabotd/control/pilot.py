@@ -119,7 +119,8 @@ class DepthPilot:
             if resting and math.isnan(self._surface_since) and near:
                 self._surface_since = time_s
                 self.surface_ref.restart()
-            if at_surface and time_s - self._surface_since >= self.ctl.surface_settle_s and near:
+            # Only at rest: once sinking (the piston going in) the last window stands.
+            if resting and time_s - self._surface_since >= self.ctl.surface_settle_s and near:
                 self.surface_ref.add(time_s, pressure_pa)
             z_meas = depth_m(pressure_pa, self.surface_ref.pressure_pa, self.rho_g)
         # Without a measured surface pressure a reading gives no depth worth trusting.

@@ -16,9 +16,12 @@ class SurfaceReference:
     A window of readings is adopted only when it shows no trend (the least-squares slope
     within `still_pa_s`, 50 Pa/s is 5 mm/s): a float that is still sinking or rising
     is not at rest, and averaging it would bias every depth of the dive. Until the first
-    window is adopted the standard atmosphere stands in and `measured` is False. Each
-    surfacing `restart()`s the window; the previous reference stays in force until a new
-    one is adopted, so a long mission follows the weather.
+    window is adopted the standard atmosphere stands in and `measured` is False. The
+    window rolls: while the float rests, every trend-free window is adopted, so that a
+    long wait at the surface follows the weather (5 hPa is 5 cm) and an offset the sensor
+    takes at the surface is measured before the dive, not dived with. Each surfacing
+    `restart()`s the window; the previous reference stays in force until a new one is
+    adopted.
     """
 
     __slots__ = ("_max", "_still", "_window", "measured", "pressure_pa", "settled")
@@ -38,9 +41,8 @@ class SurfaceReference:
         self.settled = False
 
     def add(self, time_s: float, pressure_pa: float) -> bool:
-        """Feed a reading taken at the surface; True when it completed an adopted window."""
-        if self.settled:
-            return False
+        """Feed a reading taken at rest at the surface; True when it completed a window
+        that was adopted (`settled`: one was, since the last restart)."""
         window = self._window
         window.append((time_s, pressure_pa))
         if len(window) < self._max:

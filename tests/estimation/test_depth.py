@@ -80,3 +80,20 @@ def test_depth_from_the_measured_reference() -> None:
     ref = SurfaceReference(samples=2)
     feed(ref, 0.0, [101_000.0, 101_000.0])
     assert depth_m(101000.0 + RHO_G * 17.5, ref.pressure_pa, RHO_G) == pytest.approx(17.5)
+
+
+def test_the_surface_reference_rolls_while_the_float_rests() -> None:
+    """Every trend-free window is adopted, not only the first after a restart: the
+    reference follows the weather, and an offset taken at the surface, during a wait."""
+    ref = SurfaceReference(samples=5)
+    t = 0.0
+    for _ in range(5):
+        ref.add(t, 101_000.0)
+        t += 0.2
+    assert ref.measured and ref.settled and ref.pressure_pa == 101_000.0
+    for _ in range(4):  # a step: the windows across it have a trend, none adopted
+        ref.add(t, 100_500.0)
+        t += 0.2
+    assert ref.pressure_pa == 101_000.0
+    assert ref.add(t, 100_500.0)  # five readings at the new level
+    assert ref.pressure_pa == 100_500.0

@@ -370,6 +370,45 @@ def test_the_weather_does_not_keep_the_float_from_diving(simulate: Simulate, air
     check_common(run, 5.0)
 
 
+SURFACE_THEN_10_M = {
+    "version": 1,
+    "waypoint": [{"depth_m": 0.0, "duration_s": 300}, {"depth_m": 10.0, "duration_s": 900}],
+}
+
+
+@pytest.mark.parametrize("bias_pa", [-10_000.0, -3_000.0], ids=["-1 m", "-30 cm"])
+def test_a_pressure_offset_appearing_at_the_surface_is_measured_before_the_dive(
+    simulate: Simulate, bias_pa: float
+) -> None:
+    """At 200 s, resting at the surface after its reference was taken, the sensor
+    starts reading `bias_pa` off (the float seems above the water). The reference keeps
+    rolling while the float rests, so the offset is measured before the dive: the 10 m
+    stop is held at 10 m. Before, the reference was taken once per surfacing and the
+    float held a true 10.99 m (-1 m), exit 0. (An offset the other way, the float
+    seemingly 30 cm deep while it floats, is not taken for the surface: the mission
+    fails at the surface, never deeper.)"""
+    run = simulate(faults(wrong_pressure(200.0, bias_pa)), SURFACE_THEN_10_M)
+    held = [t["depth_m"] for t in run.truth if 1000.0 <= t["time_s"] < 1200.0]
+    assert held and max(abs(z - 10.0) for z in held) < 0.01, (min(held), max(held))
+    assert run.code == 0, run.stderr
+
+
+@pytest.mark.parametrize("air_step_pa", [-500.0, 500.0])
+def test_a_long_wait_at_the_surface_follows_the_weather(
+    simulate: Simulate, air_step_pa: float
+) -> None:
+    """The air pressure changes by 5 hPa (5 cm of water) during an hour at the surface
+    (seen as an offset of the readings from 2000 s): the stop is still held at 10 m."""
+    mission = {
+        "version": 1,
+        "waypoint": [{"depth_m": 0.0, "duration_s": 3600}, {"depth_m": 10.0, "duration_s": 900}],
+    }
+    run = simulate(faults(wrong_pressure(2000.0, air_step_pa)), mission)
+    held = [t["depth_m"] for t in run.truth if 4300.0 <= t["time_s"] < 4500.0]
+    assert held and max(abs(z - 10.0) for z in held) < 0.01, (min(held), max(held))
+    assert run.code == 0, run.stderr
+
+
 def test_a_sensor_dropping_a_few_readings_is_ridden_out(simulate: Simulate) -> None:
     """5 % of the pressure sensor's transfers fail from 300 s: some readings are lost,
     the estimate bridges them, no emergency, exit 0."""
