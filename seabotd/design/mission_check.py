@@ -402,6 +402,8 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
     label = "start"
     last = -1
 
+    piston_vp = v_hi  # V_p, 0 neutral at the surface: fully out at the start
+
     def stroke_wh(volume_m3: float) -> float:
         return volume_m3 / rate * fl.motor_power_w / 3600.0
 
@@ -442,13 +444,16 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
             findings.extend(Finding(i, rule, f"{label}: {v}") for rule, v in leg[0])
             z_f = ctl.transition_depth_m
             if depth < z_f <= previous:
-                # Up to a surface stop: from neutral at `previous` to the piston out.
-                piston_wh += stroke_wh(max(0.0, v_hi - chi * previous))
+                # Up to a surface stop: from neutral at `previous` towards the piston out,
+                # for as long as the stop lasts (a short one never gets it all out).
+                out = min(max(0.0, v_hi - chi * previous), rate * wp.duration_s)
+                piston_wh += stroke_wh(out)
+                piston_vp = chi * previous + out
             else:
                 piston_wh += leg[1]
                 if depth >= z_f and (i == 0 or previous < z_f):
-                    # Leaving the surface: the piston in from out to neutral first.
-                    piston_wh += stroke_wh(max(0.0, v_hi))
+                    # Leaving the surface: the piston in from where it is to neutral first.
+                    piston_wh += stroke_wh(max(0.0, piston_vp))
         if mode is not None:
             found, wh = _temperature_mode(cfg, wp, i, label, speed, limited, leaves[i], legs)
             findings.extend(found)
@@ -516,6 +521,23 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
                 "battery",
                 f"{label}: battery exhausted during the final ascent: {total_wh:.4g} Wh "
                 f"needed, capacity {capacity:g} Wh",
+            )
+        )
+    # The pre-dive check's own rule (seabotd.daemon.energy_need): the electronics over
+    # the whole mission times [safety] energy_factor, plus energy_reserve_wh, against a
+    # full battery. A mission that fails it passes every prediction and is still
+    # refused at the surface: say so here.
+    sf = cfg.safety
+    margin_wh = electronics_w * duration_s / 3600.0 * sf.energy_factor + sf.energy_reserve_wh
+    if margin_wh > capacity and not any(f.rule == "battery" for f in findings):
+        findings.append(
+            Finding(
+                None,
+                "battery",
+                f"the float refuses this mission before its dive: it needs {margin_wh:.4g} Wh "
+                f"with the pre-dive margin (the electronics for {duration_s / 3600.0:.3g} h "
+                f"times [safety] energy_factor {sf.energy_factor:g}, plus energy_reserve_wh "
+                f"{sf.energy_reserve_wh:g}), the battery holds {capacity:g} Wh",
             )
         )
     sessions, credits = iridium_sessions(mission, cfg)

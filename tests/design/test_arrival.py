@@ -317,3 +317,18 @@ def test_a_leg_may_start_where_a_temperature_mode_left_the_float() -> None:
     assert moved[1].arrival_s > plain[1].arrival_s
     assert moved[1] == Predictor(REF).waypoints([(25.0, 1800.0, 0.04), stops[1]])[1]
     assert arrival.predict_arrivals(stops, REF, {0: 25.0}) == moved
+
+
+def test_the_piston_energy_of_short_surface_stops(run_virtual: RunVirtual) -> None:
+    """30 s at the surface between dives to 0.5 m: the piston only gets that far out
+    before it goes back in (the check counted a full stroke out and in, 3x the
+    simulated energy); predicted within 20 % of the simulated float."""
+    waypoints: list[dict[str, float]] = []
+    for _ in range(6):
+        waypoints += [{"depth_m": 0.5, "duration_s": 250}, {"depth_m": 0.0, "duration_s": 30}]
+    mission = parse_mission({"version": 1, "waypoint": waypoints})
+    result = run_virtual(run_daemon(REF, mission))
+    assert result.summary is not None
+    simulated = result.summary.energy_wh
+    predicted = check_mission(mission, REF).piston_energy_wh
+    assert abs(predicted - simulated) <= 0.2 * simulated, (predicted, simulated)

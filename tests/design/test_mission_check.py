@@ -344,7 +344,8 @@ def fingerprint(check: MissionCheck) -> tuple[int, str, tuple[str, ...]]:
 # Computed by check_mission before legs were cached (every leg enclosed anew): the
 # violations (count and SHA-256 of their lines) and the figures, bit for bit. The
 # arrival rules came later: they are left out here and checked below. Re-pinned when
-# the piston's strokes at the surface were added to the energy: the energy figures and
+# the piston's strokes at the surface were added to the energy (a short surface stop
+# pushing the piston out only as far as its duration allows): the energy figures and
 # the battery line (the battery runs out a few waypoints sooner) changed, nothing else.
 @pytest.mark.parametrize(
     ("rate", "expected"),
@@ -366,11 +367,11 @@ def fingerprint(check: MissionCheck) -> tuple[int, str, tuple[str, ...]]:
             2e-7,  # slow piston: the vector field is beyond it on most legs
             (
                 451,
-                "3599e8d699ecc75a5012444ae180b4839bf9a43101c7d840878b1f6ac91a4961",
+                "3e07506a5564c9dc4cae568fea4a772f7532e1de708558e6a83f1ce7f2112cde",
                 (
                     "0x1.49bcbc2e6cbb0p+18",
-                    "0x1.d1b5fd87c39efp+10",
-                    "0x1.9717482a2d725p+10",
+                    "0x1.a039f34a52fa6p+10",
+                    "0x1.659b3decbccdcp+10",
                     "0x1.d4f5aaecb164fp+7",
                 ),
             ),
@@ -919,3 +920,16 @@ def test_stops_are_limited_by_a_compressibility_margin_and_by_the_sensor() -> No
     check = check_mission(mission({"depth_m": 49.8, "duration_s": 1000}), no_margin)
     assert check.depth_limit_m == pytest.approx((600_000 - 105_000) / (1025 * 9.81) - 1.0, abs=0.01)
     assert "the deepest the pressure sensor reads" in check.violations[0]
+
+
+def test_a_mission_the_pre_dive_margin_refuses_is_refused_here_too() -> None:
+    """66 h at 10 m: 165 Wh predicted fits the 226 Wh battery, but the float's pre-dive
+    check asks for the electronics times [safety] energy_factor (1.5) plus the 10 Wh
+    reserve, 257 Wh, and refuses it at the surface: mission check says so beforehand."""
+    check = check_mission(mission({"depth_m": 10.0, "duration_s": 66 * 3600}), REF)
+    assert check.predicted_energy_wh < REF.float.battery_capacity_wh
+    assert [(f.waypoint, f.rule) for f in check.findings] == [(None, "battery")]
+    (text,) = check.violations
+    assert text.startswith("the float refuses this mission before its dive: it needs 2")
+    assert text.endswith("the battery holds 226 Wh")
+    assert check_mission(mission({"depth_m": 10.0, "duration_s": 50 * 3600}), REF).ok
