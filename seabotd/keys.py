@@ -56,7 +56,8 @@ def parse_key(text: bytes | str, source: str = "key") -> bytes:
 
 def load_key(path: Path) -> bytes:
     """Read a key file; raises KeyFileError naming the file and the reason."""
-    raw = read_capped(path, MAX_KEY_FILE_BYTES, "a key file", KeyFileError)
+    # Regular files only: a FIFO nobody writes would hang the daemon or the shore tool.
+    raw = read_capped(path, MAX_KEY_FILE_BYTES, "a key file", KeyFileError, regular_only=True)
     return parse_key(raw, str(path))
 
 

@@ -21,11 +21,13 @@ import contextlib
 import json
 import math
 import os
+import re
 import signal
 import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -327,6 +329,12 @@ def command_main(args: argparse.Namespace) -> int:
             until = parse_utc(args.assignment)
         except CommandRefused as exc:
             return _fail(exc.reason.removeprefix("malformed: "))
+        from seabotd.drivers.power import sleep_problem
+
+        # Against this computer's clock: the float judges again on its own.
+        problem = sleep_problem(until, datetime.now(UTC), None)
+        if problem is not None:
+            return _fail(f"sleep until {args.assignment}: {problem}")
         fields = {"until": until.isoformat().replace("+00:00", "Z")}
     elif args.assignment is not None:
         return _fail(f"{args.verb} takes no argument (got {args.assignment!r})")
@@ -392,19 +400,36 @@ RECORD_FLUSH_S = 1.0
 """`shore record` ends its MCAP chunk and syncs the file this often (when it got any)."""
 
 
+def _new_record_file(directory: Path) -> tuple[Path, Any]:
+    """A new file `shore-<UTC>.mcap` in `directory` (made when missing), opened for
+    writing; never an existing one (a second recorder in the same second gets
+    `shore-<UTC>-2.mcap`). ShoreError with one line when it cannot be made."""
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        for n in range(1, 1000):
+            path = directory / (f"shore-{stamp}.mcap" if n == 1 else f"shore-{stamp}-{n}.mcap")
+            try:
+                return path, path.open("xb")
+            except FileExistsError:
+                continue
+    except OSError as exc:
+        raise ShoreError(f"{directory}: cannot record there: {exc.strerror or exc}") from None
+    raise ShoreError(f"{directory}: cannot record there: too many recordings this second")
+
+
 def record_main(args: argparse.Namespace) -> int:
     """Everything received under ``seabot/**`` into one MCAP file in DIR."""
     from mcap.writer import CompressionType, Writer
 
     from seabotd.topics import schema_bytes
 
-    args.dir.mkdir(parents=True, exist_ok=True)
-    path = args.dir / f"shore-{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}.mcap"
+    path, f = _new_record_file(args.dir)
     kinds = _message_types()
     lock = threading.Lock()
     channels: dict[str, int] = {}
     counts = [0]
-    with path.open("wb") as f:
+    with f:
         writer = Writer(f, compression=CompressionType.ZSTD, chunk_size=256 * 1024)
         writer.start(profile="", library="seabotd shore record")
 
@@ -582,7 +607,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.set_defaults(main=record_main)
 
     q = sub.add_parser("command", help="a signed command to one float")
-    q.add_argument("float", help="the float's id")
+    q.add_argument("float", type=_float_id, help="the float's id")
     q.add_argument("verb", choices=("surface", "abort", "clear-emergency", "ping", "set", "sleep"))
     q.add_argument(
         "assignment", nargs="?", help="for set: KEY=VALUE; for sleep: the UTC wake-up time"
@@ -595,7 +620,7 @@ def build_parser() -> argparse.ArgumentParser:
     msub = q.add_subparsers(dest="action", required=True)
     u = msub.add_parser("upload", help="upload a mission file to a float (signed)")
     u.add_argument("file", type=Path)
-    u.add_argument("--float", required=True, help="the float's id")
+    u.add_argument("--float", required=True, type=_float_id, help="the float's id")
     connectable(u)
     signing(u)
     u.set_defaults(main=upload_main)
@@ -620,6 +645,16 @@ def _positive_int(text: str) -> int:
     if not 0 < value < 2**63:
         raise argparse.ArgumentTypeError(f"{text!r} is not within 1..2^63-1")
     return value
+
+
+def _float_id(text: str) -> str:
+    """A float id as the float's configuration allows it (`float_id`): it goes into key
+    expressions, where '/', '*', '#' or an empty id would mean something else."""
+    if not re.fullmatch(r"[A-Za-z0-9_-]{1,64}", text):
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a float id (1 to 64 letters, digits, '_' or '-')"
+        )
+    return text
 
 
 def _seconds(text: str) -> float:

@@ -131,3 +131,66 @@ def test_only_the_floats_answer_to_this_counter_is_its_answer() -> None:
         None,
     ):
         assert not is_answer(bad, "f1", 7), bad
+
+
+@pytest.mark.parametrize("float_id", ["", "f1/", "a#b", "*", "x" * 65])
+def test_a_float_id_that_is_no_key_expression_is_a_usage_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], float_id: str
+) -> None:
+    key = tmp_path / "key"
+    write_new_key(key)
+    mission = tmp_path / "m.toml"
+    mission.write_text("version = 1\n[[waypoint]]\ndepth_m = 2.0\nduration_s = 600\n")
+    for argv in (
+        ["command", float_id, "ping", "--key-file", str(key)],
+        ["mission", "upload", str(mission), "--float", float_id, "--key-file", str(key)],
+    ):
+        with pytest.raises(SystemExit) as usage:  # argparse's usage error
+            shore_main(argv)
+        assert usage.value.code == 2
+    err = capsys.readouterr().err
+    assert "is not a float id" in err and "Traceback" not in err
+
+
+def test_a_key_file_that_is_a_fifo_is_refused_not_waited_on(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import os
+
+    fifo = tmp_path / "key"
+    os.mkfifo(fifo)
+    assert shore_main(["command", "f1", "ping", "--key-file", str(fifo)]) == 2
+    assert "not a regular file, not a key file" in capsys.readouterr().err
+
+
+def test_a_sleep_out_of_the_power_boards_range_is_a_usage_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    key = tmp_path / "key"
+    write_new_key(key)
+    for until in ("2020-01-01T00:00:00Z", "2099-01-01T00:00:00Z"):
+        argv = ["command", "f1", "sleep", until, "--key-file", str(key)]
+        assert shore_main([*argv, "--connect", "tcp/127.0.0.1:9"]) == 2
+        assert "the power board's wake-up countdown" in capsys.readouterr().err
+
+
+def test_record_names_a_directory_it_cannot_use_in_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    for where in (afile, afile / "sub"):
+        assert shore_main(["record", str(where), "--connect", "tcp/127.0.0.1:9"]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"seabotd: error: {where}: cannot record there: ")
+        assert "Traceback" not in err
+
+
+def test_two_recorders_in_the_same_second_never_share_a_file(tmp_path: Path) -> None:
+    from seabotd.shore import _new_record_file
+
+    first, f1 = _new_record_file(tmp_path)
+    second, f2 = _new_record_file(tmp_path)
+    f1.close()
+    f2.close()
+    assert first != second and first.exists() and second.exists()

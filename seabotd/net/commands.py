@@ -83,6 +83,8 @@ class CommandRefused(Exception):
         super().__init__(reason)
         self.reason = reason
         self.counter = counter
+        self.command: str | None = None
+        """The command as read from a verified envelope (a known one), else None."""
 
 
 def body_bytes(body: dict[str, Any]) -> bytes:
@@ -176,6 +178,16 @@ def _verify(payload: bytes, key: bytes | None, float_id: str, last_counter: int)
         raise CommandRefused(f"malformed: the body is not JSON ({exc})"[:200]) from None
     if not isinstance(body, dict):
         raise CommandRefused("malformed: the body is not an object")
+    named = body.get("command")
+    try:
+        return _verify_body(body, float_id, last_counter)
+    except CommandRefused as refused:
+        # Signed: a refusal names the command it refuses (when the float knows it).
+        refused.command = named if isinstance(named, str) and named in COMMANDS else None
+        raise
+
+
+def _verify_body(body: dict[str, Any], float_id: str, last_counter: int) -> Command:
     raw_counter = body.get("counter")
     counter = raw_counter if type(raw_counter) is int else None
     if body.get("float_id") != float_id:

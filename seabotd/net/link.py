@@ -515,7 +515,7 @@ class FloatLink:
             detail = await self._execute(cmd)
         except CommandRefused as refused:
             self._refusals.warning(asyncio.get_running_loop().time(), refused.reason)
-            return answer(fid, what, False, refused.reason, refused.counter)
+            return answer(fid, refused.command or what, False, refused.reason, refused.counter)
         return answer(fid, cmd.command, True, "", cmd.counter, **detail)
 
     def _precondition(self, cmd: Command) -> str | None:
