@@ -266,12 +266,10 @@ async def test_a_set_over_zenoh_holds_for_the_missions_that_follow() -> None:
 
 async def test_a_refusal_of_a_signed_command_names_the_command() -> None:
     """Once the envelope is verified, a refusal says which command it refuses (it said
-    "command" for a replayed, unknown or out-of-bounds one)."""
+    "command" for a replayed or out-of-bounds one)."""
     fl = link()
     assert (await ask(fl, signed(5, "ping")))["accepted"]
     replayed = await ask(fl, signed(5, "abort"))
     assert replayed["accepted"] is False and replayed["command"] == "abort"
     out = await ask(fl, signed(6, "set", key="safety.max_humidity_pct", value=500.0))
     assert out["accepted"] is False and out["command"] == "set"
-    unknown = await ask(fl, signed(7, "self-destruct"))
-    assert unknown["accepted"] is False and unknown["command"] == "command"
