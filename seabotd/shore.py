@@ -264,19 +264,29 @@ def is_answer(data: Any, float_id: str, counter: int) -> bool:
 
 
 def send(
-    session: Any, float_id: str, where: str, payload: bytes, counter: int, timeout_s: float
+    session: Any,
+    float_id: str,
+    where: str,
+    payload: bytes,
+    counter: int,
+    timeout_s: float,
+    key: bytes | None = None,
 ) -> tuple[dict[str, Any] | None, int]:
     """Send a signed envelope to a float's `command` or `mission/put`: its answer (None
-    without one), and how many replies were ignored as not being that answer."""
+    without one), and how many replies were ignored as not being that answer. With
+    `key`, only an answer signed with it counts: any node could send an unsigned one."""
+    from seabotd.net.commands import verify_answer
+
     ignored = 0
     for reply in session.get(f"seabot/{float_id}/{where}", payload=payload, timeout=timeout_s):
         if reply.ok is None:
             continue
+        raw = reply.ok.payload.to_bytes()
         try:
-            data = load_json(reply.ok.payload.to_bytes())
+            data = load_json(raw)
         except ValueError:
             data = None
-        if is_answer(data, float_id, counter):
+        if is_answer(data, float_id, counter) and (key is None or verify_answer(raw, key)):
             return data, ignored
         ignored += 1
     return None, ignored
@@ -287,7 +297,7 @@ def _print_answer(sent: tuple[dict[str, Any] | None, int], float_id: str, timeou
     if answer is None:
         why = f"no answer from float {float_id!r} within {timeout_s:g} s"
         if ignored:
-            why += f" ({ignored} replies that are not its answer ignored)"
+            why += f" ({ignored} replies that are not its signed answer ignored)"
         return _fail(why, EXIT_REFUSED)
     print(json.dumps(answer))
     if not answer.get("accepted"):
@@ -341,7 +351,7 @@ def command_main(args: argparse.Namespace) -> int:
     counter = _counter(args)
     body = make_body(args.float, counter, args.verb, **fields)
     with open_session(args.connect) as session:
-        sent = send(session, args.float, "command", sign(key, body), counter, args.timeout)
+        sent = send(session, args.float, "command", sign(key, body), counter, args.timeout, key)
     return _print_answer(sent, args.float, args.timeout)
 
 
@@ -357,7 +367,7 @@ def upload_main(args: argparse.Namespace) -> int:
     if len(payload) > MAX_COMMAND_BYTES:
         return _fail(f"{args.file}: over {MAX_COMMAND_BYTES} bytes once signed")
     with open_session(args.connect) as session:
-        sent = send(session, args.float, "mission/put", payload, counter, args.timeout)
+        sent = send(session, args.float, "mission/put", payload, counter, args.timeout, key)
     return _print_answer(sent, args.float, args.timeout)
 
 

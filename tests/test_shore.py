@@ -194,3 +194,32 @@ def test_two_recorders_in_the_same_second_never_share_a_file(tmp_path: Path) -> 
     f1.close()
     f2.close()
     assert first != second and first.exists() and second.exists()
+
+
+def test_only_an_answer_signed_with_the_key_is_the_floats() -> None:
+    """Any node on the network can answer a query: the float signs its answers (a last
+    field `hmac`), and the shore tools take no other (a spoofed 'accepted' or 'refused'
+    was printed as the float's)."""
+    from types import SimpleNamespace
+
+    from seabotd.net.commands import answer, verify_answer
+    from seabotd.shore import send
+
+    key, other = bytes(range(32)), bytes(32)
+    genuine = answer("f1", "abort", True, "", 7, key=key, time_s=1.5)
+    assert verify_answer(genuine, key) and not verify_answer(genuine, other)
+    assert not verify_answer(answer("f1", "abort", True, "", 7), key)
+    assert not verify_answer(genuine.replace(b'"accepted":true', b'"accepted":false'), key)
+
+    def reply(raw: bytes) -> SimpleNamespace:
+        return SimpleNamespace(ok=SimpleNamespace(payload=SimpleNamespace(to_bytes=lambda: raw)))
+
+    spoofed = [
+        answer("f1", "abort", False, "SPOOFED", 7),
+        answer("f1", "abort", True, "", 7, key=other),
+    ]
+    session = SimpleNamespace(get=lambda *a, **k: [reply(r) for r in (*spoofed, genuine)])
+    data, ignored = send(session, "f1", "command", b"{}", 7, 1.0, key)
+    assert ignored == 2 and data is not None and data["accepted"] is True
+    session = SimpleNamespace(get=lambda *a, **k: [reply(r) for r in spoofed])
+    assert send(session, "f1", "command", b"{}", 7, 1.0, key) == (None, 2)

@@ -257,13 +257,17 @@ def answer(
     accepted: bool,
     reason: str = "",
     counter: int | None = None,
+    key: bytes | None = None,
     **detail: Any,
 ) -> bytes:
-    """The float's answer to a command, as JSON (non-finite numbers as null)."""
+    """The float's answer to a command, as compact JSON (non-finite numbers as null),
+    signed with `key` when given: a last field `hmac`, HMAC-SHA256 of the answer's bytes
+    without it (`verify_answer`), so that no node without the key can answer for the
+    float."""
     clean = {
         k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in detail.items()
     }
-    return json.dumps(
+    text = json.dumps(
         {
             "float_id": float_id,
             "command": command,
@@ -275,3 +279,20 @@ def answer(
         separators=(",", ":"),
         allow_nan=False,
     ).encode()
+    if key is None:
+        return text
+    mac = hmac.new(key, text, hashlib.sha256).hexdigest()
+    return text[:-1] + f',"{ANSWER_MAC}":"{mac}"}}'.encode()
+
+
+ANSWER_MAC = "hmac"
+
+
+def verify_answer(raw: bytes, key: bytes) -> bool:
+    """Whether `raw` is an answer signed with `key` (`answer(..., key=key)`)."""
+    marker = f',"{ANSWER_MAC}":"'.encode()
+    head, sep, tail = raw.rpartition(marker)
+    if not sep or not tail.endswith(b'"}') or len(tail) != 64 + 2:
+        return False
+    expected = hmac.new(key, head + b"}", hashlib.sha256).hexdigest().encode()
+    return hmac.compare_digest(expected, tail[:-2])

@@ -83,6 +83,8 @@ class _RateLimitedLog:
             text = f"{text} ({self._unsaid} more refused in the last second, not logged)"
         self._logger.warning(self._fmt, text)
         self._last, self._unsaid = now_s, 0
+
+
 """Missions waiting to run, beyond which an upload is refused (nobody plans more
 ahead; a flood of signed uploads must not grow the float's memory without bound)."""
 
@@ -302,7 +304,6 @@ class FloatLink:
         session = self.session
         self._declared.append(session.liveliness().declare_token(f"{self.prefix}/alive"))
         for name in QUERYABLES:
-
             callback = functools.partial(self._queried, loop, name)
             self._declared.append(session.declare_queryable(f"{self.prefix}/{name}", callback))
 
@@ -439,7 +440,8 @@ class FloatLink:
             if name in ("command", "mission/put"):
                 what = "mission" if name == "mission/put" else "command"
                 reason = f"busy: {MAX_PENDING_QUERIES} queries are waiting already, try again"
-                query.reply(query.key_expr, answer(self.cfg.float_id, what, False, reason, None))
+                data = answer(self.cfg.float_id, what, False, reason, None, key=self.key)
+                query.reply(query.key_expr, data)
         except Exception:  # a broken query: nothing to answer
             pass
         finally:
@@ -515,8 +517,9 @@ class FloatLink:
             detail = await self._execute(cmd)
         except CommandRefused as refused:
             self._refusals.warning(asyncio.get_running_loop().time(), refused.reason)
-            return answer(fid, refused.command or what, False, refused.reason, refused.counter)
-        return answer(fid, cmd.command, True, "", cmd.counter, **detail)
+            command = refused.command or what
+            return answer(fid, command, False, refused.reason, refused.counter, key=self.key)
+        return answer(fid, cmd.command, True, "", cmd.counter, key=self.key, **detail)
 
     def _precondition(self, cmd: Command) -> str | None:
         safety = self.bus.latest(SafetyStatus)
