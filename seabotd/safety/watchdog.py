@@ -48,6 +48,9 @@ _log = logging.getLogger("seabotd.safety")
 PERIOD_S = 1.0
 SUBMERGED_MODES = frozenset(("sink", "descend", "control", "hold"))
 STATE_FRESH_S = 1.0
+HELD_IN_TICKS = 100
+"""A fresh piston report this far from the out-stop (about 5 % of the stroke) says the
+piston is not out: the float is not taken to be up by the surfacing deadline."""
 ESTIMATE_FRESH_S = 2.0
 DEEP_M = 0.5
 """A valid estimate deeper than this (or readings over range for a while) say: not up."""
@@ -321,7 +324,15 @@ class _Watch:
             or (over_range and near_full_scale)
             or trusted_pa > SURFACE_MAX_PA
         )
-        up = surfacing.update(now, commanded_out, piston_out, deep)
+        # A board that answers, fresh, with its piston not out says the float is not up,
+        # fault or not (jammed in: its position is true): the deadline cannot outvote it.
+        held_in = (
+            fresh
+            and state is not None
+            and state.position_ticks > HELD_IN_TICKS
+            and not state.switch_out
+        )
+        up = surfacing.update(now, commanded_out, piston_out, deep or held_in)
         at_surface = up.surfaced or (depth is not None and depth < DEEP_M)
         if at_surface and not self.fixed:
             self.no_fix_s += PERIOD_S

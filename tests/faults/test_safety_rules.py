@@ -409,6 +409,25 @@ def test_a_long_wait_at_the_surface_follows_the_weather(
     assert run.code == 0, run.stderr
 
 
+def test_a_jammed_piston_then_no_pressure_is_never_reported_up(simulate: Simulate) -> None:
+    """A double fault: the piston jams in while the float is heavy (500 s), then the
+    pressure sensor goes silent (520 s). Nothing measures the depth, but the board still
+    answers that its piston is in: the surfacing deadline no longer reports the float up
+    (it did, for 60 s, while it sank through 33-45 m)."""
+    mission = {
+        "version": 1,
+        "waypoint": [
+            {"depth_m": 0.0, "duration_s": 300},
+            {"depth_m": 10.0, "duration_s": 900},
+            {"depth_m": 3.0, "duration_s": 400},
+        ],
+    }
+    run = simulate(faults(fault("piston", "jam", 500.0), fault("pressure", "off", 520.0)), mission)
+    assert run.surfaced_while_deep() == []
+    assert run.code != 0
+    assert run.failure_line.endswith("(still deep at the surfacing deadline)"), run.failure_line
+
+
 def test_a_sensor_dropping_a_few_readings_is_ridden_out(simulate: Simulate) -> None:
     """5 % of the pressure sensor's transfers fail from 300 s: some readings are lost,
     the estimate bridges them, no emergency, exit 0."""
