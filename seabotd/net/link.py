@@ -56,6 +56,10 @@ EVENTS: tuple[type, ...] = (DeviceHealth, DepthSetpoint, OperatorCommand)
 QUERYABLES = ("state", "config", "mission", "command", "mission/put")
 CLOSE_TIMEOUT_S = 5.0
 MAX_QUEUED_MISSIONS = 8
+TIMESTAMP_COUNTER_MIN = 10**15
+"""Counters from here on are read as microseconds since 1970 (2001 onwards)."""
+COUNTER_AHEAD_MAX_US = 86_400 * 10**6
+"""How far ahead of the float's UTC such a counter may be (a shore clock a day fast)."""
 MAX_PENDING_QUERIES = 16
 """Queries waiting for their answer at once; more are turned away on Zenoh's thread (a
 command refused as busy), so that a flood costs the control loop nothing."""
@@ -522,6 +526,15 @@ class FloatLink:
         return answer(fid, cmd.command, True, "", cmd.counter, key=self.key, **detail)
 
     def _precondition(self, cmd: Command) -> str | None:
+        if cmd.counter >= TIMESTAMP_COUNTER_MIN and self.utc.synchronised:
+            # A counter read as microseconds since 1970 (the shore tools' default) far
+            # ahead of the float's clock would refuse every command after it, for good.
+            now_us = self.utc.utc_ns(asyncio.get_running_loop().time()) // 1000
+            if cmd.counter > now_us + COUNTER_AHEAD_MAX_US:
+                return (
+                    f"counter {cmd.counter} is more than a day ahead of the float's clock "
+                    f"({now_us} us since 1970): it would lock out the commands after it"
+                )
         safety = self.bus.latest(SafetyStatus)
         if cmd.command == "clear-emergency":
             if safety is None or not safety.emergency:

@@ -273,3 +273,16 @@ async def test_a_refusal_of_a_signed_command_names_the_command() -> None:
     assert replayed["accepted"] is False and replayed["command"] == "abort"
     out = await ask(fl, signed(6, "set", key="safety.max_humidity_pct", value=500.0))
     assert out["accepted"] is False and out["command"] == "set"
+
+
+async def test_a_timestamp_counter_far_ahead_of_the_float_is_refused() -> None:
+    """A counter of microseconds since 1970 a day ahead of the float's (synchronised)
+    clock would refuse every command after it, for good: it is refused itself. Small
+    counters (set by hand) and timestamps near the float's time are taken."""
+    fl = link()
+    now_us = fl.utc.utc_ns(asyncio.get_running_loop().time()) // 1000
+    ahead = await ask(fl, signed(now_us + 2 * 86_400 * 10**6, "ping"))
+    assert ahead["accepted"] is False and "more than a day ahead" in ahead["reason"]
+    assert fl.counters.last == 0
+    assert (await ask(fl, signed(17, "ping")))["accepted"]
+    assert (await ask(fl, signed(now_us + 3600 * 10**6, "ping")))["accepted"]
