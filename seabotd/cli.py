@@ -44,7 +44,7 @@ from pydantic import ValidationError
 
 from seabotd.clock import VirtualTimeLoop
 from seabotd.config import Config, format_validation_error, load_config
-from seabotd.entry import STOPPED_HOW
+from seabotd.entry import STOPPED_HOW, note_ignored_signals, stop_signals
 from seabotd.errors import ConfigError, SeabotError
 from seabotd.hardware import hardware_devices
 from seabotd.mission.accept import accept_mission
@@ -409,7 +409,7 @@ def _state(args: argparse.Namespace, cfg: Config, mission: Mission, mission_path
     if args.state_dir is None:
         return _Kept(None, mission)
     file = StateFile(args.state_dir)
-    problem = file.problem()
+    problem = file.problem() or file.lock()
     if problem is not None:
         raise ConfigError(problem)
     previous = file.load()
@@ -551,8 +551,8 @@ async def _stoppable(main: Callable[[], Any], stopped: list[int]) -> Any:
         stopped.append(signum)
         task.cancel()
 
-    previous = {signum: signal.getsignal(signum) for signum in STOP_SIGNALS}
-    for signum in STOP_SIGNALS:
+    previous = {signum: signal.getsignal(signum) for signum in stop_signals()}
+    for signum in previous:
         loop.add_signal_handler(signum, stop, signum)
     if _deferred:  # it came while the loop started, before these handlers
         stop(_deferred.pop(0))
@@ -568,9 +568,12 @@ async def _stoppable(main: Callable[[], Any], stopped: list[int]) -> Any:
 def _execute(
     factory: Callable[[], asyncio.AbstractEventLoop] | None, main: Callable[[], Any]
 ) -> tuple[int, Any]:
+    from seabotd.drivers.piston import SAFE_STATE
+
     stopped: list[int] = []
     _deferred.clear()
     _deferring[0] = True
+    SAFE_STATE.clear()
     try:
         with asyncio.Runner(loop_factory=factory) as runner:
             result = runner.run(_stoppable(main, stopped))
@@ -580,7 +583,13 @@ def _execute(
         return EXIT_OK, result
     except (KeyboardInterrupt, asyncio.CancelledError):
         how = STOPPED_HOW.get(stopped[0], "terminated") if stopped else "interrupted"
-        print(f"seabotd: {how}; piston sent out, log closed", file=sys.stderr)
+        if not SAFE_STATE:  # no piston task ran: nothing was driven
+            piston = "piston not driven"
+        elif SAFE_STATE[0] == "sent out":
+            piston = "piston sent out"
+        else:  # said as it is: the board's own watchdog is what surfaces the float now
+            piston = f"piston {SAFE_STATE[0]}, its board's watchdog surfaces the float"
+        print(f"seabotd: {how}; {piston}, log closed", file=sys.stderr)
         return (128 + stopped[0] if stopped else EXIT_INTERRUPTED), None
     except BaseException as exc:
         # A SeabotError, else an OSError (an I/O error, a full disk): no traceback either.
@@ -705,7 +714,7 @@ def _sigterm_raises() -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = {signum: signal.signal(signum, _raise_terminated) for signum in STOP_SIGNALS}
+    previous = {signum: signal.signal(signum, _raise_terminated) for signum in stop_signals()}
     try:
         yield
     finally:
@@ -715,6 +724,7 @@ def _sigterm_raises() -> Iterator[None]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """The whole command line; Ctrl-C or SIGTERM at any moment gives one line, 130 or 143."""
+    note_ignored_signals()
     try:
         with _sigterm_raises():
             return _main(argv)

@@ -484,13 +484,19 @@ async def run_daemon(
     no_log = ""  # why the run has no log, when it should have one
     if log_path is not None and cfg.recorder.enabled:
         try:
-            recorder = open_recorder(
+            # In a thread: recovering a crashed run's log can take the whole
+            # `recover_s`, during which signals must still be heard. A dive taken up
+            # after a restart (`surface_pa` given) is not kept waiting for it: the next
+            # run recovers the log.
+            recorder = await asyncio.to_thread(
+                open_recorder,
                 log_path,
                 cfg.float_id,
                 cfg.recorder,
                 utc.utc_ns,
                 durable=not simulated,
                 clock=loop.time,
+                recover=math.isnan(surface_pa),
             )
         except OSError as exc:
             # A full or broken log disk never stops the float: it runs unrecorded, the

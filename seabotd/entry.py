@@ -8,9 +8,27 @@ import signal
 import sys
 from types import FrameType
 
-STOPPED_HOW: dict[int, str] = {signal.SIGTERM: "terminated", signal.SIGHUP: "hung up"}
+STOPPED_HOW: dict[int, str] = {
+    signal.SIGTERM: "terminated",
+    signal.SIGHUP: "hung up",
+    signal.SIGQUIT: "quit",
+}
 """The signals that stop seabotd as cleanly as Ctrl-C, and the word each is reported
 with (exit 128 + the signal); `seabotd.cli` uses the same."""
+
+IGNORED_AT_START: set[int] = set()
+"""Stop signals the process was started with ignored (`nohup` ignores SIGHUP): they stay
+ignored, as their starter asked."""
+
+
+def note_ignored_signals() -> None:
+    """Remember the stop signals ignored now: call it before any handler is set."""
+    IGNORED_AT_START.update(s for s in STOPPED_HOW if signal.getsignal(s) == signal.SIG_IGN)
+
+
+def stop_signals() -> tuple[int, ...]:
+    """The signals seabotd stops on: `STOPPED_HOW`'s, but those ignored at start."""
+    return tuple(s for s in STOPPED_HOW if s not in IGNORED_AT_START)
 
 
 def main() -> int:
@@ -19,11 +37,12 @@ def main() -> int:
     the signal lost), then act on one, or run it (`seabotd.cli.main` installs its own
     handlers)."""
     held: list[int] = []
+    note_ignored_signals()
 
     def hold(signum: int, frame: FrameType | None) -> None:
         held.append(signum)
 
-    previous = {signum: signal.signal(signum, hold) for signum in STOPPED_HOW}
+    previous = {signum: signal.signal(signum, hold) for signum in stop_signals()}
     try:
         from seabotd.cli import main as cli_main
     except KeyboardInterrupt:

@@ -396,6 +396,12 @@ def _candidates(log_dir: Path) -> Iterator[Path]:
         yield p
 
 
+_GIVEN_UP: set[tuple[str, int]] = set()
+"""(file, size) of the unfinished logs whose recovery ran out of its budget in this
+process: not tried again at every run (each try would cost the whole budget), only at
+the next start."""
+
+
 def recover_directory(
     log_dir: Path, budget_s: float = 30.0, clock: Callable[[], float] = time.monotonic
 ) -> list[Recovery]:
@@ -415,8 +421,11 @@ def recover_directory(
             with open(path, "rb") as f:
                 if has_footer(f):
                     continue
+            key = (str(path.resolve()), path.stat().st_size)
         except OSError:
             continue
+        if key in _GIVEN_UP:
+            continue  # ran out of its budget once in this process: not again, every run
         if clock() > deadline:
             logger.warning(
                 "%s is unfinished but recovery ran out of its %g s: left for the next start",
@@ -427,6 +436,7 @@ def recover_directory(
         try:
             result = recover_file(path, deadline, clock)
         except _OutOfTime:
+            _GIVEN_UP.add(key)
             logger.warning(
                 "%s: recovery stopped after %g s: left as it is, for the next start",
                 path.name,

@@ -939,11 +939,14 @@ def open_recorder(
     durable: bool = True,
     clock: Callable[[], float] = time.monotonic,
     backend: BackendName = "auto",
+    recover: bool = True,
 ) -> McapRecorder:
-    """The daemon's recorder, writing the run that starts at `path`.
+    """The daemon's recorder, writing the run that starts at `path` (blocking: the
+    daemon calls it in a thread).
 
     Before the first file is opened, the unfinished files of the log directory (a
-    crash) are recovered, for at most ``cfg.recover_s`` (`seabotd.logfiles`); after,
+    crash) are recovered, for at most ``cfg.recover_s`` (`seabotd.logfiles`; not with
+    `recover` false: a dive taken up after a restart is not kept waiting); after,
     the oldest logs are removed past ``cfg.max_dir_bytes``. Unless ``cfg.log_level``
     is "off", the recorder gets a `RecorderLogHandler` on `clock` (the loop clock),
     which `run_recorder` installs on the ``seabotd`` logger; what recovery and
@@ -958,7 +961,8 @@ def open_recorder(
     if handler is not None:
         tree.addHandler(handler)
     try:
-        recover_directory(path.parent, cfg.recover_s)
+        if recover:
+            recover_directory(path.parent, cfg.recover_s)
         recorder = McapRecorder(path, float_id, utc_ns, durable=durable, backend=backend)
         enforce_dir_limit(path.parent, cfg.max_dir_bytes, keep=recorder.paths)
     finally:

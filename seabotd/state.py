@@ -15,6 +15,8 @@ restart until an authenticated command clears it.
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import fcntl
 import hashlib
 import json
 import logging
@@ -160,12 +162,43 @@ def decode(raw: bytes, source: str) -> FloatState:
     return FloatState(**kwargs)
 
 
+LOCK_FILE = "lock"
+
+
 class StateFile:
     """`state.json` in a state directory."""
 
     def __init__(self, directory: Path) -> None:
         self.directory = directory
         self.path = directory / STATE_FILE
+        self._lock_fd: int | None = None
+
+    def lock(self) -> str | None:
+        """Hold the directory for this process (an exclusive `flock` on `lock` in it,
+        released when the process ends, however it ends): two daemons on one state
+        would command one piston board. Why not (another holds it), or None. A lock file
+        that cannot be made (a full disk) is warned of, not fatal."""
+        if self._lock_fd is not None:
+            return None
+        path = self.directory / LOCK_FILE
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            _log.warning("%s: cannot lock the state (%s): going on", path, exc.strerror or exc)
+            return None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = ""
+            with contextlib.suppress(OSError, ValueError):
+                holder = f" (pid {int(os.pread(fd, 32, 0).split()[0])})"
+            os.close(fd)
+            return f"--state-dir {self.directory}: another seabotd runs on it{holder}"
+        with contextlib.suppress(OSError):
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self._lock_fd = fd
+        return None
 
     def problem(self) -> str | None:
         """Why the directory cannot hold the state, or None."""
@@ -221,14 +254,29 @@ class StateKeeper:
         self._utc_now = utc_now
         self._snapshot = snapshot
         self.saves = 0
+        self.write_error = ""
+        """Why the last write failed ('' once one succeeds again)."""
 
     def _utc(self) -> str:
         return self._utc_now().isoformat().replace("+00:00", "Z")
 
     def save(self, **changes: Any) -> None:
+        """Apply `changes` and write the state. A write that fails (a full disk, a
+        read-only or vanished directory) is logged once per run of failures and never
+        raised: the float's control must not stop for it; the state in memory stays
+        current and the next write tries again."""
         world = self._snapshot() if self._snapshot is not None else {}
         self.state = self.state.with_(utc=self._utc(), world=world, **changes)
-        self.file.save(self.state)
+        try:
+            self.file.save(self.state)
+        except StateError as exc:
+            if not self.write_error:
+                _log.error("%s (the float goes on; a restart would find an older state)", exc)
+            self.write_error = str(exc)
+            return
+        if self.write_error:
+            _log.warning("%s: written again", self.file.path)
+        self.write_error = ""
         self.saves += 1
 
     def begin(self, origin_sha256: str, mission_toml: str, start: datetime) -> None:
@@ -327,7 +375,6 @@ class StateKeeper:
         """Write the state every `CHECKPOINT_S` (at most every `CHECKPOINT_WALL_S` of
         wall time); a write that fails is logged once per failure, never fatal."""
         last_wall = -math.inf
-        failing = False
         while True:
             await asyncio.sleep(CHECKPOINT_S)
             wall = time.monotonic()
@@ -341,11 +388,4 @@ class StateKeeper:
                 bus.latest(PressureSample),
                 bus.latest(PistonState),
             )
-            try:
-                self.save(**changes)
-            except StateError as exc:
-                if not failing:
-                    _log.error("%s", exc)
-                failing = True
-            else:
-                failing = False
+            self.save(**changes)

@@ -75,7 +75,7 @@ def test_a_stop_signal_as_the_loop_starts_still_stops_the_run(
 
     code, result = cli._execute(factory, forever)
     assert (code, result) == (143, None)
-    assert "seabotd: terminated; piston sent out, log closed" in capsys.readouterr().err
+    assert "seabotd: terminated; piston not driven, log closed" in capsys.readouterr().err
 
 
 def test_the_entry_point_imports_the_command_line_under_its_own_handlers() -> None:
@@ -114,3 +114,41 @@ def test_a_stop_signal_while_the_modules_load_is_held_then_raised() -> None:
     assert info.value.signum == signal.SIGHUP
     with pytest.raises(cli._Terminated):  # outside, raised at once again
         cli._raise_terminated(signal.SIGTERM, None)
+
+
+def _sighup_ignored() -> None:
+    _default_sigint()
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)  # as `nohup` starts it
+
+
+@pytest.mark.parametrize("module", ["seabotd.entry", "seabotd.cli"])
+def test_a_signal_ignored_at_start_stays_ignored_and_sigquit_stops_cleanly(
+    tmp_path: Path, module: str
+) -> None:
+    """Started under `nohup` (SIGHUP ignored), a hang-up does not end the mission; a
+    SIGQUIT (Ctrl-\\) stops it as cleanly as SIGTERM: 131, a finished log."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", module, "--sim", "--speed", "50", "--log-dir", str(tmp_path)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=_sighup_ignored,
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while not list(tmp_path.glob("*.mcap")) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGHUP)
+        time.sleep(1.0)
+        assert proc.poll() is None, proc.communicate()[1]
+        proc.send_signal(signal.SIGQUIT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 131, err
+    assert "seabotd: quit; piston sent out, log closed" in err
+    (log,) = tmp_path.glob("*.mcap")
+    with log.open("rb") as f:
+        f.seek(-8, 2)
+        assert f.read() == b"\x89MCAP0\r\n"

@@ -599,6 +599,12 @@ def test_recovery_is_bounded_in_time(tmp_path: Path, backend: BackendName, caplo
     assert path.read_bytes() == original  # left exactly as it was, for the next start
     assert "left as it is" in caplog.text
     assert list(tmp_path.iterdir()) == [path]
+    # Not tried again in this process (each try would block every run for the whole
+    # budget, the idle periods of --serve too): the next start tries it.
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):
+        assert recover_directory(tmp_path, budget_s=10.0, clock=lambda: float(next(ticks))) == []
+    assert caplog.text == "" and path.read_bytes() == original
 
 
 def test_recovery_on_a_full_disk_leaves_the_file_as_it_was(

@@ -153,3 +153,39 @@ def test_a_fifo_as_the_state_file_is_refused_without_waiting(tmp_path: Path) -> 
     reader.join(timeout=10.0)
     assert not reader.is_alive(), "loading the state blocked on a FIFO"
     assert failures and "not a regular file" in failures[0]
+
+
+def test_a_state_that_cannot_be_written_never_stops_the_float(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """A full disk, a read-only or vanished state directory: every save (the stop
+    reached, the mission's start and end) is logged once and never raised. It stopped
+    the daemon mid-dive, and every restart after it."""
+    import shutil
+
+    directory = tmp_path / "state"
+    directory.mkdir()
+    keeper = StateKeeper(StateFile(directory), FloatState(), lambda: datetime.now(UTC))
+    keeper.begin("a" * 64, "version = 1\n", datetime(2026, 12, 17, tzinfo=UTC))
+    assert keeper.saves == 1 and not keeper.write_error
+    shutil.rmtree(directory)
+    keeper.reached_stop(0)
+    keeper.reached_stop(1)
+    keeper.finish()
+    assert keeper.write_error.endswith("cannot write: No such file or directory")
+    assert keeper.state.reached == [0, 1] and keeper.state.done  # kept in memory
+    assert caplog.text.count("cannot write") == 1  # once per run of failures
+    directory.mkdir()
+    keeper.save()
+    assert not keeper.write_error and StateFile(directory).load() == keeper.state
+
+
+def test_a_second_daemon_on_the_same_state_is_refused(tmp_path: Path) -> None:
+    """Two daemons on one state would command one piston board: the directory is
+    locked (flock) while a process holds it, and the refusal names the holder."""
+    import os
+
+    first = StateFile(tmp_path)
+    assert first.lock() is None
+    second = StateFile(tmp_path).lock()
+    assert second == f"--state-dir {tmp_path}: another seabotd runs on it (pid {os.getpid()})"

@@ -560,6 +560,11 @@ class PistonNotReady(DeviceTimeout):
     float cannot be driven, and the run ends as a failed mission."""
 
 
+SAFE_STATE: list[str] = []
+"""What the last piston task's end did: ["sent out"], or ["not sent out (why)"]; empty
+when no piston task ended. The command line's last line says it, not assumes it."""
+
+
 async def _safe_state(board: PistonBoard) -> None:
     """Piston out (set point 0) so the float surfaces; best effort, never raises DeviceError."""
     try:
@@ -567,6 +572,13 @@ async def _safe_state(board: PistonBoard) -> None:
             await board.set_setpoint(0)
     except (DeviceError, TimeoutError) as exc:
         _log.warning("piston: could not command the safe set point 0: %s", exc)
+        SAFE_STATE[:] = [f"not sent out ({exc or type(exc).__name__})"]
+        return
+    except asyncio.CancelledError:
+        SAFE_STATE[:] = ["not sent out (a second stop signal cut it short)"]
+        raise
+    SAFE_STATE[:] = ["sent out"]
+    _log.info("piston: set point 0 sent at the end of the run (out: the float surfaces)")
 
 
 async def _wait_command(commands: Subscription[PistonCommand], period_s: float) -> None:
