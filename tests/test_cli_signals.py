@@ -152,3 +152,51 @@ def test_a_signal_ignored_at_start_stays_ignored_and_sigquit_stops_cleanly(
     with log.open("rb") as f:
         f.seek(-8, 2)
         assert f.read() == b"\x89MCAP0\r\n"
+
+
+def test_a_stop_while_the_zenoh_session_opens_exits_cleanly(tmp_path: Path) -> None:
+    """SIGTERM 0.4-0.5 s after the link starts, while its session is being opened in a
+    thread: that thread is waited for (bounded) before the interpreter shuts down (it
+    aborted the process, SIGABRT 'exception not rethrown', in 4 of 6 tries)."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    mission = tmp_path / "m.toml"
+    mission.write_text("version = 1\n[[waypoint]]\ndepth_m = 2.0\nduration_s = 600\n")
+    codes = []
+    for delay in (0.40, 0.44, 0.48):
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "seabotd.entry",
+                "--sim",
+                "--speed",
+                "20",
+                "--listen",
+                f"tcp/127.0.0.1:{port}",
+                "--mission",
+                str(mission),
+                "--log-dir",
+                str(tmp_path),
+            ],
+            stderr=subprocess.PIPE,
+            text=True,
+            preexec_fn=_default_sigint,
+        )
+        try:
+            assert proc.stderr is not None
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline:
+                line = proc.stderr.readline()
+                if not line or "zenoh" in line:
+                    break
+            time.sleep(delay)
+            proc.send_signal(signal.SIGTERM)
+            proc.communicate(timeout=30)
+        finally:
+            proc.kill()
+        codes.append(proc.returncode)
+    assert codes == [143, 143, 143]

@@ -152,8 +152,24 @@ def _in_thread(loop: asyncio.AbstractEventLoop, fn: Callable[[], Any]) -> asynci
             if ok and hasattr(value, "close"):
                 value.close()
 
-    threading.Thread(target=work, name="zenoh-open", daemon=True).start()
+    thread = threading.Thread(target=work, name="zenoh-open", daemon=True)
+    _OPENING.append(thread)
+    thread.start()
     return future
+
+
+_OPENING: list[threading.Thread] = []
+"""Threads opening a session: waited for (bounded) when the link stops, so that none
+is still inside Zenoh, or closing what it opened, while the interpreter shuts down
+(that aborted the process: SIGABRT, "exception not rethrown")."""
+
+
+def _join_opening(timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    for thread in list(_OPENING):
+        thread.join(max(0.0, deadline - time.monotonic()))
+        if not thread.is_alive():
+            _OPENING.remove(thread)
 
 
 MAX_COUNTER_FILE_BYTES = 64
@@ -407,6 +423,7 @@ class FloatLink:
             for task in list(self._answering):
                 task.cancel()
             self.close()
+            _join_opening(CLOSE_TIMEOUT_S)
 
     # -- queries -------------------------------------------------------------------------
 
