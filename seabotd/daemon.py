@@ -1131,10 +1131,13 @@ async def run_missions(
                 assert isinstance(start, datetime)
                 desk.start = start
                 current = current.model_copy(update={"start": start})
-                if keeper is not None and not idle:
-                    keeper.begin(origin, format_mission(current), start)
+                # The spool first: killed between the two, the restart finds the mission
+                # in running/ but not in the state, and never dives it (the other way
+                # round it resumed it from the state and took it from the spool again).
                 if spool is not None:
                     spool.started(original)
+                if keeper is not None and not idle:
+                    keeper.begin(origin, format_mission(current), start)
                 piston_ticks, surface_pa = _hand_over(bus, cfg, first)
                 result = await run_daemon(
                     run_cfg,
@@ -1174,7 +1177,7 @@ async def run_missions(
                 if resuming and first:
                     # The resumed mission came from the state: if it was a spooled one,
                     # it waits in running/, and is over now.
-                    spool.finish_interrupted(resumed=False)
+                    spool.finish_interrupted(resumed=False, failure=result.failure)
             life = _enter(life, life.ran(ending, result.failure or "", idle=idle), notifier)
             current = None
             if desk.sleep_until is not None and life.phase not in FINAL:

@@ -72,13 +72,29 @@ class Spool:
             return f"spool {self.directory}: not writable"
         return None
 
-    def finish_interrupted(self, resumed: bool) -> None:
+    def finish_interrupted(self, resumed: bool, failure: str | bool | None = False) -> None:
         """At start: a mission left in `running/` by a crash is resumed from the state
-        (`resumed`) or was over: then it goes to `done/`, never dived again."""
+        (`resumed`) or was over: then it goes to `done/`, never dived again, its result
+        saying how it ended: `failure` (None: as planned) once a resumed run of it is
+        over, else that a restart interrupted it."""
         if resumed:
             return
+        why = "interrupted by a restart (not resumed: it had ended or not begun)"
+        ended = (
+            {"ok": False, "failure": why}
+            if failure is False
+            else {"ok": failure is None, "failure": failure}
+        )
         for path in sorted(self.running_dir.glob("*.toml")):
-            self._move(path, self.done_dir)
+            done = self._move(path, self.done_dir)
+            result_path = done.with_name(done.name + RESULT_SUFFIX)
+            try:
+                result = json.loads(result_path.read_text())
+                if "ended" not in result or failure is not False:
+                    result["ended"] = ended
+                    _write_json(result_path, result)
+            except (OSError, ValueError) as exc:
+                _log.error("spool: cannot record how %s ended: %s", done.name, exc)
 
     def _move(self, path: Path, to: Path) -> Path:
         target = to / path.name

@@ -83,6 +83,34 @@ def test_a_mission_left_running_by_a_crash_is_done_unless_resumed(tmp_path: Path
     assert (tmp_path / "done" / "m.toml").exists()
 
 
+def test_a_mission_left_running_says_how_it_ended(tmp_path: Path) -> None:
+    """Its result says it: interrupted by a restart that did not resume it, or, once a
+    resumed run of it is over, how that run ended (it said nothing)."""
+    spool = Spool(tmp_path, Config(), MissionDesk())
+    assert spool.problem() is None
+    for name, failure, ended in (
+        (
+            "a.toml",
+            False,
+            {
+                "ok": False,
+                "failure": "interrupted by a restart (not resumed: it had ended or not begun)",
+            },
+        ),
+        ("b.toml", None, {"ok": True, "failure": None}),
+        (
+            "c.toml",
+            "stops never reached: 0 (2 m)",
+            {"ok": False, "failure": "stops never reached: 0 (2 m)"},
+        ),
+    ):
+        (tmp_path / "running" / name).write_text(GOOD)
+        (tmp_path / "running" / f"{name}.result.json").write_text('{"accepted": true}')
+        spool.finish_interrupted(resumed=False, failure=failure)
+        result = json.loads((tmp_path / "done" / f"{name}.result.json").read_text())
+        assert result == {"accepted": True, "ended": ended}
+
+
 def test_a_fifo_or_a_device_in_the_spool_is_refused_and_never_blocks(tmp_path: Path) -> None:
     """A FIFO nobody writes once froze the daemon (the scan's thread blocked in open, and
     SIGTERM could not stop it); a FIFO named as a result file too."""
