@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -18,6 +19,23 @@ def _default_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
+def _started(
+    tmp_path: Path, module: str = "seabotd.cli", preexec: Any = _default_sigint
+) -> subprocess.Popen[str]:
+    """`--sim --speed 50` logging into `tmp_path`, once its log file exists."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", module, "--sim", "--speed", "50", "--log-dir", str(tmp_path)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=preexec,
+    )
+    deadline = time.monotonic() + 30
+    while not list(tmp_path.glob("*.mcap")) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return proc
+
+
 @pytest.mark.parametrize(
     ("sig", "code", "word"),
     [
@@ -27,17 +45,8 @@ def _default_sigint() -> None:
     ],
 )
 def test_stop_is_clean(tmp_path: Path, sig: int, code: int, word: str) -> None:
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "seabotd.cli", "--sim", "--speed", "50", "--log-dir", str(tmp_path)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        preexec_fn=_default_sigint,
-    )
+    proc = _started(tmp_path)
     try:
-        deadline = time.monotonic() + 30
-        while not list(tmp_path.glob("*.mcap")) and time.monotonic() < deadline:
-            time.sleep(0.1)
         time.sleep(3.0)  # about 150 s of simulated mission: the float is sinking
         proc.send_signal(sig)
         out, err = proc.communicate(timeout=30)
@@ -127,17 +136,8 @@ def test_a_signal_ignored_at_start_stays_ignored_and_sigquit_stops_cleanly(
 ) -> None:
     """Started under `nohup` (SIGHUP ignored), a hang-up does not end the mission; a
     SIGQUIT (Ctrl-\\) stops it as cleanly as SIGTERM: 131, a finished log."""
-    proc = subprocess.Popen(
-        [sys.executable, "-m", module, "--sim", "--speed", "50", "--log-dir", str(tmp_path)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        preexec_fn=_sighup_ignored,
-    )
+    proc = _started(tmp_path, module, _sighup_ignored)
     try:
-        deadline = time.monotonic() + 30
-        while not list(tmp_path.glob("*.mcap")) and time.monotonic() < deadline:
-            time.sleep(0.1)
         time.sleep(1.0)
         proc.send_signal(signal.SIGHUP)
         time.sleep(1.0)

@@ -257,6 +257,16 @@ def test_a_float_that_learns_utc_from_gnss_starts_a_scheduled_mission_on_time(
     assert result.failure is None
 
 
+SCHEDULED = parse_mission(
+    {
+        "version": 1,
+        "start": "2026-12-17T10:00:00Z",
+        "waypoint": [{"depth_m": 5.0, "duration_s": 1800}, {"depth_m": 8.0, "duration_s": 1800}],
+    }
+)
+"""Two stops of 30 min from a fixed start, for the late-start tests."""
+
+
 @pytest.mark.parametrize(
     ("now", "refused", "first_dive"),
     [
@@ -277,16 +287,7 @@ def test_a_mission_taken_up_after_its_fixed_start(
     from seabotd.bus import Bus
     from seabotd.messages import DepthSetpoint
 
-    mission = parse_mission(
-        {
-            "version": 1,
-            "start": "2026-12-17T10:00:00Z",
-            "waypoint": [
-                {"depth_m": 5.0, "duration_s": 1800},
-                {"depth_m": 8.0, "duration_s": 1800},
-            ],
-        }
-    )
+    mission = SCHEDULED
     cfg = Config.model_validate({"sim": {"start_utc": now}})
     bus = Bus()
     sub = bus.subscribe(DepthSetpoint, maxsize=10_000)
@@ -315,16 +316,7 @@ def test_a_late_start_still_goes_through_the_pre_dive_checks(run_virtual: RunVir
     from seabotd.bus import Bus
     from seabotd.messages import DepthSetpoint
 
-    mission = parse_mission(
-        {
-            "version": 1,
-            "start": "2026-12-17T10:00:00Z",
-            "waypoint": [
-                {"depth_m": 5.0, "duration_s": 1800},
-                {"depth_m": 8.0, "duration_s": 1800},
-            ],
-        }
-    )
+    mission = SCHEDULED
     cfg = Config.model_validate(
         {"sim": {"start_utc": "2026-12-17T10:45:00Z"}, "float": {"battery_capacity_wh": 1.0}}
     )
