@@ -295,7 +295,7 @@ def send(
 def _print_answer(sent: tuple[dict[str, Any] | None, int], float_id: str, timeout_s: float) -> int:
     answer, ignored = sent
     if answer is None:
-        why = f"no answer from float {float_id!r} within {timeout_s:g} s"
+        why = f"no answer from float {float_id!r} (waited at most {timeout_s:g} s)"
         if ignored:
             why += f" ({ignored} replies that are not its signed answer ignored)"
         return _fail(why, EXIT_REFUSED)
@@ -479,15 +479,25 @@ def record_main(args: argparse.Namespace) -> int:
 
         flusher = threading.Thread(target=flush_every_second, name="record-flush", daemon=True)
         flusher.start()
-        with open_session(args.connect) as session:
-            sub = session.declare_subscriber("seabot/**", on_sample)
-            print(f"seabotd shore: recording seabot/** into {path}", file=sys.stderr, flush=True)
-            try:
-                _wait_for_stop()
-            except KeyboardInterrupt:
-                pass
-            finally:
-                sub.undeclare()
+        try:
+            with open_session(args.connect) as session:
+                sub = session.declare_subscriber("seabot/**", on_sample)
+                print(
+                    f"seabotd shore: recording seabot/** into {path}", file=sys.stderr, flush=True
+                )
+                try:
+                    _wait_for_stop()
+                except KeyboardInterrupt:
+                    pass
+                finally:
+                    sub.undeclare()
+        except Unreachable:
+            # Nothing was recorded: no empty, unfinished file is left behind.
+            stop.set()
+            flusher.join()
+            f.close()
+            path.unlink(missing_ok=True)
+            raise
         stop.set()
         flusher.join()
         with lock:

@@ -223,3 +223,11 @@ def test_only_an_answer_signed_with_the_key_is_the_floats() -> None:
     assert ignored == 2 and data is not None and data["accepted"] is True
     session = SimpleNamespace(get=lambda *a, **k: [reply(r) for r in spoofed])
     assert send(session, "f1", "command", b"{}", 7, 1.0, key) == (None, 2)
+
+
+def test_record_with_nothing_to_reach_leaves_no_empty_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert shore_main(["record", str(tmp_path), "--connect", "tcp/127.0.0.1:9"]) == 1
+    assert "cannot reach tcp/127.0.0.1:9" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []

@@ -241,11 +241,17 @@ class MissionDesk:
 
 
 def _hidden(data: dict[str, Any]) -> dict[str, Any]:
-    """The configuration without what leads to secrets (key files)."""
+    """The configuration without what leads to secrets: the key and counter files of
+    `[commands]` and `[iridium]` (anyone on the network may ask for it)."""
     out = dict(data)
     if "commands" in out:
         out["commands"] = {
             k: ("<hidden>" if v is not None else None) for k, v in out["commands"].items()
+        }
+    if "iridium" in out:
+        out["iridium"] = {
+            k: ("<hidden>" if v is not None and k in ("key_file", "counter_file") else v)
+            for k, v in out["iridium"].items()
         }
     return out
 

@@ -286,3 +286,21 @@ async def test_a_timestamp_counter_far_ahead_of_the_float_is_refused() -> None:
     assert fl.counters.last == 0
     assert (await ask(fl, signed(17, "ping")))["accepted"]
     assert (await ask(fl, signed(now_us + 3600 * 10**6, "ping")))["accepted"]
+
+
+def test_the_config_queryable_hides_every_key_and_counter_file() -> None:
+    """Anyone on the network may ask for the configuration: the paths of the command and
+    Iridium keys and counters are hidden (those of [iridium] were shown)."""
+    from seabotd.net.link import _hidden
+
+    cfg = Config.model_validate(
+        {
+            "commands": {"key_file": "/etc/seabotd/k", "counter_file": "/var/lib/c"},
+            "iridium": {"key_file": "/etc/seabotd/mt.key", "counter_file": "/var/lib/mt"},
+        }
+    )
+    shown = _hidden(cfg.model_dump(mode="json"))
+    assert shown["commands"]["key_file"] == shown["commands"]["counter_file"] == "<hidden>"
+    assert shown["iridium"]["key_file"] == shown["iridium"]["counter_file"] == "<hidden>"
+    assert shown["iridium"]["enabled"] == cfg.iridium.enabled
+    assert "/etc/seabotd" not in json.dumps(shown)
