@@ -1039,10 +1039,11 @@ async def run_missions(
         if link_ready is not None:
             link_ready(link)
         # READY=1 (sent once the devices answer) means Zenoh is up too: its session is
-        # opened first, but a network hop never holds the float back for long.
-        try:
-            await asyncio.wait_for(link.connected.wait(), ZENOH_READY_WAIT_S)
-        except TimeoutError:
+        # opened first, but a network hop never holds the float back for long. Waited
+        # for in real time, in an executor: on the simulator's virtual clock a timeout
+        # would pass at once while Zenoh's thread still works.
+        opened = await loop.run_in_executor(None, link.wait_open, ZENOH_READY_WAIT_S)
+        if not opened:
             _log.warning(
                 "zenoh session not open after %g s: going on without it (it is retried)",
                 ZENOH_READY_WAIT_S,

@@ -280,6 +280,7 @@ class FloatLink:
         self.session: Any = None
         self.published = 0
         self.connected = asyncio.Event()
+        self._opened = threading.Event()
         self._opener = opener
         self._publishers: dict[str, Any] = {}
         self._declared: list[Any] = []
@@ -324,6 +325,7 @@ class FloatLink:
             self.session = session
         self._declare(loop)
         self.connected.set()
+        self._opened.set()
         _log.info("zenoh session open as %s", self.prefix)
 
     def _declare(self, loop: asyncio.AbstractEventLoop) -> None:
@@ -333,10 +335,16 @@ class FloatLink:
             callback = functools.partial(self._queried, loop, name)
             self._declared.append(session.declare_queryable(f"{self.prefix}/{name}", callback))
 
+    def wait_open(self, timeout_s: float) -> bool:
+        """Block (in a thread) until the session has opened once, for at most
+        `timeout_s` of real time; whether it did."""
+        return self._opened.wait(timeout_s) and self.session is not None
+
     def close(self) -> None:
         """Undeclare everything and close the session (bounded: a stuck close is left)."""
         session, self.session = self.session, None
         self.connected.clear()
+        self._opened.set()  # a waiter (READY) is not kept waiting by a link that stops
         if session is None:
             return
         for entity in self._declared:
