@@ -92,15 +92,20 @@ def open_session(connect: Sequence[str]) -> Iterator[Any]:
         session.close()  # type: ignore[no-untyped-call]
 
 
-def _wait_for_stop() -> None:
-    """Block until Ctrl-C or SIGTERM."""
+def _wait_for_stop(*cleanups: Callable[[], Any]) -> None:
+    """Block until Ctrl-C or SIGTERM (either ends the wait normally), then run
+    `cleanups` in order, whatever happened."""
     stop = threading.Event()
     previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:
         while not stop.wait(0.2):
             pass
+    except KeyboardInterrupt:
+        pass
     finally:
         signal.signal(signal.SIGTERM, previous)
+        for cleanup in cleanups:
+            cleanup()
 
 
 # -- watch ---------------------------------------------------------------------------------
@@ -383,12 +388,7 @@ def router_main(args: argparse.Namespace) -> int:
     except Exception as exc:
         return _fail(f"cannot listen on {', '.join(listen)}: {_zenoh_reason(exc)}")
     print(f"seabotd shore: router listening on {', '.join(listen)}", file=sys.stderr, flush=True)
-    try:
-        _wait_for_stop()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        session.close()  # type: ignore[no-untyped-call]
+    _wait_for_stop(session.close)
     return EXIT_OK
 
 
@@ -485,12 +485,7 @@ def record_main(args: argparse.Namespace) -> int:
                 print(
                     f"seabotd shore: recording seabot/** into {path}", file=sys.stderr, flush=True
                 )
-                try:
-                    _wait_for_stop()
-                except KeyboardInterrupt:
-                    pass
-                finally:
-                    sub.undeclare()
+                _wait_for_stop(sub.undeclare)
         except Unreachable:
             # Nothing was recorded: no empty, unfinished file is left behind.
             stop.set()
@@ -557,13 +552,7 @@ def foxglove_main(args: argparse.Namespace) -> int:
             file=sys.stderr,
             flush=True,
         )
-        try:
-            _wait_for_stop()
-        except KeyboardInterrupt:
-            pass
-        finally:
-            sub.undeclare()
-            server.stop()
+        _wait_for_stop(sub.undeclare, server.stop)
     return EXIT_OK
 
 
