@@ -22,7 +22,7 @@ from seabotd.bus import Bus
 from seabotd.clock import GnssUtcClock, parse_utc
 from seabotd.config import Config
 from seabotd.control.task import run_depth_control
-from seabotd.design.rules import ascent_time_s
+from seabotd.design.rules import ascent_time_s, energy_needed_wh
 from seabotd.devices import DEVICES
 from seabotd.drivers.bme280 import run_internal_sensor
 from seabotd.drivers.bsd89 import run_pressure_sensor
@@ -220,12 +220,10 @@ def safety_rules(cfg: Config, mission: Mission) -> tuple[SafetyLimits, Surfacing
 
 def energy_need(cfg: Config, end_s: float) -> Callable[[float], float]:
     """Loop time -> what the rest of the mission (until `end_s`) needs from the
-    batteries: the electronics' power over the time left, times `[safety]
-    energy_factor`, plus `energy_reserve_wh`."""
-    sf, watts = cfg.safety, cfg.float.electronics_power_w
+    batteries (`seabotd.design.rules.energy_needed_wh` over the time left)."""
 
     def need(now: float) -> float:
-        return watts * max(0.0, end_s - now) / 3600.0 * sf.energy_factor + sf.energy_reserve_wh
+        return energy_needed_wh(cfg, max(0.0, end_s - now))
 
     return need
 

@@ -23,7 +23,7 @@ the stop begins at which the float is within `ARRIVAL_TOLERANCE_M` of the target
   with the piston fully out, is by definition the float's buoyancy at the surface).
   Then it sinks by d = `control.departure_depth_m` in (6 d / (A r))^(1/3) (eq. 7 near
   z = 0), confirmed by two readings, at a speed A r t^2 / 2. The piston then goes back
-  at the piston rate to just below neutral, -(B/A) v_d^2, while the float, still
+  at the piston rate to just below neutral, -(B/A) (v/2)^2, while the float, still
   heavy, gains speed; from there to z_f its speed relaxes under quadratic drag toward
   the terminal speed sqrt((v/2)^2 + (A/B) chi z) (chi z at mid-way), in closed form.
   Below z_f the field takes over, from z_f, with the start lag computed from the speed
@@ -176,7 +176,6 @@ def sinking(model: FloatModel, v_m_s: float, *, first: bool) -> Sinking:
     t_d = (6.0 * d / (a * r)) ** (1.0 / 3.0)
     departure = t_d + 2.0 * model.reading_period_s
     speed = a * r * t_d * t_d / 2.0
-    z_h = model.transition_depth_m
     vt = v_m_s / 2.0
     # The piston goes back to -(B/A) vt^2 at the piston rate; the excess weight, falling
     # linearly to zero, adds A dV^2 / (2 rate) to the speed meanwhile.
@@ -185,10 +184,10 @@ def sinking(model: FloatModel, v_m_s: float, *, first: bool) -> Sinking:
         # At most the terminal speed of the heaviest the float was, V_p = -r t_d.
         gained = a * excess * excess / (2.0 * model.piston_rate_m3_s)
         speed = min(speed + gained, math.sqrt(a / b * r * t_d))
-    length = z_h - d
+    length = model.transition_depth_m - d
     if length <= 0.0:
         return Sinking(reference, retract, departure, 0.0, speed)
-    terminal2 = vt * vt + a / b * model.chi_m2 * (d + z_h) / 2.0
+    terminal2 = vt * vt + a / b * model.chi_m2 * (d + model.transition_depth_m) / 2.0
     if terminal2 <= 0.0:  # lighter than water below the surface: it never reaches z_f
         return Sinking(reference, retract, departure, math.inf, 0.0)
     descent, speed = _drag_relaxation(b, math.sqrt(terminal2), speed, length)
@@ -337,7 +336,7 @@ class Leg:
         near_settle = self.near_settle_integral - near_arrival
         settle = arrival + far_scale * far_settle + near_scale * near_settle
         if speed > field_speed(distance, alpha, v_start):
-            # Faster than its field at the handover (a shallow stop): the law brakes it,
+            # Faster than its field at z_f (a shallow stop): the law brakes it,
             # and a target this near is reached before the field's slow approach.
             braked = _braked_s(model, speed, distance, v_start)
             settle = max(arrival, min(settle, sink_s + braked))
@@ -345,7 +344,7 @@ class Leg:
 
 
 def _braked_s(model: FloatModel, speed_m_s: float, distance_m: float, v_m_s: float) -> float:
-    """From the handover at `speed_m_s`, faster than the field, `distance_m` from the
+    """From z_f at `speed_m_s`, faster than the field, `distance_m` from the
     target, until settled: the piston at its rate limit takes the excess speed off in
     t1 = sqrt(2 dv / (A r)), the float covering u t1 - A r t1^3 / 6 meanwhile; then the
     field for what is left (or, settled while braking, the distance at about u)."""

@@ -36,6 +36,7 @@ from seabotd.design.arrival import (
 from seabotd.design.rules import (
     ascent_time_s,
     dive_energy,
+    energy_needed_wh,
     field_for,
     max_depth,
     piston_limited_velocity,
@@ -360,8 +361,9 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
     (`seabotd.design.arrival`), and the settling as a warning. Duration: the waypoints'
     durations (which include the transit) plus the final ascent at the terminal ascent
     velocity. Energy: eq. 20 per depth change between dives; leaving the surface, the
-    sinking state machine's stroke from the piston out to neutral (V_p^+) as well; to a
-    surface stop and at the end, the stroke from neutral at the depth left to V_p^+
+    sinking state machine's stroke from where the piston is (fully out at the start) to
+    neutral as well; to a surface stop, the stroke from neutral at the depth left
+    towards V_p^+, as far as the stop's duration allows, and at the end all of it
     (eq. 20 alone, the paper's under-approximation, saw a third to a half of what the
     simulated float's piston runs); the electronics over the whole duration, against
     the battery's capacity. A surface `wait` is checked at its longest (taken from the
@@ -403,6 +405,7 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
     last = -1
 
     piston_vp = v_hi  # V_p, 0 neutral at the surface: fully out at the start
+    z_f = ctl.transition_depth_m
 
     def stroke_wh(volume_m3: float) -> float:
         return volume_m3 / rate * fl.motor_power_w / 3600.0
@@ -442,7 +445,6 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
             if leg is None:
                 leg = legs[key] = _leg(cfg, previous, depth, speed, limited)
             findings.extend(Finding(i, rule, f"{label}: {v}") for rule, v in leg[0])
-            z_f = ctl.transition_depth_m
             if depth < z_f <= previous:
                 # Up to a surface stop: from neutral at `previous` towards the piston out,
                 # for as long as the stop lasts (a short one never gets it all out).
@@ -458,7 +460,6 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
             found, wh = _temperature_mode(cfg, wp, i, label, speed, limited, leaves[i], legs)
             findings.extend(found)
             piston_wh += wh
-        z_f = ctl.transition_depth_m
         if (i == 0 or previous < z_f) and z_f <= depth and mode is None:
             stop_m = stopping.get(speed)
             if stop_m is None:
@@ -523,12 +524,11 @@ def check_mission(mission: Mission, cfg: Config) -> MissionCheck:
                 f"needed, capacity {capacity:g} Wh",
             )
         )
-    # The pre-dive check's own rule (seabotd.daemon.energy_need): the electronics over
-    # the whole mission times [safety] energy_factor, plus energy_reserve_wh, against a
-    # full battery. A mission that fails it passes every prediction and is still
-    # refused at the surface: say so here.
+    # The pre-dive check's own rule (`energy_needed_wh`) against a full battery: a
+    # mission that fails it passes every prediction and is still refused at the
+    # surface: say so here.
     sf = cfg.safety
-    margin_wh = electronics_w * duration_s / 3600.0 * sf.energy_factor + sf.energy_reserve_wh
+    margin_wh = energy_needed_wh(cfg, duration_s)
     if margin_wh > capacity and not any(f.rule == "battery" for f in findings):
         findings.append(
             Finding(

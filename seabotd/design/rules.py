@@ -811,6 +811,16 @@ class DesignReport:
         }
 
 
+def energy_needed_wh(cfg: Config, seconds: float) -> float:
+    """What `seconds` more of a mission need from the batteries, as the float judges it
+    before the dive and during it: the electronics' power over that time, times
+    `[safety] energy_factor`, plus `energy_reserve_wh`."""
+    sf = cfg.safety
+    return cfg.float.electronics_power_w * seconds / 3600.0 * sf.energy_factor + (
+        sf.energy_reserve_wh
+    )
+
+
 def field_for(cfg: Config, target_depth_m: float, limit_velocity_m_s: float) -> VectorField:
     """The controller's vector field (eq. 13) for one target and limit velocity."""
     fl, ctl = cfg.float, cfg.control
