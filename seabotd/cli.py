@@ -14,8 +14,9 @@ Exit status: 0 done; 1 a failure while running (a device, or the mission did not
 planned: ``seabotd: mission failed: <cause>`` after the log and summary); 2 bad input
 (a file, ``--speed`` outside 0.01..10000, a ``--log-dir`` that cannot be written or has
 less than 16 MiB free); 130 interrupted (Ctrl-C), 143 terminated (SIGTERM), 129 hung up
-(SIGHUP), whenever it comes; 141 when the reader of the output went away. Every error
-is one ``seabotd: ...`` line on stderr, never a traceback. A stop while the mission runs
+(SIGHUP), 131 quit (SIGQUIT), 138, 140, 142 (SIGUSR1, SIGUSR2, SIGALRM), whenever it
+comes; 141 when the reader of the output went away. Every error is one ``seabotd: ...``
+line on stderr, never a traceback. A stop while the mission runs
 is clean: piston sent out, MCAP file closed.
 """
 
@@ -538,7 +539,8 @@ def _failed(result: RunResult | None, code: int) -> int:
 
 STOP_SIGNALS = tuple(STOPPED_HOW)
 """Signals that stop the daemon as cleanly as Ctrl-C: SIGTERM (how systemd stops the
-service) and SIGHUP (the ssh session that started it dropped); exit 128 + the signal."""
+service), SIGHUP (the ssh session that started it dropped), SIGQUIT, SIGUSR1, SIGUSR2
+and SIGALRM; exit 128 + the signal."""
 
 
 async def _stoppable(main: Callable[[], Any], stopped: list[int]) -> Any:
@@ -547,22 +549,22 @@ async def _stoppable(main: Callable[[], Any], stopped: list[int]) -> Any:
     task = asyncio.current_task()
     assert task is not None
 
-    def stop(signum: int) -> None:
+    def stop(signum: int, frame: FrameType | None = None) -> None:
+        # A Python-level handler, not the loop's add_signal_handler: that one only
+        # notes the signal for the loop to dispatch later, and a signal that came as
+        # `main` returned was dropped with the handler, unseen (exit 0 for a
+        # SIGTERM). Here it is in `stopped` before the next bytecode runs.
         stopped.append(signum)
-        task.cancel()
+        loop.call_soon_threadsafe(task.cancel)
 
-    previous = {signum: signal.getsignal(signum) for signum in stop_signals()}
-    for signum in previous:
-        loop.add_signal_handler(signum, stop, signum)
+    previous = {signum: signal.signal(signum, stop) for signum in stop_signals()}
     if _deferred:  # it came while the loop started, before these handlers
         stop(_deferred.pop(0))
     try:
         return await main()
     finally:
         for signum, handler in previous.items():
-            loop.remove_signal_handler(signum)  # which leaves the default action
-            if handler is not None:
-                signal.signal(signum, handler)
+            signal.signal(signum, signal.SIG_DFL if handler is None else handler)
 
 
 def _execute(
@@ -578,6 +580,8 @@ def _execute(
         with asyncio.Runner(loop_factory=factory) as runner:
             result = runner.run(_stoppable(main, stopped))
         _deferring[0] = False
+        if stopped:  # it came as the work finished: too late to cancel it, said all the same
+            _deferred[:0] = stopped[:1]
         if _deferred:  # it came while the loop shut down, the work done and closed
             return _deferred_stop(), result
         return EXIT_OK, result

@@ -12,9 +12,15 @@ STOPPED_HOW: dict[int, str] = {
     signal.SIGTERM: "terminated",
     signal.SIGHUP: "hung up",
     signal.SIGQUIT: "quit",
+    signal.SIGUSR1: "user signal 1",
+    signal.SIGUSR2: "user signal 2",
+    signal.SIGALRM: "alarm",
 }
 """The signals that stop seabotd as cleanly as Ctrl-C, and the word each is reported
-with (exit 128 + the signal); `seabotd.cli` uses the same."""
+with (exit 128 + the signal); `seabotd.cli` uses the same. Every signal whose default
+action would kill the process is here (but SIGKILL, which cannot be caught, and those
+Python ignores: SIGPIPE, SIGXFSZ): without a handler a stray `kill -USR1` ended a
+mission with the piston wherever it was and the log unfinished."""
 
 IGNORED_AT_START: set[int] = set()
 """Stop signals the process was started with ignored (`nohup` ignores SIGHUP): they stay

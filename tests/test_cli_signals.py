@@ -42,6 +42,10 @@ def _started(
         (signal.SIGINT, 130, "interrupted"),
         (signal.SIGTERM, 143, "terminated"),
         (signal.SIGHUP, 129, "hung up"),  # the ssh session that started it dropped
+        # A stray `kill -USR1`: these killed the process, piston where it was, log open.
+        (signal.SIGUSR1, 138, "user signal 1"),
+        (signal.SIGUSR2, 140, "user signal 2"),
+        (signal.SIGALRM, 142, "alarm"),
     ],
 )
 def test_stop_is_clean(tmp_path: Path, sig: int, code: int, word: str) -> None:
@@ -85,6 +89,31 @@ def test_a_stop_signal_as_the_loop_starts_still_stops_the_run(
     code, result = cli._execute(factory, forever)
     assert (code, result) == (143, None)
     assert "seabotd: terminated; piston not driven, log closed" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGUSR1])
+def test_a_stop_signal_as_the_work_ends_is_not_lost(sig: int) -> None:
+    """A signal that comes as the mission's coroutine returns: the loop's own handler only
+    noted it for later, and was removed with it unseen, so the run exited 0 (2 tries in
+    8). In a child process: were the handler missing, the signal would kill it."""
+    script = f"""
+import asyncio, os, signal
+from seabotd import cli
+
+async def work():
+    os.kill(os.getpid(), {int(sig)})  # delivered now, as the work returns
+    return "done"
+
+code, result = cli._execute(None, work)
+print(code, result)
+"""
+    proc = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=60
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == [str(128 + sig), "done"]
+    word = {signal.SIGTERM: "terminated", signal.SIGUSR1: "user signal 1"}[sig]
+    assert f"seabotd: {word}" in proc.stderr
 
 
 def test_the_entry_point_imports_the_command_line_under_its_own_handlers() -> None:
