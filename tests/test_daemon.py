@@ -13,6 +13,7 @@ from seabotd.config import Config, FaultConfig
 from seabotd.daemon import RunResult, run_daemon
 from seabotd.mission.model import Mission, parse_mission
 from seabotd.recorder import read_messages
+from seabotd.sim.report import format_summary
 from tests.conftest import RunVirtual
 
 SHORT = parse_mission(
@@ -307,6 +308,36 @@ def test_a_mission_taken_up_after_its_fixed_start(
             "joins it at waypoint 1 (8 m), the stops before it are missed"
         ]
         assert dives == {first_dive}
+
+
+def test_a_mission_joined_late_is_judged_on_the_stops_it_could_run(
+    run_virtual: RunVirtual,
+) -> None:
+    """Joined in its second stop (5 m, after one at 10 m): the first stop, over before
+    the float took the mission up, is skipped, not a failure ("stops never reached: 0"
+    ended such a run with exit 1), and the stop joined is measured from the join, in
+    the direction the float went (down from the surface: its overshoot read 503 cm, the
+    whole way down measured against an ascent from 10 m)."""
+    mission = parse_mission(
+        {
+            "version": 1,
+            "start": "2026-12-17T10:00:00Z",
+            "waypoint": [
+                {"depth_m": 10.0, "duration_s": 600},
+                {"depth_m": 5.0, "duration_s": 1500},
+            ],
+        }
+    )
+    cfg = Config.model_validate({"sim": {"start_utc": "2026-12-17T10:11:40Z"}})
+    result = run_virtual(run_daemon(cfg, mission))
+    assert result.failure is None
+    assert result.summary is not None
+    first, joined = result.summary.stops
+    assert first.skipped and not joined.skipped
+    assert joined.overshoot_m < 0.01
+    assert joined.max_error_m < 0.02
+    assert 0.0 < joined.settle_s < 600.0  # from the join (700 s into the mission)
+    assert "(skipped: over when the float joined)" in format_summary(result.summary)
 
 
 def test_a_late_start_still_goes_through_the_pre_dive_checks(run_virtual: RunVirtual) -> None:

@@ -35,13 +35,17 @@ REACHED_M = 0.1
 """A stop is reached once a valid estimate comes within this of its depth."""
 
 
-def _missed(plan: MissionPlan, reached: set[int]) -> str | None:
+def _missed(plan: MissionPlan, reached: set[int], skipped: int = 0) -> str | None:
     """The stops never reached; a landing stop (`seafloor`) ends at its depth or on the
-    bottom, whichever comes first, and is not counted."""
+    bottom, whichever comes first, and is not counted, nor are the `skipped` first
+    stops, over before a mission taken up late began (its warning said so)."""
     missed = [
         f"{i} ({w.depth_m:g} m)"
         for i, w in enumerate(plan.mission.waypoint)
-        if w.depth_m >= plan.transition_depth_m and i not in reached and not w.seafloor
+        if i >= skipped
+        and w.depth_m >= plan.transition_depth_m
+        and i not in reached
+        and not w.seafloor
     ]
     return f"stops never reached: {', '.join(missed)}" if missed else None
 
@@ -162,6 +166,7 @@ async def run_mission(
     released: set[int] = set()  # surface waypoints whose wait is over
     waited_s = 0.0
     late_checked = False
+    skipped = 0  # the stops over before a late start
     try:
         while True:
             for order in orders.drain():
@@ -194,6 +199,7 @@ async def run_mission(
                     return f"{REFUSED}: {late}"
                 if late:
                     _log.warning("%s", late)
+                    skipped = plan.target(elapsed).waypoint
             if recalled or aborted:
                 # An operator's `surface`, or safety's abort: the rest of the mission is
                 # given up, the float surfaces through the control law.
@@ -277,7 +283,7 @@ async def run_mission(
                         return aborted
                     if recalled:
                         return RECALLED
-                    missed = _missed(plan, reached)
+                    missed = _missed(plan, reached, skipped)
                     if missed is not None and safety is not None and safety.warnings:
                         # Why, as far as safety saw it (a sensor that never became
                         # trustworthy keeps the float at the surface, waiting).

@@ -15,6 +15,9 @@ from seabotd.config import FloatConfig
 from seabotd.immutable import immutable
 from seabotd.mission.plan import MissionPlan
 
+JOIN_LATE_S = 1.0
+"""A first sample this long after its stop began: the mission was taken up late."""
+
 
 @dataclass
 class _Stop:
@@ -26,6 +29,7 @@ class _Stop:
     surface: bool
     mode: str = ""
     last_out_s: float = math.nan
+    skipped: bool = False
     overshoot_m: float = 0.0
     n_half: int = 0
     sum_sq: float = 0.0
@@ -47,6 +51,8 @@ class StopSummary:
     equilibrium_error_m3: float
     mode: str = ""
     """"isotherm" or "yoyo": the depth follows the water, no error is measured."""
+    skipped: bool = False
+    """Over before the float took the mission up (joined late): nothing to measure."""
 
 
 @immutable
@@ -75,6 +81,7 @@ class MissionReport:
     _all_finite: bool = True
     _max_abs: float = 0.0
     _cursor: int = 0
+    _joined: bool = False
 
     def __post_init__(self) -> None:
         prev = 0.0
@@ -120,6 +127,8 @@ class MissionReport:
         self._travel += step
         moved_s = max(0.0, motor_time_s - self._motor_time)
         self._motor_time = motor_time_s
+        if not self._joined:
+            self._join(t, depth_m)
         stop = self._stop_at(t)
         if stop is None or stop.surface or stop.mode:
             return
@@ -132,6 +141,19 @@ class MissionReport:
             stop.sum_sq += err * err
             stop.max_err_m = max(stop.max_err_m, abs(err))
             stop.moving_half_s += moved_s
+
+    def _join(self, t: float, depth_m: float) -> None:
+        """The first sample: a mission taken up late (`JOIN_LATE_S` after a stop began)
+        has the stops already over skipped, and the one under way measured from here, in
+        the direction the float has to go (not the one from the stop before, which it
+        never reached: its overshoot was the whole way down)."""
+        self._joined = True
+        for stop in self._stops:
+            if stop.end_s <= t:
+                stop.skipped = True
+            elif stop.start_s + JOIN_LATE_S < t:
+                stop.start_s = stop.last_out_s = t
+                stop.direction = 1.0 if stop.depth_m >= depth_m else -1.0
 
     def add_estimate(
         self, t: float, values: tuple[float, ...], equilibrium_error_m3: float
@@ -163,6 +185,7 @@ class MissionReport:
                     piston_moving_fraction=s.moving_half_s / hold,
                     equilibrium_error_m3=s.v_eq_error_m3,
                     mode=s.mode,
+                    skipped=s.skipped,
                 )
             )
         return MissionSummary(
@@ -195,6 +218,11 @@ def format_summary(summary: MissionSummary) -> str:
     for s in summary.stops:
         if s.surface:
             lines.append(f"{s.waypoint:>4}  {s.depth_m:>8.2f}  (surface stop)")
+            continue
+        if s.skipped:
+            lines.append(
+                f"{s.waypoint:>4}  {s.depth_m:>8.2f}  (skipped: over when the float joined)"
+            )
             continue
         if s.mode:
             lines.append(
