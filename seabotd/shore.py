@@ -166,9 +166,22 @@ def float_row(state: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def survey(session: Any, timeout_s: float) -> list[dict[str, Any]]:
+MAX_STATE_BYTES = 1 << 20
+"""A float's state is a few kB; an answer larger than this is no float's (and would take
+seconds to read)."""
+CONFLICT = "CONFLICT: several nodes answer for this float"
+
+
+def survey(
+    session: Any, timeout_s: float, clock: Callable[[], float] = time.monotonic
+) -> list[dict[str, Any]]:
     """Every float alive (liveliness), each with its row (None fields when its state
-    did not answer in time), sorted by float id."""
+    did not answer in time), sorted by float id.
+
+    A state counts only when it names the float of the key it answers on, and is under
+    `MAX_STATE_BYTES`; the answers are read for `timeout_s` at most (a node that floods
+    them cannot hold the watch). Two different states for one float (a node answering
+    for it) make its row say so in the safety column, `CONFLICT`."""
     alive: set[str] = set()
     for reply in session.liveliness().get("seabot/*/alive", timeout=timeout_s):
         if reply.ok is not None:
@@ -176,6 +189,8 @@ def survey(session: Any, timeout_s: float) -> list[dict[str, Any]]:
     import zenoh
 
     rows: dict[str, dict[str, Any]] = {}
+    conflicts: set[str] = set()
+    deadline = clock() + timeout_s
     replies = session.get(
         "seabot/*/state",
         target=zenoh.QueryTarget.ALL,  # every float's queryable, not the best match
@@ -183,14 +198,27 @@ def survey(session: Any, timeout_s: float) -> list[dict[str, Any]]:
         timeout=timeout_s,
     )
     for reply in replies:
+        if clock() > deadline:
+            break
         if reply.ok is None:
             continue
+        raw = reply.ok.payload.to_bytes()
+        if len(raw) > MAX_STATE_BYTES:
+            continue
         try:
-            state = load_json(reply.ok.payload.to_bytes())
+            state = load_json(raw)
         except ValueError:
             continue  # not a float's answer: one bad node must not blind the watch
-        if isinstance(state, dict) and isinstance(state.get("float_id"), str):
-            rows[state["float_id"]] = float_row(state)
+        parts = str(reply.ok.key_expr).split("/")
+        if not isinstance(state, dict) or len(parts) != 3 or state.get("float_id") != parts[1]:
+            continue
+        row = float_row(state)
+        fid = parts[1]
+        if fid in rows and rows[fid] != row:
+            conflicts.add(fid)
+        rows.setdefault(fid, row)
+    for fid in conflicts:
+        rows[fid]["safety"] = CONFLICT
     for fid in alive - set(rows):
         rows[fid] = float_row({"float_id": fid})
     return [rows[k] for k in sorted(rows)]

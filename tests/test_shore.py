@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
 
 import pytest
 
 from seabotd.keys import write_new_key
-from seabotd.shore import float_row, format_table, is_answer, shore_main
+from seabotd.shore import CONFLICT, float_row, format_table, is_answer, shore_main, survey
 
 
 def one_error(capsys: pytest.CaptureFixture[str]) -> str:
@@ -112,6 +115,55 @@ def test_a_row_from_garbage_is_a_row_of_nothing() -> None:
         assert row["float_id"] == "f1"
         assert row["depth_m"] is None and row["lat_deg"] is None and row["fix_age_s"] is None
         format_table([row])
+
+
+def _reply(key: str, payload: bytes) -> Any:
+    sample = SimpleNamespace(key_expr=key, payload=SimpleNamespace(to_bytes=lambda: payload))
+    return SimpleNamespace(ok=sample)
+
+
+class _Session:
+    """What `survey` asks of a Zenoh session: liveliness tokens, then the state replies
+    (each reply advancing a fake clock by `step_s`)."""
+
+    def __init__(self, alive: list[str], replies: list[Any], clock: list[float], step_s: float):
+        self._alive, self._replies, self._clock, self._step = alive, replies, clock, step_s
+
+    def liveliness(self) -> Any:
+        tokens = [_reply(f"seabot/{fid}/alive", b"") for fid in self._alive]
+        return SimpleNamespace(get=lambda key, timeout: iter(tokens))
+
+    def get(self, key: str, **kwargs: Any) -> Any:
+        for reply in self._replies:
+            self._clock[0] += self._step
+            yield reply
+
+
+def _state(fid: str, depth: float) -> bytes:
+    return json.dumps({"float_id": fid, "topics": {"depth_estimate": {"depth_m": depth}}}).encode()
+
+
+def test_the_watch_trusts_no_answer_for_another_float_and_says_when_two_disagree() -> None:
+    """A node answering on `seabot/*/state`: a state naming another float than its key,
+    an oversized one, a flood of replies past the wait; and a second, different state for
+    f1. The watch keeps its rows, marks f1's conflict and stops reading at the wait."""
+    clock = [0.0]
+    replies = [
+        _reply("seabot/f1/state", _state("f1", 5.0)),
+        _reply("seabot/f2/state", _state("f1", 40.0)),  # on f2's key, naming f1
+        _reply("seabot/f2/state", _state("f2", 3.0)),
+        _reply("seabot/f2/state", b" " * (2 << 20)),  # 2 MiB: no float's state
+        _reply("seabot/f1/state", _state("f1", 45.0)),  # a second node answering for f1
+        *(_reply("seabot/f3/state", _state("f3", 1.0)) for _ in range(100)),
+    ]
+    session = _Session(["f1", "f2", "f3"], replies, clock, step_s=0.1)
+    rows = {r["float_id"]: r for r in survey(session, 2.0, clock=lambda: clock[0])}
+    assert rows["f1"]["depth_m"] == 5.0 and rows["f1"]["safety"] == CONFLICT
+    assert rows["f2"]["depth_m"] == 3.0 and rows["f2"]["safety"] is None
+    assert clock[0] <= 2.2  # stopped reading the flood at the wait
+    same = [_reply("seabot/f1/state", _state("f1", 5.0))] * 2  # one float heard twice
+    rows = {r["float_id"]: r for r in survey(_Session(["f1"], same, [0.0], 0.0), 2.0)}
+    assert rows["f1"]["safety"] is None
 
 
 def test_only_the_floats_answer_to_this_counter_is_its_answer() -> None:

@@ -476,7 +476,7 @@ class FloatLink:
                 what = "mission" if name == "mission/put" else "command"
                 reason = f"busy: {MAX_PENDING_QUERIES} queries are waiting already, try again"
                 data = answer(self.cfg.float_id, what, False, reason, None, key=self.key)
-                query.reply(query.key_expr, data)
+                query.reply(f"{self.prefix}/{name}", data)
         except Exception:  # a broken query: nothing to answer
             pass
         finally:
@@ -487,7 +487,9 @@ class FloatLink:
         try:
             payload = query.payload.to_bytes() if query.payload is not None else b""
             reply = await self._reply_for(name, payload)
-            query.reply(query.key_expr, reply)
+            # On the float's own key, not the query's: replies to `seabot/*/state` all
+            # came back on the wildcard, and no reader could tell whose each one was.
+            query.reply(f"{self.prefix}/{name}", reply)
         except Exception as exc:  # a broken query must never reach the task group
             _log.warning("zenoh query %s failed: %s", name, exc)
         finally:
