@@ -32,6 +32,7 @@ import signal
 import sys
 import tempfile
 import threading
+import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager, suppress
 from dataclasses import dataclass
@@ -543,11 +544,23 @@ service), SIGHUP (the ssh session that started it dropped), SIGQUIT, SIGUSR1, SI
 and SIGALRM; exit 128 + the signal."""
 
 
+STOP_AGAIN_S = 5.0
+"""A second stop signal within this of the first does not cut the clean stop short (the
+piston's safe set point is written then); a later one does: a Ctrl-C then interrupts
+whatever runs, another stop signal cancels again."""
+
+
+def _how(signum: int) -> str:
+    return "interrupted" if signum == signal.SIGINT else STOPPED_HOW.get(signum, "terminated")
+
+
 async def _stoppable(main: Callable[[], Any], stopped: list[int]) -> Any:
-    """Run `main`, cancelling it cleanly on a stop signal (`STOP_SIGNALS`)."""
+    """Run `main`, cancelling it cleanly on a stop signal (`STOP_SIGNALS`, and Ctrl-C
+    unless it was ignored at start)."""
     loop = asyncio.get_running_loop()
     task = asyncio.current_task()
     assert task is not None
+    first_s: list[float] = []
 
     def stop(signum: int, frame: FrameType | None = None) -> None:
         # A Python-level handler, not the loop's add_signal_handler: that one only
@@ -555,9 +568,18 @@ async def _stoppable(main: Callable[[], Any], stopped: list[int]) -> Any:
         # `main` returned was dropped with the handler, unseen (exit 0 for a
         # SIGTERM). Here it is in `stopped` before the next bytecode runs.
         stopped.append(signum)
+        now = time.monotonic()
+        if first_s and now - first_s[0] < STOP_AGAIN_S:
+            return  # the clean stop is under way: a second Ctrl-C cut its piston-out short
+        if first_s and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        first_s[:] = [now]
         loop.call_soon_threadsafe(task.cancel)
 
-    previous = {signum: signal.signal(signum, stop) for signum in stop_signals()}
+    watched = list(stop_signals())
+    if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:  # a background job's is
+        watched.append(signal.SIGINT)
+    previous = {signum: signal.signal(signum, stop) for signum in watched}
     if _deferred:  # it came while the loop started, before these handlers
         stop(_deferred.pop(0))
     try:
@@ -586,7 +608,7 @@ def _execute(
             return _deferred_stop(), result
         return EXIT_OK, result
     except (KeyboardInterrupt, asyncio.CancelledError):
-        how = STOPPED_HOW.get(stopped[0], "terminated") if stopped else "interrupted"
+        how = _how(stopped[0]) if stopped else "interrupted"
         if not SAFE_STATE:  # no piston task ran: nothing was driven
             piston = "piston not driven"
         elif SAFE_STATE[0] == "sent out":
@@ -708,7 +730,7 @@ def _deferred_stop() -> int:
     """Say which deferred signal stopped the daemon; its exit status."""
     signum = _deferred[0]
     _deferred.clear()
-    print(f"seabotd: {STOPPED_HOW.get(signum, 'terminated')}", file=sys.stderr)
+    print(f"seabotd: {_how(signum)}", file=sys.stderr)
     return 128 + signum
 
 

@@ -116,6 +116,57 @@ print(code, result)
     assert f"seabotd: {word}" in proc.stderr
 
 
+_CLEANUP = """
+import asyncio, os, signal, sys
+from seabotd import cli
+
+async def work():
+    loop = asyncio.get_running_loop()
+    loop.call_later(0.1, os.kill, os.getpid(), signal.SIGTERM)
+    try:
+        await asyncio.sleep(3600)
+    except asyncio.CancelledError:
+        os.kill(os.getpid(), {second})  # while the clean stop runs (the piston goes out)
+        try:
+            await asyncio.sleep({cleanup_s})
+        except asyncio.CancelledError:
+            print("cleanup cut short")
+            raise
+        print("cleanup done")
+        raise
+
+print(cli._execute(None, work)[0])
+"""
+
+
+@pytest.mark.parametrize("second", [signal.SIGINT, signal.SIGTERM])
+def test_a_second_stop_signal_does_not_cut_the_clean_stop_short(second: int) -> None:
+    """A second Ctrl-C or SIGTERM right after the first: the cleanup (where the piston's
+    safe set point is written) runs to its end (a second Ctrl-C cancelled it)."""
+    script = _CLEANUP.format(second=int(second), cleanup_s=0.3)
+    proc = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=60
+    )
+    assert proc.stdout.split() == ["cleanup", "done", "143"], (proc.stdout, proc.stderr)
+
+
+def test_a_ctrl_c_long_after_the_first_stop_still_interrupts() -> None:
+    """A cleanup that hangs: a Ctrl-C `STOP_AGAIN_S` after the stop began interrupts it
+    (the status stays the first signal's: 143)."""
+    from seabotd.cli import STOP_AGAIN_S
+
+    script = _CLEANUP.format(second=int(signal.SIGINT), cleanup_s=3600).replace(
+        "os.kill(os.getpid(), 2)",
+        f"loop.call_later({STOP_AGAIN_S + 0.5}, os.kill, os.getpid(), 2)",
+    )
+    t0 = time.monotonic()
+    proc = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=60
+    )
+    assert time.monotonic() - t0 < STOP_AGAIN_S + 20
+    assert proc.stdout.split() == ["cleanup", "cut", "short", "143"], (proc.stdout, proc.stderr)
+
+
 def test_the_entry_point_imports_the_command_line_under_its_own_handlers() -> None:
     """Ctrl-C or SIGTERM while `seabotd` still imports its modules: one line, no traceback."""
     code = (
