@@ -269,6 +269,10 @@ class EstimationConfig(Section):
     max_prediction_sigma_m: float = Field(0.06, gt=0, le=10)
     max_hold_s: float = Field(0.1, gt=0, le=60)
     max_rejects: int = Field(3, ge=1, le=100)
+    chi_drift_m2_per_sqrt_m: float = Field(1e-8, ge=0, le=1e-5)
+    """Random walk of the compressibility's slope per metre travelled, about the current
+    depth (the equilibrium volume there is kept): the float is more compressible deep
+    than a linear chi says (paper 5.1), so the local slope changes with depth."""
 
 
 class ControlConfig(Section):

@@ -12,6 +12,10 @@ discretised by Euler (the paper's scheme). Beyond the paper:
   with each other (a straight line within `reacquire_tolerance_m`), the depth and
   velocity are re-initialised from them. Garbage never agrees with itself, while a
   state that drifted during a long outage is pulled back by the good readings;
+* the compressibility's slope follows the depth: a random walk of chi about the current
+  depth (`chi_drift_m2_per_sqrt_m` per square root of the metres travelled, V0 moving
+  with it so that the equilibrium volume there is kept), since the true loss of volume
+  is roughly quadratic in depth; still, no noise is added where the float is still;
 * Joseph-form update, symmetrisation and a reset to the prior if anything turns
   non-finite, so the covariance stays symmetric positive definite;
 * honest uncertainty without readings: a step with no accepted reading (`unobserved`)
@@ -92,6 +96,7 @@ class DepthEkf:
         self._held = False  # (z, dz) pinned at the surface, not predicted
         self._max_var = cfg.max_prediction_sigma_m**2
         self._q_unobserved = cfg.prediction_noise_m_s2**2
+        self._q_chi_per_m = cfg.chi_drift_m2_per_sqrt_m**2
         self._last_z = 0.0  # the last depth a reading confirmed: where a reset restarts
         self.x: list[float] = [0.0] * 4
         self.p: Matrix = _diag([0.0] * 4)
@@ -193,6 +198,7 @@ class DepthEkf:
     def predict(self, v_m: float, dt: float) -> None:
         """x = f(x, u); P = A P A^T + Gamma_alpha, with A = jacobian() written out:
         rows 2 and 3 of A are the identity and row 1 is (dt, 1, 0, 0)."""
+        dz0, z0 = self.x[0], self.x[1]
         f0 = jacobian(self.x, v_m, dt, self.a, self.b)[0]
         self.x = transition(self.x, v_m, dt, self.a, self.b)
         self._held = False
@@ -217,6 +223,14 @@ class DepthEkf:
             ]
             for i, r in enumerate(rows)
         ]
+        # chi's random walk about z0 over the |dz| dt travelled: dchi = w, dV0 = z0 w.
+        qc = self._q_chi_per_m * abs(dz0) * dt
+        if qc > 0.0:
+            p = self.p
+            p[3][3] += qc
+            p[2][3] += z0 * qc
+            p[3][2] += z0 * qc
+            p[2][2] += z0 * z0 * qc
         self._since_update_s += dt
         self._check()
 

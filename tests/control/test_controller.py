@@ -385,6 +385,7 @@ def _frozen_model_run(integral_gain: float) -> float:
             "chi_prior_m2": 2.2e-6,
             "chi_sigma_m2": 1e-14,
             "chi_drift_m2_per_sqrt_s": 0.0,
+            "chi_drift_m2_per_sqrt_m": 0.0,
         }
     )
     ctl = cfg.control.model_copy(update={"integral_gain": integral_gain})
