@@ -865,6 +865,10 @@ def loads_toml(text: str, source: str, error: type[Exception]) -> dict[str, Any]
         raise error(f"{source}: malformed TOML: nested too deeply to read") from None
     except tomllib.TOMLDecodeError as exc:
         raise error(f"{source}: malformed TOML: {exc}") from None
+    except ValueError as exc:
+        # Not a TOMLDecodeError: an integer of more than 4300 digits (Python's limit on
+        # converting one) raised from inside tomllib.
+        raise error(f"{source}: malformed TOML: {exc}") from None
 
 
 def load_config(path: Path | None = None) -> Config:

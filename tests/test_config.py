@@ -448,8 +448,12 @@ def test_sim_defaults_are_the_model_defaults() -> None:
 
 @pytest.mark.parametrize(
     ("section", "key", "value"),
-    [("estimation", "v0_prior_m3", 1.0), ("estimation", "v0_prior_m3", -1e-3),
-     ("estimation", "chi_prior_m2", -1e-6), ("estimation", "chi_prior_m2", 1.0)],
+    [
+        ("estimation", "v0_prior_m3", 1.0),
+        ("estimation", "v0_prior_m3", -1e-3),
+        ("estimation", "chi_prior_m2", -1e-6),
+        ("estimation", "chi_prior_m2", 1.0),
+    ],
 )
 def test_absurd_priors_are_refused(tmp_path: Path, section: str, key: str, value: float) -> None:
     path = tmp_path / "c.toml"
@@ -500,6 +504,13 @@ def test_default_toml_spells_out_every_key() -> None:
 def test_a_config_nested_too_deeply_is_one_line(tmp_path: Path) -> None:
     path = write(tmp_path, "a = " + "[" * 5000 + "]" * 5000 + "\n")
     assert refusal(path) == f"{path}: malformed TOML: nested too deeply to read"
+
+
+def test_a_config_with_an_integer_too_long_to_convert_is_one_line(tmp_path: Path) -> None:
+    """tomllib raises a plain ValueError (not a TOMLDecodeError) for an integer of more
+    than 4300 digits: it was a traceback."""
+    path = write(tmp_path, "[float]\nmass_kg = 1" + "0" * 4300 + "\n")
+    assert refusal(path).startswith(f"{path}: malformed TOML: Exceeds the limit (4300 digits)")
 
 
 def test_the_float_configuration_loads_and_enables_the_links() -> None:

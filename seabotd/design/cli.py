@@ -19,7 +19,7 @@ from seabotd.design.arrival import ARRIVAL_TOLERANCE_M, SETTLE_TOLERANCE_M
 from seabotd.design.mission_check import MissionCheck, check_mission
 from seabotd.design.rules import DesignReport, design_report
 from seabotd.errors import SeabotError
-from seabotd.mission.model import load_mission
+from seabotd.mission.model import check_limits, load_mission
 from seabotd.usage import OneLineParser
 
 EXIT_OK = 0
@@ -192,7 +192,15 @@ def mission_check_main(argv: list[str]) -> int:
     try:
         check = check_mission(mission, cfg)
     except ArithmeticError as exc:  # overflow at extreme (yet accepted) values
-        return _error(_arithmetic(exc, _config_source(args.config)), sys.stderr)
+        try:  # the mission's own extreme values first, named as the float names them
+            check_limits(mission, cfg.mission, str(args.mission))
+        except SeabotError as limit:
+            return _error(limit, sys.stderr)
+        return _error(
+            f"{args.mission} on {_config_source(args.config)}: the mission check cannot be "
+            f"computed ({exc})",
+            sys.stderr,
+        )
     if args.json:
         print(to_json_text(check.to_json()))
     else:

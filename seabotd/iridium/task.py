@@ -61,6 +61,7 @@ from seabotd.messages import (
     OperatorCommand,
     SafetyStatus,
 )
+from seabotd.mission.model import with_start
 from seabotd.net.link import CounterStore, MissionDesk
 
 _log = logging.getLogger("seabotd.iridium")
@@ -371,17 +372,20 @@ class IridiumTask:
         mission = None
         if isinstance(command, NewMission | NewStart):
             current = self.desk.current
-            if isinstance(command, NewMission):
-                mission = command.mission
-            elif current is not None:
-                mission = current.model_copy(update={"start": command.start})
-            else:
+            source = f"MT {mt.counter}"
+            if isinstance(command, NewStart) and current is None:
                 self._refuse(MtRefusal.UNSUPPORTED, "a new start, but no mission to keep")
                 return
-            source = f"MT {mt.counter}"
             try:
                 from seabotd.mission.accept import accept_mission
 
+                if isinstance(command, NewMission):
+                    mission = command.mission
+                else:
+                    # Checked as a file with that start would be (a copy with the new
+                    # start skipped the start's bounds: 2136 was accepted).
+                    assert current is not None
+                    mission = with_start(current, command.start, source)
                 utc = self.hardware.utc
                 now = utc.now() if utc.synchronised else None
                 for warning in await asyncio.to_thread(

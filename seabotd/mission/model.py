@@ -894,6 +894,14 @@ def mission_data(mission: Mission) -> dict[str, Any]:
     return data
 
 
+def with_start(
+    mission: Mission, start: datetime | Literal["now"], source: str = "mission"
+) -> Mission:
+    """`mission` starting at `start` instead, checked as a file saying so would be (a
+    start out of bounds is a MissionError, as in a file)."""
+    return parse_mission({**mission_data(mission), "start": start}, source)
+
+
 def _toml_value(value: object) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"

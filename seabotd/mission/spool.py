@@ -117,6 +117,10 @@ class Spool:
         except (ArithmeticError, RecursionError) as exc:
             reason = f"{path.name}: cannot be checked ({exc})"
             return None, {"file": path.name, "accepted": False, "errors": [reason]}
+        except Exception as exc:  # a check that did not foresee this file: refused, said
+            _log.exception("spool: %s could not be checked", path.name)
+            reason = f"{path.name}: cannot be checked ({type(exc).__name__}: {exc})"[:300]
+            return None, {"file": path.name, "accepted": False, "errors": [reason]}
         return mission, {
             "file": path.name,
             "accepted": True,
@@ -230,4 +234,6 @@ class Spool:
                 await asyncio.to_thread(self.scan)
             except OSError as exc:
                 _log.error("spool %s: %s", self.directory, exc)
+            except Exception:  # one file's surprise must never end the spool for good
+                _log.exception("spool %s: scan failed", self.directory)
             await asyncio.sleep(SCAN_S)

@@ -648,4 +648,8 @@ class FloatLink:
             raise CommandRefused(str(exc), cmd.counter) from None
         except (ArithmeticError, RecursionError) as exc:
             raise CommandRefused(f"{source}: cannot be checked ({exc})", cmd.counter) from None
+        except Exception as exc:  # unforeseen: refused with its reason, never unanswered
+            _log.exception("%s could not be checked", source)
+            reason = f"{source}: cannot be checked ({type(exc).__name__}: {exc})"[:300]
+            raise CommandRefused(reason, cmd.counter) from None
         return mission, warnings

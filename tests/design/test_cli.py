@@ -239,7 +239,26 @@ def test_an_overflow_in_the_rules_is_one_line_and_exit_2(
     assert status == 2
     captured = capsys.readouterr()
     assert captured.out == ""
-    assert captured.err.splitlines() == [
+    expected = (
         "seabotd: error: the built-in reference float: the design rules cannot be computed "
         "for this float ((34, 'Numerical result out of range'))"
+        if command == "design"
+        else f"seabotd: error: {mission} on the built-in reference float: the mission check "
+        "cannot be computed ((34, 'Numerical result out of range'))"
+    )
+    assert captured.err.splitlines() == [expected]
+
+
+def test_an_overflow_from_a_mission_beyond_the_limits_names_its_key(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A waypoint at 1e300 m/s overflowed the rules, and the error blamed the float."""
+    mission = tmp_path / "m.toml"
+    mission.write_text(
+        "version = 1\n[[waypoint]]\ndepth_m = 5.0\nduration_s = 600\nlimit_velocity_m_s = 1e300\n"
+    )
+    assert mission_check_main([str(mission)]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"seabotd: error: {mission}: waypoint 0: limit_velocity_m_s 1e+300 is beyond the "
+        "configured limit of 0.3 m/s"
     ]

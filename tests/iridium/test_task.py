@@ -23,6 +23,7 @@ from seabotd.iridium.codec import (
     EmergencyCause,
     MtRefusal,
     NewMission,
+    NewStart,
     Phase,
     SetParameters,
     SleepUntil,
@@ -194,6 +195,25 @@ def test_a_forged_and_a_replayed_mt_are_refused_and_named_in_the_next_mo(
     second = decode_telemetry(r.world.modem.gateway.mo[1].payload)
     assert second.last_mt_counter == 5
     assert second.last_mt_refusal == MtRefusal.REPLAYED  # the last of the two refused
+
+
+def test_an_mt_new_start_out_of_bounds_is_refused_as_a_file_would_be(
+    run_virtual: RunVirtual, tmp_path: Path
+) -> None:
+    """A new start in 2136 (a typo): a copy of the mission with it skipped the start's
+    bounds, was accepted, and the mission was then dropped by an energy abort (and
+    refused from the spool after any restart). Now refused, the counter not used up."""
+
+    def queue(world: SimWorld) -> None:
+        assert world.modem is not None
+        world.modem.gateway.queue_mt(encode_mt(NewStart(datetime(2136, 2, 7, tzinfo=UTC)), KEY, 3))
+
+    store = CounterStore(tmp_path / "mt-counter")
+    r = run(run_virtual, THREE_LEGS, before=queue, counters=store)
+    assert len(r.results) == 1 and r.results[0].failure is None  # not replaced
+    assert r.world.modem is not None
+    second = decode_telemetry(r.world.modem.gateway.mo[1].payload)
+    assert second.last_mt_refusal == MtRefusal.MISSION_REFUSED and store.last == 0
 
 
 def test_an_mt_whose_counter_cannot_be_kept_is_refused_not_run(

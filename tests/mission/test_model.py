@@ -364,6 +364,16 @@ def test_start_far_in_the_past_or_future_is_refused(start: str) -> None:
     assert ";" not in message and "\n" not in message
 
 
+@pytest.mark.parametrize("start", ["9999-12-31T23:59:59-01:00", "0001-01-01T00:00:00+01:00"])
+def test_a_start_whose_offset_takes_it_out_of_the_calendar_is_refused(start: str) -> None:
+    """In UTC these are in the years 10000 and 0: an OverflowError escaped (a traceback
+    from mission check, the Iridium encoder, the shore upload)."""
+    with pytest.raises(MissionError) as info:
+        parse_mission(one_waypoint(start=start), "m.toml")
+    assert str(info.value).startswith("m.toml: start: ")
+    assert "out of range in UTC" in str(info.value)
+
+
 def test_start_bounds_as_toml_datetimes(tmp_path: Path) -> None:
     for year in ("0001", "9999"):
         text = VALID.replace('start = "now"', f"start = {year}-06-01T00:00:00Z")

@@ -7,6 +7,8 @@ import contextlib
 import json
 from pathlib import Path
 
+import pytest
+
 from seabotd.bus import Bus
 from seabotd.config import Config
 from seabotd.daemon import RunResult, run_missions
@@ -109,6 +111,39 @@ def test_a_mission_left_running_says_how_it_ended(tmp_path: Path) -> None:
         spool.finish_interrupted(resumed=False, failure=failure)
         result = json.loads((tmp_path / "done" / f"{name}.result.json").read_text())
         assert result == {"accepted": True, "ended": ended}
+
+
+def test_a_file_no_check_foresaw_is_refused_and_the_spool_goes_on(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A 4301-digit integer (a ValueError from inside tomllib) ended the spool's task
+    for good, silently, at every restart; and any check that raises the unforeseen
+    must refuse that file only, with its reason."""
+    import seabotd.mission.spool as spool_module
+
+    spool_dir = tmp_path / "spool"
+    desk = MissionDesk()
+    spool = Spool(spool_dir, Config(), desk)
+    assert spool.problem() is None  # the directories made
+    big = "version = 1\n[[waypoint]]\ndepth_m = 2.0\nduration_s = 600\nlimit_velocity_m_s = 1"
+    (spool_dir / "a.toml").write_text(big + "0" * 4300 + "\n")
+    (spool_dir / "b.toml").write_text(GOOD)
+    spool.scan()
+    spool.scan()
+    a = json.loads((spool_dir / "a.toml.result.json").read_text())
+    assert a["accepted"] is False and "Exceeds the limit" in a["errors"][0], a
+    assert json.loads((spool_dir / "b.toml.result.json").read_text())["accepted"] is True
+
+    def surprise(*args: object, **kwargs: object) -> None:
+        raise KeyError("a check that did not foresee this")
+
+    monkeypatch.setattr(spool_module, "parse_mission", surprise)
+    (spool_dir / "c.toml").write_text(GOOD)
+    spool.scan()
+    spool.scan()
+    c = json.loads((spool_dir / "c.toml.result.json").read_text())
+    assert c["accepted"] is False and "KeyError" in c["errors"][0], c
+    assert len(desk.pending) == 1  # b only
 
 
 def test_a_fifo_or_a_device_in_the_spool_is_refused_and_never_blocks(tmp_path: Path) -> None:

@@ -62,8 +62,11 @@ async def test_an_unreadable_envelope_is_answered_refused(payload: bytes) -> Non
         ("x = " + "[" * 5000 + "]" * 5000, "nested too deeply"),
         ("x = " + "{a = " * 3000 + "1" + "}" * 3000, "nested too deeply"),
         ("version = ", "malformed TOML"),
+        # An integer Python will not convert: it escaped the reader, and the upload
+        # got no answer at all.
+        (MISSION.replace("duration_s = 600", "duration_s = 1" + "0" * 4300), "Exceeds the limit"),
     ],
-    ids=["deep-array", "deep-table", "bad"],
+    ids=["deep-array", "deep-table", "bad", "4301-digit-integer"],
 )
 async def test_an_unreadable_mission_upload_is_answered_refused(mission: str, reason: str) -> None:
     fl = link()
