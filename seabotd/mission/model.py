@@ -191,6 +191,10 @@ def _start_before(value: object) -> object:
     if isinstance(value, datetime):
         if value.tzinfo is None:
             raise ValueError("start has no time zone (write it in UTC, ending in Z)")
+        try:  # in UTC, as a string start is: the file written back reads the same
+            return value.astimezone(UTC)
+        except OverflowError:
+            raise ValueError(f"start {value.isoformat()} is out of range in UTC") from None
     elif value != "now":
         raise ValueError("start must be 'now' or an RFC 3339 UTC time")
     return value

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from datetime import UTC, datetime
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +24,7 @@ from seabotd.mission.model import (
     Waypoint,
     check_limits,
     distinct_legs,
+    format_mission,
     load_mission,
     parse_mission,
 )
@@ -372,6 +373,19 @@ def test_a_start_whose_offset_takes_it_out_of_the_calendar_is_refused(start: str
         parse_mission(one_waypoint(start=start), "m.toml")
     assert str(info.value).startswith("m.toml: start: ")
     assert "out of range in UTC" in str(info.value)
+
+
+def test_a_toml_datetime_start_with_an_offset_is_kept_in_utc(tmp_path: Path) -> None:
+    """Like a string start: written back, the file reads the same (it did not, and so
+    its digest changed from one writing to the next)."""
+    text = VALID.replace('start = "now"', "start = 2019-10-10T15:06:00+02:00")
+    path = tmp_path / "m.toml"
+    path.write_text(text)
+    mission = load_mission(path)
+    assert mission.start == datetime(2019, 10, 10, 13, 6, tzinfo=UTC)
+    assert mission.start.utcoffset() == timedelta(0)
+    again = format_mission(parse_mission(tomllib.loads(format_mission(mission))))
+    assert again == format_mission(mission)
 
 
 def test_start_bounds_as_toml_datetimes(tmp_path: Path) -> None:
