@@ -5,12 +5,13 @@ near the atmosphere (no water depth gives less than the air's pressure), and whe
 does not jump farther from the last plausible reading than the float can move in the
 time between them (`max_rate_pa_s`, plus `jump_noise_pa` for the sensor's noise).
 
-After a gap (no plausible reading for `confirm_gap_s`, or a device that stopped
-answering) there is no reference left to compare with, and the stream has to earn
-trust again: it is plausible once `confirm_samples` consecutive readings agree with
-each other by the same jump rule. Garbage never does (uniform random counts land
-within a few hPa of each other far too rarely); a sensor that came back does within
-a second.
+After a gap (no plausible reading for `confirm_gap_s`) there is no reference left to
+compare with, and the stream has to earn trust again: it is plausible once
+`confirm_samples` consecutive readings agree with each other by the same jump rule,
+each within `confirm_samples * confirm_gap_s` (5 s) of the one before: a failed read
+between two of them breaks nothing, so an intermittent bus still confirms. Garbage
+never does (uniform random counts land within a few hPa of each other far too
+rarely); a sensor that came back does within a second.
 """
 
 from __future__ import annotations
@@ -59,8 +60,11 @@ class PressurePlausibility:
         return abs(p - p0) <= lim.jump_noise_pa + lim.max_rate_pa_s * max(0.0, t - t0)
 
     def miss(self) -> None:
-        """The device gave no reading: consecutive agreement starts over."""
-        self._chain = 0
+        """The device gave no reading. A chain of agreeing readings is not broken by a
+        miss, only by two readings more than `confirm_samples * confirm_gap_s` apart
+        (5 s; a miss did break it: a
+        sensor that NACKed a third of its transfers was hardly ever trusted again, and
+        the float sank 1.3 m past a 45 m stop while most of its readings came)."""
 
     def check(self, time_s: float, pressure_pa: float) -> str:
         """'' when the reading is plausible, else why not (a short phrase)."""
@@ -75,7 +79,11 @@ class PressurePlausibility:
         if pressure_pa > lim.max_pa:
             self._chain = 0
             return f"{pressure_pa:.0f} Pa is beyond the sensor's range of {lim.max_pa:.0f} Pa"
-        if self._chain and self._agrees(self._chain_t, self._chain_p, time_s, pressure_pa):
+        if (
+            self._chain
+            and time_s - self._chain_t <= lim.confirm_samples * lim.confirm_gap_s
+            and self._agrees(self._chain_t, self._chain_p, time_s, pressure_pa)
+        ):
             self._chain += 1
         else:
             self._chain = 1

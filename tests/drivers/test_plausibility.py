@@ -55,5 +55,36 @@ def test_after_a_gap_the_stream_must_confirm_again() -> None:
     c = PressurePlausibility(LIMITS)
     stream(c, 0.0, [ATM] * 5)
     c.miss()
-    reasons = stream(c, 3.0, [ATM + 50.0] * 5)
+    reasons = stream(c, 7.0, [ATM + 50.0] * 5)  # 6.2 s after the last reading
     assert [r == "" for r in reasons] == [False] * 4 + [True]
+
+
+def test_an_intermittent_sensor_confirms_through_its_misses() -> None:
+    """A third of the transfers NACKed, one reading in two lost, gaps over 1 s: a miss
+    broke the chain of agreeing readings, and such a sensor was hardly ever trusted
+    again (the float sank 1.3 m past a 45 m stop). Readings up to 5 s apart chain."""
+    rng = random.Random(7)
+    c = PressurePlausibility(LIMITS)
+    stream(c, 0.0, [ATM] * 5)
+    t, accepted, came = 0.8, 0, 0
+    while t < 120.0:
+        t += 0.2
+        if rng.random() < 0.55 or 2.0 < t < 3.4:  # lost, and once for 1.4 s running
+            c.miss()
+            continue
+        came += 1
+        accepted += c.check(t, ATM + 2_000.0 * t) == ""  # sinking at 0.2 m/s
+    assert accepted >= 0.9 * came
+
+
+def test_garbage_between_misses_never_earns_trust() -> None:
+    rng = random.Random(5)
+    c = PressurePlausibility(LIMITS)
+    stream(c, 0.0, [ATM] * 5)
+    accepted = 0
+    for i in range(5_000):
+        if i % 2:
+            c.miss()
+        else:
+            accepted += c.check(1.0 + 0.2 * i, rng.uniform(0.0, 7e5)) == ""
+    assert accepted < 0.01 * 2_500

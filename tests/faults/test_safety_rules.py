@@ -428,24 +428,30 @@ def test_a_jammed_piston_then_no_pressure_is_never_reported_up(simulate: Simulat
     assert run.failure_line.endswith("(still deep at the surfacing deadline)"), run.failure_line
 
 
-def test_a_sensor_dropping_a_few_readings_is_ridden_out(simulate: Simulate) -> None:
-    """5 % of the pressure sensor's transfers fail from 300 s: some readings are lost,
-    the estimate bridges them, no emergency, exit 0."""
-    cfg = faults({**fault("pressure", "intermittent", 300.0), "drop_probability": 0.05})
+@pytest.mark.parametrize("drop", [0.05, 0.3], ids=["5 %", "30 %"])
+def test_a_sensor_dropping_readings_is_ridden_out(simulate: Simulate, drop: float) -> None:
+    """5 % or 30 % of the pressure sensor's transfers fail from 300 s (at 30 %, more
+    than half the readings are lost): the estimate bridges them, the stops are held,
+    no emergency, exit 0. At 30 % a lost reading used to restart the plausibility
+    check's confirmation, so almost no reading was trusted again: the estimate went
+    invalid, and the float sank on until safety surfaced it."""
+    cfg = faults({**fault("pressure", "intermittent", 300.0), "drop_probability": drop})
     run = simulate(cfg, TWO_STOPS)
     assert run.code == 0, run.stderr
     assert not any(s["emergency"] for s in run.topic("safety_status"))
     assert sum(not p["valid"] for p in run.topic("pressure_sample")) > 50
+    held = [t["depth_m"] for t in run.truth if 1000.0 <= t["time_s"] < 1200.0]
+    assert held and max(abs(z - 5.0) for z in held) < 0.05, (min(held), max(held))
     check_common(run, 5.0)
 
 
 @pytest.mark.parametrize(
     "row",
     [
-        {**fault("pressure", "intermittent", 300.0), "drop_probability": 0.3},
+        {**fault("pressure", "intermittent", 300.0), "drop_probability": 0.7},
         {**fault("pressure", "slow", 300.0), "latency_s": 1.0},
     ],
-    ids=["30 % of transfers lost", "1 s late (beyond its timeout)"],
+    ids=["70 % of transfers lost", "1 s late (beyond its timeout)"],
 )
 def test_a_pressure_sensor_mostly_lost_surfaces_the_float(
     simulate: Simulate, row: dict[str, Any]
