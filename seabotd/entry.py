@@ -60,7 +60,13 @@ def main() -> int:
     if held:
         print(f"seabotd: {STOPPED_HOW[held[0]]}", file=sys.stderr)
         return 128 + held[0]
-    return cli_main()
+    code = cli_main()
+    # Everything is done and said, the status decided: a stop signal in the exit that
+    # follows would only kill the process by its default action, with another status
+    # than the one printed (SIGHUP's after a SIGUSR1's line), or a core (SIGQUIT).
+    for signum in STOPPED_HOW:
+        signal.signal(signum, signal.SIG_IGN)
+    return code
 
 
 if __name__ == "__main__":

@@ -181,7 +181,8 @@ def survey(
     A state counts only when it names the float of the key it answers on, and is under
     `MAX_STATE_BYTES`; the answers are read for `timeout_s` at most (a node that floods
     them cannot hold the watch). Two different states for one float (a node answering
-    for it) make its row say so in the safety column, `CONFLICT`."""
+    for it) make its row say so in the safety column, `CONFLICT`, with no values (which
+    answer is the float's is not known)."""
     alive: set[str] = set()
     for reply in session.liveliness().get("seabot/*/alive", timeout=timeout_s):
         if reply.ok is not None:
@@ -218,7 +219,8 @@ def survey(
             conflicts.add(fid)
         rows.setdefault(fid, row)
     for fid in conflicts:
-        rows[fid]["safety"] = CONFLICT
+        # Which answer is the float's is not known: none is shown as its values.
+        rows[fid] = {**float_row({"float_id": fid}), "safety": CONFLICT}
     for fid in alive - set(rows):
         rows[fid] = float_row({"float_id": fid})
     return [rows[k] for k in sorted(rows)]

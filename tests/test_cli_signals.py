@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import subprocess
 import sys
@@ -165,6 +166,25 @@ def test_a_ctrl_c_long_after_the_first_stop_still_interrupts() -> None:
     )
     assert time.monotonic() - t0 < STOP_AGAIN_S + 20
     assert proc.stdout.split() == ["cleanup", "cut", "short", "143"], (proc.stdout, proc.stderr)
+
+
+def test_signals_after_the_first_never_change_the_status_it_gave(tmp_path: Path) -> None:
+    """SIGTERM, then SIGHUP every 5 ms until the process is gone: once the run had
+    restored the default handlers, one of them killed it in its exit (-1, after a
+    'terminated' line). The status stays the first signal's: 143."""
+    proc = _started(tmp_path, "seabotd.entry")
+    try:
+        time.sleep(2.0)
+        proc.send_signal(signal.SIGTERM)
+        while proc.poll() is None:
+            time.sleep(0.005)
+            with contextlib.suppress(ProcessLookupError):
+                proc.send_signal(signal.SIGHUP)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 143, err
+    assert "seabotd: terminated; piston sent out, log closed" in err
 
 
 def test_the_entry_point_imports_the_command_line_under_its_own_handlers() -> None:

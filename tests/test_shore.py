@@ -158,7 +158,8 @@ def test_the_watch_trusts_no_answer_for_another_float_and_says_when_two_disagree
     ]
     session = _Session(["f1", "f2", "f3"], replies, clock, step_s=0.1)
     rows = {r["float_id"]: r for r in survey(session, 2.0, clock=lambda: clock[0])}
-    assert rows["f1"]["depth_m"] == 5.0 and rows["f1"]["safety"] == CONFLICT
+    assert rows["f1"]["safety"] == CONFLICT
+    assert rows["f1"]["depth_m"] is None and rows["f1"]["phase"] is None  # neither answer
     assert rows["f2"]["depth_m"] == 3.0 and rows["f2"]["safety"] is None
     assert clock[0] <= 2.2  # stopped reading the flood at the wait
     same = [_reply("seabot/f1/state", _state("f1", 5.0))] * 2  # one float heard twice

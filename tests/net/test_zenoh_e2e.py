@@ -186,7 +186,9 @@ def test_signed_surface_brings_the_float_up_and_forgeries_change_nothing(shore: 
 
     def below_1_m() -> bool:
         state = shore.state("f1")
-        return state is not None and state["topics"]["depth_estimate"]["depth_m"] > 1.0
+        # A state answered before the first estimate has no depth_estimate yet.
+        estimate = state["topics"].get("depth_estimate") if state is not None else None
+        return estimate is not None and estimate["depth_m"] > 1.0
 
     wait_for(below_1_m, 60, "the float below 1 m")
     forged = [
@@ -224,7 +226,10 @@ def test_abort_latches_an_emergency_that_clears_only_at_the_surface(shore: Shore
         result: dict[str, Any] = state["topics"]["safety_status"]
         return result
 
-    wait_for(lambda: shore.state("f1"), 30, "the float")
+    # Its first state may come before its first safety status.
+    wait_for(
+        lambda: (shore.state("f1") or {}).get("topics", {}).get("safety_status"), 30, "the float"
+    )
     early = shore.command("f1", shore.signed("f1", 1, "clear-emergency"))
     assert early["accepted"] is False and early["reason"] == "no emergency to clear"
     assert shore.command("f1", shore.signed("f1", 2, "abort"))["accepted"] is True
