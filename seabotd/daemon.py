@@ -535,6 +535,7 @@ async def run_daemon(
     outcome: list[str | None] = []
     resumed_run = keeper is not None and keeper.resuming
     reached_before = keeper.resume_reached() if keeper is not None else set()
+    skipped_before = keeper.resume_skipped() if keeper is not None else 0
     pre_dive_limits = PreDiveLimits(
         cfg.safety.max_humidity_pct,
         cfg.safety.max_internal_pressure_pa,
@@ -588,6 +589,8 @@ async def run_daemon(
                 iridium_wait_s=cfg.iridium.session_budget_s,
                 reached=reached_before,
                 on_reached=keeper.reached_stop if keeper is not None else None,
+                skipped=skipped_before,
+                on_skipped=keeper.skipped_stops if keeper is not None else None,
             )
         )
         if iridium is not None and not idle and outcome[0] != REPLACED and iridium.at_surface():

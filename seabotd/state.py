@@ -103,6 +103,9 @@ class FloatState:
     reached: list[int] = field(default_factory=list)
     """The stops (waypoint indices) the mission has reached: a restart after the last
     one, on the way up, still knows the mission ran as planned."""
+    skipped: int = 0
+    """How many first stops were over when the mission was taken up late: skipped, not
+    missed, after a restart too."""
 
     @property
     def warm(self) -> bool:
@@ -152,6 +155,8 @@ def decode(raw: bytes, source: str) -> FloatState:
     reached = kwargs.get("reached", [])
     if not all(type(i) is int and i >= 0 for i in reached):
         raise StateError(f"{source}: reached is not a list of waypoint indices")
+    if kwargs.get("skipped", 0) < 0:
+        raise StateError(f"{source}: skipped is negative")
     surface_pa = kwargs.get("surface_pa", math.nan)
     if math.isfinite(surface_pa) and not SURFACE_MIN_PA <= surface_pa <= SURFACE_MAX_PA:
         # Depths would be measured from it: a restart must not resume on a wrong one.
@@ -290,6 +295,7 @@ class StateKeeper:
             aborted=self.state.aborted if self._resuming else "",
             pre_dive_passed=self.state.pre_dive_passed if self._resuming else False,
             reached=self.state.reached if self._resuming else [],
+            skipped=self.state.skipped if self._resuming else 0,
         )
 
     @property
@@ -316,6 +322,13 @@ class StateKeeper:
     def resume_reached(self) -> set[int]:
         """The stops the resumed mission had reached (none for a new mission)."""
         return set(self.state.reached) if self._resuming else set()
+
+    def resume_skipped(self) -> int:
+        """The first stops the resumed mission skipped, joined late (0 for a new one)."""
+        return self.state.skipped if self._resuming else 0
+
+    def skipped_stops(self, count: int) -> None:
+        self.save(skipped=count)
 
     def reached_stop(self, waypoint: int) -> None:
         """A stop is reached: written at once (a kill on the way up must not forget it)."""

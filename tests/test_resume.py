@@ -4,6 +4,7 @@ is not dived again; a latched emergency survives the restart."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import re
 import signal
@@ -323,3 +324,54 @@ def test_a_mission_to_resume_is_resumed_even_when_its_log_cannot_be_written(
     assert "running without a log" in caplog.text
     assert "safety warning: recorder: cannot start the log" in caplog.text
     assert json.loads((state_dir / "state.json").read_text())["done"] is True
+
+
+def test_a_mission_joined_late_then_restarted_still_skips_what_it_skipped(
+    tmp_path: Path,
+) -> None:
+    """Taken up 600 s late (its first stop over), stopped mid-way, resumed: the resumed
+    run knew nothing of the late start and failed the mission on the stop skipped
+    ("stops never reached: 0 (2 m)", exit 1). The state keeps how many were skipped."""
+    mission, state_dir = tmp_path / "m.toml", tmp_path / "state"
+    mission.write_text(
+        'version = 1\nstart = "2026-01-01T00:00:00Z"\n'
+        "[[waypoint]]\ndepth_m = 2.0\nduration_s = 600\n"
+        "[[waypoint]]\ndepth_m = 5.0\nduration_s = 600\n"
+        "[[waypoint]]\ndepth_m = 3.0\nduration_s = 600\n"
+    )
+    config = tmp_path / "c.toml"
+    config.write_text('[sim]\nstart_utc = "2026-01-01T00:10:00Z"\n')
+    argv = seabotd("50", state_dir, "--mission", mission, "--config", config, "--no-log")
+    first = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 90
+    state: dict[str, object] = {}
+    while time.monotonic() < deadline and state.get("skipped") != 1:
+        time.sleep(0.3)
+        path = state_dir / "state.json"
+        if path.exists():
+            with contextlib.suppress(ValueError):
+                state = json.loads(path.read_text())
+    time.sleep(1.0)
+    first.send_signal(signal.SIGTERM)
+    _, err = first.communicate(timeout=60)
+    assert state.get("skipped") == 1, (first.returncode, err)
+    second = subprocess.run(
+        [
+            *SEABOTD,
+            "--speed",
+            "max",
+            "--state-dir",
+            str(state_dir),
+            "--mission",
+            str(mission),
+            "--config",
+            str(config),
+            "--no-log",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert "resuming the unfinished mission" in second.stderr
+    assert second.returncode == 0, second.stderr
+    assert "(skipped: over when the float joined)" in second.stdout

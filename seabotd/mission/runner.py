@@ -120,6 +120,8 @@ async def run_mission(
     iridium_wait_s: float = 0.0,
     reached: set[int] | None = None,
     on_reached: Callable[[int], None] | None = None,
+    skipped: int = 0,
+    on_skipped: Callable[[int], None] | None = None,
 ) -> str | None:
     """Publish the active target until the run is over; return None when the mission ran
     as planned, else why it ended (an emergency).
@@ -143,7 +145,8 @@ async def run_mission(
     published limit velocity once the float is within `alpha_m` of its stop. `resumed`:
     taken up after a restart (a temperature mode goes on from where the float is);
     `reached`: the stops it had reached before (`on_reached(waypoint)` is told of each
-    new one, for the state to keep).
+    new one, for the state to keep); `skipped`: the first stops it skipped, taken up
+    late before (`on_skipped(count)` is told when a late start skips some).
 
     A surface waypoint with a `wait` goes on beyond its end, taken from the next
     waypoint, until the float has had a GNSS fix during it (at most `wait.gnss_fix_s`
@@ -166,7 +169,6 @@ async def run_mission(
     released: set[int] = set()  # surface waypoints whose wait is over
     waited_s = 0.0
     late_checked = False
-    skipped = 0  # the stops over before a late start
     try:
         while True:
             for order in orders.drain():
@@ -200,6 +202,8 @@ async def run_mission(
                 if late:
                     _log.warning("%s", late)
                     skipped = plan.target(elapsed).waypoint
+                    if on_skipped is not None:
+                        on_skipped(skipped)
             if recalled or aborted:
                 # An operator's `surface`, or safety's abort: the rest of the mission is
                 # given up, the float surfaces through the control law.
