@@ -275,16 +275,16 @@ def test_nack_fault_reports_down_once_and_up_once(
     assert all(h.device == "pressure" for h in run.health)
     down, up = run.health[1], run.health[2]
     assert 2.0 <= down.time_s < 2.2 and "NACK" in down.reason.upper()
-    # Back once the stream has earned trust again: five agreeing readings from 3.0 s.
-    assert 3.8 <= up.time_s < 4.0
+    # Back at the first reading after the second of NACKs: it agrees with the readings
+    # before (the chain of agreeing readings survives failed reads up to 5 s apart).
+    assert 3.0 <= up.time_s < 3.1
     during = [s for s in run.samples if 1.99 < s.time_s < 3.0]
     assert len(during) == 5  # one explicit "no reading" per period
     assert all(not s.valid and math.isnan(s.pressure_pa) for s in during)
     valid_times = [s.time_s for s in run.samples if s.valid]
-    # 10 readings each side of the gap; after a gap of more than confirm_gap_s the
-    # first 4 of them only confirm each other (5 agreeing readings earn trust).
+    # 10 readings each side of the gap, all trusted after it.
     assert len([t for t in valid_times if t < 2.0]) == 5  # first temperature at sample 5
-    assert len([t for t in valid_times if t >= 3.0]) == 6
+    assert len([t for t in valid_times if t >= 3.0]) == 10
     warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
     assert len(warnings) == 1
     assert [r.getMessage() for r in caplog.records if r.levelno == logging.INFO] == [
@@ -324,15 +324,18 @@ def test_stuck_is_detected_after_stuck_samples(run_virtual: RunVirtual) -> None:
     # The fault freezes the last D1 before it (sample at 1.83), so the 10th identical D1
     # is the sample at 1.83 + 9 * 0.2.
     first_invalid = 1.83 + 9 * 0.2
+    # Once it moves again (10.03 s), 6.4 s after the last plausible reading, the stream
+    # earns trust again: five agreeing readings.
+    trusted_again = 10.03 + 4 * 0.2
     for k, s in enumerate(run.samples):
-        expected_valid = k >= 5 and not (first_invalid - 0.01 < s.time_s < 10.0)
+        expected_valid = k >= 5 and not (first_invalid - 0.01 < s.time_s < trusted_again - 0.01)
         assert s.valid == expected_valid, s
     frozen = {s.pressure_pa for s in run.samples if 1.8 < s.time_s < 10.0}
     assert len(frozen) == 1
     assert [h.healthy for h in run.health] == [True, False, True]
     assert run.health[1].time_s == pytest.approx(first_invalid)
     assert run.health[1].reason.startswith("stuck")
-    assert run.health[2].time_s == pytest.approx(10.03)
+    assert run.health[2].time_s == pytest.approx(trusted_again)
 
 
 def test_without_noise_a_constant_pressure_looks_stuck(run_virtual: RunVirtual) -> None:
