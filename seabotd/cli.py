@@ -570,7 +570,7 @@ async def _stoppable(main: Callable[[], Any], stopped: list[int]) -> Any:
         stopped.append(signum)
         now = time.monotonic()
         if first_s and now - first_s[0] < STOP_AGAIN_S:
-            return  # the clean stop is under way: a second Ctrl-C cut its piston-out short
+            return  # the clean stop is under way (cancelled again, its piston-out was cut)
         if first_s and signum == signal.SIGINT:
             raise KeyboardInterrupt
         first_s[:] = [now]

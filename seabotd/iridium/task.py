@@ -376,9 +376,9 @@ class IridiumTask:
             if isinstance(command, NewStart) and current is None:
                 self._refuse(MtRefusal.UNSUPPORTED, "a new start, but no mission to keep")
                 return
-            try:
-                from seabotd.mission.accept import accept_mission
+            from seabotd.mission.accept import accept_mission, unchecked
 
+            try:
                 if isinstance(command, NewMission):
                     mission = command.mission
                 else:
@@ -392,8 +392,11 @@ class IridiumTask:
                     accept_mission, mission, self.cfg, source, now
                 ):
                     _log.warning("%s", warning)
-            except (MissionError, ArithmeticError, RecursionError) as exc:
+            except MissionError as exc:
                 self._refuse(MtRefusal.MISSION_REFUSED, str(exc))
+                return
+            except Exception as exc:  # refused with its reason, never a dead Iridium task
+                self._refuse(MtRefusal.MISSION_REFUSED, unchecked(source, exc))
                 return
         elif isinstance(command, SleepUntil):
             problem = sleep_problem(

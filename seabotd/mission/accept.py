@@ -3,12 +3,25 @@
 
 from __future__ import annotations
 
+import logging
 from datetime import datetime
 
 from seabotd.config import Config
 from seabotd.errors import MissionError
 from seabotd.mission.model import Mission, check_limits
 from seabotd.mission.plan import MissionPlan, late_start
+
+_log = logging.getLogger("seabotd.mission")
+
+
+def unchecked(source: str, exc: Exception) -> str:
+    """Why a mission is refused whose reading or checking raised `exc`, not a
+    MissionError: one line. Extreme values the rules overflow on are expected; anything
+    else is a check that did not foresee this mission, logged with its traceback."""
+    if isinstance(exc, ArithmeticError | RecursionError):
+        return f"{source}: cannot be checked ({exc})"
+    _log.error("%s could not be checked", source, exc_info=exc)
+    return f"{source}: cannot be checked ({type(exc).__name__}: {exc})"[:300]
 
 
 def accept_mission(

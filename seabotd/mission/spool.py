@@ -106,7 +106,7 @@ class Spool:
         return target
 
     def _check(self, path: Path) -> tuple[Mission | None, dict[str, Any]]:
-        from seabotd.mission.accept import accept_mission
+        from seabotd.mission.accept import accept_mission, unchecked
 
         try:
             data = read_toml(path, MissionError, regular_only=True)  # a FIFO never blocks
@@ -114,12 +114,8 @@ class Spool:
             warnings = accept_mission(mission, self.cfg, path.name)
         except SeabotError as exc:
             return None, {"file": path.name, "accepted": False, "errors": str(exc).split("; ")}
-        except (ArithmeticError, RecursionError) as exc:
-            reason = f"{path.name}: cannot be checked ({exc})"
-            return None, {"file": path.name, "accepted": False, "errors": [reason]}
-        except Exception as exc:  # a check that did not foresee this file: refused, said
-            _log.exception("spool: %s could not be checked", path.name)
-            reason = f"{path.name}: cannot be checked ({type(exc).__name__}: {exc})"[:300]
+        except Exception as exc:  # refused, said: never a spool that stops
+            reason = unchecked(path.name, exc)
             return None, {"file": path.name, "accepted": False, "errors": [reason]}
         return mission, {
             "file": path.name,

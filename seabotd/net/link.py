@@ -637,7 +637,7 @@ class FloatLink:
     def _accept(self, cmd: Command) -> tuple[Mission, list[str]]:
         """The uploaded mission through the same gate as a file (in a thread: the
         envelope checks can take a second)."""
-        from seabotd.mission.accept import accept_mission
+        from seabotd.mission.accept import accept_mission, unchecked
 
         source = f"mission upload {cmd.counter}"
         try:
@@ -646,10 +646,6 @@ class FloatLink:
             warnings = accept_mission(mission, self.cfg, source, now)
         except MissionError as exc:
             raise CommandRefused(str(exc), cmd.counter) from None
-        except (ArithmeticError, RecursionError) as exc:
-            raise CommandRefused(f"{source}: cannot be checked ({exc})", cmd.counter) from None
-        except Exception as exc:  # unforeseen: refused with its reason, never unanswered
-            _log.exception("%s could not be checked", source)
-            reason = f"{source}: cannot be checked ({type(exc).__name__}: {exc})"[:300]
-            raise CommandRefused(reason, cmd.counter) from None
+        except Exception as exc:  # refused with its reason, never unanswered
+            raise CommandRefused(unchecked(source, exc), cmd.counter) from None
         return mission, warnings
