@@ -291,6 +291,12 @@ class ControlConfig(Section):
     surface_depth_m: float = Field(0.1, gt=0, le=2)
     surface_settle_s: float = Field(30.0, ge=0, le=3600)
     pressure_stale_s: float = Field(1.0, gt=0, le=60)
+    hold_buoyancy_m3: float = Field(7.16e-7, ge=0, le=1e-4)
+    hold_creep_m3_s: float = Field(2e-7, ge=0, le=1e-4)
+    """Blind under water (`hold`), the piston never goes in: it goes out until the float
+    is `hold_buoyancy_m3` lighter than neutral at its estimated depth, a margin that
+    grows by `hold_creep_m3_s` each second blind (the model the estimate predicts with
+    is wrong by more, the longer it predicts)."""
 
 
 class MissionLimits(Section):

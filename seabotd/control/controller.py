@@ -10,7 +10,15 @@ Modes:
   goes back to just below neutral to sink slowly to the transition depth z_f.
 * ``control``: eq. 17 below z_f, on the economical choice of section 5.1, integrated
   into a piston volume bounded by the piston's volume and rate limits.
-* ``hold``: the estimate cannot be trusted: keep the piston where it is.
+* ``hold``: the estimate cannot be trusted under water. The piston never goes in (the
+  float never gets heavier blind); it goes out, at the rate limit, until the float is
+  `hold_buoyancy_m3` lighter than neutral at the deepest depth estimated (predicted)
+  since it went blind, a margin
+  that grows by `hold_creep_m3_s` each second blind (the longer the estimate only
+  predicts, the further the model it predicts with may be off). Only
+  holding the piston would not do: a compressible float that sinks on grows heavier
+  with every metre (chi), so one that lost its readings while braking for a deep stop
+  went on accelerating past it.
 * ``wait``: a dive is asked for but the pressure stream cannot be trusted (or the
   surface pressure is unknown): piston fully out, the float stays at the surface and
   sinks once the readings are trustworthy again. Never sink blind.
@@ -63,6 +71,8 @@ class DepthController:
         self.volume_m3 = 0.0  # commanded V_m
         self.setpoint_ticks = 0
         self._above = 0
+        self._blind_s = 0.0
+        self._blind_z = 0.0
         self._integral_m = 0.0
         self._integral_target = math.nan
         # Interval of admissible limit velocities for the economical choice (5.1).
@@ -74,6 +84,25 @@ class DepthController:
         desired = -v_m / self.tick
         if abs(desired - self.setpoint_ticks) > self.cfg.deadband_ticks:
             self.setpoint_ticks = round(desired)
+
+    def _hold(self, dt: float, v_m: float, v0: float, chi: float) -> Command:
+        """Blind: no heavier than the piston is now, and lighter than neutral (V_m =
+        chi z - V0) at the deepest estimated depth since the readings went by the margin,
+        which grows with the time blind. When V0 or chi is not finite, only the first."""
+        floor = max(self.volume_m3, v_m)
+        cfg = self.cfg
+        # The deepest the float was estimated at since it went blind: a prediction that
+        # turns back up may be the model's error, and deeper is heavier.
+        lighter = (
+            chi * self._blind_z - v0 + cfg.hold_buoyancy_m3 + cfg.hold_creep_m3_s * self._blind_s
+        )
+        if not math.isfinite(lighter) or lighter <= floor:
+            if floor > self.volume_m3:
+                self._set_volume(floor)
+            return self._command(0.0)
+        rate = self.flt.piston_rate_max_m3_s
+        self._set_volume(min(lighter, floor + rate * dt))
+        return self._command(rate)
 
     def _command(self, rate: float) -> Command:
         return Command(self.mode, self.setpoint_ticks, self.volume_m3, rate)
@@ -138,8 +167,13 @@ class DepthController:
                 return self._command(0.0), None
             self.mode = "control"
         if not valid:
+            if self.mode != "hold":
+                self._blind_s, self._blind_z = 0.0, z
+            else:
+                self._blind_s += dt
+                self._blind_z = max(self._blind_z, z)
             self.mode = "hold"
-            return self._command(0.0), None
+            return self._hold(dt, v_m_measured, v0, chi), None
         self.mode = "control"
         zbar = self._integral_effect(dt, z, zbar)
         # Keep the integrated command within reach of the real piston (no wind-up).

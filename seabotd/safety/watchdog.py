@@ -184,8 +184,8 @@ class _Watch:
         self.disk_checked = -math.inf
         self.last_seen: dict[str, float] = {}
         self.submerged = False
-        self.trusted: tuple[float, float] | None = None
-        """(time, Pa) of the last valid pressure sample."""
+        self.trusted: tuple[float, float, float] | None = None
+        """(time, Pa, estimated speed) of the last valid pressure sample."""
         self.gap = False
         self.jumped = False
         self.last_trusted_pa = math.nan
@@ -236,20 +236,24 @@ class _Watch:
         if not m.valid:
             self.gap = self.trusted is not None
             return
+        # The estimated speed, valid or not (an estimate gone invalid still predicts the
+        # float sinking on), at the start of the gap or now, whichever is faster: a
+        # float that sank on at 9 cm/s through a gap in its readings, and had slowed
+        # by its end, did not jump.
+        est = self.bus.latest(DepthEstimate)
+        speed = abs(est.velocity_m_s) if est is not None else 0.0
+        if not math.isfinite(speed):
+            speed = 0.0
         if self.gap and self.trusted is not None and self.submerged:
-            t0, p0 = self.trusted
-            est = self.bus.latest(DepthEstimate)
-            speed = abs(est.velocity_m_s) if est is not None and est.valid else 0.0
-            if not math.isfinite(speed):
-                speed = 0.0
-            reach = self.context.rho_g * (speed + JUMP_SPEED_M_S) * (m.time_s - t0)
+            t0, p0, speed0 = self.trusted
+            reach = self.context.rho_g * (max(speed, speed0) + JUMP_SPEED_M_S) * (m.time_s - t0)
             bound = self.context.jump_noise_pa + min(
                 reach, self.context.max_rate_pa_s * (m.time_s - t0)
             )
             if abs(m.pressure_pa - p0) > bound:
                 self.jumped = True
         self.gap = False
-        self.trusted = (m.time_s, m.pressure_pa)
+        self.trusted = (m.time_s, m.pressure_pa, speed)
 
     def silent(self, now: float) -> tuple[list[tuple[str, float, float, str]], ...]:
         optional: list[tuple[str, float, float, str]] = []

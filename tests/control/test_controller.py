@@ -3,6 +3,7 @@ piston's limits, and an end-to-end check through the bare loop."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
@@ -281,17 +282,79 @@ def test_set_point_moves_only_beyond_the_dead_band() -> None:
     assert still > 0
 
 
-def test_invalid_estimate_holds_the_piston() -> None:
-    v_m = -1.45e-4
+HOLD_M3 = CTL.hold_buoyancy_m3
+
+
+def neutral(z: float, v0: float = V0, chi: float = CHI) -> float:
+    """V_m at which the float is neutral at depth z (eq. 7: V_m + V0 = chi z)."""
+    return chi * z - v0
+
+
+def test_blind_and_heavy_the_piston_goes_out_to_just_lighter_than_neutral() -> None:
+    """Braking for a deep stop when the readings go: the piston goes on out at the rate
+    limit until the float is `hold_buoyancy_m3` lighter than neutral where the estimate
+    says it is, then creeps on out by `hold_creep_m3_s` (the model it predicts with is
+    wrong by more, the longer it predicts); control takes over when the estimate is
+    valid again, and a new blind spell starts from the margin again."""
+    z = 42.0
+    v_m = neutral(z) - 40 * TICK  # heavy: sinking, braking not finished
+    ctl = controlling(v_m)
+    volumes = []
+    for _ in range(40):
+        cmd, dep = step(ctl, dz=0.07, z=z, zbar=45.0, v_m=v_m, valid=False)
+        assert dep is None and cmd.mode == "hold"
+        volumes.append(cmd.volume_m3)
+        v_m = cmd.volume_m3  # the piston follows
+    steps = [b - a for a, b in itertools.pairwise(volumes)]
+    assert volumes[0] == pytest.approx(neutral(z) - 40 * TICK + RATE_MAX * DT)
+    assert all(-1e-15 <= d <= RATE_MAX * DT + 1e-15 for d in steps)  # out, within the rate
+    # 50 ticks to go at 4 a step: at the margin after 13 steps, then creeping.
+    assert steps[14:] == pytest.approx([CTL.hold_creep_m3_s * DT] * len(steps[14:]))
+    assert volumes[-1] == pytest.approx(neutral(z) + HOLD_M3 + CTL.hold_creep_m3_s * 39 * DT)
+    assert ctl.setpoint_ticks == round(-volumes[-1] / TICK)
+    cmd, _ = step(ctl, dz=0.0, z=z, zbar=45.0, v_m=v_m, valid=True)
+    assert cmd.mode == "control"
+    ctl.volume_m3 = v_m = neutral(z) + HOLD_M3 - TICK
+    cmd, _ = step(ctl, z=z, zbar=45.0, v_m=v_m, valid=False)
+    assert cmd.volume_m3 == pytest.approx(neutral(z) + HOLD_M3)  # no creep yet
+
+
+def test_blind_the_margin_is_taken_at_the_deepest_estimate() -> None:
+    """A prediction that turns back up (the model wrong, the float sinking on) does not
+    lower the target: neutral is taken at the deepest depth estimated while blind."""
+    v_m = neutral(42.0) - 40 * TICK
+    ctl = controlling(v_m)
+    for k in range(40):
+        cmd, _ = step(ctl, dz=-0.02, z=42.0 - 0.05 * k, zbar=45.0, v_m=v_m, valid=False)
+        v_m = cmd.volume_m3
+    assert v_m == pytest.approx(neutral(42.0) + HOLD_M3 + CTL.hold_creep_m3_s * 39 * DT)
+
+
+def test_blind_and_light_the_piston_stays() -> None:
+    """Already lighter than neutral plus the margin (rising): nothing moves."""
+    z = 20.0
+    v_m = neutral(z) + 3 * HOLD_M3
     ctl = controlling(v_m)
     before = ctl.setpoint_ticks
     for _ in range(5):
-        cmd, dep = step(ctl, dz=0.5, z=5.0, zbar=10.0, v_m=v_m, valid=False)
+        cmd, dep = step(ctl, dz=-0.05, z=z, zbar=10.0, v_m=v_m, valid=False)
         assert dep is None
         assert cmd == Command("hold", before, v_m, 0.0)
-    cmd, _ = step(ctl, dz=0.5, z=5.0, zbar=10.0, v_m=v_m, valid=True)
-    assert cmd.mode == "control"
-    assert cmd.volume_m3 != v_m
+
+
+def test_blind_the_piston_never_goes_in() -> None:
+    """The command was heavier than the piston (it was going in): blind, it stops where
+    it is, even when the estimate's V0 would want it heavier still."""
+    z = 10.0
+    v_m = neutral(z) + 3 * HOLD_M3
+    ctl = controlling(v_m - 8 * TICK)  # on its way in
+    cmd, _ = step(ctl, dz=0.0, z=z, zbar=12.0, v_m=v_m, valid=False)
+    assert cmd.mode == "hold" and cmd.rate_m3_s == 0.0
+    assert cmd.volume_m3 == v_m
+    assert cmd.setpoint_ticks == round(-v_m / TICK)
+    for v0 in (V0 + 1e-4, math.nan, math.inf):  # an estimate that says "heavier", or none
+        cmd, _ = step(ctl, z=z, zbar=12.0, v_m=v_m, v0=v0, valid=False)
+        assert cmd.volume_m3 == v_m and cmd.rate_m3_s == 0.0
 
 
 @pytest.mark.parametrize(

@@ -467,6 +467,33 @@ def test_a_pressure_sensor_mostly_lost_surfaces_the_float(
     check_common(run, 5.0)
 
 
+DEEP_FAST = {
+    "version": 1,
+    "waypoint": [{"depth_m": 45.0, "duration_s": 1800.0, "limit_velocity_m_s": 0.09}],
+}
+
+
+@pytest.mark.parametrize("start_s", [580.0, 610.0])
+def test_a_pressure_sensor_lost_while_braking_deep_stops_short_of_the_stop(
+    simulate: Simulate, start_s: float
+) -> None:
+    """70 % of the transfers lost while braking for 45 m at 0.09 m/s (from 39 m or 42 m).
+    Blind, the piston goes out, never in: the float stops short of its stop and
+    ascends. It used to hold its piston, grow heavier with every metre it sank on
+    (chi), and went 1.3 m and 1.4 m past the stop before safety surfaced it."""
+    run = simulate(
+        faults({**fault("pressure", "intermittent", start_s), "drop_probability": 0.7}),
+        DEEP_FAST,
+    )
+    hit = first(run, "emergency")
+    assert hit is not None and hit["rule"] == "estimate_outage"
+    assert "hold" in run.modes(start_s)
+    assert run.max_true_depth_m < 45.0, run.max_true_depth_m
+    check_failed(run, "no trustworthy depth estimate")
+    assert run.truth[-1]["depth_m"] < 0.05
+    check_common(run, 45.0)
+
+
 def test_an_in_switch_closed_mid_stroke_is_an_emergency(simulate: Simulate) -> None:
     """At 700 s the piston board reports its in switch closed while the count says
     mid-stroke: the piston's position is not known, the float ascends within 3 s."""
