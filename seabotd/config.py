@@ -270,6 +270,10 @@ class EstimationConfig(Section):
     max_hold_s: float = Field(0.1, gt=0, le=60)
     max_rejects: int = Field(3, ge=1, le=100)
     chi_drift_m2_per_sqrt_m: float = Field(1e-8, ge=0, le=1e-5)
+    regain_s: float = Field(3.0, ge=0, le=600)
+    """After a spell without a valid estimate for want of readings (prediction too long
+    or too uncertain), valid again only once readings have come for this long, none
+    more than `ekf.REGAIN_GAP_S` apart: one reading fixes the depth, not the velocity."""
     """Random walk of the compressibility's slope per metre travelled, about the current
     depth (the equilibrium volume there is kept): the float is more compressible deep
     than a linear chi says (paper 5.1), so the local slope changes with depth."""

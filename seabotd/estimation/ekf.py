@@ -23,7 +23,8 @@ discretised by Euler (the paper's scheme). Beyond the paper:
   compressibility mismatch, a stale piston reading), so that the stated sigma covers
   what pure prediction can drift;
 * `valid` is False before the first reading, while only predicting for longer than
-  `max_prediction_s` or with a depth sigma above `max_prediction_sigma_m`, after
+  `max_prediction_s` or with a depth sigma above `max_prediction_sigma_m` (and after
+  that until readings have come for `regain_s`, none `REGAIN_GAP_S` apart), after
   `max_rejects` readings in a row disagreed with the state (it is not confident), at
   the surface more than `max_hold_s` after the last reading, and after a reset.
 
@@ -41,6 +42,9 @@ from seabotd.config import EstimationConfig
 from seabotd.immutable import immutable
 
 Matrix = list[list[float]]
+
+REGAIN_GAP_S = 1.0
+"""Readings no further apart than this make one run (`regain_s`)."""
 
 
 def transition(x: Sequence[float], v_m: float, dt: float, a: float, b: float) -> list[float]:
@@ -94,6 +98,9 @@ class DepthEkf:
         self.last_innovation = 0.0
         self._since_update_s = math.inf
         self._held = False  # (z, dz) pinned at the surface, not predicted
+        self._lost = False  # invalid for want of readings: valid after `regain_s` of them
+        self._run_s = 0.0  # how long readings have come, none REGAIN_GAP_S apart
+        self._run_t = -math.inf  # time of the last reading of the run
         self._max_var = cfg.max_prediction_sigma_m**2
         self._q_unobserved = cfg.prediction_noise_m_s2**2
         self._q_chi_per_m = cfg.chi_drift_m2_per_sqrt_m**2
@@ -124,7 +131,10 @@ class DepthEkf:
             return False
         if self._held:
             return self._since_update_s <= c.max_hold_s
-        return self._since_update_s <= c.max_prediction_s and self.p[1][1] <= self._max_var
+        return not self._lost and not self._predicted_too_long()
+
+    def _predicted_too_long(self) -> bool:
+        return self._since_update_s > self.cfg.max_prediction_s or self.p[1][1] > self._max_var
 
     def _pin(self, dz: float, z: float, var_dz: float) -> None:
         """Set (dz, z) with fresh variances, uncorrelated with (V0, chi)."""
@@ -139,6 +149,7 @@ class DepthEkf:
         p[1][1] = self._r
         self._since_update_s = 0.0
         self._held = False
+        self._lost = False
         self._last_z = z
         self._candidates.clear()
         self.consecutive_rejects = 0
@@ -266,6 +277,12 @@ class DepthEkf:
             return False
         self._candidates.clear()
         self.consecutive_rejects = 0
+        if not self._held and self._predicted_too_long():
+            # Invalid for want of readings: this one fixes the depth, but the velocity
+            # predicted meanwhile (with a model off by tens of ticks at depth) can stay
+            # off by centimetres per second; valid again after `regain_s` of readings.
+            self._lost = True
+            self._run_s, self._run_t = 0.0, time_s
         resets = self.resets
         self._fuse(1, innovation, self._r)
         if self.resets != resets:
@@ -273,6 +290,11 @@ class DepthEkf:
         self.accepted += 1
         self._since_update_s = 0.0
         self._last_z = self.x[1]
+        if self._lost:
+            gap = time_s - self._run_t
+            self._run_s = self._run_s + gap if gap <= REGAIN_GAP_S else 0.0
+            self._run_t = time_s
+            self._lost = self._run_s < self.cfg.regain_s - 1e-9  # 15 x 0.2 s is 3 s
         return True
 
     def _fuse(self, i: int, innovation: float, r: float) -> None:

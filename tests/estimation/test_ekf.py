@@ -285,8 +285,8 @@ def test_predicting_with_a_huge_dt_leaves_a_finite_state(holding: Holding, dt: f
     assert not ekf.valid
     if not all(abs(v) < 1e300 for v in ekf.x):
         assert ekf.resets > before
-    # and the filter works again afterwards
-    for _ in range(2 * CFG.reacquire_samples):
+    # and the filter works again afterwards, once readings have come for `regain_s`
+    for _ in range(2 * CFG.reacquire_samples + round(CFG.regain_s / DT)):
         holding.feed(holding.reading())
     assert finite(ekf)
     assert ekf.valid
@@ -321,6 +321,8 @@ def test_valid_only_while_readings_are_recent() -> None:
     ekf.predict(-CFG.v0_prior_m3, DT)
     assert not ekf.valid
     assert ekf.update(DT, 0.001)
+    assert not ekf.valid  # one reading, the velocity still the prior's: `regain_s` first
+    t = regained(ekf, DT, 0.001)
     assert ekf.valid
     steps = round(CFG.max_prediction_s / DT)
     for _ in range(steps - 1):
@@ -329,14 +331,26 @@ def test_valid_only_while_readings_are_recent() -> None:
     ekf.predict(-CFG.v0_prior_m3, DT)
     ekf.predict(-CFG.v0_prior_m3, DT)
     assert not ekf.valid  # 20.2 s
-    assert ekf.update((steps + 2) * DT, 0.001)
+    assert ekf.update(t + (steps + 1) * DT, 0.001)
+    assert not ekf.valid
+    regained(ekf, t + (steps + 1) * DT, 0.001)
     assert ekf.valid
+
+
+def regained(ekf: DepthEkf, t: float, z: float) -> float:
+    """Readings of `z` every DT from `t` on, for `regain_s`; returns the last time."""
+    for _ in range(round(CFG.regain_s / DT)):
+        t += DT
+        ekf.predict(-CFG.v0_prior_m3, DT)
+        assert ekf.update(t, z)
+    return t
 
 
 def test_an_unconfirmed_prediction_widens_until_it_is_not_valid() -> None:
     """At a stop with V0 and chi known, prediction alone drifts by the model mismatch: the
     stated sigma grows with the unmodelled acceleration and ends validity near 11 s."""
     ekf = make_ekf()
+    ekf.start_at(5.0)  # known there (a restart under water): valid on the next reading
     ekf.x = [0.0, 5.0, 1e-5, 2e-6]
     ekf.p = [[1e-6 if i == j else 0.0 for j in range(4)] for i in range(4)]
     ekf.p[2][2], ekf.p[3][3] = 1e-16, 1e-18
@@ -359,6 +373,7 @@ def test_an_unconfirmed_prediction_widens_until_it_is_not_valid() -> None:
 
 def test_readings_rejected_in_a_row_make_the_estimate_not_confident() -> None:
     ekf = make_ekf()
+    ekf.start_at(5.0)  # known there (a restart under water): valid on the next reading
     ekf.x = [0.0, 5.0, 1e-5, 2e-6]
     assert ekf.update(0.0, 5.0)
     assert ekf.valid
@@ -467,3 +482,40 @@ def test_an_estimate_left_without_readings_when_told_to_surface_is_invalid_at_on
     ekf.coast(0.2)
     assert CFG.max_hold_s < 0.2
     assert not ekf.valid
+
+
+def test_after_predicting_too_long_it_is_valid_again_only_after_regain_s_of_readings(
+    holding: Holding,
+) -> None:
+    """One reading after a long blind spell fixes the depth, not the velocity: the
+    estimate stays invalid until readings have come for `regain_s` (3 s), none more than
+    1 s apart; a gap longer than that starts the count again. A short gap (under
+    `max_prediction_s` and the sigma bound) never made it invalid, and costs nothing."""
+    ekf = holding.ekf
+
+    def blind(seconds: float) -> None:
+        for _ in range(round(seconds / DT)):
+            holding.t += DT
+            ekf.predict(holding.v_m, DT)
+            ekf.unobserved(DT)
+
+    def readings_until_valid() -> int:
+        for n in range(1, 1000):
+            assert holding.feed(holding.reading())
+            if ekf.valid:
+                return n
+        raise AssertionError("never valid")
+
+    blind(1.0)
+    assert ekf.valid
+    assert readings_until_valid() == 1
+    blind(25.0)
+    assert not ekf.valid
+    regain = round(CFG.regain_s / DT)
+    assert readings_until_valid() == regain + 1  # the run starts at the first reading
+    blind(25.0)
+    for _ in range(8):
+        assert holding.feed(holding.reading())
+    blind(1.4)  # the run broken: it starts again
+    assert not ekf.valid
+    assert readings_until_valid() == regain + 1

@@ -473,14 +473,17 @@ DEEP_FAST = {
 }
 
 
-@pytest.mark.parametrize("start_s", [580.0, 610.0])
+@pytest.mark.parametrize("start_s", [450.0, 580.0, 610.0])
 def test_a_pressure_sensor_lost_while_braking_deep_stops_short_of_the_stop(
     simulate: Simulate, start_s: float
 ) -> None:
-    """70 % of the transfers lost while braking for 45 m at 0.09 m/s (from 39 m or 42 m).
-    Blind, the piston goes out, never in: the float stops short of its stop and
+    """70 % of the transfers lost on the way to 45 m at 0.09 m/s (from 32 m, or while
+    braking from 39 m or 42 m). Blind, the piston goes out, never in, and an estimate
+    is valid again only after 3 s of readings: the float stops short of its stop and
     ascends. It used to hold its piston, grow heavier with every metre it sank on
-    (chi), and went 1.3 m and 1.4 m past the stop before safety surfaced it."""
+    (chi), and went 1.1, 1.3 and 1.4 m past the stop before safety surfaced it; with
+    the new hold alone, an estimate valid again on one reading, its velocity 2.6 cm/s
+    off, still took it 1.9 m past from 32 m."""
     run = simulate(
         faults({**fault("pressure", "intermittent", start_s), "drop_probability": 0.7}),
         DEEP_FAST,
