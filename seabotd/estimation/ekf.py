@@ -44,7 +44,8 @@ from seabotd.immutable import immutable
 Matrix = list[list[float]]
 
 REGAIN_GAP_S = 1.0
-"""Readings no further apart than this make one run (`regain_s`)."""
+"""Readings no further apart than this (or than 2.5 prediction steps, for a sensor
+sampled slower than every 0.4 s) make one run (`regain_s`)."""
 
 
 def transition(x: Sequence[float], v_m: float, dt: float, a: float, b: float) -> list[float]:
@@ -292,7 +293,8 @@ class DepthEkf:
         self._last_z = self.x[1]
         if self._lost:
             gap = time_s - self._run_t
-            self._run_s = self._run_s + gap if gap <= REGAIN_GAP_S else 0.0
+            joined = gap <= max(REGAIN_GAP_S, 2.5 * self._q_dt)  # (max keeps 1 s over a NaN)
+            self._run_s = self._run_s + gap if joined else 0.0
             self._run_t = time_s
             self._lost = self._run_s < self.cfg.regain_s - 1e-9  # 15 x 0.2 s is 3 s
         return True

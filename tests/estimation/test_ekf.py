@@ -519,3 +519,27 @@ def test_after_predicting_too_long_it_is_valid_again_only_after_regain_s_of_read
     blind(1.4)  # the run broken: it starts again
     assert not ekf.valid
     assert readings_until_valid() == regain + 1
+
+
+def test_a_sensor_sampled_every_2_s_regains_validity() -> None:
+    """Readings 2 s apart (`[pressure_sensor] period_s = 2`) are one run: a 1 s gap
+    rule alone would never let the estimate be valid again after a blind spell."""
+    ekf = make_ekf()
+    ekf.start_at(5.0)
+    ekf.x = [0.0, 5.0, 1e-5, 2e-6]
+    v_m = ekf.equilibrium_volume(5.0)
+    t = 0.0
+    for _ in range(15):  # 30 s blind
+        t += 2.0
+        ekf.predict(v_m, 2.0)
+        ekf.unobserved(2.0)
+    assert not ekf.valid
+    valid_after = None
+    for n in range(1, 10):
+        t += 2.0
+        ekf.predict(v_m, 2.0)
+        assert ekf.update(t, 5.0)
+        if ekf.valid:
+            valid_after = n
+            break
+    assert valid_after == 3  # the first reading starts the run; 4 s of them > 3 s
