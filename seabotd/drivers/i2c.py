@@ -175,20 +175,30 @@ async def init_until_ready(
         await asyncio.sleep(retry_s)
 
 
+FLAP_WINDOW_S = 60.0
+"""A device that goes down again within this long of its last logged outage is not logged
+again until the window has passed; that line then counts the outages in between."""
+
+
 class HealthReporter:
     """Availability of one device (Home Assistant style): published and logged on change only.
 
     The state starts unknown, so the first outcome is published too: `healthy=True` when
-    the device first answers, `healthy=False` if it never did.
+    the device first answers, `healthy=False` if it never did. Every change is published
+    (`DeviceHealth`); a device that flaps (a loose connector: down, up, down...) logs its
+    outages at most once per `FLAP_WINDOW_S`, the count of those in between in the next
+    line (it logged a warning per failed read: 1236 lines in 15 minutes).
     """
 
-    __slots__ = ("_bus", "_device", "_healthy", "_log")
+    __slots__ = ("_bus", "_device", "_healthy", "_log", "_logged_s", "_unlogged")
 
     def __init__(self, bus: Bus, device: str, log: logging.Logger) -> None:
         self._bus = bus
         self._device = device
         self._log = log
         self._healthy: bool | None = None
+        self._logged_s = -math.inf  # when the last outage was logged
+        self._unlogged = 0  # outages since, not logged
 
     @property
     def healthy(self) -> bool | None:
@@ -201,14 +211,49 @@ class HealthReporter:
         came_back = self._healthy is False
         self._healthy = True
         self._bus.publish(DeviceHealth(time_s, self._device, True, "ok"))
-        self._log.info("%s %s", self._device, "back" if came_back else "available")
+        if not came_back:
+            self._log.info("%s available", self._device)
+        elif self._unlogged and time_s - self._logged_s >= FLAP_WINDOW_S:
+            self._log.warning(
+                "%s back; it went down %d more times in %.0f s",
+                self._device,
+                self._unlogged,
+                time_s - self._logged_s,
+            )
+            self._logged_s, self._unlogged = time_s, 0
+        else:
+            self._log.info("%s back", self._device)
 
     def down(self, time_s: float, reason: str) -> None:
         if self._healthy is False:
+            if self._unlogged and time_s - self._logged_s >= FLAP_WINDOW_S:
+                # Down for good after flapping: said once the window has passed.
+                self._log.warning(
+                    "%s still unavailable: %s (down %d more times in the last %.0f s)",
+                    self._device,
+                    reason,
+                    self._unlogged,
+                    time_s - self._logged_s,
+                )
+                self._logged_s, self._unlogged = time_s, 0
             return
         self._healthy = False
         self._bus.publish(DeviceHealth(time_s, self._device, False, reason))
-        self._log.warning("%s unavailable: %s", self._device, reason)
+        since = time_s - self._logged_s
+        if since < FLAP_WINDOW_S:
+            self._unlogged += 1
+            return
+        if self._unlogged:
+            self._log.warning(
+                "%s unavailable: %s (down %d more times in the last %.0f s)",
+                self._device,
+                reason,
+                self._unlogged,
+                since,
+            )
+        else:
+            self._log.warning("%s unavailable: %s", self._device, reason)
+        self._logged_s, self._unlogged = time_s, 0
 
 
 class Ticker:

@@ -41,6 +41,58 @@ def test_health_is_published_and_logged_on_change_only(caplog: pytest.LogCapture
     ]
 
 
+def test_a_flapping_device_logs_its_outages_once_a_minute_and_publishes_all(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """Down and up every second for 150 s (a loose connector), then down for good: every
+    change is published, but the log says the first outage, then one line a minute with
+    the count of those in between, and the outage for good within a minute of it."""
+    bus = Bus()
+    sub = bus.subscribe(DeviceHealth, maxsize=10_000)
+    health = HealthReporter(bus, "pressure", logging.getLogger("seabotd.test"))
+    with caplog.at_level(logging.WARNING, logger="seabotd.test"):
+        health.up(0.0)
+        for k in range(150):
+            health.down(k + 1.0, "NACK")
+            health.up(k + 1.5)
+        for k in range(151, 240):
+            health.down(float(k), "NACK")  # the frontend says so each failed period
+    published = sub.drain()
+    assert sum(not m.healthy for m in published) == 151
+    lines = [r.getMessage() for r in caplog.records]
+    assert lines == [
+        "pressure unavailable: NACK",
+        "pressure unavailable: NACK (down 59 more times in the last 60 s)",
+        "pressure unavailable: NACK (down 59 more times in the last 60 s)",
+        "pressure still unavailable: NACK (down 30 more times in the last 60 s)",
+    ]
+
+
+def test_a_flapping_device_that_comes_back_for_good_says_how_often_it_went_down(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    bus = Bus()
+    health = HealthReporter(bus, "imu", logging.getLogger("seabotd.test"))
+    with caplog.at_level(logging.WARNING, logger="seabotd.test"):
+        health.up(0.0)
+        for t in (1.0, 10.0, 20.0):
+            health.down(t, "timeout")
+            health.up(t + 1.0)
+        health.down(62.0, "timeout")
+        health.up(70.0)  # and it stays up
+    assert [r.getMessage() for r in caplog.records] == [
+        "imu unavailable: timeout",
+        "imu unavailable: timeout (down 2 more times in the last 61 s)",
+    ]
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="seabotd.test"):
+        health.down(80.0, "timeout")
+        health.up(130.0)
+    assert [r.getMessage() for r in caplog.records] == [
+        "imu back; it went down 1 more times in 68 s",
+    ]
+
+
 def test_first_outcome_down_is_published() -> None:
     bus = Bus()
     health = HealthReporter(bus, "piston", logging.getLogger("seabotd.test"))
