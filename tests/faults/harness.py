@@ -23,7 +23,7 @@ from mcap.reader import make_reader
 from seabotd.cli import main
 from seabotd.recorder import read_messages
 
-TWO_STOPS: dict[str, Any] = {  # the bundled demo mission: 2 m then 5 m, 10 min each
+TWO_STOPS: dict[str, Any] = {  # 2 m then 5 m at 0.04 m/s, 10 min each (the demo's stops)
     "version": 1,
     "start": "now",
     "waypoint": [
