@@ -22,6 +22,7 @@ from seabotd.bus import Bus
 from seabotd.clock import GnssUtcClock, parse_utc
 from seabotd.config import Config
 from seabotd.control.task import run_depth_control
+from seabotd.design.arrival import Predictor
 from seabotd.design.rules import ascent_time_s, energy_needed_wh
 from seabotd.devices import DEVICES
 from seabotd.drivers.bme280 import run_internal_sensor
@@ -591,6 +592,7 @@ async def run_daemon(
                 on_reached=keeper.reached_stop if keeper is not None else None,
                 skipped=skipped_before,
                 on_skipped=keeper.skipped_stops if keeper is not None else None,
+                reach_s=Predictor(cfg).from_surface_s,
             )
         )
         if iridium is not None and not idle and outcome[0] != REPLACED and iridium.at_surface():

@@ -340,6 +340,25 @@ def test_a_mission_joined_late_is_judged_on_the_stops_it_could_run(
     assert "(skipped: over when the float joined)" in format_summary(result.summary)
 
 
+def test_a_stop_joined_late_with_too_little_time_left_is_warned_of_at_the_join(
+    run_virtual: RunVirtual, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Joined 3500 s late, the 8 m stop has 100 s left; from the surface the float needs
+    about 460 s: said at the join, not only when the run ends with the stop never
+    reached."""
+    cfg = Config.model_validate({"sim": {"start_utc": "2026-12-17T10:58:20Z"}})
+    with caplog.at_level(logging.WARNING, logger="seabotd.mission"):
+        result = run_virtual(run_daemon(cfg, SCHEDULED))
+    said = [r.getMessage() for r in caplog.records if r.name == "seabotd.mission"]
+    assert said[:2] == [
+        "the mission starting 2026-12-17T10:00:00Z is taken up 3500 s late: the float "
+        "joins it at waypoint 1 (8 m), the stops before it are missed",
+        "waypoint 1 (8 m) has 100 s left: the float needs about 464 s to get there from "
+        "the surface, and will miss it",
+    ]
+    assert result.failure == "stops never reached: 1 (8 m)"
+
+
 def test_a_late_start_still_goes_through_the_pre_dive_checks(run_virtual: RunVirtual) -> None:
     """Joined late, the mission is still checked before its first dive: a battery too
     small for it refuses it, and no dive set point ever goes out (the late-start check

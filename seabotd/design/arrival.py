@@ -554,6 +554,11 @@ class Predictor:
             previous = depth if leaves is None else leaves.get(i, depth)
         return tuple(out)
 
+    def from_surface_s(self, depth_m: float, v_m_s: float, approach_m_s: float | None) -> float:
+        """Seconds a float at rest at the surface needs to arrive at `depth_m` (a late
+        start joining a stop: `seabotd.mission.plan.late_reach`)."""
+        return self.leg(0.0, depth_m, first=True).times_s(v_m_s, approach_m_s)[0]
+
     def velocity_for(self, arrival: WaypointArrival, v_max_m_s: float) -> float | None:
         """The smallest limit velocity up to `v_max_m_s` at which `arrival`'s float
         settles before its stop ends (see `velocity_for`)."""

@@ -9,7 +9,7 @@ from datetime import datetime
 from seabotd.config import Config
 from seabotd.errors import MissionError
 from seabotd.mission.model import Mission, check_limits
-from seabotd.mission.plan import MissionPlan, late_start
+from seabotd.mission.plan import MissionPlan, late_reach, late_start
 
 _log = logging.getLogger("seabotd.mission")
 
@@ -44,6 +44,11 @@ def accept_mission(
         late = late_start(plan, elapsed)
         if late and elapsed >= plan.duration_s:
             raise MissionError(f"{source}: {late}")
+        if late:
+            from seabotd.design.arrival import Predictor
+
+            short = late_reach(plan, elapsed, Predictor(cfg).from_surface_s)
+            late += f"; {short}" if short else ""
     result = check_mission(mission, cfg)
     if not result.ok:
         raise MissionError(f"{source}: " + "; ".join(result.violations))

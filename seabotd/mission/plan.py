@@ -7,6 +7,7 @@ is a surface stop (piston out): the float cannot hold a depth above z_f.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 from datetime import datetime
 from itertools import accumulate
@@ -111,4 +112,27 @@ def late_start(plan: MissionPlan, elapsed_s: float) -> str:
         f"the mission starting {when} is taken up {elapsed_s:.0f} s late: the float joins "
         f"it at waypoint {target.waypoint} ({target.depth_m:g} m), the stops before it "
         "are missed"
+    )
+
+
+def late_reach(
+    plan: MissionPlan, elapsed_s: float, reach_s: Callable[[float, float, float | None], float]
+) -> str:
+    """What to say when the stop a late float joins (from the surface, `elapsed_s` after
+    the start) is left too little time to reach ("" when it has enough, or is no depth
+    stop). `reach_s(depth_m, limit velocity, approach velocity)` is how long the float
+    needs to arrive there from the surface (`seabotd.design.arrival`)."""
+    target = plan.target(elapsed_s)
+    if target.phase != "dive":
+        return ""
+    wp = plan.mission.waypoint[target.waypoint]
+    if wp.isotherm is not None or wp.yoyo is not None:
+        return ""  # its depth moves with the water: no one time to get there
+    left = plan.waypoint_start_s(target.waypoint) + wp.duration_s - elapsed_s
+    need = reach_s(target.depth_m, target.limit_velocity_m_s, wp.approach_velocity_m_s)
+    if not need > left:
+        return ""
+    return (
+        f"waypoint {target.waypoint} ({target.depth_m:g} m) has {left:.0f} s left: the float "
+        f"needs about {need:.0f} s to get there from the surface, and will miss it"
     )

@@ -17,7 +17,7 @@ from seabotd.messages import (
     SafetyStatus,
 )
 from seabotd.mission.life import PreDive
-from seabotd.mission.plan import MissionPlan, Target, approach, late_start
+from seabotd.mission.plan import MissionPlan, Target, approach, late_reach, late_start
 from seabotd.mission.temperature_feed import DEFAULT_ALPHA_M, TemperatureModes
 
 PERIOD_S = 1.0
@@ -122,6 +122,7 @@ async def run_mission(
     on_reached: Callable[[int], None] | None = None,
     skipped: int = 0,
     on_skipped: Callable[[int], None] | None = None,
+    reach_s: Callable[[float, float, float | None], float] | None = None,
 ) -> str | None:
     """Publish the active target until the run is over; return None when the mission ran
     as planned, else why it ended (an emergency).
@@ -146,7 +147,9 @@ async def run_mission(
     taken up after a restart (a temperature mode goes on from where the float is);
     `reached`: the stops it had reached before (`on_reached(waypoint)` is told of each
     new one, for the state to keep); `skipped`: the first stops it skipped, taken up
-    late before (`on_skipped(count)` is told when a late start skips some).
+    late before (`on_skipped(count)` is told when a late start skips some); `reach_s`,
+    when given, tells how long the float needs to reach a depth from the surface, so
+    that a late start warns when the stop it joins is left too little time.
 
     A surface waypoint with a `wait` goes on beyond its end, taken from the next
     waypoint, until the float has had a GNSS fix during it (at most `wait.gnss_fix_s`
@@ -201,6 +204,9 @@ async def run_mission(
                     return f"{REFUSED}: {late}"
                 if late:
                     _log.warning("%s", late)
+                    short = "" if reach_s is None else late_reach(plan, elapsed, reach_s)
+                    if short:
+                        _log.warning("%s", short)
                     skipped = plan.target(elapsed).waypoint
                     if on_skipped is not None:
                         on_skipped(skipped)

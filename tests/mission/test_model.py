@@ -601,5 +601,14 @@ def test_an_upload_whose_fixed_start_is_over_is_refused() -> None:
         "MT 7: the mission starting 2026-12-17T10:00:00Z is taken up 2700 s late: the float "
         "joins it at waypoint 1 (8 m), the stops before it are missed"
     ]
+    warnings = accept_mission(
+        scheduled, cfg, "MT 7", datetime(2026, 12, 17, 10, 58, 20, tzinfo=UTC)
+    )
+    assert warnings == [
+        "MT 7: the mission starting 2026-12-17T10:00:00Z is taken up 3500 s late: the float "
+        "joins it at waypoint 1 (8 m), the stops before it are missed; waypoint 1 (8 m) has "
+        "100 s left: the float needs about 464 s to get there from the surface, and will "
+        "miss it"
+    ]
     assert accept_mission(scheduled, cfg, "MT 7") == []
     assert accept_mission(scheduled, cfg, "MT 7", datetime(2026, 12, 17, 9, 0, tzinfo=UTC)) == []

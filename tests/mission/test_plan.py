@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
 from seabotd.mission.model import Mission, load_mission, parse_mission
-from seabotd.mission.plan import MissionPlan, Target, approach, late_start
+from seabotd.mission.plan import MissionPlan, Target, approach, late_reach, late_start
 from tests.conftest import RunVirtual
 
 REPO = Path(__file__).resolve().parents[2]
@@ -229,3 +230,43 @@ def test_a_fixed_start_taken_up_late_is_described() -> None:
         "the mission starting 2026-12-17T10:00:00Z ended 100 s ago (it lasts 1200 s): "
         "nothing of it is left to run"
     )
+
+
+def test_a_late_start_says_when_the_stop_it_joins_is_left_too_little_time() -> None:
+    """Joined 700 s late, waypoint 1 (8 m) has 500 s left: enough for a float that
+    needs 400 s from the surface, not for one that needs 600 s. A surface stop, and a
+    stop whose depth follows the water (isotherm), have nothing to say."""
+    from seabotd.config import Config
+    from seabotd.design.arrival import Predictor
+
+    scheduled = parse_mission(
+        {
+            "version": 1,
+            "start": "2026-12-17T10:00:00Z",
+            "waypoint": [
+                {"depth_m": 5.0, "duration_s": 600},
+                {"depth_m": 8.0, "duration_s": 600, "limit_velocity_m_s": 0.05},
+                {"depth_m": 0.0, "duration_s": 300},
+            ],
+        }
+    )
+    plan = MissionPlan(scheduled, DEFAULT_V, Z_F)
+    asked = []
+
+    def needs(seconds: float) -> Callable[[float, float, float | None], float]:
+        def reach_s(depth_m: float, v: float, approach_m_s: float | None) -> float:
+            asked.append((depth_m, v, approach_m_s))
+            return seconds
+
+        return reach_s
+
+    assert late_reach(plan, 700.0, needs(400.0)) == ""
+    assert asked == [(8.0, 0.05, None)]
+    assert late_reach(plan, 700.0, needs(600.0)) == (
+        "waypoint 1 (8 m) has 500 s left: the float needs about 600 s to get there from "
+        "the surface, and will miss it"
+    )
+    assert late_reach(plan, 1250.0, needs(1e9)) == ""  # the surface stop
+    real = Predictor(Config()).from_surface_s
+    assert 150.0 < real(8.0, 0.05, None) < 500.0  # sinking, then the field at 5 cm/s
+    assert late_reach(plan, 1100.0, real).startswith("waypoint 1 (8 m) has 100 s left")
