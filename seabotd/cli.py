@@ -22,6 +22,14 @@ is clean: piston sent out, MCAP file closed.
 
 from __future__ import annotations
 
+if __name__ == "__main__":
+    # `python -m seabotd.cli`: through the light entry point, as `seabotd` is, so that a
+    # stop signal or Ctrl-C while the modules below are imported is one line, not a
+    # traceback (entry imports this module again, as `seabotd.cli`, under its handlers).
+    from seabotd.entry import main as _entry_main
+
+    raise SystemExit(_entry_main())
+
 import argparse
 import asyncio
 import logging
@@ -840,7 +848,3 @@ def quiet_foxglove(record: logging.LogRecord) -> bool:
     """Leave out foxglove-sdk's warnings: a failed write (a full disk) is one that quotes
     a Python traceback, and the recorder reports that failure itself, in one line."""
     return not record.name.startswith("foxglove") or record.levelno >= logging.ERROR
-
-
-if __name__ == "__main__":
-    sys.exit(main())

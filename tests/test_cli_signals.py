@@ -212,6 +212,33 @@ def test_the_entry_point_imports_the_command_line_under_its_own_handlers() -> No
         assert out.stderr.strip() == f"seabotd: {word}", out.stderr
 
 
+def test_python_m_seabotd_cli_imports_under_the_entry_points_handlers() -> None:
+    """`python -m seabotd.cli` too: a stop signal while it imports the daemon's modules is
+    one line and the signal's status (it was a traceback: KeyboardInterrupt, or a
+    SIGTERM's death with no word)."""
+    code = (
+        "import os, runpy, signal, sys\n"
+        "real = __import__\n"
+        "def slow(name, *a, **k):\n"
+        "    if name == 'seabotd.mission.accept':\n"
+        "        os.kill(os.getpid(), signal.SIG)\n"
+        "    return real(name, *a, **k)\n"
+        "import builtins; builtins.__import__ = slow\n"
+        "sys.argv = ['seabotd.cli', '--help']\n"
+        "runpy.run_module('seabotd.cli', run_name='__main__', alter_sys=True)\n"
+    )
+    for name, status, word in (("SIGTERM", 143, "terminated"), ("SIGINT", 130, "interrupted")):
+        out = subprocess.run(
+            [sys.executable, "-c", code.replace("signal.SIG)", f"signal.{name})")],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            preexec_fn=_default_sigint,
+        )
+        assert out.returncode == status, out.stderr
+        assert out.stderr.strip() == f"seabotd: {word}", out.stderr
+
+
 def test_a_stop_signal_while_the_modules_load_is_held_then_raised() -> None:
     """Raised inside an import, a signal could be swallowed or rewrapped (a traceback
     once: RuntimeError: Error calling __set_name__); held, it is raised after it."""
