@@ -187,18 +187,18 @@ def test_signals_after_the_first_never_change_the_status_it_gave(tmp_path: Path)
     assert "seabotd: terminated; piston sent out, log closed" in err
 
 
-def test_the_entry_point_imports_the_command_line_under_its_own_handlers() -> None:
-    """Ctrl-C or SIGTERM while `seabotd` still imports its modules: one line, no traceback."""
+def _stopped_while_importing(module: str, run: str) -> None:
+    """Run `run` (Python) with SIGTERM, then SIGINT, sent while `module` is imported: one
+    line and the signal's status each time, no traceback."""
     code = (
-        "import os, signal, sys\n"
-        "import seabotd.entry as e\n"
+        "import os, runpy, signal, sys\n"
         "real = __import__\n"
         "def slow(name, *a, **k):\n"
-        "    if name == 'seabotd.cli':\n"
+        f"    if name == {module!r}:\n"
         "        os.kill(os.getpid(), signal.SIG)\n"
         "    return real(name, *a, **k)\n"
         "import builtins; builtins.__import__ = slow\n"
-        "sys.exit(e.main())\n"
+        f"{run}\n"
     )
     for name, status, word in (("SIGTERM", 143, "terminated"), ("SIGINT", 130, "interrupted")):
         out = subprocess.run(
@@ -210,33 +210,22 @@ def test_the_entry_point_imports_the_command_line_under_its_own_handlers() -> No
         )
         assert out.returncode == status, out.stderr
         assert out.stderr.strip() == f"seabotd: {word}", out.stderr
+
+
+def test_the_entry_point_imports_the_command_line_under_its_own_handlers() -> None:
+    """Ctrl-C or SIGTERM while `seabotd` still imports its modules: one line, no traceback."""
+    _stopped_while_importing("seabotd.cli", "import seabotd.entry as e; sys.exit(e.main())")
 
 
 def test_python_m_seabotd_cli_imports_under_the_entry_points_handlers() -> None:
     """`python -m seabotd.cli` too: a stop signal while it imports the daemon's modules is
     one line and the signal's status (it was a traceback: KeyboardInterrupt, or a
     SIGTERM's death with no word)."""
-    code = (
-        "import os, runpy, signal, sys\n"
-        "real = __import__\n"
-        "def slow(name, *a, **k):\n"
-        "    if name == 'seabotd.mission.accept':\n"
-        "        os.kill(os.getpid(), signal.SIG)\n"
-        "    return real(name, *a, **k)\n"
-        "import builtins; builtins.__import__ = slow\n"
-        "sys.argv = ['seabotd.cli', '--help']\n"
-        "runpy.run_module('seabotd.cli', run_name='__main__', alter_sys=True)\n"
+    _stopped_while_importing(
+        "seabotd.mission.accept",
+        "sys.argv = ['seabotd.cli', '--help']; "
+        "runpy.run_module('seabotd.cli', run_name='__main__', alter_sys=True)",
     )
-    for name, status, word in (("SIGTERM", 143, "terminated"), ("SIGINT", 130, "interrupted")):
-        out = subprocess.run(
-            [sys.executable, "-c", code.replace("signal.SIG)", f"signal.{name})")],
-            capture_output=True,
-            text=True,
-            timeout=60,
-            preexec_fn=_default_sigint,
-        )
-        assert out.returncode == status, out.stderr
-        assert out.stderr.strip() == f"seabotd: {word}", out.stderr
 
 
 def test_a_stop_signal_while_the_modules_load_is_held_then_raised() -> None:
