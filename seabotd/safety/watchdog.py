@@ -110,8 +110,8 @@ NEAR_FULL_SCALE_M = 3.0
 """A trusted reading this close to the sensor's full scale, then readings over range:
 the float sank past the full scale (it sinks at most about 1 m/s)."""
 JUMP_SPEED_M_S = 0.05
-"""How much faster than estimated the float may have moved while its readings were
-invalid (a jump is judged against that)."""
+"""How far, per second of a gap in the valid readings, the float may be from where the
+estimate predicted it (a jump is judged against that)."""
 
 
 @immutable
@@ -185,7 +185,7 @@ class _Watch:
         self.last_seen: dict[str, float] = {}
         self.submerged = False
         self.trusted: tuple[float, float, float] | None = None
-        """(time, Pa, estimated speed) of the last valid pressure sample."""
+        """(time, Pa, estimated depth) of the last valid pressure sample."""
         self.gap = False
         self.jumped = False
         self.last_trusted_pa = math.nan
@@ -228,32 +228,34 @@ class _Watch:
                 self.recorder_fault = "" if m.healthy else (m.reason or "unhealthy")
 
     def _pressure(self, m: PressureSample) -> None:
-        """A valid reading after invalid ones must be one the float could have reached
-        meanwhile, at its estimated speed plus `JUMP_SPEED_M_S`: else the readings
-        jumped, and were trusted again at a new level (the plausibility check bounds a
-        jump by any speed a float may have, 0.5 m/s, and lets an offset of a few kPa
-        through after one rejected reading)."""
+        """A valid reading after invalid ones must be where the estimate, which predicts
+        through the gap (valid or not), says the float went meanwhile, within
+        `JUMP_SPEED_M_S` per second of the gap: else the readings jumped, and were
+        trusted again at a new level (the plausibility check bounds a jump by any speed
+        a float may have, 0.5 m/s, and lets an offset of a few kPa through after one
+        rejected reading).
+
+        Judged on the displacement, direction included: a float that sank on at 9 cm/s
+        through a 49 s gap did not jump (judged as still, it did: a false emergency),
+        and one whose readings came back 2 m shallower than before a 15 s gap while it
+        was braking on its way down did (judged by its speed alone, it did not: it sank
+        on 2.3 m past its stop on an estimate 2 m off, exit 0)."""
         if not m.valid:
             self.gap = self.trusted is not None
             return
-        # The estimated speed, valid or not (an estimate gone invalid still predicts the
-        # float sinking on), at the start of the gap or now, whichever is faster: a
-        # float that sank on at 9 cm/s through a gap in its readings, and had slowed
-        # by its end, did not jump.
         est = self.bus.latest(DepthEstimate)
-        speed = abs(est.velocity_m_s) if est is not None else 0.0
-        if not math.isfinite(speed):
-            speed = 0.0
+        z = est.depth_m if est is not None else math.nan
         if self.gap and self.trusted is not None and self.submerged:
-            t0, p0, speed0 = self.trusted
-            reach = self.context.rho_g * (max(speed, speed0) + JUMP_SPEED_M_S) * (m.time_s - t0)
-            bound = self.context.jump_noise_pa + min(
-                reach, self.context.max_rate_pa_s * (m.time_s - t0)
-            )
-            if abs(m.pressure_pa - p0) > bound:
+            t0, p0, z0 = self.trusted
+            ctx = self.context
+            moved = z - z0
+            expected = ctx.rho_g * moved if math.isfinite(moved) else 0.0
+            dt = m.time_s - t0
+            bound = ctx.jump_noise_pa + min(ctx.rho_g * JUMP_SPEED_M_S * dt, ctx.max_rate_pa_s * dt)
+            if abs(m.pressure_pa - p0 - expected) > bound:
                 self.jumped = True
         self.gap = False
-        self.trusted = (m.time_s, m.pressure_pa, speed)
+        self.trusted = (m.time_s, m.pressure_pa, z)
 
     def silent(self, now: float) -> tuple[list[tuple[str, float, float, str]], ...]:
         optional: list[tuple[str, float, float, str]] = []

@@ -497,6 +497,34 @@ def test_a_pressure_sensor_lost_while_braking_deep_stops_short_of_the_stop(
     check_common(run, 45.0)
 
 
+@pytest.mark.parametrize("bias_pa", [-20_000.0, 20_000.0])
+def test_readings_that_come_back_offset_after_a_gap_while_braking_are_a_jump(
+    simulate: Simulate, bias_pa: float
+) -> None:
+    """No answer from the pressure sensor for 15 s while braking for 45 m, and its readings
+    offset by 2 m (up, or down) from 5 s into the gap: the first reading after it is not
+    where the estimate predicted the float, a jump, and the float ascends. Judged by the
+    float's speed alone (a sinking float may have gone 1.8 m either way in 15 s), the
+    readings 2 m shallower were trusted: exit 0 with the float 2.3 m past its stop."""
+    run = simulate(
+        {
+            "sim": {
+                "faults": [
+                    fault("pressure", "nack", 640.0, 15.0),
+                    {**fault("pressure", "wrong", 645.0), "bias": bias_pa},
+                ]
+            }
+        },
+        DEEP_FAST,
+    )
+    hit = first(run, "emergency")
+    assert hit is not None and hit["rule"] == "pressure_jump", hit
+    assert 655.0 <= hit["time_s"] <= 660.0
+    assert run.max_true_depth_m < 45.5, run.max_true_depth_m
+    assert run.code == 1
+    assert run.truth[-1]["depth_m"] < 0.05
+
+
 def test_an_in_switch_closed_mid_stroke_is_an_emergency(simulate: Simulate) -> None:
     """At 700 s the piston board reports its in switch closed while the count says
     mid-stroke: the piston's position is not known, the float ascends within 3 s."""

@@ -292,33 +292,33 @@ RHO_G = SafetyContext().rho_g
 
 
 @pytest.mark.parametrize(
-    ("speed_m_s", "stop_at_s", "moved_m", "jumps"),
+    ("speed_m_s", "offset_m", "jumps"),
     [
-        (0.09, 30.0, 1.8, False),  # sank on blind at 9 cm/s, stopped before the gap ended
-        (0.0, 0.0, 2.0, True),  # still, and the readings come back 2 m deeper
+        (0.09, 0.0, False),  # sank on blind at 9 cm/s, as the estimate predicted
+        (0.0, 2.0, True),  # still, and the readings come back 2 m deeper
+        (0.09, -2.0, True),  # sinking, and the readings come back 2 m shallower
+        (0.09, 0.5, False),  # half a metre deeper than predicted after 25 s: within reach
     ],
-    ids=["sank on through the gap", "a jump"],
+    ids=["sank on through the gap", "a jump down", "a jump up while sinking", "within reach"],
 )
-def test_a_gap_in_the_readings_is_judged_at_the_speed_the_float_had(
-    run_virtual: RunVirtual, speed_m_s: float, stop_at_s: float, moved_m: float, jumps: bool
+def test_a_gap_in_the_readings_is_judged_against_where_the_estimate_went(
+    run_virtual: RunVirtual, speed_m_s: float, offset_m: float, jumps: bool
 ) -> None:
-    """Readings lost from 10 s to 35 s, the estimate invalid meanwhile: the reading after
-    the gap must be within reach at the estimated speed (valid or not; the faster of the
-    gap's start and end) plus 5 cm/s. An invalid estimate used to count as still: a
-    float sinking on at 9 cm/s that slowed before its readings came back "jumped", and
-    was sent up for a pressure jump instead of the outage it had."""
+    """Readings lost from 10 s to 35 s, the estimate invalid meanwhile but predicting: the
+    reading after the gap must be where the prediction went, within 5 cm/s of the gap
+    (1.25 m). Judged as still, a float sinking on at 9 cm/s "jumped" (a false
+    emergency); judged by its speed alone, readings 2 m shallower after a gap while it
+    sank were "within reach", and the float sank on 2.3 m past its stop."""
 
-    def depth(t: float) -> float:
-        if speed_m_s == 0.0:
-            return 10.0 + (moved_m if t >= 35.0 else 0.0)
-        return 10.0 + speed_m_s * (min(t, stop_at_s) - min(t, 10.0))
+    def predicted(t: float) -> float:
+        return 10.0 + speed_m_s * (t - min(t, 10.0))
 
     def step(bus: Bus, t: float) -> None:
         blind = 10.0 <= t < 35.0
-        velocity = speed_m_s if t < stop_at_s else 0.0
         bus.publish(_control(t))
-        bus.publish(replace(_estimate(t, depth(t), velocity), valid=not blind))
-        p = 101_325.0 + RHO_G * depth(t)
+        bus.publish(replace(_estimate(t, predicted(t), speed_m_s), valid=not blind))
+        true_m = predicted(t) + (offset_m if t >= 35.0 else 0.0)
+        p = 101_325.0 + RHO_G * true_m
         bus.publish(PressureSample(t, math.nan if blind else p, 10.0, valid=not blind))
 
     statuses = _run(run_virtual, 40, step)
