@@ -829,6 +829,24 @@ class Config(Section):
             )
         return self
 
+    @model_validator(mode="after")
+    def _timing(self) -> Config:
+        # Waits that another rule cuts short: the float would surface for nothing.
+        regain, outage = self.estimation.regain_s, self.safety.max_estimate_outage_s
+        if regain >= outage:
+            raise ValueError(
+                f"estimation.regain_s = {regain:g} s is not below safety.max_estimate_outage_s"
+                f" = {outage:g} s: any blind spell would end in an ascent"
+            )
+        period, silence = self.pressure_sensor.period_s, self.safety.max_control_silence_s
+        if period >= silence:
+            raise ValueError(
+                f"pressure_sensor.period_s = {period:g} s is not below "
+                f"safety.max_control_silence_s = {silence:g} s: control runs once a reading, "
+                "and safety would take it for stalled"
+            )
+        return self
+
 
 def format_validation_error(
     source: str, err: ValidationError, only: Collection[str] | None = None

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import os
+import re
 import threading
 from pathlib import Path
+from typing import Any
 
 import pytest
 from pydantic import ValidationError
@@ -547,3 +549,27 @@ def test_a_file_with_a_byte_order_mark_is_read(tmp_path: Path) -> None:
     path = tmp_path / "c.toml"
     path.write_bytes(b"\xef\xbb\xbf[power]\nwatchdog_min = 30\n")
     assert load_config(path).power.watchdog_min == 30
+
+
+@pytest.mark.parametrize(
+    ("data", "said"),
+    [
+        (
+            {"estimation": {"regain_s": 600}},
+            "estimation.regain_s = 600 s is not below safety.max_estimate_outage_s = 30 s",
+        ),
+        (
+            {"estimation": {"regain_s": 10}, "safety": {"max_estimate_outage_s": 10}},
+            "estimation.regain_s = 10 s is not below safety.max_estimate_outage_s = 10 s",
+        ),
+        (
+            {"pressure_sensor": {"period_s": 10}},
+            "pressure_sensor.period_s = 10 s is not below safety.max_control_silence_s = 5 s",
+        ),
+    ],
+)
+def test_a_wait_that_a_safety_rule_cuts_short_is_refused(data: dict[str, Any], said: str) -> None:
+    """Accepted, each of these made every blind spell (or every mission) end in an ascent."""
+    with pytest.raises(ValidationError, match=re.escape(said)):
+        Config.model_validate(data)
+    Config.model_validate({"estimation": {"regain_s": 29}, "pressure_sensor": {"period_s": 4}})
