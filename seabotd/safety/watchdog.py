@@ -243,8 +243,10 @@ class _Watch:
         if not m.valid:
             self.gap = self.trusted is not None
             return
+        # Where the estimate puts the float at the reading's time: the safety task takes
+        # its readings a second at a time, and the latest estimate is up to that newer.
         est = self.bus.latest(DepthEstimate)
-        z = est.depth_m if est is not None else math.nan
+        z = math.nan if est is None else est.depth_m + est.velocity_m_s * (m.time_s - est.time_s)
         if self.gap and self.trusted is not None and self.submerged:
             t0, p0, z0 = self.trusted
             ctx = self.context

@@ -327,3 +327,31 @@ def test_a_gap_in_the_readings_is_judged_against_where_the_estimate_went(
         assert hit is not None and hit.rule == "pressure_jump", hit
     else:
         assert hit is None, hit
+
+
+def test_a_gap_is_judged_at_the_readings_times_not_the_estimates() -> None:
+    """The safety task takes its readings a second at a time, and the latest estimate can
+    be newer than a reading by more than a second: it is brought back to each reading's
+    time. Read at the estimate's own time, a float sinking at 9 cm/s through a 0.6 s
+    gap "jumped" by 13 cm (the bound there is 6 cm): half the 50 % loss runs surfaced."""
+    from seabotd.safety.watchdog import _Watch
+
+    def depth(t: float) -> float:
+        return 10.0 + 0.09 * t
+
+    def reading(t: float, valid: bool = True) -> PressureSample:
+        return PressureSample(t, 101_325.0 + RHO_G * depth(t), 10.0, valid=valid)
+
+    bus = Bus()
+    watch = _Watch(bus, LIMITS, SafetyContext(), 3, 0.0)
+    watch.submerged = True
+    bus.publish(_estimate(9.0, depth(9.0), 0.09))
+    watch.take(reading(9.0))
+    watch.take(reading(9.2, valid=False))
+    bus.publish(_estimate(11.0, depth(11.0), 0.09))  # processed a second later
+    watch.take(reading(9.6))
+    assert not watch.jumped
+    watch.take(reading(9.8, valid=False))
+    bus.publish(_estimate(11.2, depth(11.2) - 2.0, 0.09))  # the readings 2 m deeper than it
+    watch.take(reading(10.2))
+    assert watch.jumped
