@@ -797,7 +797,7 @@ PARAMETERS: Final = (
     Parameter(2, "safety.max_internal_pressure_pa", 10_000.0, 200_000.0, "Pa"),
     Parameter(3, "safety.min_pack_v", 0.0, 60.0, "V"),
     Parameter(4, "safety.depth_margin_m", 0.1, 50.0, "m"),
-    Parameter(5, "safety.max_estimate_outage_s", 1.0, 600.0, "s"),
+    Parameter(5, "safety.max_estimate_outage_s", 5.0, 600.0, "s"),
     Parameter(6, "control.limit_velocity_m_s", 0.005, 0.3, "m/s"),
     Parameter(7, "mission.max_surface_wait_s", 10.0, 86_400.0, "s"),
     Parameter(8, "iridium.idle_period_s", 60.0, 86_400.0, "s", integer=True),
