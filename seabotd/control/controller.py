@@ -13,12 +13,11 @@ Modes:
 * ``hold``: the estimate cannot be trusted under water. The piston never goes in (the
   float never gets heavier blind); it goes out, at the rate limit, until the float is
   `hold_buoyancy_m3` lighter than neutral at the deepest depth estimated (predicted)
-  since it went blind, a margin
-  that grows by `hold_creep_m3_s` each second blind (the longer the estimate only
-  predicts, the further the model it predicts with may be off). Only
-  holding the piston would not do: a compressible float that sinks on grows heavier
-  with every metre (chi), so one that lost its readings while braking for a deep stop
-  went on accelerating past it.
+  since it went blind, a margin that grows by `hold_creep_m3_s` each second blind (the
+  longer the estimate only predicts, the further the model it predicts with may be
+  off). Only holding the piston would not do: a compressible float that sinks on grows
+  heavier with every metre (chi), so one that lost its readings while braking for a
+  deep stop went on accelerating past it.
 * ``wait``: a dive is asked for but the pressure stream cannot be trusted (or the
   surface pressure is unknown): piston fully out, the float stays at the surface and
   sinks once the readings are trustworthy again. Never sink blind.
@@ -86,9 +85,10 @@ class DepthController:
             self.setpoint_ticks = round(desired)
 
     def _hold(self, dt: float, v_m: float, v0: float, chi: float) -> Command:
-        """Blind: no heavier than the piston is now, and lighter than neutral (V_m =
-        chi z - V0) at the deepest estimated depth since the readings went by the margin,
-        which grows with the time blind. When V0 or chi is not finite, only the first."""
+        """Blind: never heavier than the piston is now, and, by the margin (which grows
+        with the time blind), lighter than neutral (V_m = chi z - V0) at the deepest
+        depth estimated since the readings went. With V0 or chi not finite, only the
+        first."""
         floor = max(self.volume_m3, v_m)
         cfg = self.cfg
         # The deepest the float was estimated at since it went blind: a prediction that
