@@ -845,6 +845,15 @@ class Config(Section):
                 f"safety.max_control_silence_s = {silence:g} s: control runs once a reading, "
                 "and safety would take it for stalled"
             )
+        # Blind, the float must end up lighter than neutral, by more than the piston
+        # can resolve: a margin within two ticks may leave it heavy and sinking on.
+        margin, tick = self.control.hold_buoyancy_m3, self.float.piston_tick_volume_m3
+        if margin < 2.0 * tick:
+            raise ValueError(
+                f"control.hold_buoyancy_m3 = {margin:g} m3 is below two piston ticks "
+                f"({2.0 * tick:.3g} m3): blind, the float would not be surely lighter than "
+                "neutral"
+            )
         return self
 
 

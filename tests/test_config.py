@@ -573,3 +573,27 @@ def test_a_wait_that_a_safety_rule_cuts_short_is_refused(data: dict[str, Any], s
     with pytest.raises(ValidationError, match=re.escape(said)):
         Config.model_validate(data)
     Config.model_validate({"estimation": {"regain_s": 29}, "pressure_sensor": {"period_s": 4}})
+
+
+@pytest.mark.parametrize(
+    ("data", "said"),
+    [
+        ({"control": {"hold_buoyancy_m3": 0}}, "control.hold_buoyancy_m3 = 0 m3 is below two"),
+        (
+            {"control": {"hold_buoyancy_m3": 1e-7}},
+            "control.hold_buoyancy_m3 = 1e-07 m3 is below two piston ticks (1.43e-07 m3)",
+        ),
+        (
+            {"control": {"hold_buoyancy_m3": 7.16e-7}, "float": {"piston_tick_volume_m3": 4e-7}},
+            "control.hold_buoyancy_m3 = 7.16e-07 m3 is below two piston ticks (8e-07 m3)",
+        ),
+    ],
+)
+def test_a_blind_margin_the_piston_cannot_resolve_is_refused(
+    data: dict[str, Any], said: str
+) -> None:
+    """At 0 (with no creep either) a float with half its pressure readings lost went
+    1.4 m past its stop: blind, it was no lighter than neutral."""
+    with pytest.raises(ValidationError, match=re.escape(said)):
+        Config.model_validate(data)
+    Config.model_validate({"control": {"hold_buoyancy_m3": 1.44e-7, "hold_creep_m3_s": 0}})

@@ -90,7 +90,7 @@ def test_readable_report_shows_every_rule(capsys: pytest.CaptureFixture[str]) ->
 
 def test_a_failing_float_exits_1(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     config = tmp_path / "coarse.toml"
-    config.write_text("[float]\npiston_tick_volume_m3 = 5e-7\n")
+    config.write_text("[float]\npiston_tick_volume_m3 = 5e-7\n[control]\nhold_buoyancy_m3 = 1e-6\n")
     assert design_main(["--config", str(config)]) == 1
     out = capsys.readouterr().out
     assert "FAIL  piston_increment" in out

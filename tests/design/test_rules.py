@@ -377,7 +377,10 @@ def test_reference_float_passes_every_rule() -> None:
         ({"float": {"piston_rate_max_m3_s": 8e-8}}, {"piston_limited_velocity", "control_rate"}),
         # ... and a sharp deceleration (alpha = 5 cm) needs more than the piston can.
         ({"control": {"alpha_m": 0.05}}, {"control_rate"}),
-        ({"float": {"piston_tick_volume_m3": 5e-7}}, {"piston_increment"}),
+        (  # a blind float needs a margin of two ticks, coarse ones too
+            {"float": {"piston_tick_volume_m3": 5e-7}, "control": {"hold_buoyancy_m3": 1e-6}},
+            {"piston_increment"},
+        ),
         ({"float": {"battery_capacity_wh": 0.2}}, {"energy"}),
         ({"design": {"energy_velocity_m_s": 0.3}}, {"energy"}),
         ({"hull": {"tube_thickness_m": 0.3e-3}}, {"hull_tube"}),
