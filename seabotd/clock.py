@@ -224,6 +224,17 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
     def _work_done(self, _future: asyncio.Future[Any]) -> None:
         self._working -= 1
 
+    async def shutdown_default_executor(self, *args: Any) -> None:
+        """As the stock loop's, the clock still while its threads are joined: from
+        Python 3.12 the stock loop joins them under a 300 s timeout, which a clock that
+        jumps let pass at once (a RuntimeWarning at the end of every simulation, and
+        the threads left unjoined)."""
+        self._working += 1
+        try:
+            await super().shutdown_default_executor(*args)
+        finally:
+            self._working -= 1
+
     # -- the timer heap and one iteration, made cheap for a clock that jumps -----------
     #
     # The stock loop keeps TimerHandles in its heap and compares them with a Python

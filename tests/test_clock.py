@@ -11,6 +11,7 @@ import socket
 import sys
 import threading
 import time
+import warnings
 from collections.abc import Callable, Coroutine
 from datetime import UTC, datetime, timedelta, timezone
 from typing import Any
@@ -469,3 +470,27 @@ def test_gnss_clock_follows_the_loop_from_the_last_fix() -> None:
     assert clock.utc_ns(100.0) == 1785909154_500_000_000
     with pytest.raises(ValueError, match="timezone"):
         clock.learn(1.0, datetime(2026, 1, 1))
+
+
+JOIN_TIMEOUT = (300.0,) if sys.version_info >= (3, 12) else ()
+"""What `asyncio.Runner` passes to `shutdown_default_executor` from Python 3.12."""
+
+
+def test_the_clock_stands_still_while_the_executor_shuts_down() -> None:
+    """The runner's last step joins the executor's threads. From Python 3.12 the stock
+    loop does it under a 300 s timeout, which a clock that jumps let pass at once: a
+    RuntimeWarning at the end of every simulation and the threads left unjoined. Here
+    the clock waits, as for any thread's work, with a timer pending far off."""
+
+    async def main() -> float:
+        loop = asyncio.get_running_loop()
+        far = loop.call_later(1000.0, lambda: None)
+        await asyncio.to_thread(time.sleep, 0.01)
+        t0 = loop.time()
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            await loop.shutdown_default_executor(*JOIN_TIMEOUT)
+        far.cancel()
+        return loop.time() - t0
+
+    assert run_virtual(main) == 0.0
