@@ -342,7 +342,9 @@ class IridiumTask:
                 detail=record.detail,
             )
         )
-        _log.warning(
+        # A session that sent is news for the log file, one that did not for the operator.
+        _log.log(
+            logging.INFO if record.mo_sent else logging.WARNING,
             "Iridium session (%s): %s, %d attempts, %d MT, %.0f s: %s",
             why,
             "MO sent" if record.mo_sent else "MO not sent",

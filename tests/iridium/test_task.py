@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -135,8 +136,9 @@ def truth_at(track: list[tuple[float, float, float]], t: float) -> tuple[float, 
 
 
 def test_three_surface_legs_leave_three_mos_with_the_true_positions(
-    run_virtual: RunVirtual,
+    run_virtual: RunVirtual, caplog: pytest.LogCaptureFixture
 ) -> None:
+    caplog.set_level(logging.INFO, "seabotd.iridium")
     r = run(run_virtual, THREE_LEGS)
     assert r.results[-1].failure is None
     assert r.world.modem is not None
@@ -155,6 +157,9 @@ def test_three_surface_legs_leave_three_mos_with_the_true_positions(
     assert decode_telemetry(mos[1].payload).max_depth_m == pytest.approx(2.0, abs=0.05)
     assert [s.mo_sent for s in r.sessions] == [True] * 4
     assert [s.mo_hex for s in r.sessions] == [m.payload.hex() for m in mos]
+    # A session that sent is logged for the record, not as a warning.
+    said = [r for r in caplog.records if r.getMessage().startswith("Iridium session (")]
+    assert len(said) == 4 and all(r.levelno == logging.INFO for r in said)
 
 
 def test_an_mt_mission_replaces_the_current_one_at_the_next_surfacing(
@@ -249,7 +254,7 @@ def test_without_a_key_every_mt_is_refused(run_virtual: RunVirtual) -> None:
 
 
 def test_with_no_sky_the_float_retries_within_its_budget_and_goes_on(
-    run_virtual: RunVirtual,
+    run_virtual: RunVirtual, caplog: pytest.LogCaptureFixture
 ) -> None:
     cfg = Config.model_validate({"sim": {"iridium": {"no_service": True}}})
     r = run(run_virtual, THREE_LEGS, cfg)
@@ -263,6 +268,9 @@ def test_with_no_sky_the_float_retries_within_its_budget_and_goes_on(
     # Each surface session stays within what its 300 s waypoint had left.
     assert all(s.duration_s <= 300.0 for s in r.sessions[:3])
     assert r.sessions[-1].duration_s <= Config().iridium.session_budget_s + 15.0
+    said = [r for r in caplog.records if r.getMessage().startswith("Iridium session (")]
+    assert len(said) == 4 and all(r.levelno == logging.WARNING for r in said)
+    assert "MO not sent" in said[0].getMessage()
 
 
 def test_a_ring_in_a_reply_and_corrupted_mts_are_survived(run_virtual: RunVirtual) -> None:
