@@ -13,7 +13,9 @@ class Point:
 def test_the_type_checker_is_told_it_is_frozen() -> None:
     # What makes strict mypy refuse `p.x = 1.0` (CI runs it on seabotd).
     transform = immutable.__dataclass_transform__  # type: ignore[attr-defined]
-    assert transform["kwargs"] == {"frozen_default": True}
+    # Python 3.11 keeps frozen_default among the extra keywords; 3.12 made it a parameter.
+    frozen = transform.get("frozen_default", transform["kwargs"].get("frozen_default"))
+    assert frozen is True
 
 
 def test_equality_hash_and_replace_are_a_frozen_dataclass_s() -> None:
