@@ -348,7 +348,8 @@ def regained(ekf: DepthEkf, t: float, z: float) -> float:
 
 def test_an_unconfirmed_prediction_widens_until_it_is_not_valid() -> None:
     """At a stop with V0 and chi known, prediction alone drifts by the model mismatch: the
-    stated sigma grows with the unmodelled acceleration and ends validity near 11 s."""
+    stated sigma grows with the unmodelled acceleration from 1 s after the last reading
+    (`REGAIN_GAP_S`) and ends validity near 12 s."""
     ekf = make_ekf()
     ekf.start_at(5.0)  # known there (a restart under water): valid on the next reading
     ekf.x = [0.0, 5.0, 1e-5, 2e-6]
@@ -365,10 +366,37 @@ def test_an_unconfirmed_prediction_widens_until_it_is_not_valid() -> None:
         if ekf.valid:
             last_valid = t
     q = CFG.prediction_noise_m_s2**2
-    expected = math.sqrt(q) * 10.0**1.5 / math.sqrt(3.0)  # sqrt(q t^3 / 3) at 10 s
-    assert sigmas[49] == pytest.approx(expected, rel=0.2)
+    expected = math.sqrt(q) * 9.0**1.5 / math.sqrt(3.0)  # sqrt(q t^3 / 3), 9 s widened
+    assert sigmas[49] == pytest.approx(expected, rel=0.05)
+    assert sigmas[4] < 2e-3  # within the first second: as between readings
     assert all(b >= a for a, b in itertools.pairwise(sigmas))
-    assert 9.0 <= last_valid <= 13.0
+    assert 11.0 <= last_valid <= 13.0
+
+
+@pytest.mark.parametrize("lost", [2, 3])
+def test_one_reading_in_two_or_three_lost_leaves_the_velocity_tied(
+    holding: Holding, lost: int
+) -> None:
+    """Readings under 1 s apart tie the velocity as well as any two readings do: a sensor
+    that loses one reading in `lost` (a flaky bus) leaves the velocity sigma within 2x of
+    all readings' (it was 27x: the velocity then moved by up to a millimetre per second
+    at each reading, and eq. 17 answered at the piston's rate limit)."""
+    ekf = holding.ekf
+    tight = math.sqrt(ekf.p[0][0])
+    worst, moves = 0.0, []
+    for n in range(1500):  # 300 s
+        if n % lost == 0:
+            holding.t += DT
+            ekf.predict(holding.v_m, DT)
+            ekf.unobserved(DT)
+        else:
+            before = ekf.x[0]
+            assert holding.feed(holding.reading())
+            moves.append(abs(ekf.x[0] - before))
+        worst = max(worst, math.sqrt(ekf.p[0][0]))
+        assert ekf.valid
+    assert worst < 2.0 * tight
+    assert max(moves) < 3e-4  # m/s, at any reading
 
 
 def test_readings_rejected_in_a_row_make_the_estimate_not_confident() -> None:

@@ -428,8 +428,10 @@ def test_a_jammed_piston_then_no_pressure_is_never_reported_up(simulate: Simulat
     assert run.failure_line.endswith("(still deep at the surfacing deadline)"), run.failure_line
 
 
-@pytest.mark.parametrize("drop", [0.05, 0.3], ids=["5 %", "30 %"])
-def test_a_sensor_dropping_readings_is_ridden_out(simulate: Simulate, drop: float) -> None:
+@pytest.mark.parametrize(("drop", "most_moving"), [(0.05, 0.05), (0.3, 0.2)], ids=["5 %", "30 %"])
+def test_a_sensor_dropping_readings_is_ridden_out(
+    simulate: Simulate, drop: float, most_moving: float
+) -> None:
     """5 % or 30 % of the pressure sensor's transfers fail from 300 s (at 30 %, more
     than half the readings are lost): the estimate bridges them, the stops are held,
     no emergency, exit 0. At 30 % a lost reading used to restart the plausibility
@@ -442,6 +444,13 @@ def test_a_sensor_dropping_readings_is_ridden_out(simulate: Simulate, drop: floa
     assert sum(not p["valid"] for p in run.topic("pressure_sample")) > 50
     held = [t["depth_m"] for t in run.truth if 1000.0 <= t["time_s"] < 1200.0]
     assert held and max(abs(z - 5.0) for z in held) < 0.05, (min(held), max(held))
+    # Nor at the piston's expense: the velocity stays tied across gaps under 1 s. It
+    # used to jump at each reading after one, and eq. 17 moved the piston 23 % (5 %
+    # lost) and 40 % (30 %) of the time at this stop, against 2 % with every reading;
+    # now 2 % and 12 %.
+    motor = [t["motor_time_s"] for t in run.truth if 1000.0 <= t["time_s"] < 1200.0]
+    moving = (motor[-1] - motor[0]) / 200.0
+    assert moving < most_moving, moving
     check_common(run, 5.0)
 
 
