@@ -24,6 +24,29 @@ def unchecked(source: str, exc: Exception) -> str:
     return f"{source}: cannot be checked ({type(exc).__name__}: {exc})"[:300]
 
 
+def waiting_drain(cfg: Config, wait_s: float, duration_s: float) -> str:
+    """Why a float that waits `wait_s` awake for a fixed start would refuse the dive
+    then, even from a full battery (its electronics drain it meanwhile, and the
+    pre-dive check wants the mission's energy with its margin), or ""."""
+    if wait_s <= 0.0:
+        return ""
+    from seabotd.design.rules import energy_needed_wh
+
+    fl = cfg.float
+    wait_wh = fl.electronics_power_w * wait_s / 3600.0
+    needed_wh = energy_needed_wh(cfg, duration_s)
+    left_wh = fl.battery_capacity_wh - wait_wh
+    if needed_wh <= left_wh:
+        return ""
+    return (
+        f"the float waits {wait_s / 3600.0:.3g} h awake for the start, which costs "
+        f"{wait_wh:.4g} Wh at {fl.electronics_power_w:g} W: even from a full battery "
+        f"({fl.battery_capacity_wh:g} Wh) it has {max(0.0, left_wh):.4g} Wh left then, and refuses "
+        f"the dive, which needs {needed_wh:.4g} Wh with the pre-dive margin; put it to "
+        "sleep until shortly before the start"
+    )
+
+
 def accept_mission(
     mission: Mission, cfg: Config, source: str, now: datetime | None = None
 ) -> list[str]:
@@ -33,7 +56,8 @@ def accept_mission(
 
     `now`: UTC, when the float's clock knows it (an upload): a mission with a fixed
     start that is over already is refused, one under way is warned of (the float would
-    join it where its schedule is)."""
+    join it where its schedule is), and so is one so far off that waiting awake for it
+    would leave too little energy for the dive (`waiting_drain`)."""
     from seabotd.design.mission_check import check_mission
 
     check_limits(mission, cfg.mission, source)
@@ -41,7 +65,7 @@ def accept_mission(
     if now is not None and isinstance(mission.start, datetime):
         plan = MissionPlan(mission, cfg.control.limit_velocity_m_s, cfg.control.transition_depth_m)
         elapsed = (now - mission.start).total_seconds()
-        late = late_start(plan, elapsed)
+        late = late_start(plan, elapsed) or waiting_drain(cfg, -elapsed, plan.duration_s)
         if late and elapsed >= plan.duration_s:
             raise MissionError(f"{source}: {late}")
         if late:

@@ -612,3 +612,38 @@ def test_an_upload_whose_fixed_start_is_over_is_refused() -> None:
     ]
     assert accept_mission(scheduled, cfg, "MT 7") == []
     assert accept_mission(scheduled, cfg, "MT 7", datetime(2026, 12, 17, 9, 0, tzinfo=UTC)) == []
+
+
+def test_an_upload_whose_start_is_too_far_to_wait_for_awake_is_warned_of() -> None:
+    """Waiting awake for a fixed start drains the battery (2.5 W of electronics): from 85 h
+    before a one-hour mission, even a full battery (226 Wh) has less left than the
+    pre-dive check wants, and the float would refuse the dive when the time came. The
+    upload is accepted (a sleep may follow it) with a warning that says so."""
+    from seabotd.config import Config
+    from seabotd.design.rules import energy_needed_wh
+    from seabotd.mission.accept import accept_mission
+
+    scheduled = parse_mission(
+        {
+            "version": 1,
+            "start": "2026-12-21T10:00:00Z",
+            "waypoint": [
+                {"depth_m": 5.0, "duration_s": 1800},
+                {"depth_m": 8.0, "duration_s": 1800},
+            ],
+        }
+    )
+    cfg = Config()
+    assert energy_needed_wh(cfg, 3600.0) == pytest.approx(13.75)
+    limit_h = (226.0 - 13.75) / 2.5  # 84.9 h
+    start = datetime(2026, 12, 21, 10, 0, tzinfo=UTC)
+    assert accept_mission(scheduled, cfg, "MT 7", start - timedelta(hours=limit_h - 0.1)) == []
+    warnings = accept_mission(scheduled, cfg, "MT 7", start - timedelta(hours=96))
+    assert warnings == [
+        "MT 7: the float waits 96 h awake for the start, which costs 240 Wh at 2.5 W: even "
+        "from a full battery (226 Wh) it has 0 Wh left then, and refuses the dive, which "
+        "needs 13.75 Wh with the pre-dive margin; put it to sleep until shortly before the "
+        "start"
+    ]
+    [warning] = accept_mission(scheduled, cfg, "MT 7", start - timedelta(hours=limit_h + 0.1))
+    assert "it has 13.5 Wh left then" in warning
