@@ -20,6 +20,12 @@ from seabotd.messages import (
 from seabotd.state import FloatState, StateError, StateFile, StateKeeper, decode, encode
 
 
+def same(a: FloatState | None, b: FloatState) -> bool:
+    """Equal as kept on disk. Not `==`: a dataclass compares field by field from Python
+    3.13 (a tuple before, where the one `math.nan` equals itself), and NaN never does."""
+    return a is not None and encode(a) == encode(b)
+
+
 def test_a_state_survives_its_file(tmp_path: Path) -> None:
     state = FloatState(
         mission_sha256="ab" * 32,
@@ -38,7 +44,7 @@ def test_a_state_survives_its_file(tmp_path: Path) -> None:
     )
     file = StateFile(tmp_path)
     file.save(state)
-    assert file.load() == state
+    assert same(file.load(), state)
     assert [p.name for p in tmp_path.iterdir()] == ["state.json"]  # no temporary left
     assert state.warm and not FloatState().warm
 
@@ -177,7 +183,7 @@ def test_a_state_that_cannot_be_written_never_stops_the_float(
     assert caplog.text.count("cannot write") == 1  # once per run of failures
     directory.mkdir()
     keeper.save()
-    assert not keeper.write_error and StateFile(directory).load() == keeper.state
+    assert not keeper.write_error and same(StateFile(directory).load(), keeper.state)
 
 
 def test_a_second_daemon_on_the_same_state_is_refused(tmp_path: Path) -> None:
