@@ -187,22 +187,28 @@ class DepthEkf:
 
     def unobserved(self, dt: float) -> None:
         """A predicted step that no reading confirmed: widen (dz, z) by the unmodelled
-        acceleration (white, spectral density prediction_noise_m_s2^2), for the part of
-        the step that lies more than `REGAIN_GAP_S` (or 2.5 steps) after the last
-        accepted reading.
+        acceleration (white, spectral density prediction_noise_m_s2^2), once the last
+        accepted reading is more than `REGAIN_GAP_S` (or 2.5 steps) old, or at once
+        after a reading the gate rejected (a disagreement is evidence of drift).
 
-        Readings that close together still tie the velocity, as between any two
-        readings (they make one run for `regain_s`): widened from the first missed
-        step, a sensor that lost every other reading left a velocity sigma of 2 mm/s
-        (0.08 mm/s with every reading), each reading then moved the velocity by up to
-        a millimetre per second, and eq. 17 answered at the piston's rate limit, 42 %
-        of the time at a stop instead of 2 %."""
+        Readings that close together tie the velocity, as between any two readings
+        (they make one run for `regain_s`): widened from the first missed step, a
+        sensor that lost every other reading left a velocity sigma of 2 mm/s (0.08
+        mm/s with every reading), each reading then moved the velocity by up to a
+        millimetre per second, and eq. 17 answered at the piston's rate limit, 42 % of
+        the time at a stop instead of 2 %. A gap that outlasts the grace is then
+        widened over its whole length at once: the stated sigma of a long gap is the
+        same as if it had been widened from its first step."""
         q = self._q_unobserved
         if q <= 0.0 or dt <= 0.0:
             return
-        dt = min(dt, self._since_update_s - max(REGAIN_GAP_S, 2.5 * self._q_dt))
-        if not dt > 0.0:
-            return
+        if not self.consecutive_rejects:
+            since = self._since_update_s
+            grace = max(REGAIN_GAP_S, 2.5 * self._q_dt)
+            if since <= grace:
+                return
+            if since - dt <= grace:
+                dt = since  # the first step beyond: the whole gap's widening
         p = self.p
         p[0][0] += q * dt
         cross = q * dt * dt / 2.0

@@ -348,8 +348,9 @@ def regained(ekf: DepthEkf, t: float, z: float) -> float:
 
 def test_an_unconfirmed_prediction_widens_until_it_is_not_valid() -> None:
     """At a stop with V0 and chi known, prediction alone drifts by the model mismatch: the
-    stated sigma grows with the unmodelled acceleration from 1 s after the last reading
-    (`REGAIN_GAP_S`) and ends validity near 12 s."""
+    stated sigma grows with the unmodelled acceleration and ends validity near 11 s. It
+    stays as between readings for the first second (`REGAIN_GAP_S`), then takes the
+    whole gap's widening at once."""
     ekf = make_ekf()
     ekf.start_at(5.0)  # known there (a restart under water): valid on the next reading
     ekf.x = [0.0, 5.0, 1e-5, 2e-6]
@@ -366,11 +367,12 @@ def test_an_unconfirmed_prediction_widens_until_it_is_not_valid() -> None:
         if ekf.valid:
             last_valid = t
     q = CFG.prediction_noise_m_s2**2
-    expected = math.sqrt(q) * 9.0**1.5 / math.sqrt(3.0)  # sqrt(q t^3 / 3), 9 s widened
+    expected = math.sqrt(q) * 10.0**1.5 / math.sqrt(3.0)  # sqrt(q t^3 / 3) at 10 s
     assert sigmas[49] == pytest.approx(expected, rel=0.05)
-    assert sigmas[4] < 2e-3  # within the first second: as between readings
+    whole = math.sqrt(q * 1.2**3 / 3.0)  # the widening of a 1.2 s gap, 2.3 mm
+    assert sigmas[4] < 0.6 * whole < whole < sigmas[5]  # tight for 1 s, then all at once
     assert all(b >= a for a, b in itertools.pairwise(sigmas))
-    assert 11.0 <= last_valid <= 13.0
+    assert 10.0 <= last_valid <= 12.0
 
 
 @pytest.mark.parametrize("lost", [2, 3])

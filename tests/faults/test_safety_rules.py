@@ -428,7 +428,7 @@ def test_a_jammed_piston_then_no_pressure_is_never_reported_up(simulate: Simulat
     assert run.failure_line.endswith("(still deep at the surfacing deadline)"), run.failure_line
 
 
-@pytest.mark.parametrize(("drop", "most_moving"), [(0.05, 0.05), (0.3, 0.2)], ids=["5 %", "30 %"])
+@pytest.mark.parametrize(("drop", "most_moving"), [(0.05, 0.05), (0.3, 0.3)], ids=["5 %", "30 %"])
 def test_a_sensor_dropping_readings_is_ridden_out(
     simulate: Simulate, drop: float, most_moving: float
 ) -> None:
@@ -447,7 +447,7 @@ def test_a_sensor_dropping_readings_is_ridden_out(
     # Nor at the piston's expense: the velocity stays tied across gaps under 1 s. It
     # used to jump at each reading after one, and eq. 17 moved the piston 23 % (5 %
     # lost) and 40 % (30 %) of the time at this stop, against 2 % with every reading;
-    # now 2 % and 12 %.
+    # now 2 % and 20 % (the longer gaps are widened whole: an honest sigma).
     motor = [t["motor_time_s"] for t in run.truth if 1000.0 <= t["time_s"] < 1200.0]
     moving = (motor[-1] - motor[0]) / 200.0
     assert moving < most_moving, moving
