@@ -575,6 +575,12 @@ def test_a_wrong_version_is_the_only_problem_named() -> None:
     assert str(info.value) == "m: version: must be the integer 1 or 2, not 2.0"
 
 
+def two_stops_from(start: str) -> Mission:
+    """5 m then 8 m, half an hour each, from a fixed UTC start."""
+    waypoints = [{"depth_m": 5.0, "duration_s": 1800}, {"depth_m": 8.0, "duration_s": 1800}]
+    return parse_mission({"version": 1, "start": start, "waypoint": waypoints})
+
+
 def test_an_upload_whose_fixed_start_is_over_is_refused() -> None:
     """accept_mission with the float's UTC (an upload): a mission already over is refused
     in one line, one under way is accepted with a warning; without a UTC (a clock not
@@ -583,16 +589,7 @@ def test_an_upload_whose_fixed_start_is_over_is_refused() -> None:
     from seabotd.errors import MissionError
     from seabotd.mission.accept import accept_mission
 
-    scheduled = parse_mission(
-        {
-            "version": 1,
-            "start": "2026-12-17T10:00:00Z",
-            "waypoint": [
-                {"depth_m": 5.0, "duration_s": 1800},
-                {"depth_m": 8.0, "duration_s": 1800},
-            ],
-        }
-    )
+    scheduled = two_stops_from("2026-12-17T10:00:00Z")
     cfg = Config()
     with pytest.raises(MissionError, match=r"^MT 7: the mission starting .* ended 3600 s ago"):
         accept_mission(scheduled, cfg, "MT 7", datetime(2026, 12, 17, 12, 0, tzinfo=UTC))
@@ -623,16 +620,7 @@ def test_an_upload_whose_start_is_too_far_to_wait_for_awake_is_warned_of() -> No
     from seabotd.design.rules import energy_needed_wh
     from seabotd.mission.accept import accept_mission
 
-    scheduled = parse_mission(
-        {
-            "version": 1,
-            "start": "2026-12-21T10:00:00Z",
-            "waypoint": [
-                {"depth_m": 5.0, "duration_s": 1800},
-                {"depth_m": 8.0, "duration_s": 1800},
-            ],
-        }
-    )
+    scheduled = two_stops_from("2026-12-21T10:00:00Z")
     cfg = Config()
     assert energy_needed_wh(cfg, 3600.0) == pytest.approx(13.75)
     limit_h = (226.0 - 13.75) / 2.5  # 84.9 h
