@@ -188,8 +188,9 @@ class DepthEkf:
     def unobserved(self, dt: float) -> None:
         """A predicted step that no reading confirmed: widen (dz, z) by the unmodelled
         acceleration (white, spectral density prediction_noise_m_s2^2), once the last
-        accepted reading is more than `REGAIN_GAP_S` (or 2.5 steps) old, or at once
-        after a reading the gate rejected (a disagreement is evidence of drift).
+        accepted reading is more than `REGAIN_GAP_S` old (a sensor sampled once a second
+        or slower is widened at every missed step), or at once after a reading the gate
+        rejected (a disagreement is evidence of drift).
 
         Readings that close together tie the velocity, as between any two readings
         (they make one run for `regain_s`): widened from the first missed step, a
@@ -203,11 +204,10 @@ class DepthEkf:
         if q <= 0.0 or dt <= 0.0:
             return
         if not self.consecutive_rejects:
-            since = self._since_update_s
-            grace = max(REGAIN_GAP_S, 2.5 * self._q_dt)
-            if since <= grace:
+            since, grace = self._since_update_s, REGAIN_GAP_S - 1e-9  # (a second is not less)
+            if since < grace:
                 return
-            if since - dt <= grace:
+            if since - dt < grace:
                 dt = since  # the first step beyond: the whole gap's widening
         p = self.p
         p[0][0] += q * dt

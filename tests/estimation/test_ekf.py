@@ -369,8 +369,8 @@ def test_an_unconfirmed_prediction_widens_until_it_is_not_valid() -> None:
     q = CFG.prediction_noise_m_s2**2
     expected = math.sqrt(q) * 10.0**1.5 / math.sqrt(3.0)  # sqrt(q t^3 / 3) at 10 s
     assert sigmas[49] == pytest.approx(expected, rel=0.05)
-    whole = math.sqrt(q * 1.2**3 / 3.0)  # the widening of a 1.2 s gap, 2.3 mm
-    assert sigmas[4] < 0.6 * whole < whole < sigmas[5]  # tight for 1 s, then all at once
+    whole = math.sqrt(q * 1.0**3 / 3.0)  # the widening of a 1 s gap, 1.7 mm
+    assert sigmas[3] < 0.8 * whole < whole < sigmas[4]  # tight under 1 s, then all at once
     assert all(b >= a for a, b in itertools.pairwise(sigmas))
     assert 10.0 <= last_valid <= 12.0
 
