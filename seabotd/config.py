@@ -851,8 +851,8 @@ class Config(Section):
         if margin < 2.0 * tick:
             raise ValueError(
                 f"control.hold_buoyancy_m3 = {margin:g} m3 is below two piston ticks "
-                f"({2.0 * tick:.3g} m3): blind, the float would not be surely lighter than "
-                "neutral"
+                f"(float.piston_tick_volume_m3 = {tick:g} m3, so {2.0 * tick:g} m3): blind, "
+                "the float would not be surely lighter than neutral"
             )
         return self
 
@@ -866,13 +866,14 @@ def format_validation_error(
     for e in err.errors():
         if only is not None and (not e["loc"] or e["loc"][0] not in only):
             continue
-        loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
+        loc = ".".join(str(p) for p in e["loc"])
         msg = e["msg"]
         if e["type"] == "extra_forbidden":
             msg = "unknown key"
         elif e["type"] == "value_error":
             msg = msg.removeprefix("Value error, ")
-        lines.append(f"{source}: {loc}: {msg}")
+        # A check across sections names its keys itself ("control.x = ... is below ...").
+        lines.append(f"{source}: {loc}: {msg}" if loc else f"{source}: {msg}")
     return "; ".join(lines)
 
 

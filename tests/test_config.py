@@ -580,12 +580,14 @@ def test_a_wait_that_a_safety_rule_cuts_short_is_refused(data: dict[str, Any], s
     [
         ({"control": {"hold_buoyancy_m3": 0}}, "control.hold_buoyancy_m3 = 0 m3 is below two"),
         (
-            {"control": {"hold_buoyancy_m3": 1e-7}},
-            "control.hold_buoyancy_m3 = 1e-07 m3 is below two piston ticks (1.43e-07 m3)",
+            {"control": {"hold_buoyancy_m3": 1.4319e-7}},
+            "control.hold_buoyancy_m3 = 1.4319e-07 m3 is below two piston ticks "
+            "(float.piston_tick_volume_m3 = 7.16e-08 m3, so 1.432e-07 m3)",
         ),
         (
             {"control": {"hold_buoyancy_m3": 7.16e-7}, "float": {"piston_tick_volume_m3": 4e-7}},
-            "control.hold_buoyancy_m3 = 7.16e-07 m3 is below two piston ticks (8e-07 m3)",
+            "control.hold_buoyancy_m3 = 7.16e-07 m3 is below two piston ticks "
+            "(float.piston_tick_volume_m3 = 4e-07 m3, so 8e-07 m3)",
         ),
     ],
 )
@@ -596,4 +598,4 @@ def test_a_blind_margin_the_piston_cannot_resolve_is_refused(
     1.4 m past its stop: blind, it was no lighter than neutral."""
     with pytest.raises(ValidationError, match=re.escape(said)):
         Config.model_validate(data)
-    Config.model_validate({"control": {"hold_buoyancy_m3": 1.44e-7, "hold_creep_m3_s": 0}})
+    Config.model_validate({"control": {"hold_buoyancy_m3": 1.432e-7, "hold_creep_m3_s": 0}})
