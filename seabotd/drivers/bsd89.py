@@ -194,6 +194,9 @@ class Bsd89Reading:
     d2: int
     over_range: bool
     temperature_trusted: bool = True
+    sampled_s: float = math.nan
+    """Loop time when the D1 conversion began (its command written: the sensor samples
+    then), NaN when not known. Later than when the read was asked on a slow bus."""
 
 
 TEMPERATURE_RANGE_C = (-10.0, 60.0)
@@ -253,6 +256,7 @@ class Bsd89:
         self._calibration: Bsd89Calibration | None = None
         self._temperature = TemperatureConfirmation()
         self._since_d2 = 0
+        self._began_s = math.nan
 
     @property
     def calibration(self) -> Bsd89Calibration | None:
@@ -292,6 +296,7 @@ class Bsd89:
         if cal is None:
             raise RuntimeError("Bsd89.sample() before init()")
         d1 = await self._conversion(CMD_CONVERT_D1)
+        sampled_s = self._began_s
         if self._temperature.d2 is None or self._since_d2 >= self._cfg.temperature_every - 1:
             self._accept_d2(await self._conversion(CMD_CONVERT_D2), cal)
         else:
@@ -307,6 +312,7 @@ class Bsd89:
             d2=d2,
             over_range=p_bar > full_scale or d1 >= ADC_MAX,
             temperature_trusted=self._temperature.trusted,
+            sampled_s=sampled_s,
         )
 
     def _accept_d2(self, d2: int, cal: Bsd89Calibration) -> None:
@@ -319,6 +325,7 @@ class Bsd89:
 
     async def _conversion(self, command: int) -> int:
         await self._write(command)
+        self._began_s = asyncio.get_running_loop().time()
         await asyncio.sleep(self._cfg.conversion_wait_s)
         raw = await self._read(CMD_ADC_READ, 3)
         value = (raw[0] << 16) | (raw[1] << 8) | raw[2]
@@ -389,7 +396,7 @@ async def run_pressure_sensor(bus: Bus, i2c: I2CBus, cfg: PressureSensorConfig) 
 
     def sample(time_s: float, r: Bsd89Reading, reason: str) -> PressureSample:
         return PressureSample(
-            time_s=time_s,
+            time_s=stamp(time_s, r),
             pressure_pa=r.pressure_pa,
             temperature_c=r.temperature_c,
             valid=not reason,
@@ -397,8 +404,12 @@ async def run_pressure_sensor(bus: Bus, i2c: I2CBus, cfg: PressureSensorConfig) 
             reason=reason,
         )
 
+    def stamp(time_s: float, r: Bsd89Reading) -> float:
+        # When the sensor sampled: on a slow bus, after the read was asked (`time_s`).
+        return r.sampled_s if r.sampled_s >= time_s else time_s
+
     def accept(time_s: float, r: Bsd89Reading) -> str | None:
-        reason = plausible.check(time_s, r.pressure_pa)
+        reason = plausible.check(stamp(time_s, r), r.pressure_pa)
         if plausible.confirming:
             # Earning trust after a gap: published invalid, neither good nor a fault.
             bus.publish(sample(time_s, r, reason))

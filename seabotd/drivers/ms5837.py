@@ -17,6 +17,7 @@ which Python's // does not (it floors), so every division goes through `cdiv`.
 from __future__ import annotations
 
 import asyncio
+import math
 from collections.abc import Callable, Sequence
 
 from seabotd.config import MS5837_FULL_SCALE_BAR, PressureSensorConfig
@@ -259,6 +260,7 @@ class Ms5837:
         self._calibration: Ms5837Calibration | None = None
         self._temperature = TemperatureConfirmation()
         self._since_d2 = 0
+        self._began_s = math.nan
 
     @property
     def calibration(self) -> Ms5837Calibration | None:
@@ -296,6 +298,7 @@ class Ms5837:
         if cal is None:
             raise RuntimeError("Ms5837.sample() before init()")
         d1 = await self._conversion(CMD_CONVERT_D1)
+        sampled_s = self._began_s
         if self._temperature.d2 is None or self._since_d2 >= self._cfg.temperature_every - 1:
             self._accept_d2(await self._conversion(CMD_CONVERT_D2), cal)
         else:
@@ -310,6 +313,7 @@ class Ms5837:
             d2=d2,
             over_range=pressure_pa > FULL_SCALE_BAR * PA_PER_BAR or d1 >= ADC_MAX,
             temperature_trusted=self._temperature.trusted,
+            sampled_s=sampled_s,
         )
 
     def _accept_d2(self, d2: int, cal: Ms5837Calibration) -> None:
@@ -320,6 +324,7 @@ class Ms5837:
 
     async def _conversion(self, command: int) -> int:
         await self._i2c.write(self._address, command)
+        self._began_s = asyncio.get_running_loop().time()
         await asyncio.sleep(self._conversion_wait_s)
         raw = await read_exact(self._i2c, self._address, CMD_ADC_READ, 3, NAME)
         value = (raw[0] << 16) | (raw[1] << 8) | raw[2]

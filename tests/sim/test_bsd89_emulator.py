@@ -152,6 +152,34 @@ def test_conversion_time_boundary(run_virtual: RunVirtual) -> None:
     run_virtual(both())
 
 
+def test_a_reading_is_stamped_when_its_conversion_began(run_virtual: RunVirtual) -> None:
+    """On a slow bus the D1 command arrives late, and the sensor samples then: the
+    reading carries that time, not the one it was asked at (the pressure task stamps
+    its sample with it). Stamped when asked, a float sinking at 9 cm/s on a bus 0.1 s
+    slow had its every reading 9 mm off the estimate's truth."""
+
+    async def main() -> tuple[float, float, float]:
+        loop = asyncio.get_running_loop()
+        emu = Bsd89Emulator(
+            lambda: (TRUE_PA + 1000.0 * loop.time(), TRUE_C),  # 1 kPa/s
+            loop.time,
+            FaultSchedule((), "pressure"),
+            random.Random(3),
+            0.0,
+        )
+        bus = EmulatedI2CBus({ADDRESS: emu}, latency={ADDRESS: lambda: 0.1})
+        sensor = Bsd89(bus, PressureSensorConfig())
+        await sensor.init()
+        await asyncio.sleep(10.0 - loop.time())
+        reading = await sensor.sample()
+        return reading.sampled_s, reading.pressure_pa, loop.time()
+
+    sampled_s, pressure_pa, done_s = run_virtual(main())
+    assert sampled_s == pytest.approx(10.1)  # the D1 command's own 0.1 s
+    assert pressure_pa == pytest.approx(TRUE_PA + 1000.0 * 10.1, abs=0.5)
+    assert done_s > sampled_s + 0.2  # the ADC read and the D2 came later still
+
+
 async def test_sample_before_init_is_a_programming_error() -> None:
     _, i2c = make(asyncio.get_running_loop().time)
     with pytest.raises(RuntimeError):

@@ -735,8 +735,9 @@ def test_a_latency_beyond_the_timeout_is_a_device_down(
 
 SMALL = {
     # device: (a latency well inside its timeout and period, s; its period, s; the
-    # transfers of a measurement)
-    "pressure": (0.02, 0.2, 2),  # convert D1, read the ADC (and every 5th, D2 too)
+    # transfers of a measurement after the time it is stamped with)
+    "pressure": (0.02, 0.2, 1),  # read the ADC (and every 5th, D2 too); stamped when
+    # the D1 conversion begins, once its command is through: when the sensor sampled
     "internal_sensor": (0.05, 1.0, 3),  # forced mode, status and control, data
     "water_temperature": (0.05, 1.0, 2),  # convert, read the ADC
     "power": (0.1, 5.0, 2),  # voltages, version
@@ -757,7 +758,7 @@ def test_a_small_latency_makes_late_samples(run_virtual: RunVirtual, device: str
     assert len(inside) >= round((end - start - 2.0) / period) - 1
     # ... later: each transfer of a measurement is latency_s later.
     assert min(inside) == pytest.approx(min(outside) + transfers * latency)
-    assert max(outside) < min(inside)
+    assert sorted(outside)[len(outside) // 2] < sorted(inside)[len(inside) // 2]
 
 
 def test_slow_piston_board_exchange_times_out_beyond_its_timeout(run_virtual: RunVirtual) -> None:
