@@ -389,7 +389,7 @@ async def run_pressure_sensor(bus: Bus, i2c: I2CBus, cfg: PressureSensorConfig) 
     is not physically plausible (`plausibility.PressurePlausibility`), is published with
     `valid=False` and its reason, never as truth, and puts the sensor down until a good
     reading; a reading whose D2 temperature is not yet confirmed is published invalid
-    without a fault. `time_s` is the loop time at the start of the D1 conversion.
+    without a fault. `time_s` is when the D1 conversion began (`Bsd89Reading.sampled_s`).
     """
     sensor = pressure_backend(i2c, cfg)
     plausible = PressurePlausibility(plausibility_limits(cfg))
