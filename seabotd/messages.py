@@ -112,7 +112,9 @@ class SafetyStatus:
     warnings: str = ""
     pressure_untrusted: bool = False
     """The pressure readings jumped to where no float can have gone: from then on they
-    say nothing of the depth (the estimate stops using them)."""
+    say nothing of the depth (the estimate stops using them). Also while one reading
+    after a gap disagrees with the estimate and the next valid one, which judges it, is
+    awaited."""
 
 
 @immutable

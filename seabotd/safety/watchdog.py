@@ -187,6 +187,9 @@ class _Watch:
         self.trusted: tuple[float, float, float] | None = None
         """(time, Pa, estimated depth) of the last valid pressure sample."""
         self.gap = False
+        self.suspect: tuple[float, float, float] | None = None
+        """(time, Pa, estimated depth) of a reading after a gap that disagreed with the
+        estimate: a jump once the next valid reading agrees with it, not with the estimate."""
         self.jumped = False
         self.last_trusted_pa = math.nan
         """The last trustworthy pressure reading (a valid sample, not after a jump)."""
@@ -239,7 +242,14 @@ class _Watch:
         through a 49 s gap did not jump (judged as still, it did: a false emergency),
         and one whose readings came back 2 m shallower than before a 15 s gap while it
         was braking on its way down did (judged by its speed alone, it did not: it sank
-        on 2.3 m past its stop on an estimate 2 m off, exit 0)."""
+        on 2.3 m past its stop on an estimate 2 m off, exit 0).
+
+        One reading is not a jump: a reading that disagrees is a suspect, and the
+        readings jumped only when the next valid one agrees with it (by the same rule,
+        from the suspect's time) and not with the estimate. A new level says so within a
+        reading; one plausible reading of garbage, amid the invalid ones of a spell of
+        garbage, does not (judged alone, one in a few hundred spells surfaced the float:
+        on a 46 m dive with 1 s of garbage every 26 s, two runs in three)."""
         if not m.valid:
             self.gap = self.trusted is not None
             return
@@ -247,17 +257,48 @@ class _Watch:
         # its readings a second at a time, and the latest estimate is up to that newer.
         est = self.bus.latest(DepthEstimate)
         z = math.nan if est is None else est.depth_m + est.velocity_m_s * (m.time_s - est.time_s)
-        if self.gap and self.trusted is not None and self.submerged:
-            t0, p0, z0 = self.trusted
-            ctx = self.context
-            moved = z - z0
-            expected = ctx.rho_g * moved if math.isfinite(moved) else 0.0
-            dt = m.time_s - t0
-            bound = ctx.jump_noise_pa + min(ctx.rho_g * JUMP_SPEED_M_S * dt, ctx.max_rate_pa_s * dt)
-            if abs(m.pressure_pa - p0 - expected) > bound:
-                self.jumped = True
+        trusted = self.trusted
+        if self.gap and trusted is not None and self.submerged:
+            suspect = self.suspect
+            if suspect is not None:
+                # Both levels carried to this reading by the estimated velocity alone:
+                # the estimate may have re-locked onto the suspect's level since.
+                ts, _, zs = suspect
+                z = zs + (0.0 if est is None else est.velocity_m_s) * (m.time_s - ts)
+                off_new, bound_new = self._residual(suspect, m.time_s, m.pressure_pa, z)
+                off_old, _ = self._residual(trusted, m.time_s, m.pressure_pa, z)
+                if off_new <= bound_new and off_new < off_old:
+                    self.jumped = True  # at the suspect's level, not the estimate's
+            if not self.jumped and not self._within(trusted, m.time_s, m.pressure_pa, z):
+                self.suspect = (m.time_s, m.pressure_pa, z)
+                return  # the gap goes on: judged again at the next valid reading
         self.gap = False
+        self.suspect = None
         self.trusted = (m.time_s, m.pressure_pa, z)
+
+    @property
+    def untrusted(self) -> bool:
+        """The readings jumped, or one after a gap disagreed and the next is awaited:
+        until it comes, no estimate is built on them (the estimate would re-lock onto
+        a new level before it is judged)."""
+        return self.jumped or self.suspect is not None
+
+    def _residual(
+        self, ref: tuple[float, float, float], t: float, pa: float, z: float
+    ) -> tuple[float, float]:
+        """How far reading `pa` at `t` (the estimate at `z`) is from where the estimate
+        says the float went since `ref`, and how far it may be (Pa)."""
+        t0, p0, z0 = ref
+        ctx = self.context
+        moved = z - z0
+        expected = ctx.rho_g * moved if math.isfinite(moved) else 0.0
+        dt = t - t0
+        bound = ctx.jump_noise_pa + min(ctx.rho_g * JUMP_SPEED_M_S * dt, ctx.max_rate_pa_s * dt)
+        return abs(pa - p0 - expected), bound
+
+    def _within(self, ref: tuple[float, float, float], t: float, pa: float, z: float) -> bool:
+        off, bound = self._residual(ref, t, pa, z)
+        return off <= bound
 
     def silent(self, now: float) -> tuple[list[tuple[str, float, float, str]], ...]:
         optional: list[tuple[str, float, float, str]] = []
@@ -307,10 +348,11 @@ class _Watch:
         depth = est.depth_m if est is not None and valid else None
         # After readings that jumped to where no float can have gone, neither they nor
         # an estimate built on them say where the float is: the piston does.
-        believed = None if self.jumped else depth
+        untrusted = self.untrusted
+        believed = None if untrusted else depth
         trusted_pa = (
             sample.pressure_pa
-            if sample is not None and sample.valid and not self.jumped
+            if sample is not None and sample.valid and not untrusted
             else math.nan
         )
         if math.isfinite(trusted_pa):
@@ -506,7 +548,7 @@ async def run_safety(
                 action=action,
                 rule=by,
                 warnings="; ".join(warnings.values()),
-                pressure_untrusted=watch.jumped,
+                pressure_untrusted=watch.untrusted,
             )
             bus.publish(status)
             if ctx.arbiter is not None:

@@ -354,4 +354,65 @@ def test_a_gap_is_judged_at_the_readings_times_not_the_estimates() -> None:
     watch.take(reading(9.8, valid=False))
     bus.publish(_estimate(11.2, depth(11.2) - 2.0, 0.09))  # the readings 2 m deeper than it
     watch.take(reading(10.2))
-    assert watch.jumped
+    assert not watch.jumped  # one reading is a suspect ...
+    watch.take(reading(10.4))
+    assert watch.jumped  # ... and the next one at its level confirms it
+
+
+def _after_a_gap(*later: float, spacing_s: float = 0.2, relock: bool = False) -> bool:
+    """A float sinking at 9 cm/s, its estimate right: a reading, a missed one, then
+    readings `later` metres off the truth (0: right), `spacing_s` apart. `relock`: the
+    estimate follows the first of them before the next is judged. Did they jump?"""
+    from seabotd.safety.watchdog import _Watch
+
+    def depth(t: float) -> float:
+        return 10.0 + 0.09 * t
+
+    bus = Bus()
+    watch = _Watch(bus, LIMITS, SafetyContext(), 3, 0.0)
+    watch.submerged = True
+    bus.publish(_estimate(9.8, depth(9.8), 0.09))
+    watch.take(PressureSample(9.8, 101_325.0 + RHO_G * depth(9.8), 10.0, valid=True))
+    watch.take(PressureSample(10.0, math.nan, 10.0, valid=False))
+    for k, off in enumerate(later):
+        t = 10.2 + spacing_s * k
+        if relock and k == 1:
+            bus.publish(_estimate(t, depth(t) + later[0], 0.09))
+        watch.take(PressureSample(t, 101_325.0 + RHO_G * (depth(t) + off), 10.0, valid=True))
+    return watch.jumped
+
+
+@pytest.mark.parametrize(
+    ("later", "jumps"),
+    [
+        ((0.0, 0.0), False),
+        ((0.12, 0.0, 0.0), False),  # one plausible reading of garbage, 12 cm off
+        ((0.12, -0.3, 0.0), False),  # two, far from each other
+        ((0.12, 0.12), True),  # a new level: the second reading agrees with the first
+        ((-0.5, -0.5), True),
+        ((0.12, -0.3, -0.3), True),
+        ((0.0, 0.12, 0.12), False),  # the gap was over: the plausibility check's to judge
+    ],
+)
+def test_one_reading_after_a_gap_is_not_a_jump(later: tuple[float, ...], jumps: bool) -> None:
+    """A reading that disagrees with the estimate after a gap is a suspect: the readings
+    jumped only when the next valid one agrees with it, not with the estimate. Judged
+    alone, one plausible reading of garbage amid a spell of garbage surfaced the float
+    (1 s of garbage every 26 s: two 46 m dives in three)."""
+    assert _after_a_gap(*later) is jumps
+
+
+def test_the_next_reading_goes_to_the_nearer_level() -> None:
+    """1.8 s after a suspect 12 cm off, 5 cm/s of the gap allow 12 cm either way: the
+    next reading, on the estimate's level, is no confirmation of the suspect's (judged
+    by the bound alone, a spell of garbage surfaced the float)."""
+    assert not _after_a_gap(0.12, 0.0, spacing_s=1.8)
+    assert _after_a_gap(0.12, 0.12, spacing_s=1.8)
+
+
+def test_an_estimate_that_relocked_onto_the_new_level_does_not_hide_it() -> None:
+    """The estimate may follow the new level before the next reading is judged (the
+    safety task takes a second of readings at a time): the levels are carried by the
+    estimated velocity, not its depth. Judged on its depth, a 2 m bias was trusted."""
+    assert _after_a_gap(2.0, 2.0, relock=True)
+    assert not _after_a_gap(0.12, 0.0, relock=True)
