@@ -8,6 +8,9 @@ Modes:
   time a float taking on volume at rate r needs to sink by d (eq. 7 near z = 0), so
   V0 = -V_m - r t is observed directly instead of trusting the prior. The piston then
   goes back to just below neutral to sink slowly to the transition depth z_f.
+  A float back at the surface while descending (two estimates in a row at or above
+  the departure depth: it left early, on a bob or a reading's noise, and V0 was seen
+  too light) sinks on from there and is observed again.
 * ``control``: eq. 17 below z_f, on the economical choice of section 5.1, integrated
   into a piston volume bounded by the piston's volume and rate limits.
 * ``hold``: the estimate cannot be trusted under water. The piston never goes in (the
@@ -70,6 +73,7 @@ class DepthController:
         self.volume_m3 = 0.0  # commanded V_m
         self.setpoint_ticks = 0
         self._above = 0
+        self._back = 0  # descending, steps back at the surface in a row
         self._blind_s = 0.0
         self._blind_z = 0.0
         self._integral_m = 0.0
@@ -158,13 +162,24 @@ class DepthController:
                 departure = Departure(v0_obs, sigma_m3=max(r * t * 0.25, 2 * self.tick))
                 v_sink = 0.5 * limit_velocity
                 self.mode = "descend"
+                self._back = 0
                 self._set_volume(-v0_obs - self.b / self.a * v_sink * v_sink)
                 return self._command(0.0), departure
             self._set_volume(self.volume_m3 - cfg.sink_rate_m3_s * dt)
             return self._command(-cfg.sink_rate_m3_s), None
         if self.mode == "descend":
             if z < cfg.transition_depth_m:
-                return self._command(0.0), None
+                self._back = self._back + 1 if z <= cfg.departure_depth_m else 0
+                if self._back < 2:
+                    return self._command(0.0), None
+                # Back at the surface: the departure was seen early (V0 observed too
+                # light), and the volume it set floats. Sink on from here, and observe
+                # V0 again when the float leaves (held, it floated until safety gave up).
+                self.mode = "sink"
+                self._above = 0
+                self.volume_m3 = v_m_measured
+                self._set_volume(self.volume_m3 - cfg.sink_rate_m3_s * dt)
+                return self._command(-cfg.sink_rate_m3_s), None
             self.mode = "control"
         if not valid:
             if self.mode != "hold":

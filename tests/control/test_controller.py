@@ -193,6 +193,31 @@ def test_descend_holds_the_volume_until_the_transition_depth() -> None:
     assert cmd.mode == "control"
 
 
+def test_a_float_back_at_the_surface_while_descending_sinks_again() -> None:
+    """A departure seen early (V0 too light) set a volume that floats: in "descend" the
+    float came back up and stayed at the surface until safety gave up (30 s without a
+    valid estimate, a stalled dive). Two estimates at the surface in a row send it back
+    to "sink", from the piston's volume; it leaves again, observed again."""
+    ctl, first = descending()
+    z_dep = CTL.departure_depth_m
+    cmd, _ = step(ctl, z=0.1, v_m=first.volume_m3)
+    cmd, _ = step(ctl, z=0.0, v_m=first.volume_m3)
+    assert cmd.mode == "descend"  # one estimate at the surface is not enough
+    cmd, _ = step(ctl, z=2 * z_dep, v_m=first.volume_m3)
+    cmd, _ = step(ctl, z=0.0, v_m=first.volume_m3)
+    assert cmd.mode == "descend"
+    cmd, dep = step(ctl, z=z_dep, v_m=first.volume_m3)
+    assert dep is None
+    assert cmd.mode == "sink"
+    assert cmd.rate_m3_s == -R
+    assert cmd.volume_m3 == pytest.approx(first.volume_m3 - R * DT, abs=TICK)
+    step(ctl, z=0.0, v_m=cmd.volume_m3)
+    step(ctl, z=2 * z_dep, v_m=cmd.volume_m3)
+    cmd, dep = step(ctl, z=2 * z_dep, v_m=cmd.volume_m3)
+    assert dep is not None
+    assert cmd.mode == "descend"
+
+
 def test_descend_ignores_validity_above_the_transition_depth_but_not_below() -> None:
     ctl, first = descending()
     cmd, _ = step(ctl, z=0.1, v_m=first.volume_m3, valid=False)
