@@ -23,7 +23,7 @@ from seabotd.config import PressureSensorConfig
 from seabotd.drivers.frontend import HOLD, SensorFrontend
 from seabotd.drivers.i2c import I2CBus, read_exact
 from seabotd.drivers.plausibility import PlausibilityLimits, PressurePlausibility
-from seabotd.errors import ProtocolError
+from seabotd.errors import DeviceError, ProtocolError
 from seabotd.immutable import immutable
 from seabotd.messages import PressureSample
 
@@ -215,16 +215,35 @@ class TemperatureConfirmation:
     lock the true temperature out. The first D2 is adopted, untrusted, if plausible.
     """
 
-    __slots__ = ("_adopted_c", "_last_c", "d2", "trusted")
+    __slots__ = ("_adopted_c", "_last_c", "_since", "d2", "trusted")
 
     def __init__(self) -> None:
         self.d2: int | None = None
         self.trusted = False
         self._last_c = math.nan  # the last temperature read, adopted or not
         self._adopted_c = math.nan
+        self._since = 0  # samples since the last conversion offered
+
+    def due(self, every: int) -> bool:
+        """Whether this sample converts D2: the first, then one in `every` (counted)."""
+        if self.d2 is None or self._since >= every - 1:
+            return True
+        self._since += 1
+        return False
+
+    def failed(self, every: int) -> bool:
+        """A due conversion failed: True when the adopted D2 may still compensate this
+        sample (it is at most `2 * every` samples old), else the sample fails too.
+
+        A failed D2 used to fail its sample, D1 and all, and the next sample tried the
+        D2 again: on a bus losing 30 % of its transfers, three readings in five were
+        lost where one in two need be, in runs of up to 28 (5.6 s at 5 Hz)."""
+        self._since += 1
+        return self.d2 is not None and self._since < 2 * every
 
     def offer(self, d2: int, temperature_c: float) -> bool:
         """Take one conversion; False only when the first one is implausible."""
+        self._since = 0
         plausible = TEMPERATURE_RANGE_C[0] <= temperature_c <= TEMPERATURE_RANGE_C[1]
         last_c, self._last_c = self._last_c, temperature_c if plausible else math.nan
         if self.d2 is None:
@@ -255,7 +274,6 @@ class Bsd89:
         self._address = cfg.address
         self._calibration: Bsd89Calibration | None = None
         self._temperature = TemperatureConfirmation()
-        self._since_d2 = 0
         self._began_s = math.nan
 
     @property
@@ -289,18 +307,25 @@ class Bsd89:
         instead of every one. A D2 is adopted only when it is plausible and agrees
         within 0.2 degC with the conversion before it (or with the adopted one); one
         that does not is ignored, and until two agree again the readings say
-        `temperature_trusted=False`: the compensation may be off. Raises DeviceError
-        (never returns junk zeros).
+        `temperature_trusted=False`: the compensation may be off. A D2 that fails
+        leaves its sample to the adopted one, up to twice `temperature_every` samples
+        old (`TemperatureConfirmation.failed`). Raises DeviceError (never returns junk
+        zeros).
         """
         cal = self._calibration
         if cal is None:
             raise RuntimeError("Bsd89.sample() before init()")
         d1 = await self._conversion(CMD_CONVERT_D1)
         sampled_s = self._began_s
-        if self._temperature.d2 is None or self._since_d2 >= self._cfg.temperature_every - 1:
-            self._accept_d2(await self._conversion(CMD_CONVERT_D2), cal)
-        else:
-            self._since_d2 += 1
+        every = self._cfg.temperature_every
+        if self._temperature.due(every):
+            try:
+                fresh = await self._conversion(CMD_CONVERT_D2)
+            except DeviceError:
+                if not self._temperature.failed(every):
+                    raise
+            else:
+                self._accept_d2(fresh, cal)
         d2 = self._temperature.d2
         assert d2 is not None
         full_scale = self._cfg.full_scale_bar
@@ -316,7 +341,6 @@ class Bsd89:
         )
 
     def _accept_d2(self, d2: int, cal: Bsd89Calibration) -> None:
-        self._since_d2 = 0
         t_c = convert(0, d2, cal)[1]
         if not self._temperature.offer(d2, t_c):
             raise ProtocolError(

@@ -23,7 +23,7 @@ from collections.abc import Callable, Sequence
 from seabotd.config import MS5837_FULL_SCALE_BAR, PressureSensorConfig
 from seabotd.drivers.bsd89 import Bsd89Reading, TemperatureConfirmation
 from seabotd.drivers.i2c import I2CBus, read_exact
-from seabotd.errors import ProtocolError
+from seabotd.errors import DeviceError, ProtocolError
 from seabotd.immutable import immutable
 
 CMD_RESET = 0x1E
@@ -291,7 +291,8 @@ class Ms5837:
         """Convert D1 (and D2 every `temperature_every` samples) and compensate.
 
         The D2 agreement rule is the 89BSD's (`TemperatureConfirmation`); until two
-        conversions agree again the readings say `temperature_trusted=False`. Raises
+        conversions agree again the readings say `temperature_trusted=False`; a D2 that
+        fails leaves its sample to the adopted one, as the 89BSD's does. Raises
         DeviceError.
         """
         cal = self._calibration
@@ -299,10 +300,15 @@ class Ms5837:
             raise RuntimeError("Ms5837.sample() before init()")
         d1 = await self._conversion(CMD_CONVERT_D1)
         sampled_s = self._began_s
-        if self._temperature.d2 is None or self._since_d2 >= self._cfg.temperature_every - 1:
-            self._accept_d2(await self._conversion(CMD_CONVERT_D2), cal)
-        else:
-            self._since_d2 += 1
+        every = self._cfg.temperature_every
+        if self._temperature.due(every):
+            try:
+                fresh = await self._conversion(CMD_CONVERT_D2)
+            except DeviceError:
+                if not self._temperature.failed(every):
+                    raise
+            else:
+                self._accept_d2(fresh, cal)
         d2 = self._temperature.d2
         assert d2 is not None
         pressure_pa, t_c = convert(d1, d2, cal)
@@ -317,7 +323,6 @@ class Ms5837:
         )
 
     def _accept_d2(self, d2: int, cal: Ms5837Calibration) -> None:
-        self._since_d2 = 0
         t_c = temperature_counts(d2, cal) / 100.0
         if not self._temperature.offer(d2, t_c):
             raise ProtocolError(f"{self._where()}: temperature {t_c:.1f} degC is implausible")

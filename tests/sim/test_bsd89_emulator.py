@@ -436,3 +436,68 @@ def test_garbage_temperatures_cannot_walk_the_compensation_away(
     assert len(after) > 20 and all(r.temperature_trusted for r in after[2:])
     assert all(r.temperature_c == pytest.approx(TRUE_C, abs=0.05) for r in after[2:])
     assert all(r.pressure_pa == pytest.approx(TRUE_PA, abs=60.0) for r in after[2:])
+
+
+class _NackD2:
+    """An I2C bus whose D2 command is NACKed while `failing` (the D1s go through)."""
+
+    def __init__(self, inner: EmulatedI2CBus, command: int) -> None:
+        self._inner = inner
+        self._command = command
+        self.failing = False
+
+    async def write(self, address: int, register: int, data: bytes = b"") -> None:
+        if self.failing and register == self._command:
+            raise DeviceIOError("injected NACK of the D2 command")
+        await self._inner.write(address, register, data)
+
+    async def read(self, address: int, register: int, length: int) -> bytes:
+        return await self._inner.read(address, register, length)
+
+
+def test_a_failed_temperature_conversion_keeps_its_pressure_reading() -> None:
+    """A D2 that fails leaves its sample to the adopted one, up to twice
+    `temperature_every` samples old: the D1 was good. A failed D2 used to fail its
+    sample too, and the next one tried again: at 30 % of the transfers lost, three
+    readings in five were lost, in runs of up to 28."""
+    from seabotd.drivers.bsd89 import TemperatureConfirmation
+
+    t = TemperatureConfirmation()
+    assert t.due(3) and not t.failed(3)  # nothing adopted: the sample fails
+    assert t.offer(d2_for_temperature(TRUE_C, REFERENCE_CALIBRATION), TRUE_C)
+    assert [t.due(3) for _ in range(3)] == [False, False, True]  # one in 3
+    assert [t.failed(3) for _ in range(4)] == [True, True, True, False]  # 6 old: no more
+    assert t.due(3)  # still due, at every sample, until one succeeds
+    assert t.offer(d2_for_temperature(TRUE_C, REFERENCE_CALIBRATION), TRUE_C)
+    assert not t.due(3)
+
+
+@pytest.mark.parametrize("model", ["89bsd", "ms5837"])
+async def test_a_driver_keeps_its_d1_when_the_d2_fails(model: str) -> None:
+    from seabotd.drivers.bsd89 import CMD_CONVERT_D2, pressure_backend
+    from seabotd.drivers.ms5837 import CMD_CONVERT_D2 as MS_D2
+    from seabotd.sim.ms5837 import Ms5837Emulator
+
+    loop = asyncio.get_running_loop()
+    cfg = PressureSensorConfig(model=model, conversion_wait_s=0.02, temperature_every=2)
+    if model == "89bsd":
+        _, inner = make(loop.time)
+        command = CMD_CONVERT_D2
+    else:
+        emu = Ms5837Emulator(
+            constant(), loop.time, FaultSchedule((), "pressure"), random.Random(3), 0.0
+        )
+        inner = EmulatedI2CBus({cfg.address: emu})
+        command = MS_D2
+    i2c = _NackD2(inner, command)
+    sensor = pressure_backend(i2c, cfg)
+    await sensor.init()
+    await sensor.sample()  # D1 and D2
+    await sensor.sample()  # D1 only (the D2 one sample old, as every other sample)
+    i2c.failing = True
+    kept = [await sensor.sample() for _ in range(2)]  # D2 due at each, NACKed
+    assert all(r.pressure_pa == pytest.approx(TRUE_PA, abs=5.0) for r in kept)
+    with pytest.raises(DeviceIOError):  # the adopted D2 would be 4 samples old: no more
+        await sensor.sample()
+    i2c.failing = False
+    assert (await sensor.sample()).pressure_pa == pytest.approx(TRUE_PA, abs=5.0)
