@@ -186,6 +186,11 @@ class _Watch:
         self.submerged = False
         self.trusted: tuple[float, float, float] | None = None
         """(time, Pa, estimated depth) of the last valid pressure sample."""
+        self.rest_pa = math.nan
+        """The last trustworthy reading while landing was allowed (where the float may
+        still rest once the waypoint that allowed it ended)."""
+        self.estimate: DepthEstimate | None = None
+        """The last estimate taken, in the order the messages were published."""
         self.gap = False
         self.suspect: tuple[float, float, float] | None = None
         """(time, Pa, estimated depth) of a reading after a gap that disagreed with the
@@ -197,10 +202,19 @@ class _Watch:
         """Device id -> why its driver last said it is down ('' once it is up again)."""
 
     def take(
-        self, m: InternalSample | BatteryState | DeviceHealth | GnssFix | PressureSample
+        self,
+        m: InternalSample | BatteryState | DeviceHealth | GnssFix | PressureSample | DepthEstimate,
     ) -> None:
         if isinstance(m, PressureSample):
             self._pressure(m)
+        elif isinstance(m, DepthEstimate):
+            self.estimate = m
+            trusted = self.trusted
+            if trusted is not None and trusted[0] == m.time_s:
+                # The estimate goes on from what it made of the trusted reading (it may
+                # have re-locked onto it): judged from where it was before, the next
+                # gap after a landing "jumped" 20 cm.
+                self.trusted = (trusted[0], trusted[1], m.depth_m)
         elif isinstance(m, InternalSample):
             self.humidity.append(m.humidity_pct)
             self.hull_pa.append(m.pressure_pa)
@@ -253,9 +267,13 @@ class _Watch:
         if not m.valid:
             self.gap = self.trusted is not None
             return
-        # Where the estimate puts the float at the reading's time: the safety task takes
-        # its readings a second at a time, and the latest estimate is up to that newer.
-        est = self.bus.latest(DepthEstimate)
+        # Where the estimate puts the float at the reading's time: the last estimate
+        # before the reading in the stream (the one after it has fused it), carried to
+        # its time. Not the latest on the bus: the safety task takes a second of
+        # messages at a time, and the latest may have re-locked onto later readings
+        # since (a landing in a gap, with the estimate re-locked on the bottom
+        # meanwhile, "jumped" 9 cm, and every such landing surfaced the float).
+        est = self.estimate
         z = math.nan if est is None else est.depth_m + est.velocity_m_s * (m.time_s - est.time_s)
         trusted = self.trusted
         if self.gap and trusted is not None and self.submerged:
@@ -269,7 +287,11 @@ class _Watch:
                 off_old, _ = self._residual(trusted, m.time_s, m.pressure_pa, z)
                 if off_new <= bound_new and off_new < off_old:
                     self.jumped = True  # at the suspect's level, not the estimate's
-            if not self.jumped and not self._within(trusted, m.time_s, m.pressure_pa, z):
+            if not (
+                self.jumped
+                or self._within(trusted, m.time_s, m.pressure_pa, z)
+                or self._landed(trusted, m.pressure_pa, z)
+            ):
                 self.suspect = (m.time_s, m.pressure_pa, z)
                 return  # the gap goes on: judged again at the next valid reading
         self.gap = False
@@ -299,6 +321,23 @@ class _Watch:
     def _within(self, ref: tuple[float, float, float], t: float, pa: float, z: float) -> bool:
         off, bound = self._residual(ref, t, pa, z)
         return off <= bound
+
+    def _landed(self, ref: tuple[float, float, float], pa: float, z: float) -> bool:
+        """Where a waypoint allows landing, a float that sank through the gap may have
+        stopped on the bottom at any moment of it: a reading between where it was and
+        where the estimate says it went is no jump (judged against the estimate alone,
+        landings with readings lost surfaced the float). Once the waypoint ends, a
+        reading where the float last rested is none either (the piston has yet to lift
+        it off, and the estimate, told the float wants to go up, predicts it moving)."""
+        noise = self.context.jump_noise_pa
+        if not self.context.landing_allowed():
+            # Still where it rested when landing was allowed: not lifted off yet.
+            return abs(pa - self.rest_pa) <= noise
+        _, p0, z0 = ref
+        moved = z - z0
+        if not moved > 0.0:  # NaN too
+            return False
+        return -noise <= pa - p0 <= self.context.rho_g * moved + noise
 
     def silent(self, now: float) -> tuple[list[tuple[str, float, float, str]], ...]:
         optional: list[tuple[str, float, float, str]] = []
@@ -411,6 +450,8 @@ class _Watch:
         )
         optional, required = self.silent(now)
         landing = ctx.landing_allowed()
+        if landing:
+            self.rest_pa = self.last_trusted_pa
         energy = _confirmed(self.energy, max)
         inputs = SafetyInputs(
             depth_m=depth,
@@ -471,9 +512,15 @@ async def run_safety(
     loop = asyncio.get_running_loop()
     ctx = context or SafetyContext()
     watched: Subscription[
-        InternalSample | BatteryState | DeviceHealth | GnssFix | PressureSample
+        InternalSample | BatteryState | DeviceHealth | GnssFix | PressureSample | DepthEstimate
     ] = bus.subscribe(
-        InternalSample, BatteryState, DeviceHealth, GnssFix, PressureSample, maxsize=256
+        InternalSample,
+        BatteryState,
+        DeviceHealth,
+        GnssFix,
+        PressureSample,
+        DepthEstimate,
+        maxsize=256,
     )
     orders = bus.subscribe(OperatorCommand, maxsize=64)
     now = loop.time()

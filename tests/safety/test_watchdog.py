@@ -330,10 +330,9 @@ def test_a_gap_in_the_readings_is_judged_against_where_the_estimate_went(
 
 
 def test_a_gap_is_judged_at_the_readings_times_not_the_estimates() -> None:
-    """The safety task takes its readings a second at a time, and the latest estimate can
-    be newer than a reading by more than a second: it is brought back to each reading's
-    time. Read at the estimate's own time, a float sinking at 9 cm/s through a 0.6 s
-    gap "jumped" by 13 cm (the bound there is 6 cm): half the 50 % loss runs surfaced."""
+    """The estimate before a reading is brought to the reading's time by its velocity:
+    read at the estimate's own time, a float sinking at 9 cm/s through a 0.6 s gap
+    "jumped" by 13 cm (the bound there is 6 cm): half the 50 % loss runs surfaced."""
     from seabotd.safety.watchdog import _Watch
 
     def depth(t: float) -> float:
@@ -345,18 +344,40 @@ def test_a_gap_is_judged_at_the_readings_times_not_the_estimates() -> None:
     bus = Bus()
     watch = _Watch(bus, LIMITS, SafetyContext(), 3, 0.0)
     watch.submerged = True
-    bus.publish(_estimate(9.0, depth(9.0), 0.09))
+    watch.take(_estimate(8.0, depth(8.0), 0.09))
     watch.take(reading(9.0))
     watch.take(reading(9.2, valid=False))
-    bus.publish(_estimate(11.0, depth(11.0), 0.09))  # processed a second later
     watch.take(reading(9.6))
     assert not watch.jumped
     watch.take(reading(9.8, valid=False))
-    bus.publish(_estimate(11.2, depth(11.2) - 2.0, 0.09))  # the readings 2 m deeper than it
+    watch.take(_estimate(9.8, depth(9.8) - 2.0, 0.09))  # the readings 2 m deeper than it
     watch.take(reading(10.2))
     assert not watch.jumped  # one reading is a suspect ...
     watch.take(reading(10.4))
     assert watch.jumped  # ... and the next one at its level confirms it
+
+
+def test_a_gap_is_judged_on_the_estimate_before_the_reading() -> None:
+    """The safety task takes a second of messages at a time: the latest estimate on the
+    bus may have re-locked onto the readings that followed (a landing, the estimate
+    pinned on the bottom). Each reading is judged on the estimate published before
+    it, in the order of the stream: judged on the latest, a landing 'jumped'."""
+    from seabotd.safety.watchdog import _Watch
+
+    bus = Bus()
+    ctx = SafetyContext(landing_allowed=lambda: True)
+    watch = _Watch(bus, LIMITS, ctx, 3, 0.0)
+    watch.submerged = True
+    bottom = 101_325.0 + RHO_G * 28.0
+    watch.take(_estimate(453.6, 28.065, 0.076))
+    watch.take(PressureSample(453.8, bottom, 10.0, valid=True))  # landed in the gap
+    watch.take(_estimate(453.8, 28.08, 0.076))
+    watch.take(PressureSample(454.0, math.nan, 10.0, valid=False))
+    watch.take(_estimate(454.0, 28.11, 0.076))
+    watch.take(PressureSample(454.2, bottom, 10.0, valid=True))
+    bus.publish(_estimate(454.8, 28.0, 0.0))  # re-locked since: not what judges 454.2
+    watch.take(PressureSample(454.4, bottom, 10.0, valid=True))
+    assert not watch.jumped
 
 
 def _after_a_gap(*later: float, spacing_s: float = 0.2, relock: bool = False) -> bool:
@@ -371,13 +392,13 @@ def _after_a_gap(*later: float, spacing_s: float = 0.2, relock: bool = False) ->
     bus = Bus()
     watch = _Watch(bus, LIMITS, SafetyContext(), 3, 0.0)
     watch.submerged = True
-    bus.publish(_estimate(9.8, depth(9.8), 0.09))
+    watch.take(_estimate(9.8, depth(9.8), 0.09))
     watch.take(PressureSample(9.8, 101_325.0 + RHO_G * depth(9.8), 10.0, valid=True))
     watch.take(PressureSample(10.0, math.nan, 10.0, valid=False))
     for k, off in enumerate(later):
         t = 10.2 + spacing_s * k
         if relock and k == 1:
-            bus.publish(_estimate(t, depth(t) + later[0], 0.09))
+            watch.take(_estimate(t, depth(t) + later[0], 0.09))
         watch.take(PressureSample(t, 101_325.0 + RHO_G * (depth(t) + off), 10.0, valid=True))
     return watch.jumped
 
@@ -416,3 +437,69 @@ def test_an_estimate_that_relocked_onto_the_new_level_does_not_hide_it() -> None
     estimated velocity, not its depth. Judged on its depth, a 2 m bias was trusted."""
     assert _after_a_gap(2.0, 2.0, relock=True)
     assert not _after_a_gap(0.12, 0.0, relock=True)
+
+
+@pytest.mark.parametrize(
+    ("landing", "stop_at_s", "jumps"),
+    [
+        (True, 10.5, False),  # landed in the gap: the readings stay where it stopped
+        (True, 9.9, False),  # landed just after the last reading
+        (False, 10.5, True),  # no landing allowed: judged against the estimate alone
+    ],
+)
+def test_a_landing_in_a_gap_is_not_a_jump(landing: bool, stop_at_s: float, jumps: bool) -> None:
+    """A float sinking at 9 cm/s loses its readings for 3 s and lands on the bottom
+    meanwhile: the readings come back still, up to 27 cm shallower than the estimate.
+    Where the waypoint allows landing that is no jump; a reading shallower than where
+    the float was before the gap still is."""
+    from seabotd.safety.watchdog import _Watch
+
+    def depth(t: float) -> float:
+        return 10.0 + 0.09 * min(t, stop_at_s)
+
+    def reading(t: float, off: float = 0.0) -> PressureSample:
+        return PressureSample(t, 101_325.0 + RHO_G * (depth(t) + off), 10.0, valid=True)
+
+    bus = Bus()
+    watch = _Watch(bus, LIMITS, SafetyContext(landing_allowed=lambda: landing), 3, 0.0)
+    watch.submerged = True
+    watch.take(_estimate(9.8, 10.0 + 0.09 * 9.8, 0.09))  # the estimate sinks on
+    watch.take(reading(9.8))
+    for k in range(1, 16):
+        watch.take(PressureSample(9.8 + 0.2 * k, math.nan, 10.0, valid=False))
+    watch.take(reading(13.0))
+    watch.take(reading(13.2))
+    assert watch.jumped is jumps
+    if landing:
+        watch.take(PressureSample(13.4, math.nan, 10.0, valid=False))
+        watch.take(reading(13.6, off=-0.2))  # shallower than where it was: a jump
+        watch.take(reading(13.8, off=-0.2))
+        assert watch.jumped
+
+
+def test_a_float_still_resting_after_its_landing_waypoint_did_not_jump() -> None:
+    """The landing waypoint ends and the next one lifts the float off: until the piston
+    has, the readings stay where it rested, whatever the estimate predicts through a
+    gap. Judged against the estimate, a 6.6 s gap at 45 % lost 'jumped' 48 cm."""
+    from seabotd.safety.watchdog import _Watch
+
+    landing = [True]
+    bus = Bus()
+    watch = _Watch(bus, LIMITS, SafetyContext(landing_allowed=lambda: landing[0]), 3, 0.0)
+    watch.submerged = True
+    bottom = 101_325.0 + RHO_G * 28.0
+    watch.take(_estimate(1198.2, 28.0, 0.0))
+    watch.take(PressureSample(1198.4, bottom, 10.0, valid=True))
+    watch.rest_pa = bottom  # what `inputs` keeps while landing is allowed
+    landing[0] = False
+    watch.take(PressureSample(1198.6, math.nan, 10.0, valid=False))
+    watch.take(_estimate(1204.8, 28.45, 0.12))  # predicted sinking on
+    watch.take(PressureSample(1205.0, bottom + 20.0, 10.0, valid=True))
+    watch.take(PressureSample(1205.2, bottom - 20.0, 10.0, valid=True))
+    assert not watch.jumped
+    watch.take(PressureSample(1205.4, math.nan, 10.0, valid=False))
+    watch.take(_estimate(1206.0, 28.5, 0.12))
+    off = bottom - RHO_G * 0.3  # 30 cm shallower than where it rested: no longer
+    watch.take(PressureSample(1206.2, off, 10.0, valid=True))
+    watch.take(PressureSample(1206.4, off, 10.0, valid=True))
+    assert watch.jumped
