@@ -27,6 +27,9 @@ GROUND_VOLUME_M3 = 5e-6
 GROUND_IN_STOP_S = 10.0
 """At its in-stop and still this long, wanting deeper: resting, however it got there."""
 GROUND_STOP_TICKS = 10
+GROUND_HOLD_S = 10.0
+"""Resting, the held estimate stays valid this long without a reading: the float
+cannot sink through the bottom, and leaves it only when the piston lifts it off."""
 
 
 class DepthPilot:
@@ -44,30 +47,57 @@ class DepthPilot:
         self._last_t: float | None = None
         self._surface_since = -math.inf  # the float is assumed at rest at the surface at start
         self._last_reading_s = -math.inf
-        self._still: tuple[float, float, float] | None = None
-        """(since, depth, V_m) of the current run of readings that agree."""
+        self._still: tuple[float, float, float, int] | None = None
+        """(since, depth, V_m, re-locks of the EKF) at the start of the current run of
+        readings that agree."""
         self._was_moving = False
         self.grounded = False
+        self._rest_z = math.nan  # where the float came to rest on the bottom
         self._in_stop_m3 = (
             -(flt.piston_stroke_ticks - GROUND_STOP_TICKS) * flt.piston_tick_volume_m3
         )
 
     def _ground(self, time_s: float, z: float, v_m: float, target_m: float) -> bool:
         """Whether the float rests on the bottom: it stopped abruptly while descending
-        and stays still although it wants to go deeper and its piston went in; or it
-        stays still at its in-stop."""
+        and stays still although it wants to go deeper, and either its piston went in
+        or the estimate, which predicted it sinking on, had to re-lock onto the
+        readings; or it stays still at its in-stop.
+
+        The re-lock is the evidence when readings are lost: in each gap the estimate
+        sank on, the readings refuted it, the estimate went invalid and the piston went
+        out, so it never went 5 mL in and the float was never found resting (45 % of
+        the transfers lost: the piston moving 44-76 % of the time on the bottom)."""
         still = self._still
+        relocks = self.ekf.reacquired
+        if self.grounded:
+            # Resting stays resting while the readings stay where it came to rest (the
+            # run's first reading may be one taken just before the touchdown: judged
+            # against it, 2 cm of noise and settling ended the rest for good).
+            wants = target_m > z + GROUND_WANTS_M
+            if wants and abs(z - self._rest_z) <= GROUND_STILL_M:
+                return True
+            self._was_moving = wants  # settled deeper: still on the bottom, once still
+            self._still = (time_s, z, v_m, relocks)
+            return False
         if still is None or abs(z - still[1]) > GROUND_STILL_M:
             self._was_moving = still is not None and time_s - still[0] < GROUND_WAS_MOVING_S
-            self._still = (time_s, z, v_m)
+            self._still = (time_s, z, v_m, relocks)
             return False
-        since, _, v_start = still
+        since, _, v_start, relocks_start = still
         if target_m <= z + GROUND_WANTS_M:
             return False
         still_s = time_s - since
         if v_m <= self._in_stop_m3:
-            return still_s >= GROUND_IN_STOP_S
-        return self._was_moving and still_s >= GROUND_STILL_S and v_start - v_m >= GROUND_VOLUME_M3
+            resting = still_s >= GROUND_IN_STOP_S
+        else:
+            resting = (
+                self._was_moving
+                and still_s >= GROUND_STILL_S
+                and (v_start - v_m >= GROUND_VOLUME_M3 or relocks > relocks_start)
+            )
+        if resting:
+            self._rest_z = z
+        return resting
 
     def resume(self, time_s: float, surface_pa: float, pressure_pa: float, v_m: float) -> float:
         """Take up a dive after a restart: the surface pressure measured before it, the
@@ -137,9 +167,15 @@ class DepthPilot:
                 or not self.surface_ref.measured
             )
         else:
-            self.grounded = usable and dive and self._ground(time_s, z_meas, v_m, target.depth_m)
+            if usable:
+                self.grounded = dive and self._ground(time_s, z_meas, v_m, target.depth_m)
+            elif not (dive and target.depth_m > ekf.x[1] + GROUND_WANTS_M):
+                self.grounded = False  # (a missed reading leaves a resting float resting)
             if self.grounded:
-                ekf.hold(time_s, z_meas)
+                if usable:
+                    ekf.hold(time_s, z_meas, GROUND_HOLD_S)
+                else:
+                    ekf.rest(dt)
             else:
                 ekf.predict(v_m, dt)
                 if not usable or not ekf.update(time_s, z_meas):

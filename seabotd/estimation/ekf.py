@@ -99,6 +99,7 @@ class DepthEkf:
         self.last_innovation = 0.0
         self._since_update_s = math.inf
         self._held = False  # (z, dz) pinned at the surface, not predicted
+        self._hold_max_s = cfg.max_hold_s  # how long a held estimate stays valid
         self._lost = False  # invalid for want of readings: valid after `regain_s` of them
         self._run_s = 0.0  # how long readings have come, none REGAIN_GAP_S apart
         self._run_t = -math.inf  # time of the last reading of the run
@@ -131,7 +132,7 @@ class DepthEkf:
         if self.consecutive_rejects >= c.max_rejects:
             return False
         if self._held:
-            return self._since_update_s <= c.max_hold_s
+            return self._since_update_s <= self._hold_max_s
         return not self._lost and not self._predicted_too_long()
 
     def _predicted_too_long(self) -> bool:
@@ -155,12 +156,15 @@ class DepthEkf:
         self._candidates.clear()
         self.consecutive_rejects = 0
 
-    def hold(self, time_s: float, z: float) -> bool:
+    def hold(self, time_s: float, z: float, max_s: float | None = None) -> bool:
         """At the surface, where eq. 18 does not hold: pin (z, dz) to a reading, keep V0, chi.
 
         A reading more than `surface_gate_m` from the held depth is rejected unless
-        `reacquire_samples` rejected readings agree with each other.
+        `reacquire_samples` rejected readings agree with each other. The held estimate
+        stays valid `max_s` without a reading (default `max_hold_s`; resting on the
+        bottom, longer: the float cannot sink through it).
         """
+        self._hold_max_s = self.cfg.max_hold_s if max_s is None else max_s
         if not math.isfinite(z):
             self.rejected += 1
             return False
@@ -182,6 +186,13 @@ class DepthEkf:
         depth is neither predicted nor pinned, so it ages out of `valid` as a held one
         does, after `max_hold_s` (an estimate last updated under water, frozen while
         the float rises, would otherwise stay valid `max_prediction_s` long)."""
+        self._held = True
+        self._hold_max_s = self.cfg.max_hold_s
+        self._since_update_s += dt
+
+    def rest(self, dt: float) -> None:
+        """Time passes resting on the bottom without a reading: the held depth stands,
+        valid as long as the hold said (`hold(max_s=...)`)."""
         self._held = True
         self._since_update_s += dt
 

@@ -573,3 +573,25 @@ def test_a_sensor_sampled_every_2_s_regains_validity() -> None:
             valid_after = n
             break
     assert valid_after == 3  # the first reading starts the run; 4 s of them > 3 s
+
+
+def test_a_rest_on_the_bottom_stays_valid_without_readings_a_surface_hold_does_not() -> None:
+    """Resting on the bottom the held depth stands through missed readings for as long
+    as the hold said (with 45 % of the readings lost, a hold valid 0.1 s sent the
+    piston out at every gap); coasting, as on the way up, ages out at `max_hold_s`
+    whatever the last hold said."""
+    ekf = make_ekf()
+    ekf.start_at(28.0)
+    assert ekf.hold(0.0, 28.0, max_s=10.0)
+    for _ in range(49):
+        ekf.rest(0.2)
+    assert ekf.valid  # 9.8 s
+    ekf.rest(0.4)
+    assert not ekf.valid
+    assert ekf.hold(10.4, 28.0, max_s=10.0)
+    ekf.coast(0.2)  # told to surface: no longer resting
+    assert CFG.max_hold_s < 0.2
+    assert not ekf.valid
+    assert ekf.hold(10.6, 28.0)  # a surface hold: `max_hold_s`
+    ekf.rest(0.2)
+    assert not ekf.valid

@@ -339,6 +339,26 @@ def test_landing_where_it_is_allowed_rests_and_teaches_the_estimator_nothing_fal
     assert worst_valid_error_m(run) < 0.02
 
 
+@pytest.mark.parametrize("drop", [0.3, 0.45])
+def test_a_landing_with_readings_lost_rests_still(simulate: Simulate, drop: float) -> None:
+    """The same landing with 30 % or 45 % of the pressure transfers lost from 300 s.
+    In each gap the estimate sank on through the bottom, the readings refuted it, and
+    the piston went out and in again: never found resting, the float moved its piston
+    on the bottom 44-76 % of the time, and a reading after a gap, judged against that
+    estimate (or against one that had re-locked since), 'jumped': every such landing
+    surfaced the float. Now it rests still, and the mission ends, exit 0."""
+    lost = {**fault("pressure", "intermittent", 300.0), "drop_probability": drop}
+    run = simulate(faults(lost, seafloor_depth_m=4.0), landing_mission(True))
+    assert run.code == 0, run.stderr
+    assert not any(s["emergency"] for s in run.topic("safety_status"))
+    resting = [e for e in run.estimates if 800.0 <= e["time_s"] < 1200.0]
+    assert sum(e["grounded"] for e in resting) > 0.9 * len(resting)
+    motor = [t["motor_time_s"] for t in run.truth if 800.0 <= t["time_s"] < 1200.0]
+    assert (motor[-1] - motor[0]) / 400.0 < 0.05
+    last = [t["depth_m"] for t in run.truth if 1500.0 <= t["time_s"] < 1800.0]
+    assert max(abs(z - 2.0) for z in last) < 0.05
+
+
 def wrong_pressure(start_s: float, bias_pa: float) -> dict[str, Any]:
     return {**fault("pressure", "wrong", start_s), "bias": bias_pa}
 
