@@ -613,9 +613,11 @@ def _execute(
         if stopped:  # it came as the work finished: too late to cancel it, said all the same
             _deferred[:0] = stopped[:1]
         if _deferred:  # it came while the loop shut down, the work done and closed
+            _decide()
             return _deferred_stop(), result
         return EXIT_OK, result
     except (KeyboardInterrupt, asyncio.CancelledError):
+        _decide()
         how = _how(stopped[0]) if stopped else "interrupted"
         if not SAFE_STATE:  # no piston task ran: nothing was driven
             piston = "piston not driven"
@@ -714,20 +716,61 @@ its own handlers, or once the loop is done."""
 
 @contextmanager
 def _signals_held() -> Iterator[None]:
-    """Stop signals held inside, then raised (`_Terminated`) if one came."""
+    """Stop signals held inside, then raised (`_Terminated`) if one came; Ctrl-C too,
+    then raised as KeyboardInterrupt (inside an import, pydantic's class creation
+    rewrapped it: "RuntimeError: Error calling __set_name__", exit 1)."""
     _deferred.clear()
     _deferring[0] = True
+    interrupted: list[int] = []
+    sigint = None
+    if (
+        threading.current_thread() is threading.main_thread()
+        and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    ):
+        sigint = signal.signal(signal.SIGINT, lambda signum, frame: interrupted.append(signum))
     try:
         yield
     finally:
         _deferring[0] = False
+        if sigint is not None:
+            signal.signal(signal.SIGINT, sigint)
+    if interrupted and not _deferred:
+        raise KeyboardInterrupt
     if _deferred:
         signum = _deferred[0]
         _deferred.clear()
         raise _Terminated(signum)
 
 
+_decided = [False]
+"""The run's status is decided by a stop signal (its line printed or about to be): a
+later stop signal or Ctrl-C changes nothing (a SIGHUP after the 'terminated' line once
+gave 'hung up' and exit 129, the run already stopped cleanly on SIGTERM)."""
+
+
+def _decide() -> None:
+    _decided[0] = True
+    if (
+        threading.current_thread() is threading.main_thread()
+        and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    ):
+        signal.signal(signal.SIGINT, _after_decided)
+
+
+def _after_decided(signum: int, frame: FrameType | None) -> None:
+    """Ctrl-C once the status is decided: nothing left to interrupt."""
+
+
+def _undecide() -> None:
+    """Forget a decided status (a run in-process, a test, is over)."""
+    _decided[0] = False
+    if signal.getsignal(signal.SIGINT) is _after_decided:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def _raise_terminated(signum: int, frame: FrameType | None) -> None:
+    if _decided[0]:
+        return
     if _deferring[0]:
         _deferred.append(signum)
         return
@@ -753,12 +796,19 @@ def _sigterm_raises() -> Iterator[None]:
         yield
     finally:
         for signum, handler in previous.items():
-            signal.signal(signum, signal.SIG_DFL if handler is None else handler)
+            if _decided[0] and handler in (None, signal.SIG_DFL):
+                # Decided: the default action would kill the exit with another status.
+                signal.signal(signum, signal.SIG_IGN)
+            else:
+                signal.signal(signum, signal.SIG_DFL if handler is None else handler)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """The whole command line; Ctrl-C or SIGTERM at any moment gives one line, 130 or 143."""
+def main(argv: Sequence[str] | None = None, exiting: bool = False) -> int:
+    """The whole command line; Ctrl-C or SIGTERM at any moment gives one line, 130 or 143.
+    `exiting`: the process ends when this returns (the entry point): once a stop signal
+    decided the status, Ctrl-C stays a no-op (else it is given back to Python)."""
     note_ignored_signals()
+    _decided[0] = False
     try:
         with _sigterm_raises():
             return _main(argv)
@@ -775,6 +825,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return EXIT_BROKEN_PIPE
+    finally:
+        if not exiting:  # called in-process (a test): leave nothing behind
+            _undecide()
 
 
 def _main(argv: Sequence[str] | None) -> int:

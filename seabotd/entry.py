@@ -48,7 +48,12 @@ def main() -> int:
     def hold(signum: int, frame: FrameType | None) -> None:
         held.append(signum)
 
-    previous = {signum: signal.signal(signum, hold) for signum in stop_signals()}
+    held_signals = list(stop_signals())
+    if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:  # a background job's is
+        # Ctrl-C too: raised inside pydantic's class creation, a KeyboardInterrupt came
+        # out as "RuntimeError: Error calling __set_name__", a traceback and exit 1.
+        held_signals.append(signal.SIGINT)
+    previous = {signum: signal.signal(signum, hold) for signum in held_signals}
     try:
         from seabotd.cli import main as cli_main
     except KeyboardInterrupt:
@@ -58,13 +63,14 @@ def main() -> int:
         for signum, handler in previous.items():
             signal.signal(signum, signal.SIG_DFL if handler is None else handler)
     if held:
-        print(f"seabotd: {STOPPED_HOW[held[0]]}", file=sys.stderr)
+        print(f"seabotd: {STOPPED_HOW.get(held[0], 'interrupted')}", file=sys.stderr)
         return 128 + held[0]
-    code = cli_main()
+    code = cli_main(exiting=True)
     # Everything is done and said, the status decided: a stop signal in the exit that
     # follows would only kill the process by its default action, with another status
-    # than the one printed (SIGHUP's after a SIGUSR1's line), or a core (SIGQUIT).
-    for signum in STOPPED_HOW:
+    # than the one printed (SIGHUP's after a SIGUSR1's line), or a core (SIGQUIT); a
+    # Ctrl-C would raise a traceback.
+    for signum in (*STOPPED_HOW, signal.SIGINT):
         signal.signal(signum, signal.SIG_IGN)
     return code
 

@@ -7,12 +7,23 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 
 from seabotd.recorder import read_messages
+
+
+@pytest.fixture(autouse=True)
+def _undecided() -> Iterator[None]:
+    """A test that runs `cli._execute` in-process leaves its stop decided (later signals
+    ignored, as in the process that exits next): forgotten after each test."""
+    yield
+    from seabotd import cli
+
+    cli._undecide()
 
 
 def _default_sigint() -> None:
@@ -239,6 +250,51 @@ def test_a_stop_signal_while_the_modules_load_is_held_then_raised() -> None:
     assert info.value.signum == signal.SIGHUP
     with pytest.raises(cli._Terminated):  # outside, raised at once again
         cli._raise_terminated(signal.SIGTERM, None)
+
+
+def test_ctrl_c_while_the_modules_load_is_held_then_raised() -> None:
+    """Ctrl-C 0.3 s after the start landed in pydantic's class creation, which rewrapped
+    the KeyboardInterrupt: "RuntimeError: Error calling __set_name__", a traceback and
+    exit 1. Held, it is raised after the imports."""
+    from seabotd import cli
+
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        pytest.skip("this runner does not leave Ctrl-C to Python")
+    continued = []
+    with pytest.raises(KeyboardInterrupt), cli._signals_held():
+        signal.raise_signal(signal.SIGINT)
+        continued.append(True)  # not raised inside: the import would have gone on
+    assert continued
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+ENTRY_UNDER_CTRL_C = """
+import builtins, signal, sys
+real = builtins.__import__
+def ctrl_c_in_the_import(name, *args, **kwargs):
+    if name == "seabotd.cli":
+        signal.raise_signal(signal.SIGINT)
+        print("import went on", file=sys.stderr)
+    return real(name, *args, **kwargs)
+builtins.__import__ = ctrl_c_in_the_import
+sys.argv = ["seabotd", "--help"]
+from seabotd.entry import main
+sys.exit(main())
+"""
+
+
+def test_ctrl_c_while_the_entry_point_imports_is_one_line() -> None:
+    run = subprocess.run(
+        [sys.executable, "-c", ENTRY_UNDER_CTRL_C],
+        capture_output=True,
+        text=True,
+        preexec_fn=_default_sigint,
+        timeout=120,
+    )
+    assert run.returncode == 130, run.stderr
+    assert "import went on" in run.stderr  # held, not raised inside the import
+    assert run.stderr.strip().splitlines()[-1] == "seabotd: interrupted"
+    assert "Traceback" not in run.stderr
 
 
 def _sighup_ignored() -> None:
