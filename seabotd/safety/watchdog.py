@@ -109,6 +109,13 @@ WARN_QUIET_S = 30.0
 NEAR_FULL_SCALE_M = 3.0
 """A trusted reading this close to the sensor's full scale, then readings over range:
 the float sank past the full scale (it sinks at most about 1 m/s)."""
+LANDED_STILL_M = 0.02
+LANDED_STILL_S = 2.0
+"""A reading after a gap where a landing in it would put the float is one when the
+readings stay within `LANDED_STILL_M` of it for `LANDED_STILL_S` (a float sinking on
+at 9 cm/s moves 18 cm meanwhile)."""
+LANDED_GAP_S = 10.0
+"""A landing is no explanation of readings after a longer gap (a jump: surface)."""
 JUMP_SPEED_M_S = 0.05
 """How far, per second of a gap in the valid readings, the float may be from where the
 estimate predicted it (a jump is judged against that)."""
@@ -189,6 +196,8 @@ class _Watch:
         self.rest_pa = math.nan
         """The last trustworthy reading while landing was allowed (where the float may
         still rest once the waypoint that allowed it ended)."""
+        self.landing = False
+        """The suspect may be a landing in the gap: judged on the readings' stillness."""
         self.estimate: DepthEstimate | None = None
         """The last estimate taken, in the order the messages were published."""
         self.gap = False
@@ -276,8 +285,18 @@ class _Watch:
         est = self.estimate
         z = math.nan if est is None else est.depth_m + est.velocity_m_s * (m.time_s - est.time_s)
         trusted = self.trusted
-        if self.gap and trusted is not None and self.submerged:
+        # A suspect is judged whatever the mode: pending as the ascent began, it was
+        # trusted unjudged, and a 1 m offset with it.
+        if self.gap and trusted is not None and (self.submerged or self.suspect is not None):
             suspect = self.suspect
+            if suspect is not None and self.landing:
+                ts, ps, _ = suspect
+                if abs(m.pressure_pa - ps) <= self.context.rho_g * LANDED_STILL_M:
+                    if m.time_s - ts < LANDED_STILL_S:
+                        return  # still, not yet for long enough
+                    suspect = None  # landed: still where it stopped, trusted from here
+                else:
+                    self.landing = False  # it moves: no landing, an ordinary suspect
             if suspect is not None:
                 # Both levels carried to this reading by the estimated velocity alone:
                 # the estimate may have re-locked onto the suspect's level since.
@@ -287,15 +306,19 @@ class _Watch:
                 off_old, _ = self._residual(trusted, m.time_s, m.pressure_pa, z)
                 if off_new <= bound_new and off_new < off_old:
                     self.jumped = True  # at the suspect's level, not the estimate's
+            landed = self.suspect is not None and suspect is None
             if not (
-                self.jumped
+                landed
+                or self.jumped
                 or self._within(trusted, m.time_s, m.pressure_pa, z)
-                or self._landed(trusted, m.pressure_pa, z)
+                or self._still_resting(m.pressure_pa)
             ):
+                self.landing = self._may_have_landed(trusted, m.time_s, m.pressure_pa, z)
                 self.suspect = (m.time_s, m.pressure_pa, z)
                 return  # the gap goes on: judged again at the next valid reading
         self.gap = False
         self.suspect = None
+        self.landing = False
         self.trusted = (m.time_s, m.pressure_pa, z)
 
     @property
@@ -322,22 +345,32 @@ class _Watch:
         off, bound = self._residual(ref, t, pa, z)
         return off <= bound
 
-    def _landed(self, ref: tuple[float, float, float], pa: float, z: float) -> bool:
+    def _may_have_landed(
+        self, ref: tuple[float, float, float], t: float, pa: float, z: float
+    ) -> bool:
         """Where a waypoint allows landing, a float that sank through the gap may have
         stopped on the bottom at any moment of it: a reading between where it was and
-        where the estimate says it went is no jump (judged against the estimate alone,
-        landings with readings lost surfaced the float). Once the waypoint ends, a
-        reading where the float last rested is none either (the piston has yet to lift
-        it off, and the estimate, told the float wants to go up, predicts it moving)."""
-        noise = self.context.jump_noise_pa
+        where the estimate says it went may be a landing. It is one if the readings
+        then stay still (`LANDED_STILL_M`) for `LANDED_STILL_S`; a float that moves on
+        at that level is an offset, judged as any suspect (accepted at once, an offset
+        up to a gap's sinking shallower was taken for a landing, and the float sank
+        that much past its stops, exit 0). Not after a gap longer than `LANDED_GAP_S`:
+        an offset on a float that rests is as still as a landing, and the window grows
+        with the gap (2.7 m after 30 s)."""
         if not self.context.landing_allowed():
-            # Still where it rested when landing was allowed: not lifted off yet.
-            return abs(pa - self.rest_pa) <= noise
-        _, p0, z0 = ref
-        moved = z - z0
-        if not moved > 0.0:  # NaN too
             return False
+        t0, p0, z0 = ref
+        moved = z - z0
+        if not moved > 0.0 or t - t0 > LANDED_GAP_S:  # NaN too
+            return False
+        noise = self.context.jump_noise_pa
         return -noise <= pa - p0 <= self.context.rho_g * moved + noise
+
+    def _still_resting(self, pa: float) -> bool:
+        """Once a landing waypoint ended, a reading where the float last rested, until
+        it is seen to lift off (the piston has yet to, and the estimate, told the float
+        wants to go up, predicts it moving: a 6.6 s gap 'jumped' 48 cm)."""
+        return abs(pa - self.rest_pa) <= self.context.jump_noise_pa
 
     def silent(self, now: float) -> tuple[list[tuple[str, float, float, str]], ...]:
         optional: list[tuple[str, float, float, str]] = []
@@ -452,6 +485,8 @@ class _Watch:
         landing = ctx.landing_allowed()
         if landing:
             self.rest_pa = self.last_trusted_pa
+        elif abs(self.last_trusted_pa - self.rest_pa) > ctx.jump_noise_pa:
+            self.rest_pa = math.nan  # seen to lift off (a NaN compares False: kept)
         energy = _confirmed(self.energy, max)
         inputs = SafetyInputs(
             depth_m=depth,

@@ -359,6 +359,29 @@ def test_a_landing_with_readings_lost_rests_still(simulate: Simulate, drop: floa
     assert max(abs(z - 2.0) for z in last) < 0.05
 
 
+@pytest.mark.parametrize(("gap_s", "bias_pa"), [(10.0, -6_035.0), (15.0, -10_055.0)])
+def test_an_offset_after_a_gap_where_landing_is_allowed_is_no_landing(
+    simulate: Simulate, gap_s: float, bias_pa: float
+) -> None:
+    """Sinking at 9 cm/s to a 20 m stop that allows landing, no bottom: a 10 or 15 s
+    outage, then readings 0.6 or 1 m shallow (beyond 5 cm/s of the gap). Where a
+    landing in the gap would put the float, but moving on: taken for a landing, they
+    kept the float 0.6-1 m deeper than it knew for the rest of the mission, exit 0."""
+    mission = {
+        "version": 2,
+        "start": "now",
+        "step": [
+            {"depth_m": 20.0, "duration_s": 600, "limit_velocity_m_s": 0.09, "seafloor": True}
+        ],
+    }
+    wrong = {**fault("pressure", "wrong", 150.0 + gap_s), "bias": bias_pa}
+    run = simulate(faults(fault("pressure", "nack", 150.0, gap_s), wrong), mission)
+    hit = first(run, "emergency")
+    assert hit is not None and hit["rule"] == "pressure_jump", run.stderr
+    assert hit["time_s"] <= 155.0 + gap_s
+    assert run.max_true_depth_m <= 20.0
+
+
 def wrong_pressure(start_s: float, bias_pa: float) -> dict[str, Any]:
     return {**fault("pressure", "wrong", start_s), "bias": bias_pa}
 

@@ -7,8 +7,9 @@ import asyncio
 import itertools
 import logging
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import replace
+from typing import Any
 
 import pytest
 
@@ -439,42 +440,74 @@ def test_an_estimate_that_relocked_onto_the_new_level_does_not_hide_it() -> None
     assert not _after_a_gap(0.12, 0.0, relock=True)
 
 
-@pytest.mark.parametrize(
-    ("landing", "stop_at_s", "jumps"),
-    [
-        (True, 10.5, False),  # landed in the gap: the readings stay where it stopped
-        (True, 9.9, False),  # landed just after the last reading
-        (False, 10.5, True),  # no landing allowed: judged against the estimate alone
-    ],
-)
-def test_a_landing_in_a_gap_is_not_a_jump(landing: bool, stop_at_s: float, jumps: bool) -> None:
-    """A float sinking at 9 cm/s loses its readings for 3 s and lands on the bottom
-    meanwhile: the readings come back still, up to 27 cm shallower than the estimate.
-    Where the waypoint allows landing that is no jump; a reading shallower than where
-    the float was before the gap still is."""
+def _landing(landing: bool, stop_at_s: float, offset_m: float = 0.0) -> Iterator[tuple[float, Any]]:
+    """A float sinking at 9 cm/s (its estimate too) loses its readings from 10 s to 13 s
+    and stops at `stop_at_s` (on the bottom), or sinks on with its readings `offset_m`
+    off from 13 s. Readings every 0.2 s from 13 s to 16 s; the watch after each."""
     from seabotd.safety.watchdog import _Watch
 
     def depth(t: float) -> float:
         return 10.0 + 0.09 * min(t, stop_at_s)
 
-    def reading(t: float, off: float = 0.0) -> PressureSample:
-        return PressureSample(t, 101_325.0 + RHO_G * (depth(t) + off), 10.0, valid=True)
-
     bus = Bus()
     watch = _Watch(bus, LIMITS, SafetyContext(landing_allowed=lambda: landing), 3, 0.0)
     watch.submerged = True
     watch.take(_estimate(9.8, 10.0 + 0.09 * 9.8, 0.09))  # the estimate sinks on
-    watch.take(reading(9.8))
+    watch.take(PressureSample(9.8, 101_325.0 + RHO_G * depth(9.8), 10.0, valid=True))
     for k in range(1, 16):
         watch.take(PressureSample(9.8 + 0.2 * k, math.nan, 10.0, valid=False))
-    watch.take(reading(13.0))
-    watch.take(reading(13.2))
-    assert watch.jumped is jumps
-    if landing:
-        watch.take(PressureSample(13.4, math.nan, 10.0, valid=False))
-        watch.take(reading(13.6, off=-0.2))  # shallower than where it was: a jump
-        watch.take(reading(13.8, off=-0.2))
-        assert watch.jumped
+    for k in range(16):
+        t = 13.0 + 0.2 * k
+        pa = 101_325.0 + RHO_G * (depth(t) + offset_m)
+        watch.take(PressureSample(t, pa, 10.0, valid=True))
+        yield t, watch
+
+
+@pytest.mark.parametrize("stop_at_s", [10.5, 9.9])
+def test_a_landing_in_a_gap_is_not_a_jump(stop_at_s: float) -> None:
+    """The float lands in the gap: the readings come back still, up to 27 cm shallower
+    than the estimate. Where landing is allowed that is no jump once they have stayed
+    still for 2 s (until then no estimate is built on them)."""
+    for t, watch in _landing(True, stop_at_s):
+        assert not watch.jumped
+        assert watch.untrusted is (t < 15.0 - 1e-9)
+
+
+def test_a_landing_where_it_is_not_allowed_is_judged_as_any_reading() -> None:
+    assert any(watch.jumped for _, watch in _landing(False, 10.5))
+
+
+@pytest.mark.parametrize("offset_m", [-0.22, -0.27])
+def test_an_offset_that_looks_like_a_landing_but_moves_on_is_a_jump(offset_m: float) -> None:
+    """Readings shallower than the estimate by less than the gap's sinking (29 cm) but
+    more than 5 cm/s of it (16 cm), where a landing would put the float, but moving on
+    at its speed: an offset, not a landing
+    (accepted at once, an offset up to a gap's sinking was trusted, and the float sank
+    that much past its stops, exit 0)."""
+    jumped = [t for t, watch in _landing(True, math.inf, offset_m) if watch.jumped]
+    assert jumped and jumped[0] <= 13.6 + 1e-9
+
+
+def test_a_landed_reading_after_the_gap_moving_away_is_judged_again() -> None:
+    """A reading where a landing would put the float, then readings back where the
+    estimate is: one reading of garbage, no jump."""
+    from seabotd.safety.watchdog import _Watch
+
+    bus = Bus()
+    watch = _Watch(bus, LIMITS, SafetyContext(landing_allowed=lambda: True), 3, 0.0)
+    watch.submerged = True
+
+    def at(t: float, off: float = 0.0) -> PressureSample:
+        return PressureSample(t, 101_325.0 + RHO_G * (10.0 + 0.09 * t + off), 10.0, valid=True)
+
+    watch.take(_estimate(9.8, 10.0 + 0.09 * 9.8, 0.09))
+    watch.take(at(9.8))
+    watch.take(PressureSample(10.0, math.nan, 10.0, valid=False))
+    watch.take(at(13.0, off=-0.25))  # where a landing at 10.2 s would put it
+    assert watch.untrusted and watch.landing
+    watch.take(at(13.2))
+    watch.take(at(13.4))
+    assert not watch.jumped and not watch.untrusted
 
 
 def test_a_float_still_resting_after_its_landing_waypoint_did_not_jump() -> None:
@@ -503,3 +536,48 @@ def test_a_float_still_resting_after_its_landing_waypoint_did_not_jump() -> None
     watch.take(PressureSample(1206.2, off, 10.0, valid=True))
     watch.take(PressureSample(1206.4, off, 10.0, valid=True))
     assert watch.jumped
+
+
+def test_a_suspect_pending_as_the_ascent_begins_is_still_judged() -> None:
+    """A 1 m offset's first reading became a suspect in the second before the ascent
+    began; judged only under water, the next reading was then trusted unjudged, and
+    the float rose on an estimate 1 m off."""
+    from seabotd.safety.watchdog import _Watch
+
+    bus = Bus()
+    watch = _Watch(bus, LIMITS, SafetyContext(), 3, 0.0)
+    watch.submerged = True
+    at_stop = 101_325.0 + RHO_G * 20.0
+    watch.take(_estimate(9.8, 20.0))
+    watch.take(PressureSample(9.8, at_stop, 10.0, valid=True))
+    watch.take(PressureSample(10.0, math.nan, 10.0, valid=False))
+    watch.take(PressureSample(10.2, at_stop - RHO_G, 10.0, valid=True))
+    assert watch.untrusted and not watch.jumped
+    watch.submerged = False  # told to surface
+    watch.take(PressureSample(10.4, at_stop - RHO_G, 10.0, valid=True))
+    assert watch.jumped
+
+
+def test_the_rest_level_is_forgotten_once_the_float_lifts_off() -> None:
+    """Where the float rested stays an explanation of readings after a gap only until
+    it is seen to lift off: kept for good, a reading at the old bottom level 400 s into
+    the next stop (an offset of 18 m) was trusted."""
+    from seabotd.safety.rules import SurfacingMonitor
+    from seabotd.safety.watchdog import _Watch
+
+    landing = [True]
+    bus = Bus()
+    watch = _Watch(bus, LIMITS, SafetyContext(landing_allowed=lambda: landing[0]), 3, 0.0)
+    monitor = SurfacingMonitor(30.0, 300.0)
+    bottom = 101_325.0 + RHO_G * 28.0
+    for k in range(3):
+        bus.publish(PressureSample(float(k), bottom, 10.0, valid=True))
+        watch.inputs(float(k), monitor, False, 0.0)
+    assert watch.rest_pa == bottom
+    landing[0] = False
+    bus.publish(PressureSample(3.0, bottom + 50.0, 10.0, valid=True))  # still resting
+    watch.inputs(3.0, monitor, False, 0.0)
+    assert watch.rest_pa == bottom
+    bus.publish(PressureSample(4.0, bottom - RHO_G * 0.05, 10.0, valid=True))  # it rises
+    watch.inputs(4.0, monitor, False, 0.0)
+    assert math.isnan(watch.rest_pa)
