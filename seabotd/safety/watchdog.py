@@ -370,6 +370,8 @@ class _Watch:
         """Once a landing waypoint ended, a reading where the float last rested, until
         it is seen to lift off (the piston has yet to, and the estimate, told the float
         wants to go up, predicts it moving: a 6.6 s gap 'jumped' 48 cm)."""
+        if self.context.landing_allowed():
+            return False  # (while it may land, the landing rules judge)
         return abs(pa - self.rest_pa) <= self.context.jump_noise_pa
 
     def silent(self, now: float) -> tuple[list[tuple[str, float, float, str]], ...]:
@@ -484,7 +486,8 @@ class _Watch:
         optional, required = self.silent(now)
         landing = ctx.landing_allowed()
         if landing:
-            self.rest_pa = self.last_trusted_pa
+            if est is not None and est.grounded:
+                self.rest_pa = self.last_trusted_pa  # where it rests (not merely was)
         elif abs(self.last_trusted_pa - self.rest_pa) > ctx.jump_noise_pa:
             self.rest_pa = math.nan  # seen to lift off (a NaN compares False: kept)
         energy = _confirmed(self.energy, max)

@@ -570,7 +570,14 @@ def test_the_rest_level_is_forgotten_once_the_float_lifts_off() -> None:
     watch = _Watch(bus, LIMITS, SafetyContext(landing_allowed=lambda: landing[0]), 3, 0.0)
     monitor = SurfacingMonitor(30.0, 300.0)
     bottom = 101_325.0 + RHO_G * 28.0
-    for k in range(3):
+    bus.publish(replace(_estimate(0.0, 27.0, 0.09), valid=True))
+    bus.publish(PressureSample(0.0, bottom - RHO_G, 10.0, valid=True))
+    watch.inputs(0.0, monitor, False, 0.0)
+    # Sinking where it may land is not resting: a level 1 s old explained an offset
+    # after a gap as "where it rests", and the float sank 30 cm past its stop.
+    assert math.isnan(watch.rest_pa)
+    for k in range(1, 3):
+        bus.publish(replace(_estimate(float(k), 28.0), grounded=True))
         bus.publish(PressureSample(float(k), bottom, 10.0, valid=True))
         watch.inputs(float(k), monitor, False, 0.0)
     assert watch.rest_pa == bottom
