@@ -14,7 +14,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import astuple
 from typing import Protocol
 
@@ -261,6 +261,29 @@ class TemperatureConfirmation:
         return True
 
 
+async def refresh_d2(
+    temperature: TemperatureConfirmation,
+    every: int,
+    conversion: Callable[[], Awaitable[int]],
+    accept: Callable[[int], None],
+) -> int:
+    """The D2 to compensate a sample with, for the 89BSD and the MS5837: a conversion
+    when one is due (handed to `accept`), else the adopted one; a due conversion that
+    fails leaves the adopted one, up to twice `every` samples old
+    (`TemperatureConfirmation.failed`), then raises its DeviceError."""
+    if temperature.due(every):
+        try:
+            fresh = await conversion()
+        except DeviceError:
+            if not temperature.failed(every):
+                raise
+        else:
+            accept(fresh)
+    d2 = temperature.d2
+    assert d2 is not None
+    return d2
+
+
 class Bsd89:
     """The chip on an `I2CBus`: `init()` once, then `sample()`.
 
@@ -317,17 +340,12 @@ class Bsd89:
             raise RuntimeError("Bsd89.sample() before init()")
         d1 = await self._conversion(CMD_CONVERT_D1)
         sampled_s = self._began_s
-        every = self._cfg.temperature_every
-        if self._temperature.due(every):
-            try:
-                fresh = await self._conversion(CMD_CONVERT_D2)
-            except DeviceError:
-                if not self._temperature.failed(every):
-                    raise
-            else:
-                self._accept_d2(fresh, cal)
-        d2 = self._temperature.d2
-        assert d2 is not None
+        d2 = await refresh_d2(
+            self._temperature,
+            self._cfg.temperature_every,
+            lambda: self._conversion(CMD_CONVERT_D2),
+            lambda raw: self._accept_d2(raw, cal),
+        )
         full_scale = self._cfg.full_scale_bar
         p_bar, t_c = convert(d1, d2, cal, full_scale)
         return Bsd89Reading(

@@ -21,9 +21,9 @@ import math
 from collections.abc import Callable, Sequence
 
 from seabotd.config import MS5837_FULL_SCALE_BAR, PressureSensorConfig
-from seabotd.drivers.bsd89 import Bsd89Reading, TemperatureConfirmation
+from seabotd.drivers.bsd89 import Bsd89Reading, TemperatureConfirmation, refresh_d2
 from seabotd.drivers.i2c import I2CBus, read_exact
-from seabotd.errors import DeviceError, ProtocolError
+from seabotd.errors import ProtocolError
 from seabotd.immutable import immutable
 
 CMD_RESET = 0x1E
@@ -300,17 +300,12 @@ class Ms5837:
             raise RuntimeError("Ms5837.sample() before init()")
         d1 = await self._conversion(CMD_CONVERT_D1)
         sampled_s = self._began_s
-        every = self._cfg.temperature_every
-        if self._temperature.due(every):
-            try:
-                fresh = await self._conversion(CMD_CONVERT_D2)
-            except DeviceError:
-                if not self._temperature.failed(every):
-                    raise
-            else:
-                self._accept_d2(fresh, cal)
-        d2 = self._temperature.d2
-        assert d2 is not None
+        d2 = await refresh_d2(
+            self._temperature,
+            self._cfg.temperature_every,
+            lambda: self._conversion(CMD_CONVERT_D2),
+            lambda raw: self._accept_d2(raw, cal),
+        )
         pressure_pa, t_c = convert(d1, d2, cal)
         return Bsd89Reading(
             pressure_pa=pressure_pa,
