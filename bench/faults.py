@@ -28,7 +28,55 @@ def faults(*rows: dict[str, Any], **sim: Any) -> dict[str, Any]:
     return {"sim": {**sim, "faults": list(rows)}}
 
 
+DEEP = {
+    "version": 1,
+    "start": "now",
+    "waypoint": [
+        {"depth_m": 20.0, "duration_s": 900, "limit_velocity_m_s": 0.09},
+        {"depth_m": 46.0, "duration_s": 900, "limit_velocity_m_s": 0.14},
+    ],
+}
+"""20 m, then 46 m at 0.14 m/s: where a flaky sensor costs the most."""
+LANDING = {
+    "version": 2,
+    "start": "now",
+    "step": [
+        {"depth_m": 32.0, "duration_s": 1200, "limit_velocity_m_s": 0.09, "seafloor": True},
+        {"depth_m": 10.0, "duration_s": 600, "limit_velocity_m_s": 0.09},
+    ],
+}
+"""A 32 m stop that allows landing (the bench's bottom is at 28 m), then 10 m."""
+
+
+def lossy(drop: float, start_s: float = 100.0, duration_s: float | None = None) -> dict[str, Any]:
+    return {**fault("pressure", "intermittent", start_s, duration_s), "drop_probability": drop}
+
+
+def garbage_spells() -> list[dict[str, Any]]:
+    """From 100 s: 25 s with 30 % of the transfers lost, then 1 s of garbage, again."""
+    rows: list[dict[str, Any]] = []
+    for k in range(73):
+        t = 100.0 + 26.0 * k
+        rows += [lossy(0.3, t, 25.0), fault("pressure", "garbage", t + 25.0, 1.0)]
+    return rows
+
+
 ROWS: list[tuple[str, dict[str, Any], dict[str, Any]]] = [
+    (
+        "pressure 30 % lost + 1 s garbage every 26 s, 46 m",
+        faults(*garbage_spells(), seed=2),
+        DEEP,
+    ),
+    (
+        "pressure every 0.5 s, 30 % lost, 46 m",
+        {**faults(lossy(0.3), seed=1), "pressure_sensor": {"period_s": 0.5}},
+        DEEP,
+    ),
+    (
+        "landing on a 28 m bottom, 45 % lost",
+        faults(lossy(0.45), seed=2, seafloor_depth_m=28.0),
+        LANDING,
+    ),
     ("pressure nack 5-255 s, one 2 m stop", faults(fault("pressure", "nack", 5, 250)), SHORT),
     ("pressure garbage 0-10 s", faults(fault("pressure", "garbage", 0, 10)), TWO_STOPS),
     ("pressure garbage 300-900 s", faults(fault("pressure", "garbage", 300, 600)), TWO_STOPS),
