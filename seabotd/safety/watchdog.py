@@ -289,15 +289,16 @@ class _Watch:
         # trusted unjudged, and a 1 m offset with it.
         if self.gap and trusted is not None and (self.submerged or self.suspect is not None):
             suspect = self.suspect
+            landed = False
             if suspect is not None and self.landing:
                 ts, ps, _ = suspect
                 if abs(m.pressure_pa - ps) <= self.context.rho_g * LANDED_STILL_M:
                     if m.time_s - ts < LANDED_STILL_S:
                         return  # still, not yet for long enough
-                    suspect = None  # landed: still where it stopped, trusted from here
+                    landed = True  # still where it stopped: trusted from here
                 else:
                     self.landing = False  # it moves: no landing, an ordinary suspect
-            if suspect is not None:
+            if suspect is not None and not landed:
                 # Both levels carried to this reading by the estimated velocity alone:
                 # the estimate may have re-locked onto the suspect's level since.
                 ts, _, zs = suspect
@@ -306,7 +307,6 @@ class _Watch:
                 off_old, _ = self._residual(trusted, m.time_s, m.pressure_pa, z)
                 if off_new <= bound_new and off_new < off_old:
                     self.jumped = True  # at the suspect's level, not the estimate's
-            landed = self.suspect is not None and suspect is None
             if not (
                 landed
                 or self.jumped
