@@ -203,20 +203,20 @@ def test_a_long_sensor_outage_surfaces_the_float(tmp_path: Path, run_virtual: Ru
     run(run_virtual, with_sim(Config(), faults=(fault,)), SHORT, log)
     t0 = None
     emergency_at = None
-    depth_at_900 = None
+    depth_at_end = None
     for topic, t_ns, msg in read_messages(log):
         t0 = t_ns if t0 is None else t0
         t = (t_ns - t0) / 1e9
         if topic.endswith("/safety_status") and msg["emergency"] and emergency_at is None:
             emergency_at = t
-        if topic.endswith("/sim/truth") and depth_at_900 is None and t >= 900.0:
-            depth_at_900 = msg["depth_m"]
+        if topic.endswith("/sim/truth"):
+            depth_at_end = msg["depth_m"]
     # The estimate stays valid while predicting alone (until its sigma passes 6 cm,
     # about 11 s, at most 20 s); 30 s after that ([safety] max_estimate_outage_s),
     # safety acts.
     assert emergency_at is not None and 738.0 <= emergency_at <= 755.0
-    # The mission still wanted 3 m; safety brought the float up.
-    assert depth_at_900 is not None and depth_at_900 < 0.3
+    # The mission still wanted 3 m; safety brought the float up, and the run ended there.
+    assert depth_at_end is not None and depth_at_end < 0.3
 
 
 def test_a_float_that_learns_utc_from_gnss_starts_a_scheduled_mission_on_time(

@@ -217,6 +217,8 @@ class EmergencyCause(IntEnum):
     DEVICES = 21
     """A device the float cannot dive without is missing or wrong (the preflight): it
     stays at the surface and calls home."""
+    PRESSURE_CONTRADICTED = 22
+    """The pressure readings say deep while GNSS fixes say the float is at the surface."""
     OTHER = 255
 
     @classmethod
@@ -278,6 +280,7 @@ _RULE_CAUSES: Final = {
     "seafloor": EmergencyCause.SEAFLOOR,
     "power_silent": EmergencyCause.POWER_SILENT,
     "pressure_jump": EmergencyCause.PRESSURE_JUMP,
+    "pressure_contradicted": EmergencyCause.PRESSURE_CONTRADICTED,
     "estimator_diverged": EmergencyCause.ESTIMATOR_DIVERGED,
     "preflight": EmergencyCause.DEVICES,
 }

@@ -10,7 +10,8 @@ Without a clock or I/O (time comes in as an argument):
   Each rule can be switched off by its id (`SafetyLimits.disabled`).
 * `Since`: how long a condition has held (the rules compare durations with limits).
 * `SurfacingMonitor`: has the float surfaced? Confirmed by physics the float can
-  trust, not by a pressure sensor that may be the very thing that failed: the piston
+  trust, not by a pressure sensor that may be the very thing that failed: a fresh GNSS
+  fix (its antenna is on top of the hull: no fix under water), or the piston
   reported fully out for long enough to rise from the deepest the float may have
   reached (`ascent_s`). When the piston cannot be read at all, the board's own
   firmware watchdog drives it out once the host stops writing; after `blind_s`
@@ -63,6 +64,7 @@ RULES: dict[str, Action] = {
     "estimate_outage": Action.EMERGENCY,
     "estimator_diverged": Action.EMERGENCY,
     "pressure_jump": Action.EMERGENCY,
+    "pressure_contradicted": Action.EMERGENCY,
     "mission_overrun": Action.EMERGENCY,
     "surface_wait": Action.EMERGENCY,
     "energy": Action.ABORT,
@@ -167,6 +169,9 @@ class SafetyInputs:
     jumped: bool = False
     """Under water the pressure readings, trusted again after invalid ones, came back
     where no float can have gone meanwhile (a sensor offset that appeared)."""
+    contradicted_m: float | None = None
+    """The depth the pressure readings said while GNSS fixes kept saying the float was
+    up, for long enough: the pressure sensor is wrong (None: no such contradiction)."""
     silent: tuple[tuple[str, float, float, str], ...] = ()
     """(device, silent for s, its limit s, why: its driver's last reason for being down,
     or '') of each device that has said nothing too long."""
@@ -268,6 +273,14 @@ def _causes(i: SafetyInputs, lim: SafetyLimits) -> list[tuple[str, str]]:
                 "pressure_jump",
                 "the pressure readings jumped under water to where no float can have gone: "
                 "the depth is no longer known",
+            )
+        )
+    if i.contradicted_m is not None:
+        out.append(
+            (
+                "pressure_contradicted",
+                f"the pressure readings say {i.contradicted_m:.2f} m deep while GNSS fixes "
+                "say the float is at the surface: the pressure sensor is wrong",
             )
         )
     if i.overrun_s > lim.max_overrun_s:
@@ -372,8 +385,8 @@ class Since:
 class Surfacing:
     surfaced: bool
     confirmed_by: str
-    """'piston out' (confirmed), 'deadline' (the deadline passed without the piston
-    confirmed out: `surfaced` unless a reading says the float is deep), or ''."""
+    """'gnss fix' or 'piston out' (confirmed), 'deadline' (the deadline passed without
+    either: `surfaced` unless a reading says the float is deep), or ''."""
     sinking: bool = False
     """The piston has been out for the ascent time, yet a reading says the float is deep."""
 
@@ -381,11 +394,12 @@ class Surfacing:
 class SurfacingMonitor:
     """Feed `update` with the time and what the piston board says, at any rate."""
 
-    __slots__ = ("_ascent_s", "_blind_s", "_commanded_since", "_out_since")
+    __slots__ = ("_ascent_s", "_blind_s", "_commanded_since", "_fixed", "_out_since")
 
     def __init__(self, ascent_s: float, blind_s: float) -> None:
         self._ascent_s = ascent_s
         self._blind_s = blind_s
+        self._fixed = False
         self._out_since = math.nan
         self._commanded_since = math.nan
 
@@ -395,18 +409,31 @@ class SurfacingMonitor:
         return self._ascent_s
 
     def update(
-        self, time_s: float, commanded_out: bool, piston_out: bool | None, deep: bool = False
+        self,
+        time_s: float,
+        commanded_out: bool,
+        piston_out: bool | None,
+        deep: bool = False,
+        fixed: bool = False,
     ) -> Surfacing:
         """`commanded_out`: the piston is being sent fully out; `piston_out`: the board
         reports it fully out (None: no trustworthy report); `deep`: a trustworthy reading
         says the float is still under water (a heavy float sinks with its piston out),
-        which the piston alone cannot outvote."""
+        which neither the piston nor a fix outvotes; `fixed`: a fresh GNSS fix, which
+        confirms the float up at once, whatever the piston (a float whose piston board
+        failed at the surface was taken up only at the deadline, minutes later), and for
+        as long as the piston is sent out and no reading says deep (a float awash in the
+        swell loses its fix now and then)."""
         if not commanded_out:
             self._commanded_since = math.nan
             self._out_since = math.nan
+            self._fixed = False
             return Surfacing(False, "")
         if math.isnan(self._commanded_since):
             self._commanded_since = time_s
+        self._fixed = (fixed or self._fixed) and not deep
+        if self._fixed:
+            return Surfacing(True, "gnss fix")
         sinking = False
         if piston_out:
             if math.isnan(self._out_since):

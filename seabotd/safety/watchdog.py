@@ -52,6 +52,10 @@ HELD_IN_TICKS = 100
 """A fresh piston report this far from the out-stop (about 5 % of the stroke) says the
 piston is not out: the float is not taken to be up by the surfacing deadline."""
 ESTIMATE_FRESH_S = 2.0
+FIX_FRESH_S = 2.0
+"""A GNSS fix at most this old says the antenna is out of the water now."""
+FIX_CONTRADICTS_S = 5.0
+"""Fresh fixes while the pressure says deep for this long: the pressure sensor is wrong."""
 DEEP_M = 0.5
 """A valid estimate deeper than this (or readings over range for a while) say: not up."""
 
@@ -187,6 +191,8 @@ class _Watch:
         self.overrun = Since()
         self.no_fix_s = 0.0
         self.fixed = False
+        self.fix_s = -math.inf
+        """When the last fix with a position was received."""
         self.free_bytes: float | None = None
         self.disk_checked = -math.inf
         self.last_seen: dict[str, float] = {}
@@ -205,6 +211,10 @@ class _Watch:
         """(time, Pa, estimated depth) of a reading after a gap that disagreed with the
         estimate: a jump once the next valid reading agrees with it, not with the estimate."""
         self.jumped = False
+        self.contradiction = Since()
+        self.contradicted_m: float | None = None
+        """The depth the readings said while fixes said the float was up (the sensor is
+        wrong: from then on its readings are not believed), or None."""
         self.last_trusted_pa = math.nan
         """The last trustworthy pressure reading (a valid sample, not after a jump)."""
         self.down: dict[str, str] = {}
@@ -242,6 +252,7 @@ class _Watch:
         elif isinstance(m, GnssFix):
             if m.fix_quality > 0 and math.isfinite(m.lat_deg):
                 self.fixed = True
+                self.fix_s = m.time_s
         else:
             self.down[m.device] = "" if m.healthy else m.reason
             if m.device == "piston":
@@ -326,7 +337,7 @@ class _Watch:
         """The readings jumped, or one after a gap disagreed and the next is awaited:
         until it comes, no estimate is built on them (the estimate would re-lock onto
         a new level before it is judged)."""
-        return self.jumped or self.suspect is not None
+        return self.jumped or self.suspect is not None or self.contradicted_m is not None
 
     def _residual(
         self, ref: tuple[float, float, float], t: float, pa: float, z: float
@@ -456,7 +467,19 @@ class _Watch:
             and state.position_ticks > HELD_IN_TICKS
             and not state.switch_out
         )
-        up = surfacing.update(now, commanded_out, piston_out, deep or held_in)
+        # A fix says the antenna is out of the water: up, whatever the piston says (a
+        # board jammed part way in, a float light enough to float all the same). No fix
+        # comes through water: fixes that go on while the pressure says deep say the
+        # pressure sensor is wrong (an offset that appeared on the way up said "too
+        # heavy to surface" of a float afloat).
+        fresh_fix = now - self.fix_s <= FIX_FRESH_S
+        contradicted_s = self.contradiction.update(now, fresh_fix and deep)
+        if contradicted_s >= FIX_CONTRADICTS_S and self.contradicted_m is None:
+            self.contradicted_m = max(depth or 0.0, bound or 0.0)
+        fixed = fresh_fix and not deep
+        up = surfacing.update(
+            now, commanded_out, piston_out, deep or (held_in and not fixed), fixed
+        )
         at_surface = up.surfaced or (depth is not None and depth < DEEP_M)
         if at_surface and not self.fixed:
             self.no_fix_s += PERIOD_S
@@ -526,6 +549,7 @@ class _Watch:
             v0_m3=est.v0_m3 if est is not None else math.nan,
             chi_m2=est.chi_m2 if est is not None else math.nan,
             jumped=self.jumped,
+            contradicted_m=self.contradicted_m,
             silent=tuple(optional),
             required_silent=tuple(required),
         )

@@ -143,19 +143,21 @@ def test_a_blind_float_under_water_ascends_and_the_run_ends(
         check_failed(run, "no trustworthy depth estimate")
     else:  # sinking: the float goes back up and waits, then gives up (600 s)
         check_failed(run, "no trustworthy pressure at the surface")
-    # Surfaced: the piston confirmed out, the float at the surface by the end.
+    # Surfaced: confirmed (by a fix or the piston), the float at the surface by the end.
     assert run.truth[-1]["depth_m"] < 0.05
     statuses = run.topic("safety_status")
-    assert statuses[-1]["surfaced"] and statuses[-1]["confirmed_by"] == "piston out"
+    assert statuses[-1]["surfaced"] and statuses[-1]["confirmed_by"] in ("gnss fix", "piston out")
     assert run.end_s < 2 * 3600.0
     check_common(run, 5.0)
 
 
 def test_the_estimator_reacquires_after_a_long_burst(simulate: Simulate) -> None:
-    """Rows 3 and 4: after the fault the estimate is valid again, at the surface."""
+    """Rows 3 and 4: after the fault the estimate is valid again, at the surface (the
+    run ends 60 s after the GNSS fix confirmed the float up, which the garbage
+    outlasted: ended before, this test saw nothing)."""
     run = simulate(faults(fault("pressure", "garbage", 300.0, 120.0)), TWO_STOPS)
-    after = [e for e in run.estimates if e["time_s"] > 460.0]
-    assert after and after[-1]["valid"]
+    after = [e for e in run.estimates if e["time_s"] > 425.0]
+    assert after and all(e["valid"] for e in after)
     assert abs(after[-1]["depth_m"]) < 0.05
     check_common(run, 5.0)
 
@@ -241,6 +243,25 @@ def test_readings_that_jump_are_no_longer_believed(simulate: Simulate, bias_pa: 
     check_common(run, 5.0)
 
 
+def test_an_offset_that_appears_on_the_way_up_is_named_at_the_surface(
+    simulate: Simulate,
+) -> None:
+    """+1 m on every reading from the start of the last ascent: the float reaches the
+    surface reading 1 m. The GNSS fixes say it is up, so the pressure sensor is named
+    wrong within seconds (before: "the float stays deep with its piston fully out: too
+    heavy to surface", then "still deep at the surfacing deadline", of a float afloat)."""
+    row = {**fault("pressure", "wrong", 1201.0), "bias": 10_000.0}
+    run = simulate(faults(row), TWO_STOPS)
+    check_failed(run, "GNSS fixes say the float is at the surface")
+    assert "too heavy" not in run.failure_line and "deadline" not in run.failure_line
+    up = next(t["time_s"] for t in run.truth if t["time_s"] > 1201.0 and t["depth_m"] < 0.0)
+    emergency = run.emergency_at()
+    assert emergency is not None and up < emergency <= up + 8.0
+    last = run.topic("safety_status")[-1]
+    assert last["surfaced"] and last["confirmed_by"] == "gnss fix"
+    assert run.truth[-1]["depth_m"] < 0.05
+
+
 def test_a_piston_jammed_deep_is_never_reported_at_the_surface(simulate: Simulate) -> None:
     """The piston jams at a stop: the float sinks, the board still answers, the pressure
     says deep. The surfacing deadline must not claim it is up."""
@@ -257,10 +278,33 @@ def test_a_silent_piston_board_is_an_emergency(simulate: Simulate) -> None:
     emergency = run.emergency_at()
     assert emergency is not None and 300.0 < emergency <= 300.0 + PISTON_SILENT_S
     check_failed(run, "piston unusable")
-    # The board cannot say it is out: surfacing waits for its firmware watchdog.
-    assert "surfacing not confirmed" in run.failure_line
+    # The board cannot say it is out; its firmware watchdog drives it out, and the GNSS
+    # fix confirms the float up once it is (it used to wait for the deadline).
+    assert "deadline" not in run.failure_line
+    up = next(s for s in run.topic("safety_status") if s["time_s"] > emergency and s["surfaced"])
+    assert up["confirmed_by"] == "gnss fix"
+    assert run.true_depth_at(up["time_s"]) < 0.0  # its antenna was out
     assert run.truth[-1]["depth_m"] < 0.05  # its watchdog did drive it out
     check_common(run, 5.0)
+
+
+@pytest.mark.parametrize("kind", ["nack", "switch_in", "stuck"])
+def test_a_piston_board_failing_at_the_surface_is_known_up_at_once(
+    simulate: Simulate, kind: str
+) -> None:
+    """The board fails at the surface, for good: the float never leaves it, and the
+    GNSS fix says so within seconds of the emergency. Before, it was taken up only by
+    the deadline, 300 s later: no emergency could be cleared meanwhile, and the exit
+    line said the surfacing was not confirmed."""
+    run = simulate(faults(fault("piston", kind, 2.0)), TWO_STOPS)
+    emergency = run.emergency_at()
+    assert emergency is not None and emergency <= 2.0 + PISTON_SILENT_S + 1.0
+    check_failed(run, "piston")
+    assert "deadline" not in run.failure_line
+    up = next(s for s in run.topic("safety_status") if s["time_s"] >= emergency and s["surfaced"])
+    assert up["time_s"] <= emergency + 2.0 and up["confirmed_by"] == "gnss fix"
+    assert run.max_true_depth_m < 0.05
+    check_common(run, 0.0)
 
 
 @pytest.mark.parametrize(

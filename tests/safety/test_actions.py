@@ -59,6 +59,7 @@ FIRES: dict[str, dict[str, Any]] = {
     "control_stalled": {"control_silence_s": 6.0},
     "estimate_outage": {"estimate_outage_s": 31.0},
     "pressure_jump": {"jumped": True},
+    "pressure_contradicted": {"contradicted_m": 1.0},
     "mission_overrun": {"overrun_s": 601.0},
     "surface_wait": {"surface_wait_s": 601.0},
     "energy": {"energy_wh": 40.0, "energy_needed_wh": 41.0},

@@ -236,6 +236,65 @@ def test_no_gnss_fix_at_the_surface_warns_until_one_comes(run_virtual: RunVirtua
     assert warned[-1].time_s <= 151.0 and got[-1].warnings == ""
 
 
+def test_a_fresh_fix_confirms_the_float_up_without_the_piston(run_virtual: RunVirtual) -> None:
+    """The piston is sent out but its board is silent (no state at all): a fix with a
+    position confirms the float up at once; a fix without one, or one older than
+    FIX_FRESH_S, does not (before: only the deadline, 300 s later)."""
+
+    def step(bus: Bus, t: float) -> None:
+        bus.publish(PistonCommand(t, 0, 0.0, 0.0, "surface"))
+        bus.publish(_estimate(t, 0.1))
+        if t == 20.0:  # a fix that stops: stale from 23 s on, before it is ever judged
+            bus.publish(GnssFix(t - 3.0, "", 48.2, -3.0, 1, 8, 0.9, 0.0, 0.0))
+        elif t >= 40.0:
+            bus.publish(GnssFix(t, "", 48.2, -3.0, 1, 8, 0.9, 0.0, 0.0))
+        else:
+            bus.publish(GnssFix(t, "", math.nan, math.nan, 0, 0, 99.0, 0.0, 0.0))
+
+    got = _run(run_virtual, 60, step)
+    assert not any(s.surfaced for s in got if s.time_s < 40.0)
+    up = next(s for s in got if s.surfaced)
+    assert 40.0 <= up.time_s <= 42.0 and up.confirmed_by == "gnss fix"
+
+
+@pytest.mark.parametrize("deep_s", [4, 7])
+def test_fixes_that_go_on_while_the_pressure_says_deep_condemn_the_sensor(
+    run_virtual: RunVirtual, deep_s: int
+) -> None:
+    """No fix comes through water: fixes for FIX_CONTRADICTS_S (5 s) while every
+    reading says 1 m deep are a pressure sensor gone wrong, an emergency that names it,
+    and from then on its readings are not believed (the fix confirms the float up).
+    Before, the piston out and the readings deep said "too heavy to surface"."""
+
+    def step(bus: Bus, t: float) -> None:
+        bus.publish(PistonCommand(t, 0, 0.0, 0.0, "surface"))
+        deep = 20.0 <= t < 20.0 + deep_s
+        bus.publish(_estimate(t, 1.0 if deep else 0.05))
+        bus.publish(PressureSample(t, 101_325.0 + (1.0 if deep else 0.05) * 10_000.0, 10.0))
+        bus.publish(GnssFix(t, "", 48.2, -3.0, 1, 8, 0.9, 0.0, 0.0))
+
+    got = _run(run_virtual, 40, step)
+    hit = first(got, "emergency")
+    if deep_s < 5:
+        assert hit is None and got[-1].surfaced and got[-1].confirmed_by == "gnss fix"
+        return
+    assert hit is not None and 24.0 <= hit.time_s <= 27.0
+    assert hit.rule == "pressure_contradicted" and "1.00 m deep" in hit.reason
+    assert got[-1].pressure_untrusted and got[-1].surfaced
+    assert got[-1].confirmed_by == "gnss fix"
+
+
+def test_readings_deep_without_a_fresh_fix_are_no_contradiction(run_virtual: RunVirtual) -> None:
+    def step(bus: Bus, t: float) -> None:
+        bus.publish(PistonCommand(t, 0, 0.0, 0.0, "surface"))
+        bus.publish(_estimate(t, 1.0 if t >= 12.0 else 0.05))
+        if t < 10.0:  # fixes until 10 s (the float at the surface), then none
+            bus.publish(GnssFix(t, "", 48.2, -3.0, 1, 8, 0.9, 0.0, 0.0))
+
+    got = _run(run_virtual, 40, step)
+    assert first(got, "emergency") is None
+
+
 def test_a_recorder_that_cannot_write_is_a_warning(run_virtual: RunVirtual) -> None:
     def step(bus: Bus, t: float) -> None:
         diving(bus, t)
