@@ -540,6 +540,11 @@ def _failed(result: RunResult | None, code: int) -> int:
             file=sys.stderr,
         )
         return code
+    if result is not None and result.failure is None and result.warnings:
+        print(
+            f"seabotd: mission ran as planned; warnings at the end: {result.warnings}",
+            file=sys.stderr,
+        )
     if result is None or result.failure is None:
         return code
     print(f"seabotd: mission failed: {result.failure}", file=sys.stderr)

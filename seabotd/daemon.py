@@ -92,6 +92,9 @@ class RunResult:
     """The float refused to dive (the preflight checks): the mission never started."""
     sleeping_until: datetime | None = None
     """The float asked the power board to cut its power and wake it then (UTC)."""
+    warnings: str = ""
+    """Safety's warnings still standing when the run ended (a leak detector lost for
+    good is one: the mission may still have run as planned)."""
 
 
 _log = logging.getLogger("seabotd.daemon")
@@ -723,6 +726,7 @@ async def run_daemon(
         if recorder is not None and not recorder.closed:
             recorder.close()
     # A piston that never got ready is a device problem, as a failed preflight: no stops.
+    last_safety = bus.latest(SafetyStatus)
     return RunResult(
         mcap_path=log_path if recorder is not None else None,
         summary=report.summary() if report is not None and not not_ready else None,
@@ -730,6 +734,7 @@ async def run_daemon(
         wall_time_s=time.perf_counter() - wall0,
         failure=not_ready[0] if not_ready else outcome[0] if outcome else None,
         failure_is_preflight=bool(not_ready),
+        warnings=last_safety.warnings if last_safety is not None else "",
     )
 
 

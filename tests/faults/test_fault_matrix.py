@@ -415,3 +415,17 @@ def test_a_wrong_piston_board_refuses_the_dive(
         "firmware 0x07, expected 0x08"
     ) in err
     assert "Traceback" not in err
+
+
+def test_a_leak_detector_lost_for_good_is_said_at_the_end(simulate: Simulate) -> None:
+    """The internal sensor (the leak detector, optional) stops answering at a stop, for
+    good: the mission runs as planned, exit 0, and its last line says what is still
+    wrong (before: one warning, 900 s of run earlier, and nothing at the end)."""
+    run = simulate(faults(fault("internal_sensor", "nack", 300.0)), TWO_STOPS)
+    assert run.code == 0, run.stderr
+    last = run.stderr.strip().splitlines()[-1]
+    assert last.startswith("seabotd: mission ran as planned; warnings at the end: ")
+    assert "internal_sensor silent for" in last
+    check_common(run, 5.0)
+    quiet = simulate({}, TWO_STOPS)
+    assert quiet.code == 0 and "warnings at the end" not in quiet.stderr
