@@ -30,6 +30,10 @@ GROUND_STOP_TICKS = 10
 GROUND_HOLD_S = 10.0
 """Resting, the held estimate stays valid this long without a reading: the float
 cannot sink through the bottom, and leaves it only when the piston lifts it off."""
+AFLOAT_RETARE_M = 0.5
+"""At the surface with a fresh GNSS fix, the surface pressure is measured again from
+readings up to this deep on the last reference (a sensor offset the float must not dive
+with); deeper, the sensor is wrong (the same 0.5 m as safety's `DEEP_M`)."""
 
 
 class DepthPilot:
@@ -120,9 +124,16 @@ class DepthPilot:
         return z
 
     def step(
-        self, time_s: float, pressure_pa: float | None, v_m: float, target: Target
+        self,
+        time_s: float,
+        pressure_pa: float | None,
+        v_m: float,
+        target: Target,
+        afloat: bool = False,
     ) -> tuple[DepthEstimate, PistonCommand]:
-        """One step: `pressure_pa` is None when no trustworthy reading arrived."""
+        """One step: `pressure_pa` is None when no trustworthy reading arrived; `afloat`:
+        a fresh GNSS fix says the float is at the surface, whatever the readings say
+        (the surface pressure is then measured again, wherever the readings are)."""
         dt = 0.0 if self._last_t is None else max(0.0, time_s - self._last_t)
         self._last_t = time_s
         ekf = self.ekf
@@ -139,7 +150,11 @@ class DepthPilot:
             # Before its first surface pressure the float knows the air only to the
             # weather (96-105 kPa, not the standard atmosphere's 101.3): any reading a
             # surface can give is taken; later surfacings are judged by the last one.
-            near = (
+            # A fix says up too: an offset the sensor took at the surface (0.3 m, with
+            # fixes all along) was dived with, and the 3 m stop held at 2.7 m, exit 0.
+            # Not beyond AFLOAT_RETARE_M: that is a sensor gone wrong (safety's
+            # `pressure_contradicted`), not one to dive on.
+            near = (afloat and z_rel < AFLOAT_RETARE_M) or (
                 z_rel < self.ctl.surface_depth_m
                 if self.surface_ref.measured
                 else pressure_pa < SURFACE_MAX_PA

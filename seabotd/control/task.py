@@ -11,6 +11,7 @@ from seabotd.config import Config
 from seabotd.control.pilot import DepthPilot
 from seabotd.messages import (
     DepthSetpoint,
+    GnssFix,
     PistonCommand,
     PistonState,
     PressureSample,
@@ -22,6 +23,21 @@ _WAITING = Target("waiting", -1, 0.0, 0.0)
 
 
 _log = logging.getLogger("seabotd.control")
+AFLOAT_FIX_S = 2.0
+"""A GNSS fix with a position at most this old says the float is at the surface (its
+antenna is on top of the hull; no fix comes through water)."""
+MOVED_M = 0.1
+"""A surface pressure measured again this far (in metres of water) from the last is
+logged: the sensor's offset changed, or the weather did."""
+
+
+def afloat(fix: GnssFix | None, time_s: float) -> bool:
+    return (
+        fix is not None
+        and fix.fix_quality > 0
+        and math.isfinite(fix.lat_deg)
+        and time_s - fix.time_s <= AFLOAT_FIX_S
+    )
 
 
 def target_of(sp: DepthSetpoint | None) -> Target:
@@ -73,7 +89,17 @@ async def run_depth_control(
                 target = surfacing
             else:
                 target = target_of(bus.latest(DepthSetpoint))
-            estimate, command = pilot.step(sample.time_s, pressure, v_m, target)
+            ref = pilot.surface_ref
+            before = ref.pressure_pa if ref.measured else math.nan
+            up = afloat(bus.latest(GnssFix), sample.time_s)
+            estimate, command = pilot.step(sample.time_s, pressure, v_m, target, up)
+            if abs(ref.pressure_pa - before) > MOVED_M * pilot.rho_g:  # (NaN: first)
+                _log.warning(
+                    "surface pressure measured again: %.0f Pa, %+.2f m from the last (the "
+                    "pressure sensor's offset changed, or the weather)",
+                    ref.pressure_pa,
+                    (ref.pressure_pa - before) / pilot.rho_g,
+                )
             bus.publish(estimate)
             request(command)
     finally:

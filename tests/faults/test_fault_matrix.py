@@ -429,3 +429,40 @@ def test_a_leak_detector_lost_for_good_is_said_at_the_end(simulate: Simulate) ->
     check_common(run, 5.0)
     quiet = simulate({}, TWO_STOPS)
     assert quiet.code == 0 and "warnings at the end" not in quiet.stderr
+
+
+SURFACE_LEG: dict[str, Any] = {  # 2 m, a surface leg driving 40 m north, then 3 m
+    "version": 2,
+    "start": "now",
+    "step": [
+        {"depth_m": 2.0, "duration_s": 300},
+        {
+            "depth_m": 0.0,
+            "duration_s": 400,
+            "goto": {"lat_deg": 48.19857, "lon_deg": -3.0168, "radius_m": 5.0},
+            "wait": {"gnss_fix_s": 120, "iridium": True},
+        },
+        {"depth_m": 3.0, "duration_s": 1200},
+    ],
+}
+
+
+def test_an_offset_taken_at_the_surface_is_measured_before_the_next_dive(
+    simulate: Simulate, caplog: pytest.LogCaptureFixture
+) -> None:
+    """+0.3 m on every reading from 380 s, as the float drives on the surface with fixes
+    all along: the surface pressure is measured again there, and the 3 m stop is held at
+    3 m. Before, the float dived with the offset: 7555 estimates 0.3 m off, the stop held
+    at 2.70 m, exit 0."""
+    row = {**fault("pressure", "wrong", 380.0), "bias": 3_000.0}
+    run = simulate(faults(row), SURFACE_LEG)
+    assert run.code == 0, run.stderr
+    said = [r.getMessage() for r in caplog.records if "measured again" in r.getMessage()]
+    assert len(said) == 1 and "+0.30 m from the last" in said[0], said
+    lies = run.lying_estimates()
+    assert all(t < 385.0 for t, _, _ in lies), lies[-3:]
+    stop = [t["depth_m"] for t in run.truth if 1500.0 <= t["time_s"] <= 1800.0]
+    assert stop and all(abs(z - 3.0) < 0.02 for z in stop)
+    # (check_common but the lies: the 2 s the offset stood at the surface, above)
+    assert run.mcap_complete and run.max_true_depth_m <= 3.05
+    assert not run.surfaced_while_deep()

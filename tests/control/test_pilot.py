@@ -1,0 +1,60 @@
+"""DepthPilot at the surface: the surface pressure it measures depths against."""
+
+from __future__ import annotations
+
+import pytest
+
+from seabotd.config import Config
+from seabotd.control.pilot import DepthPilot
+from seabotd.messages import DepthEstimate
+from seabotd.mission.plan import Target
+
+WAITING = Target("waiting", -1, 0.0, 0.0)
+AIR = 101_325.0
+
+
+def _pilot() -> tuple[DepthPilot, float]:
+    cfg = Config()
+    pilot = DepthPilot(cfg.float, cfg.estimation, cfg.control)
+    return pilot, pilot.rho_g
+
+
+def _rest(pilot: DepthPilot, t0: float, seconds: float, pa: float, afloat: bool) -> DepthEstimate:
+    """Readings of `pa` every 0.2 s at the surface; returns the last estimate."""
+    for k in range(round(seconds / 0.2)):
+        est, _ = pilot.step(t0 + 0.2 * k, pa, 0.0, WAITING, afloat)
+    return est
+
+
+@pytest.mark.parametrize("offset_m", [0.3, -0.3])
+def test_an_offset_taken_at_the_surface_is_measured_away_while_a_fix_says_up(
+    offset_m: float,
+) -> None:
+    """The sensor takes an offset while the float rests at the surface, with fixes all
+    along: the surface pressure is measured again there, and the dive starts from 0 m
+    (without the fix a +0.3 m offset stood: the 3 m stop was held at 2.7 m)."""
+    pilot, rho_g = _pilot()
+    _rest(pilot, 0.0, 60.0, AIR, afloat=True)
+    assert pilot.surface_ref.pressure_pa == pytest.approx(AIR)
+    est = _rest(pilot, 60.0, 60.0, AIR + offset_m * rho_g, afloat=True)
+    assert pilot.surface_ref.pressure_pa == pytest.approx(AIR + offset_m * rho_g)
+    assert est.valid and abs(est.depth_m) < 0.01
+
+
+def test_without_a_fix_a_deeper_offset_at_the_surface_stands() -> None:
+    pilot, rho_g = _pilot()
+    _rest(pilot, 0.0, 60.0, AIR, afloat=False)
+    est = _rest(pilot, 60.0, 60.0, AIR + 0.3 * rho_g, afloat=False)
+    assert pilot.surface_ref.pressure_pa == pytest.approx(AIR)
+    assert est.valid and est.depth_m == pytest.approx(0.3, abs=0.01)
+
+
+def test_an_offset_beyond_half_a_metre_is_not_measured_away() -> None:
+    """0.6 m at the surface with a fix is a sensor gone wrong, not one to dive on: the
+    reference stands, and beyond the surface gate no estimate is made of it (the float
+    does not dive blind)."""
+    pilot, rho_g = _pilot()
+    _rest(pilot, 0.0, 60.0, AIR, afloat=True)
+    est = _rest(pilot, 60.0, 60.0, AIR + 0.6 * rho_g, afloat=True)
+    assert pilot.surface_ref.pressure_pa == pytest.approx(AIR)
+    assert not est.valid
