@@ -74,6 +74,7 @@ class DepthController:
         self.setpoint_ticks = 0
         self._above = 0
         self._back = 0  # descending, steps back at the surface in a row
+        self._v_sink = 0.0  # descending at this speed (half the limit velocity)
         self._blind_s = 0.0
         self._blind_z = 0.0
         self._integral_m = 0.0
@@ -126,6 +127,14 @@ class DepthController:
             self._integral_m = min(limit, max(-limit, self._integral_m))
         return zbar + self._integral_m
 
+    def descend_from(self, v0: float) -> Command:
+        """Set the descent's volume: just below neutral for V0 `v0`, sinking at half the
+        limit velocity (the pilot calls it again with V0 once the departure's
+        observation is fused with what the last dives taught); its command."""
+        v_sink = self._v_sink
+        self._set_volume(-v0 - self.b / self.a * v_sink * v_sink)
+        return self._command(0.0)
+
     def surface(self, mode: Mode = "surface") -> Command:
         self.mode = mode
         self.volume_m3 = 0.0
@@ -160,11 +169,10 @@ class DepthController:
                 t = (6.0 * max(z, 1e-4) / (self.a * r)) ** (1.0 / 3.0)
                 v0_obs = -v_m_measured - r * t
                 departure = Departure(v0_obs, sigma_m3=max(r * t * 0.25, 2 * self.tick))
-                v_sink = 0.5 * limit_velocity
                 self.mode = "descend"
                 self._back = 0
-                self._set_volume(-v0_obs - self.b / self.a * v_sink * v_sink)
-                return self._command(0.0), departure
+                self._v_sink = 0.5 * limit_velocity
+                return self.descend_from(v0_obs), departure
             self._set_volume(self.volume_m3 - cfg.sink_rate_m3_s * dt)
             return self._command(-cfg.sink_rate_m3_s), None
         if self.mode == "descend":

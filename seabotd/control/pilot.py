@@ -213,6 +213,12 @@ class DepthPilot:
             )
         if departure is not None:
             ekf.observe_v0(departure.v0_m3, departure.sigma_m3)
+            # The descent on V0 as fused: on the first dive the observation's, on later
+            # ones weighed against what the last stops taught. From the observation
+            # alone, a float whose piston board lost a third of its transfers left the
+            # surface on the wrong foot each time (the piston behind its reports), its
+            # descent floated, and it never dived again (sink-descend for 1200 s).
+            cmd = ctl.descend_from(ekf.x[2])
             ekf.hold(time_s, z)
         dz, z, v0, chi = ekf.x
         p = ekf.p

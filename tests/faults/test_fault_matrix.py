@@ -466,3 +466,16 @@ def test_an_offset_taken_at_the_surface_is_measured_before_the_next_dive(
     # (check_common but the lies: the 2 s the offset stood at the surface, above)
     assert run.mcap_complete and run.max_true_depth_m <= 3.05
     assert not run.surfaced_while_deep()
+
+
+def test_a_flaky_piston_board_at_the_surface_still_dives_again(simulate: Simulate) -> None:
+    """The piston board loses 30 % of its transfers from 700 s, as the float leaves the
+    surface leg: it dives again and holds its 3 m stop. Before, each departure's V0,
+    observed with the piston behind its reports, set a descent that floated: 1200 s of
+    sink and descend within 0.3 m of the surface, "stops never reached: 2 (3 m)"."""
+    row = {**fault("piston", "intermittent", 700.0), "drop_probability": 0.3}
+    run = simulate(faults(row), SURFACE_LEG)
+    assert run.code == 0, run.failure_line
+    stop = [t["depth_m"] for t in run.truth if 1500.0 <= t["time_s"] <= 1800.0]
+    assert stop and all(abs(z - 3.0) < 0.05 for z in stop)
+    check_common(run, 3.0)
