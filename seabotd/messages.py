@@ -7,6 +7,7 @@ in simulation); the recorder turns it into UTC.
 
 from __future__ import annotations
 
+import math
 from typing import ClassVar
 
 from seabotd.immutable import immutable
@@ -143,6 +144,15 @@ class GnssFix:
     hdop: float
     speed_m_s: float
     course_deg: float
+
+    FRESH_S: ClassVar[float] = 2.0
+    """A fix with a position at most this old says the antenna is out of the water now
+    (it is on top of the hull, and no fix comes through water)."""
+
+    @property
+    def positioned(self) -> bool:
+        """A fix, with a position."""
+        return self.fix_quality > 0 and math.isfinite(self.lat_deg)
 
 
 @immutable

@@ -187,11 +187,7 @@ async def probe_devices(
         half: tuple[str, GnssFix] | None = None  # a half epoch, if nothing better comes
 
         def row(sentence: str, fix: GnssFix) -> tuple[str, str, str]:
-            where = (
-                f"{fix.lat_deg:.5f}, {fix.lon_deg:.5f}"
-                if fix.fix_quality > 0 and math.isfinite(fix.lat_deg)
-                else "no fix"
-            )
+            where = f"{fix.lat_deg:.5f}, {fix.lon_deg:.5f}" if fix.positioned else "no fix"
             return f"NMEA 0183 ({sentence[1:6]})", f"{where}, {fix.satellites} satellites", ""
 
         try:

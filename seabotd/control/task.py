@@ -23,21 +23,14 @@ _WAITING = Target("waiting", -1, 0.0, 0.0)
 
 
 _log = logging.getLogger("seabotd.control")
-AFLOAT_FIX_S = 2.0
-"""A GNSS fix with a position at most this old says the float is at the surface (its
-antenna is on top of the hull; no fix comes through water)."""
 MOVED_M = 0.1
 """A surface pressure measured again this far (in metres of water) from the last is
 logged: the sensor's offset changed, or the weather did."""
 
 
 def afloat(fix: GnssFix | None, time_s: float) -> bool:
-    return (
-        fix is not None
-        and fix.fix_quality > 0
-        and math.isfinite(fix.lat_deg)
-        and time_s - fix.time_s <= AFLOAT_FIX_S
-    )
+    """A fresh fix says the float is at the surface (`GnssFix.FRESH_S`)."""
+    return fix is not None and fix.positioned and time_s - fix.time_s <= GnssFix.FRESH_S
 
 
 def target_of(sp: DepthSetpoint | None) -> Target:

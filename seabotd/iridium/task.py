@@ -66,7 +66,7 @@ from seabotd.net.link import CounterStore, MissionDesk
 
 _log = logging.getLogger("seabotd.iridium")
 PERIOD_S = 1.0
-FRESH_FIX_S = 2.0
+FRESH_FIX_S = GnssFix.FRESH_S
 MIN_BUDGET_S = 30.0
 """A surface waypoint with less than this left gets no session."""
 SAFETY_SETTABLE = frozenset(
@@ -96,7 +96,7 @@ def telemetry(
     log: DiveLog,
 ) -> Telemetry:
     """The MO telemetry of the latest messages (pure)."""
-    fixed = fix is not None and fix.fix_quality > 0 and math.isfinite(fix.lat_deg)
+    fixed = fix is not None and fix.positioned
     emergency = safety is not None and safety.emergency
     if emergency:
         phase = Phase.EMERGENCY

@@ -52,8 +52,6 @@ HELD_IN_TICKS = 100
 """A fresh piston report this far from the out-stop (about 5 % of the stroke) says the
 piston is not out: the float is not taken to be up by the surfacing deadline."""
 ESTIMATE_FRESH_S = 2.0
-FIX_FRESH_S = 2.0
-"""A GNSS fix at most this old says the antenna is out of the water now."""
 FIX_CONTRADICTS_S = 5.0
 """Fresh fixes while the pressure says deep for this long: the pressure sensor is wrong."""
 DEEP_M = 0.5
@@ -250,7 +248,7 @@ class _Watch:
             self.best_pack.append(max(m.pack1_v, m.pack2_v, m.pack3_v, m.pack4_v))
             self.energy.append(m.remaining_wh)
         elif isinstance(m, GnssFix):
-            if m.fix_quality > 0 and math.isfinite(m.lat_deg):
+            if m.positioned:
                 self.fixed = True
                 self.fix_s = m.time_s
         else:
@@ -472,13 +470,12 @@ class _Watch:
         # comes through water: fixes that go on while the pressure says deep say the
         # pressure sensor is wrong (an offset that appeared on the way up said "too
         # heavy to surface" of a float afloat).
-        fresh_fix = now - self.fix_s <= FIX_FRESH_S
+        fresh_fix = now - self.fix_s <= GnssFix.FRESH_S
         contradicted_s = self.contradiction.update(now, fresh_fix and deep)
         if contradicted_s >= FIX_CONTRADICTS_S and self.contradicted_m is None:
             self.contradicted_m = max(depth or 0.0, bound or 0.0)
-        fixed = fresh_fix and not deep
         up = surfacing.update(
-            now, commanded_out, piston_out, deep or (held_in and not fixed), fixed
+            now, commanded_out, piston_out, deep or (held_in and not fresh_fix), fresh_fix
         )
         at_surface = up.surfaced or (depth is not None and depth < DEEP_M)
         if at_surface and not self.fixed:
