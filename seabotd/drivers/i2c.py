@@ -148,6 +148,49 @@ class I2CRouter:
         return await self._routes.get(address, self._default).read(address, register, length)
 
 
+class RetryingI2C:
+    """An `I2CBus` that tries a transfer again, at once, when it fails with
+    `DeviceIOError` (a NACK, a bus error), up to `attempts` times in all, as the Linux
+    adapter's I2C_RETRIES does: a loose connector or a noisy line NACKs one transfer in
+    a few, and one lost transfer must not cost a device its whole period. Only for
+    devices whose transfers can be repeated (register reads and register writes); a
+    timeout, or a reply that breaks the protocol, is not retried. `recovered` counts the
+    transfers that failed, then went through on a retry (a device that fails every
+    attempt is down, which its frontend reports)."""
+
+    __slots__ = ("_attempts", "_bus", "recovered")
+
+    def __init__(self, bus: I2CBus, attempts: int) -> None:
+        if attempts < 1:
+            raise ValueError(f"attempts must be at least 1, got {attempts}")
+        self._bus = bus
+        self._attempts = attempts
+        self.recovered = 0
+
+    async def write(self, address: int, register: int, data: bytes = b"") -> None:
+        for attempt in range(self._attempts):
+            try:
+                await self._bus.write(address, register, data)
+            except DeviceIOError:
+                if attempt == self._attempts - 1:
+                    raise
+                continue
+            self.recovered += attempt > 0
+            return
+
+    async def read(self, address: int, register: int, length: int) -> bytes:
+        for attempt in range(self._attempts):
+            try:
+                data = await self._bus.read(address, register, length)
+            except DeviceIOError:
+                if attempt == self._attempts - 1:
+                    raise
+                continue
+            self.recovered += attempt > 0
+            return data
+        raise AssertionError("unreachable: attempts >= 1")
+
+
 T = TypeVar("T")
 INIT_RETRY_S = 1.0
 """How often a device that failed its start (identity, calibration) is tried again."""

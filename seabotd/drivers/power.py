@@ -26,7 +26,7 @@ from typing import TypeVar
 from seabotd.bus import Bus
 from seabotd.config import PowerConfig
 from seabotd.drivers.frontend import SensorFrontend
-from seabotd.drivers.i2c import I2CBus, read_exact
+from seabotd.drivers.i2c import I2CBus, RetryingI2C, read_exact
 from seabotd.errors import DeviceTimeout, ProtocolError
 from seabotd.messages import BatteryState, SafetyStatus
 
@@ -201,13 +201,29 @@ def implausible_voltages(volts: Sequence[float], cells: int) -> str | None:
 # ---------------------------------------------------------------- backend
 
 
+TRANSFER_ATTEMPTS = 3
+"""A transfer to the board that fails (NACK, bus error) is tried again at once, up to
+this many times in all (`RetryingI2C`): its register reads and writes can be repeated,
+and the board is the one device whose silence aborts a mission (30 s of it), so a
+loose connector that loses one transfer in three must not cost it whole periods."""
+RETRY_REPORT_S = 600.0
+"""Transfers that went through on a retry are logged at the first, then at most this
+often, with how many."""
+
+
 class PowerBoard:
-    """The board on an `I2CBus`. Every call is bounded by `asyncio.timeout(cfg.timeout_s)`."""
+    """The board on an `I2CBus`. Every call is bounded by `asyncio.timeout(cfg.timeout_s)`;
+    a transfer that fails is retried (`TRANSFER_ATTEMPTS`)."""
 
     def __init__(self, i2c: I2CBus, cfg: PowerConfig) -> None:
-        self._i2c = i2c
+        self._i2c = RetryingI2C(i2c, TRANSFER_ATTEMPTS)
         self._address = cfg.address
         self._timeout_s = cfg.timeout_s
+
+    @property
+    def recovered(self) -> int:
+        """Transfers that failed, then went through on a retry, since the start."""
+        return self._i2c.recovered
 
     async def version(self) -> int:
         return (await self._timed(self._read(REG_VERSION, 1)))[0]
@@ -367,9 +383,28 @@ async def run_power(
         version = await board.check_version()
         await board.set_watchdog(cfg.watchdog_min)
 
+    reported = 0
+    reported_s = -math.inf
+
+    def report_retries() -> None:
+        nonlocal reported, reported_s
+        now = asyncio.get_running_loop().time()
+        if board.recovered > reported and now - reported_s >= RETRY_REPORT_S:
+            _log.warning(
+                "power board: %d transfer(s) failed, then went through when retried, %s "
+                "(a loose I2C connector or a noisy line?); reported at most every %.0f min",
+                board.recovered - reported,
+                "since the start" if reported == 0 else f"in the last {now - reported_s:.0f} s",
+                RETRY_REPORT_S / 60,
+            )
+            reported, reported_s = board.recovered, now
+
     async def measure() -> tuple[float, float, float, float]:
         nonlocal shown
-        block, read_version = await board.sample()
+        try:
+            block, read_version = await board.sample()
+        finally:
+            report_retries()
         want = led() if led is not None else None
         if want is not None and want != shown:
             await (board.flash(want) if want > 0 else board.led(False))

@@ -9,8 +9,15 @@ from typing import Any
 import pytest
 
 from seabotd.bus import Bus
-from seabotd.drivers.i2c import HealthReporter, I2CRouter, LateI2CBus, Smbus2Bus, Ticker
-from seabotd.errors import DeviceIOError
+from seabotd.drivers.i2c import (
+    HealthReporter,
+    I2CRouter,
+    LateI2CBus,
+    RetryingI2C,
+    Smbus2Bus,
+    Ticker,
+)
+from seabotd.errors import DeviceIOError, DeviceTimeout
 from seabotd.messages import DeviceHealth
 from tests.conftest import RunVirtual
 
@@ -239,3 +246,52 @@ def test_a_bus_missing_at_start_fails_each_transfer_then_opens_when_it_appears(
         return data
 
     assert run_virtual(scenario()) == b"\x00\x01\x02"
+
+
+class _Failing:
+    """Fails each transfer with the next of `errors` (None: answers), recording it."""
+
+    def __init__(self, *errors: Exception | None) -> None:
+        self.errors = list(errors)
+        self.calls: list[tuple[str, int]] = []
+
+    def _next(self, what: str, register: int) -> None:
+        self.calls.append((what, register))
+        error = self.errors.pop(0) if self.errors else None
+        if error is not None:
+            raise error
+
+    async def write(self, address: int, register: int, data: bytes = b"") -> None:
+        self._next("write", register)
+
+    async def read(self, address: int, register: int, length: int) -> bytes:
+        self._next("read", register)
+        return bytes(length)
+
+
+def test_retrying_bus_tries_an_io_error_again_and_nothing_else(run_virtual: RunVirtual) -> None:
+    nack = DeviceIOError("NACK")
+
+    async def main() -> None:
+        inner = _Failing(nack, None, nack, nack, None)
+        bus = RetryingI2C(inner, 3)
+        assert await bus.read(0x39, 0x00, 2) == b"\x00\x00"
+        await bus.write(0x39, 0x07, b"\x01")
+        assert inner.calls == [("read", 0), ("read", 0), ("write", 7), ("write", 7), ("write", 7)]
+        assert bus.recovered == 2  # the read at its 2nd attempt, the write at its 3rd
+        inner.errors = [nack, nack, nack, None]
+        with pytest.raises(DeviceIOError):
+            await bus.read(0x39, 0xC0, 1)
+        assert len(inner.calls) == 8 and bus.recovered == 2  # failed 3 times: not recovered
+        inner.errors = [DeviceTimeout("late")]
+        with pytest.raises(DeviceTimeout):  # a timeout is not a NACK: not retried
+            await bus.write(0x39, 0x01)
+        assert len(inner.calls) == 9 and bus.recovered == 2
+        single = RetryingI2C(_Failing(nack), 1)
+        with pytest.raises(DeviceIOError):
+            await single.read(0x39, 0, 1)
+        assert single.recovered == 0
+
+    run_virtual(main())
+    with pytest.raises(ValueError, match="at least 1"):
+        RetryingI2C(_Failing(), 0)

@@ -10,6 +10,7 @@ import pytest
 from seabotd.config import PowerConfig
 from seabotd.drivers.power import (
     LIPO_OCV_CURVE,
+    TRANSFER_ATTEMPTS,
     PowerBoard,
     cell_voltage_from_soc,
     decode_voltages,
@@ -20,7 +21,7 @@ from seabotd.drivers.power import (
     remaining_energy_wh,
     soc_from_cell_voltage,
 )
-from seabotd.errors import DeviceTimeout, ProtocolError
+from seabotd.errors import DeviceIOError, DeviceTimeout, ProtocolError
 from tests.conftest import RunVirtual
 
 
@@ -188,3 +189,65 @@ def test_backend_short_read_and_timeout(run_virtual: RunVirtual) -> None:
         assert loop.time() - t0 == pytest.approx(0.5)
 
     run_virtual(main())
+
+
+class FlakyBus(FakeBus):
+    """NACKs the transfers whose ordinal number (from 0) is in `nacked`."""
+
+    def __init__(self, replies: dict[tuple[int, int], bytes], nacked: set[int]) -> None:
+        super().__init__(replies)
+        self.nacked = nacked
+        self.count = 0
+
+    def _maybe_nack(self) -> None:
+        n, self.count = self.count, self.count + 1
+        if n in self.nacked:
+            raise DeviceIOError(f"I2C 0x39: transfer {n} NACKed")
+
+    async def write(self, address: int, register: int, data: bytes = b"") -> None:
+        self._maybe_nack()
+        await super().write(address, register, data)
+
+    async def read(self, address: int, register: int, length: int) -> bytes:
+        self._maybe_nack()
+        return await super().read(address, register, length)
+
+
+def test_backend_retries_a_failed_transfer(run_virtual: RunVirtual) -> None:
+    """A NACK is tried again at once, up to TRANSFER_ATTEMPTS in all; the third NACK in a
+    row of one transfer is the board's failure."""
+    block = bytes([0xC6, 0x02, 0x00, 0x03, 0xC6, 0x02, 0x80, 0x02])
+    replies = {(0x00, 8): block, (0xC0, 1): b"\x09"}
+    bus = FlakyBus(replies, nacked={0, 2, 3})
+    board = PowerBoard(bus, PowerConfig())
+
+    async def main() -> None:
+        loop = asyncio.get_running_loop()
+        t0 = loop.time()
+        # block: 0 NACK, 1 read; version: 2, 3 NACK, 4 read.
+        assert await board.sample() == (block, 0x09)
+        assert loop.time() == t0  # no wait between attempts
+        assert board.recovered == 2
+        await board.set_watchdog(30)  # 5: written
+        assert bus.writes == [(0x39, 0x07, b"\x1e")]
+        bus.nacked = set(range(6, 6 + TRANSFER_ATTEMPTS))
+        with pytest.raises(DeviceIOError, match=f"transfer {5 + TRANSFER_ATTEMPTS} NACKed"):
+            await board.read_block()
+        assert board.recovered == 2
+
+    run_virtual(main())
+    assert bus.reads == [(0x39, 0x00, 8), (0x39, 0xC0, 1)]
+
+
+def test_backend_does_not_retry_a_reply_that_breaks_the_protocol(
+    run_virtual: RunVirtual,
+) -> None:
+    bus = FakeBus({(0x00, 8): bytes(6)})
+    board = PowerBoard(bus, PowerConfig())
+
+    async def main() -> None:
+        with pytest.raises(ProtocolError, match="gave 6 bytes"):
+            await board.read_block()
+
+    run_virtual(main())
+    assert len(bus.reads) == 1 and board.recovered == 0

@@ -8,6 +8,7 @@ the MCAP log was closed with its summary.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -382,6 +383,24 @@ def test_a_battery_dropping_mid_dive_is_an_emergency(simulate: Simulate) -> None
     assert emergency is not None and 400.0 < emergency <= 400.0 + packs + 6.0
     check_failed(run, "battery: every pack below 10 V")
     assert run.truth[-1]["depth_m"] < 0.05
+    check_common(run, 5.0)
+
+
+def test_a_flaky_power_board_does_not_abort_the_mission(
+    simulate: Simulate, caplog: pytest.LogCaptureFixture
+) -> None:
+    """The power board loses 30 % of its transfers from 100 s to the end. Each reading
+    is two transfers: before, every other one failed, six in a row came within
+    minutes, and the mission aborted on 30 s of power silence. Retried at once
+    (`TRANSFER_ATTEMPTS`), the mission runs to its end and the retries are reported."""
+    row = {**fault("power", "intermittent", 100.0), "drop_probability": 0.3}
+    run = simulate(faults(row), TWO_STOPS)
+    assert run.code == 0, run.failure_line
+    batteries = [b["time_s"] for b in run.topic("battery_state") if b["time_s"] >= 100.0]
+    gaps = [b - a for a, b in itertools.pairwise(batteries)]
+    assert batteries and max(gaps) < Config().safety.max_battery_silence_s
+    retried = [r.getMessage() for r in caplog.records if "when retried" in r.getMessage()]
+    assert retried and "since the start" in retried[0]
     check_common(run, 5.0)
 
 
