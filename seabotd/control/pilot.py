@@ -35,6 +35,9 @@ AFLOAT_RETARE_M = 0.5
 readings up to this deep on the last reference (a sensor offset the float must not dive
 with); deeper, the sensor is wrong (the same 0.5 m as safety's `DEEP_M`)."""
 
+UNDER_WATER_MODES = frozenset(("descend", "control", "hold"))
+"""The controller's modes below the surface: from one of them, "surface" is a rise."""
+
 
 class DepthPilot:
     """Estimation and control for each reading; `grounded` tells when the float rests
@@ -55,6 +58,9 @@ class DepthPilot:
         """(since, depth, V_m, re-locks of the EKF) at the start of the current run of
         readings that agree."""
         self._was_moving = False
+        self._rising = False
+        """On the way up from a dive, the piston out (`UNDER_WATER_MODES` to "surface"),
+        until a reading near the surface."""
         self.grounded = False
         self._rest_z = math.nan  # where the float came to rest on the bottom
         self._in_stop_m3 = (
@@ -130,20 +136,24 @@ class DepthPilot:
         v_m: float,
         target: Target,
         afloat: bool = False,
+        estimate_rise: bool = True,
     ) -> tuple[DepthEstimate, PistonCommand]:
         """One step: `pressure_pa` is None when no trustworthy reading arrived; `afloat`:
         a fresh GNSS fix says the float is at the surface, whatever the readings say
-        (the surface pressure is then measured again, wherever the readings are)."""
+        (the surface pressure is then measured again, wherever the readings are);
+        `estimate_rise`: a way up may be estimated as under water (the piston reported
+        recently, and no emergency: in one the float goes wherever a failed device
+        takes it; it is then pinned to its readings, as at the surface)."""
         dt = 0.0 if self._last_t is None else max(0.0, time_s - self._last_t)
         self._last_t = time_s
         ekf = self.ekf
         ctl = self.controller
         dive = target.phase == "dive"
-        at_surface = ctl.mode in ("surface", "wait", "sink")
+        mode = ctl.mode
+        rising = self._rising and mode == "surface"
         z_meas = math.nan
-        resting = ctl.mode in ("surface", "wait")
-        if not at_surface:
-            self._surface_since = math.nan
+        resting = mode in ("surface", "wait")
+        near = False
         if pressure_pa is not None:
             self._last_reading_s = time_s
             z_rel = depth_m(pressure_pa, self.surface_ref.pressure_pa, self.rho_g)
@@ -159,6 +169,19 @@ class DepthPilot:
                 if self.surface_ref.measured
                 else pressure_pa < SURFACE_MAX_PA
             )
+        # On the way up with the piston out the float is still under water, where eq.
+        # 18 holds: it is estimated as at depth (its velocity, and readings judged by
+        # the gate) until a reading puts it near the surface. Pinned to every reading
+        # from the moment the piston was sent out, the estimate said the float still,
+        # and followed a 1 m offset that appeared then for 50 s, valid. A fix says up.
+        # Not with the piston unknown (its board silent): predicted with where it last
+        # was, the rise was off by a centimetre, valid. Nor in an emergency: a float
+        # sinking on a jammed piston hit the bottom, and the prediction was 9 mm off.
+        rising = rising and not near and not afloat and estimate_rise
+        at_surface = mode in ("surface", "wait", "sink") and not rising
+        if not at_surface:
+            self._surface_since = math.nan
+        if pressure_pa is not None:
             # The settling clock starts when the float reaches the surface, not when it
             # is told to go there: the surface pressure is read only once it rests there.
             if resting and math.isnan(self._surface_since) and near:
@@ -220,6 +243,7 @@ class DepthPilot:
             # descent floated, and it never dived again (sink-descend for 1200 s).
             cmd = ctl.descend_from(ekf.x[2])
             ekf.hold(time_s, z)
+        self._rising = cmd.mode == "surface" and (rising or mode in UNDER_WATER_MODES)
         dz, z, v0, chi = ekf.x
         p = ekf.p
         estimate = DepthEstimate(

@@ -195,6 +195,9 @@ class _Watch:
         self.disk_checked = -math.inf
         self.last_seen: dict[str, float] = {}
         self.submerged = False
+        """The readings are judged as under water: a submerged mode, or rising from one."""
+        self.rising = False
+        """Sent up from under water, and not yet known up (nor shallower than `DEEP_M`)."""
         self.trusted: tuple[float, float, float] | None = None
         """(time, Pa, estimated depth) of the last valid pressure sample."""
         self.rest_pa = math.nan
@@ -408,7 +411,10 @@ class _Watch:
         cmd = bus.latest(PistonCommand)
         state = bus.latest(PistonState)
         mode = cmd.mode if cmd is not None else "surface"
-        self.submerged = mode in SUBMERGED_MODES
+        # On the way up (the piston sent out after a dive) the readings are judged as
+        # under water until the float is known up: an offset that appeared as the ascent
+        # began was trusted unjudged, and the estimate followed it, 1 m off, to the top.
+        self.submerged = mode in SUBMERGED_MODES or (mode == "surface" and self.rising)
         # An estimate is trusted while fresh: a stalled control task (the EKF runs in
         # it) leaves its last one on the bus.
         valid = est is not None and est.valid and now - est.time_s <= ESTIMATE_FRESH_S
@@ -478,6 +484,7 @@ class _Watch:
             now, commanded_out, piston_out, deep or (held_in and not fresh_fix), fresh_fix
         )
         at_surface = up.surfaced or (depth is not None and depth < DEEP_M)
+        self.rising = self.submerged and not at_surface
         if at_surface and not self.fixed:
             self.no_fix_s += PERIOD_S
         # Resting on the bottom: the pilot found the float still although it wants to go

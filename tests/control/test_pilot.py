@@ -58,3 +58,42 @@ def test_an_offset_beyond_half_a_metre_is_not_measured_away() -> None:
     est = _rest(pilot, 60.0, 60.0, AIR + 0.6 * rho_g, afloat=True)
     assert pilot.surface_ref.pressure_pa == pytest.approx(AIR)
     assert not est.valid
+
+
+SURFACING = Target("surfacing", -1, 0.0, 0.04)
+
+
+def test_the_way_up_is_estimated_as_under_water_then_held_at_the_top() -> None:
+    """Sent up from a stop at 5 m (readings rising 0.1 m/s): the estimate follows the
+    rise, predicting and gated as at depth, not pinned still to each reading; from the
+    first reading near the surface it is held there."""
+    pilot, rho_g = _pilot()
+    _rest(pilot, 0.0, 60.0, AIR, afloat=True)
+    z0 = pilot.resume(60.0, AIR, AIR + 5.0 * rho_g, 0.0)
+    assert z0 == pytest.approx(5.0) and pilot.controller.mode == "control"
+    t, z = 60.0, 5.0
+    rising = []
+    while z > 0.05:
+        t, z = t + 0.2, max(0.05, z - 0.1 * 0.2)
+        est, cmd = pilot.step(t, AIR + z * rho_g, 0.0, SURFACING)
+        assert cmd.mode == "surface"
+        rising.append(est)
+    late = [e for e in rising if 2.0 >= e.depth_m >= 0.5]
+    assert late and all(e.valid for e in late)
+    assert all(e.velocity_m_s == pytest.approx(-0.1, abs=0.02) for e in late)
+    top = [pilot.step(t + 0.2 * k, AIR + 0.05 * rho_g, 0.0, SURFACING)[0] for k in (1, 2)]
+    assert all(e.velocity_m_s == 0.0 and e.depth_m == pytest.approx(0.05) for e in top)
+
+
+def test_a_jump_on_the_way_up_is_refused_by_the_gate() -> None:
+    pilot, rho_g = _pilot()
+    _rest(pilot, 0.0, 60.0, AIR, afloat=True)
+    pilot.resume(60.0, AIR, AIR + 5.0 * rho_g, 0.0)
+    t, z = 60.0, 5.0
+    for _ in range(50):
+        t, z = t + 0.2, z - 0.02
+        est, _ = pilot.step(t, AIR + z * rho_g, 0.0, SURFACING)
+    rejected = est.rejected
+    est, _ = pilot.step(t + 0.2, AIR + (z - 0.02 + 1.0) * rho_g, 0.0, SURFACING)
+    assert est.rejected == rejected + 1
+    assert est.depth_m == pytest.approx(z - 0.02, abs=0.02)

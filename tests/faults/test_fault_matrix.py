@@ -244,14 +244,51 @@ def test_readings_that_jump_are_no_longer_believed(simulate: Simulate, bias_pa: 
     check_common(run, 5.0)
 
 
-def test_an_offset_that_appears_on_the_way_up_is_named_at_the_surface(
+@pytest.mark.parametrize("start_s", [1201.0, 1230.0])
+def test_an_offset_that_appears_on_the_way_up_is_judged_under_water(
+    simulate: Simulate, start_s: float
+) -> None:
+    """+1 m on every reading from the start of the last ascent (1201 s), or from its
+    middle (1230 s, 3 m): a jump, named within 3 s, and no estimate follows it. Before,
+    the estimate was pinned to the readings from the moment the piston was sent out,
+    the readings were not judged in that mode, and 257 estimates were valid 1 m off
+    until GNSS fixes named the sensor wrong at the surface, 53 s later."""
+    row = {**fault("pressure", "wrong", start_s), "bias": 10_000.0}
+    run = simulate(faults(row), TWO_STOPS)
+    check_failed(run, "jumped under water")
+    emergency = run.emergency_at()
+    assert emergency is not None and start_s < emergency <= start_s + 3.0
+    last = run.topic("safety_status")[-1]
+    assert last["surfaced"] and last["confirmed_by"] == "gnss fix"
+    assert run.truth[-1]["depth_m"] < 0.05
+    check_common(run, 5.0)
+
+
+def test_the_ascent_is_estimated_as_under_water(simulate: Simulate) -> None:
+    """On the way up, the piston out, the estimate follows the float's rise (eq. 18
+    holds under water), not a still float pinned to each reading."""
+    run = simulate({}, TWO_STOPS)
+    assert run.code == 0, run.failure_line
+    rising = [e for e in run.estimates if 1215.0 <= e["time_s"] <= 1240.0]
+    assert rising and all(e["valid"] for e in rising)
+    for e in rising:
+        t = e["time_s"]
+        true_velocity = (run.true_depth_at(t + 0.5) - run.true_depth_at(t - 0.5)) / 1.0
+        assert true_velocity < -0.05  # (rising at 5-15 cm/s)
+        assert abs(e["velocity_m_s"] - true_velocity) < 0.01, (e, true_velocity)
+    check_common(run, 5.0)
+
+
+def test_an_offset_that_appears_at_the_top_is_named_at_the_surface(
     simulate: Simulate,
 ) -> None:
-    """+1 m on every reading from the start of the last ascent: the float reaches the
-    surface reading 1 m. The GNSS fixes say it is up, so the pressure sensor is named
-    wrong within seconds (before: "the float stays deep with its piston fully out: too
-    heavy to surface", then "still deep at the surfacing deadline", of a float afloat)."""
-    row = {**fault("pressure", "wrong", 1201.0), "bias": 10_000.0}
+    """+1 m from 1249 s, as the float reaches the surface (shallower than safety's
+    0.5 m, where the readings are no longer judged as under water): the float reaches
+    the surface reading 1 m. The GNSS fixes say it is up, so the pressure sensor is
+    named wrong within seconds (before: "the float stays deep with its piston fully
+    out: too heavy to surface", then "still deep at the surfacing deadline", of a float
+    afloat)."""
+    row = {**fault("pressure", "wrong", 1249.0), "bias": 10_000.0}
     run = simulate(faults(row), TWO_STOPS)
     check_failed(run, "GNSS fixes say the float is at the surface")
     assert "too heavy" not in run.failure_line and "deadline" not in run.failure_line
