@@ -10,7 +10,7 @@ import math
 
 from seabotd.config import ControlConfig, EstimationConfig, FloatConfig
 from seabotd.control.controller import Command, DepthController
-from seabotd.estimation.depth import SURFACE_MAX_PA, SurfaceReference, depth_m
+from seabotd.estimation.depth import DEEP_M, SURFACE_MAX_PA, SurfaceReference, depth_m
 from seabotd.estimation.ekf import DepthEkf
 from seabotd.messages import DepthEstimate, PistonCommand
 from seabotd.mission.plan import Target
@@ -30,10 +30,6 @@ GROUND_STOP_TICKS = 10
 GROUND_HOLD_S = 10.0
 """Resting, the held estimate stays valid this long without a reading: the float
 cannot sink through the bottom, and leaves it only when the piston lifts it off."""
-AFLOAT_RETARE_M = 0.5
-"""At the surface with a fresh GNSS fix, the surface pressure is measured again from
-readings up to this deep on the last reference (a sensor offset the float must not dive
-with); deeper, the sensor is wrong (the same 0.5 m as safety's `DEEP_M`)."""
 
 UNDER_WATER_MODES = frozenset(("descend", "control", "hold"))
 """The controller's modes below the surface: from one of them, "surface" is a rise."""
@@ -162,9 +158,9 @@ class DepthPilot:
             # surface can give is taken; later surfacings are judged by the last one.
             # A fix says up too: an offset the sensor took at the surface (0.3 m, with
             # fixes all along) was dived with, and the 3 m stop held at 2.7 m, exit 0.
-            # Not beyond AFLOAT_RETARE_M: that is a sensor gone wrong (safety's
+            # Not beyond DEEP_M: that is a sensor gone wrong (safety's
             # `pressure_contradicted`), not one to dive on.
-            near = (afloat and z_rel < AFLOAT_RETARE_M) or (
+            near = (afloat and z_rel < DEEP_M) or (
                 z_rel < self.ctl.surface_depth_m
                 if self.surface_ref.measured
                 else pressure_pa < SURFACE_MAX_PA

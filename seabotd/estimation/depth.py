@@ -7,6 +7,10 @@ from collections import deque
 SURFACE_MAX_PA = 110_000.0
 """No weather gives this at sea level (the record is 108.4 kPa): a trustworthy absolute
 pressure above it is under water."""
+DEEP_M = 0.5
+"""Deeper than this (on the surface reference) a float is not at the surface, swell or
+not: safety does not take it to be up, and a GNSS fix does not make its reading a
+surface one to measure the surface pressure again on (the sensor is wrong)."""
 
 
 class SurfaceReference:

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from seabotd.bus import Bus, Subscription
-from seabotd.estimation.depth import SURFACE_MAX_PA
+from seabotd.estimation.depth import DEEP_M, SURFACE_MAX_PA
 from seabotd.immutable import immutable
 from seabotd.messages import (
     Attitude,
@@ -54,8 +54,6 @@ piston is not out: the float is not taken to be up by the surfacing deadline."""
 ESTIMATE_FRESH_S = 2.0
 FIX_CONTRADICTS_S = 5.0
 """Fresh fixes while the pressure says deep for this long: the pressure sensor is wrong."""
-DEEP_M = 0.5
-"""A valid estimate deeper than this (or readings over range for a while) say: not up."""
 
 
 def _confirmed(values: deque[float], worst: Callable[[Iterable[float]], float]) -> float | None:
