@@ -191,6 +191,38 @@ class RetryingI2C:
         raise AssertionError("unreachable: attempts >= 1")
 
 
+RETRY_REPORT_S = 600.0
+"""Transfers saved by a retry are logged at the first, then at most this often."""
+
+
+class RecoveredReport:
+    """Logs how many transfers a `RetryingI2C` saved (`update` with its `recovered`):
+    at the first, then at most every `RETRY_REPORT_S` with how many since the last."""
+
+    __slots__ = ("_log", "_name", "_reported", "_reported_s")
+
+    def __init__(self, log: logging.Logger, name: str) -> None:
+        self._log = log
+        self._name = name
+        self._reported = 0
+        self._reported_s = -math.inf
+
+    def update(self, now: float, recovered: int) -> None:
+        if recovered <= self._reported or now - self._reported_s < RETRY_REPORT_S:
+            return
+        self._log.warning(
+            "%s: %d transfer(s) failed, then went through when retried, %s (a loose I2C "
+            "connector or a noisy line?); reported at most every %.0f min",
+            self._name,
+            recovered - self._reported,
+            "since the start"
+            if self._reported == 0
+            else f"in the last {now - self._reported_s:.0f} s",
+            RETRY_REPORT_S / 60,
+        )
+        self._reported, self._reported_s = recovered, now
+
+
 T = TypeVar("T")
 INIT_RETRY_S = 1.0
 """How often a device that failed its start (identity, calibration) is tried again."""

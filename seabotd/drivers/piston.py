@@ -18,7 +18,13 @@ from typing import Any, Literal, TypeVar
 from seabotd.bus import Bus, Subscription
 from seabotd.config import PistonConfig
 from seabotd.drivers.deadline import within
-from seabotd.drivers.i2c import HealthReporter, I2CBus, read_exact
+from seabotd.drivers.i2c import (
+    HealthReporter,
+    I2CBus,
+    RecoveredReport,
+    RetryingI2C,
+    read_exact,
+)
 from seabotd.errors import DeviceError, DeviceTimeout, ProtocolError
 from seabotd.immutable import immutable
 from seabotd.messages import PistonCommand, PistonState
@@ -130,6 +136,13 @@ def encode_state(state: PistonBoardState) -> bytes:
 # ---------------------------------------------------------------- backend
 
 
+TRANSFER_ATTEMPTS = 3
+"""A transfer of the exchange (the set point written, the state block read) or of the
+emergency command that fails (NACK, bus error) is tried again at once, up to this many
+times in all (`RetryingI2C`): each can be repeated, and a report lost is a piston the
+estimator no longer knows. Not the reset (a second one would start its run out again)."""
+
+
 class PistonBoard:
     """The board on an `I2CBus`.
 
@@ -140,8 +153,15 @@ class PistonBoard:
 
     def __init__(self, i2c: I2CBus, cfg: PistonConfig) -> None:
         self._i2c = i2c
+        self._retrying = RetryingI2C(i2c, TRANSFER_ATTEMPTS)
         self._address = cfg.address
         self._timeout_s = cfg.timeout_s
+
+    @property
+    def recovered(self) -> int:
+        """Transfers of the exchange (or the emergency) that failed, then went through on
+        a retry, since the start."""
+        return self._retrying.recovered
 
     async def version(self) -> int:
         return (await self._read(REG_VERSION, 1))[0]
@@ -156,15 +176,17 @@ class PistonBoard:
     async def set_setpoint(self, ticks: int) -> None:
         if not 0 <= ticks <= SETPOINT_MAX:
             raise ValueError(f"piston set point {ticks} outside 0..{SETPOINT_MAX}")
-        await self._write(REG_SETPOINT, ticks.to_bytes(2, "little"))
+        await self._retrying.write(self._address, REG_SETPOINT, ticks.to_bytes(2, "little"))
 
     async def emergency(self) -> None:
         """Drive out; the firmware leaves this mode only on a reset."""
-        await self._write(REG_EMERGENCY, b"\x01")
+        await self._retrying.write(self._address, REG_EMERGENCY, b"\x01")
 
     async def read_block(self) -> bytes:
         """The raw 6-byte state block (see `decode_state`)."""
-        return await self._read(REG_STATE, STATE_LENGTH)
+        return await read_exact(
+            self._retrying, self._address, REG_STATE, STATE_LENGTH, "piston board"
+        )
 
     async def read_state(self) -> PistonBoardState:
         return decode_state(await self.read_block())
@@ -614,6 +636,7 @@ async def run_piston(
     loop = asyncio.get_running_loop()
     board = PistonBoard(i2c, cfg)
     health = HealthReporter(bus, "piston", _log)
+    retries = RecoveredReport(_log, "piston board")
     commands = bus.subscribe(PistonCommand, maxsize=8)
     try:
         await _start(board, health, cfg, stroke_ticks, resume_ticks)
@@ -675,6 +698,7 @@ async def run_piston(
             except DeviceError as exc:
                 health.down(now, str(exc))
             else:
+                retries.update(time_s, board.recovered)
                 verdict = monitor.judge(time_s, block)
                 probe = verdict.probe
                 if verdict.fault is not None:

@@ -26,7 +26,7 @@ from typing import TypeVar
 from seabotd.bus import Bus
 from seabotd.config import PowerConfig
 from seabotd.drivers.frontend import SensorFrontend
-from seabotd.drivers.i2c import I2CBus, RetryingI2C, read_exact
+from seabotd.drivers.i2c import I2CBus, RecoveredReport, RetryingI2C, read_exact
 from seabotd.errors import DeviceTimeout, ProtocolError
 from seabotd.messages import BatteryState, SafetyStatus
 
@@ -206,9 +206,6 @@ TRANSFER_ATTEMPTS = 3
 this many times in all (`RetryingI2C`): its register reads and writes can be repeated,
 and the board is the one device whose silence aborts a mission (30 s of it), so a
 loose connector that loses one transfer in three must not cost it whole periods."""
-RETRY_REPORT_S = 600.0
-"""Transfers that went through on a retry are logged at the first, then at most this
-often, with how many."""
 
 
 class PowerBoard:
@@ -383,28 +380,14 @@ async def run_power(
         version = await board.check_version()
         await board.set_watchdog(cfg.watchdog_min)
 
-    reported = 0
-    reported_s = -math.inf
-
-    def report_retries() -> None:
-        nonlocal reported, reported_s
-        now = asyncio.get_running_loop().time()
-        if board.recovered > reported and now - reported_s >= RETRY_REPORT_S:
-            _log.warning(
-                "power board: %d transfer(s) failed, then went through when retried, %s "
-                "(a loose I2C connector or a noisy line?); reported at most every %.0f min",
-                board.recovered - reported,
-                "since the start" if reported == 0 else f"in the last {now - reported_s:.0f} s",
-                RETRY_REPORT_S / 60,
-            )
-            reported, reported_s = board.recovered, now
+    retries = RecoveredReport(_log, "power board")
 
     async def measure() -> tuple[float, float, float, float]:
         nonlocal shown
         try:
             block, read_version = await board.sample()
         finally:
-            report_retries()
+            retries.update(asyncio.get_running_loop().time(), board.recovered)
         want = led() if led is not None else None
         if want is not None and want != shown:
             await (board.flash(want) if want > 0 else board.led(False))

@@ -13,6 +13,7 @@ import pytest
 from seabotd.bus import Bus
 from seabotd.config import FaultConfig, PistonConfig
 from seabotd.drivers.piston import (
+    TRANSFER_ATTEMPTS,
     PistonBoard,
     PistonBoardState,
     PistonMonitor,
@@ -21,7 +22,7 @@ from seabotd.drivers.piston import (
     encode_state,
     run_piston,
 )
-from seabotd.errors import DeviceTimeout, ProtocolError
+from seabotd.errors import DeviceIOError, DeviceTimeout, ProtocolError
 from seabotd.messages import DeviceHealth, PistonCommand, PistonState
 from seabotd.sim.faults import FaultSchedule
 from seabotd.sim.i2c import EmulatedI2CBus
@@ -196,6 +197,46 @@ async def test_short_reply_is_a_protocol_error() -> None:
     board = PistonBoard(RecordingBus({0x00: bytes(4)}), PistonConfig())
     with pytest.raises(ProtocolError):
         await board.read_state()
+
+
+class NackingBus(RecordingBus):
+    """NACKs the first `nacks` transfers to each register in `registers`."""
+
+    def __init__(self, replies: dict[int, bytes], registers: set[int], nacks: int) -> None:
+        super().__init__(replies)
+        self.left = dict.fromkeys(registers, nacks)
+
+    def _nack(self, register: int) -> None:
+        if self.left.get(register, 0) > 0:
+            self.left[register] -= 1
+            raise DeviceIOError(f"I2C 0x38: 0x{register:02x} NACKed")
+
+    async def write(self, address: int, register: int, data: bytes = b"") -> None:
+        self._nack(register)
+        await super().write(address, register, data)
+
+    async def read(self, address: int, register: int, length: int) -> bytes:
+        self._nack(register)
+        return await super().read(address, register, length)
+
+
+async def test_the_exchange_and_the_emergency_are_retried_the_reset_is_not() -> None:
+    """A NACKed set point, state read or emergency is tried again at once, up to
+    TRANSFER_ATTEMPTS in all; a reset is never sent twice (it would start its run out
+    again)."""
+    state_block = bytes([0x10, 0, 0x15, 0x20, 0, 3])
+    bus = NackingBus({0x00: state_block}, {0x10, 0x00, 0xB0, 0x01}, TRANSFER_ATTEMPTS - 1)
+    board = PistonBoard(bus, PistonConfig())
+    assert await board.exchange(0x20) == state_block
+    await board.command_emergency()
+    assert board.recovered == 3
+    assert bus.writes == [(0x38, 0x10, b"\x20\x00"), (0x38, 0xB0, b"\x01")]
+    with pytest.raises(DeviceIOError):
+        await board.reset()
+    bus.left = {0x00: TRANSFER_ATTEMPTS}
+    with pytest.raises(DeviceIOError):
+        await board.exchange(None)
+    assert board.recovered == 3
 
 
 class HangingBus:

@@ -423,6 +423,23 @@ def test_a_battery_dropping_mid_dive_is_an_emergency(simulate: Simulate) -> None
     check_common(run, 5.0)
 
 
+def test_a_piston_board_losing_half_its_transfers_is_ridden_out_truthfully(
+    simulate: Simulate, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Half the piston board's transfers lost from 300 s, for good. Before, each lost
+    exchange left the estimator the piston's last report while it moved: 35 estimates
+    were valid 6-10 mm off, with a sigma of 0.4 mm, on the way down to 5 m. Retried at
+    once (`TRANSFER_ATTEMPTS`), no estimate is off, and the stop is held."""
+    row = {**fault("piston", "intermittent", 300.0), "drop_probability": 0.5}
+    run = simulate(faults(row), TWO_STOPS)
+    assert run.code == 0, run.failure_line
+    stop = [t["depth_m"] for t in run.truth if 900.0 <= t["time_s"] <= 1190.0]
+    assert stop and all(abs(z - 5.0) < 0.02 for z in stop)
+    saved = [r.getMessage() for r in caplog.records if "when retried" in r.getMessage()]
+    assert saved and saved[0].startswith("piston board: ")
+    check_common(run, 5.0)
+
+
 def test_a_flaky_power_board_does_not_abort_the_mission(
     simulate: Simulate, caplog: pytest.LogCaptureFixture
 ) -> None:
