@@ -13,8 +13,8 @@ skipped, so a stopped sweep resumes), one line per run to stdout, then the summa
 crashes, tracebacks, MCAP logs left unfinished, exit codes, valid estimates off the
 truth by more than 3 sigma or 0.2 m (`Run.lying_estimates`) and reports of a float up
 while it was more than 1 m deep. `--compare` prints the rows whose outcome (exit code,
-how it ended, estimates off) differs from another sweep's file. About 20 min a core for
-the 580 runs.
+how it ended, estimates off) differs from another sweep's file. The 580 runs take about
+30 min on one core.
 """
 
 from __future__ import annotations
