@@ -31,6 +31,8 @@ GROUND_HOLD_S = 10.0
 """Resting, the held estimate stays valid this long without a reading: the float
 cannot sink through the bottom, and leaves it only when the piston lifts it off."""
 
+PISTON_FRESH_S = 1.0
+"""A piston report this old or younger says where the piston is (five of its periods)."""
 UNDER_WATER_MODES = frozenset(("descend", "control", "hold"))
 """The controller's modes below the surface: from one of them, "surface" is a rise."""
 
@@ -132,14 +134,17 @@ class DepthPilot:
         v_m: float,
         target: Target,
         afloat: bool = False,
-        estimate_rise: bool = True,
+        piston_age_s: float = 0.0,
+        emergency: bool = False,
     ) -> tuple[DepthEstimate, PistonCommand]:
         """One step: `pressure_pa` is None when no trustworthy reading arrived; `afloat`:
         a fresh GNSS fix says the float is at the surface, whatever the readings say
         (the surface pressure is then measured again, wherever the readings are);
-        `estimate_rise`: a way up may be estimated as under water (the piston reported
-        recently, and no emergency: in one the float goes wherever a failed device
-        takes it; it is then pinned to its readings, as at the surface)."""
+        `piston_age_s`: how old the piston report `v_m` comes from is; `emergency`:
+        safety overrides control (the float goes wherever a failed device takes it).
+        A way up is estimated as under water only with a piston report at most
+        `PISTON_FRESH_S` old and no emergency; otherwise it is pinned to its readings,
+        as at the surface."""
         dt = 0.0 if self._last_t is None else max(0.0, time_s - self._last_t)
         self._last_t = time_s
         ekf = self.ekf
@@ -173,7 +178,9 @@ class DepthPilot:
         # Not with the piston unknown (its board silent): predicted with where it last
         # was, the rise was off by a centimetre, valid. Nor in an emergency: a float
         # sinking on a jammed piston hit the bottom, and the prediction was 9 mm off.
-        rising = rising and not near and not afloat and estimate_rise
+        rising = (
+            rising and not near and not afloat and piston_age_s <= PISTON_FRESH_S and not emergency
+        )
         at_surface = mode in ("surface", "wait", "sink") and not rising
         if not at_surface:
             self._surface_since = math.nan

@@ -23,8 +23,6 @@ _WAITING = Target("waiting", -1, 0.0, 0.0)
 
 
 _log = logging.getLogger("seabotd.control")
-PISTON_FRESH_S = 1.0
-"""A piston report this old or younger says where the piston is (five of its periods)."""
 MOVED_M = 0.1
 """A surface pressure measured again this far (in metres of water) from the last is
 logged: the sensor's offset changed, or the weather did."""
@@ -87,12 +85,15 @@ async def run_depth_control(
             ref = pilot.surface_ref
             before = ref.pressure_pa if ref.measured else math.nan
             up = afloat(bus.latest(GnssFix), sample.time_s)
-            rise = (
-                piston is not None
-                and sample.time_s - piston.time_s <= PISTON_FRESH_S
-                and not (safety is not None and safety.emergency)
+            estimate, command = pilot.step(
+                sample.time_s,
+                pressure,
+                v_m,
+                target,
+                up,
+                piston_age_s=math.inf if piston is None else sample.time_s - piston.time_s,
+                emergency=safety is not None and safety.emergency,
             )
-            estimate, command = pilot.step(sample.time_s, pressure, v_m, target, up, rise)
             if abs(ref.pressure_pa - before) > MOVED_M * pilot.rho_g:  # (NaN: first)
                 _log.warning(
                     "surface pressure measured again: %.0f Pa, %+.2f m from the last (the "
