@@ -88,7 +88,12 @@ class DepthPilot:
             self._still = (time_s, z, v_m, relocks)
             return False
         if still is None or abs(z - still[1]) > GROUND_STILL_M:
-            self._was_moving = still is not None and time_s - still[0] < GROUND_WAS_MOVING_S
+            # Moving down: a float turning back from a rise to sink on is not landing
+            # (one braking at 2.6 m after a spell of late readings was found resting
+            # there, and its estimate held still while it sank on).
+            self._was_moving = (
+                still is not None and z > still[1] and time_s - still[0] < GROUND_WAS_MOVING_S
+            )
             self._still = (time_s, z, v_m, relocks)
             return False
         since, _, v_start, relocks_start = still

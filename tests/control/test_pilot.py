@@ -97,3 +97,44 @@ def test_a_jump_on_the_way_up_is_refused_by_the_gate() -> None:
     est, _ = pilot.step(t + 0.2, AIR + (z - 0.02 + 1.0) * rho_g, 0.0, SURFACING)
     assert est.rejected == rejected + 1
     assert est.depth_m == pytest.approx(z - 0.02, abs=0.02)
+
+
+DIVE_5M = Target("dive", 1, 5.0, 0.04)
+
+
+def _turn(pilot: DepthPilot, rho_g: float, z0: float, sign: float) -> list[DepthEstimate]:
+    """Readings of a float that moves 1 cm/s (up for `sign` -1, down for +1), slows,
+    stays within 2 cm for 12 s and moves on the other way, its piston going 1 mL/s in."""
+    pilot.resume(0.0, AIR, AIR + z0 * rho_g, -1.5e-4)
+    out = []
+    for k in range(1, 151):
+        t = 0.2 * k
+        z = z0 + sign * (0.01 * t - 0.0005 * t * t)
+        est, _ = pilot.step(t, AIR + z * rho_g, -1.5e-4 - 1e-6 * t, DIVE_5M)
+        out.append(est)
+    return out
+
+
+def test_a_float_that_turns_from_a_rise_to_sink_on_is_not_found_resting() -> None:
+    """Braking a rise at 2.6 m and sinking on (the piston going in, readings within
+    2 cm for 12 s) is no landing: it was found resting there, and its estimate held
+    still while it sank on."""
+    pilot, rho_g = _pilot()
+    _rest(pilot, -60.0, 60.0, AIR, afloat=True)
+    estimates = _turn(pilot, rho_g, 2.7, -1.0)
+    assert not any(e.grounded for e in estimates)
+
+
+def test_a_float_that_stops_on_its_way_down_with_its_piston_going_in_is_resting() -> None:
+    """The same stillness reached on the way down is a landing (the detector is not
+    simply off)."""
+    pilot, rho_g = _pilot()
+    _rest(pilot, -60.0, 60.0, AIR, afloat=True)
+    pilot.resume(0.0, AIR, AIR + 2.6 * rho_g, -1.5e-4)
+    found = False
+    for k in range(1, 151):
+        t = 0.2 * k
+        z = 2.6 + min(0.01 * t, 0.1)  # down at 1 cm/s, then still on the bottom at 2.7 m
+        est, _ = pilot.step(t, AIR + z * rho_g, -1.5e-4 - 1e-6 * t, DIVE_5M)
+        found = found or est.grounded
+    assert found

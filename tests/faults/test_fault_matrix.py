@@ -552,3 +552,14 @@ def test_a_flaky_piston_board_at_the_surface_still_dives_again(simulate: Simulat
     stop = [t["depth_m"] for t in run.truth if 1500.0 <= t["time_s"] <= 1800.0]
     assert stop and all(abs(z - 3.0) < 0.05 for z in stop)
     check_common(run, 3.0)
+
+
+def test_late_readings_at_the_waypoint_change_leave_no_false_landing(simulate: Simulate) -> None:
+    """Pressure readings 0.5 s late for 30 s from the change to the 5 m stop (605 s):
+    the float brakes at 2.6 m and sinks on. It was found resting there (on a bottom
+    40 m deeper) and its estimate held still while it sank: 3 estimates 1.5 cm off."""
+    row = {**fault("pressure", "slow", 605.0, 30.0), "latency_s": 0.5}
+    run = simulate(faults(row), TWO_STOPS)
+    assert run.code == 0, run.stderr
+    assert not any(e["grounded"] for e in run.estimates)
+    check_common(run, 5.0)
