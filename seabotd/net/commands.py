@@ -129,6 +129,16 @@ def load_json(data: bytes | str) -> Any:
     is not JSON or not UTF-8, for nesting too deep for the parser, and for an object
     with a repeated key (two readers may take different values from it: which one
     would the float obey?)."""
+    if not isinstance(data, str):
+        # Strictly UTF-8, without a byte order mark: `json.loads` of bytes guesses the
+        # encoding, and took a signed command sent as UTF-16 (another reader, another
+        # text).
+        try:
+            data = bytes(data).decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ValueError(f"not UTF-8 ({exc.reason} at byte {exc.start})") from None
+        if data.startswith("\ufeff"):
+            raise ValueError("not UTF-8 JSON: it begins with a byte order mark")
     try:
         return json.loads(data, object_pairs_hook=_unique_keys)
     except RecursionError:

@@ -166,3 +166,13 @@ def test_a_check_that_breaks_unforeseen_is_a_refusal(monkeypatch: pytest.MonkeyP
 
     monkeypatch.setattr("seabotd.net.commands._verify", broken)
     assert refused(sign(KEY, make_body(FID, 1, "ping"))) == "malformed: KeyError: 'surprise'"
+
+
+@pytest.mark.parametrize("encoding", ["utf-16", "utf-16-le", "utf-32", "utf-8-sig"])
+def test_a_signed_command_in_another_encoding_than_utf8_is_refused(encoding: str) -> None:
+    """The payload is UTF-8 JSON: `json.loads` of bytes guessed the encoding, and a
+    signed ping sent as UTF-16 or with a UTF-8 byte order mark was obeyed."""
+    good = sign(KEY, make_body(FID, 9, "ping"))
+    assert verify(good, KEY, FID, 8).command == "ping"
+    reason = refused(good.decode().encode(encoding), last=8)
+    assert reason.startswith("malformed: not a JSON envelope ("), reason
