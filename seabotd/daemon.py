@@ -570,7 +570,7 @@ async def run_daemon(
 
     def replacement() -> bool:
         return (until is not None and until()) or (
-            desk is not None and (bool(desk.pending) or desk.sleep_until is not None)
+            desk is not None and (desk.replaces(idle) or desk.sleep_until is not None)
         )
 
     async def mission_task() -> None:
@@ -1130,7 +1130,7 @@ async def run_missions(
                 runs += 1
             first = runs == 0
             if result is None:
-                desk.current = None if idle else current
+                desk.begin(None if idle else current)
                 origin = (
                     resume.origin_sha256
                     if resume is not None and resuming and first

@@ -132,7 +132,8 @@ async def run_mission(
     have risen, `SafetyStatus.surfaced`). After an emergency: once safety has known the
     float to be at the surface for `emergency_surfaced_s`. Replaced (`REPLACED`): when
     `replacement()` says a new mission waits and the float is at a safe point (before
-    the start, on a surface waypoint, or back at the surface at the end). Aborted by
+    the start, or on a surface waypoint; back at the surface at the end the mission
+    ended as it did, and the waiting one runs next). Aborted by
     safety (`ABORTED`: its cause): like an operator's `surface`, once back up.
 
     A dive waypoint with a temperature mode (`isotherm`, `yoyo`) has its depth moved by
@@ -287,8 +288,8 @@ async def run_mission(
                 )
                 surfaced_s = surfaced_s + PERIOD_S if at_surface else 0.0
                 if surfaced_s >= SURFACED_S:
-                    if replacement is not None and replacement():
-                        return REPLACED
+                    # Over: it ended as it did (a mission waiting runs next, and does not
+                    # make this one "replaced", which it said of one that ran as planned).
                     if aborted:
                         return aborted
                     if recalled:

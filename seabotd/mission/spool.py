@@ -5,7 +5,8 @@ elsewhere, or as a dotfile or `*.tmp`, then renamed: those are ignored). Within 
 the daemon checks it with the same acceptance as `seabotd mission check` and answers with
 `<name>.result.json` beside it: `{"accepted": true, "warnings": [...], ...}` or
 `{"accepted": false, "errors": [...]}`. An accepted mission is queued: it replaces the
-current one at the next safe point (the surface). When it starts it moves to `running/`,
+current one at the next safe point (the surface), or, waiting before it began, runs
+after it. When it starts it moves to `running/`,
 when it has ended to `done/` (its result file with it, saying how it ended), so a
 restart never dives it again (an unfinished one is resumed from the state directory,
 `seabotd.state`).
@@ -97,17 +98,29 @@ class Spool:
                 _log.error("spool: cannot record how %s ended: %s", done.name, exc)
 
     def _move(self, path: Path, to: Path) -> Path:
+        """`path` and its result into `to`, under a name of its own there: a mission
+        dropped again under an earlier one's name (`a.toml`, then `a.toml` again) is
+        kept as `a-2.toml` beside the first, whose record it overwrote."""
         target = to / path.name
+        n = 1
+        while target.exists() or target.with_name(target.name + RESULT_SUFFIX).exists():
+            n += 1
+            target = to / f"{path.stem}-{n}{path.suffix}"
         with contextlib.suppress(FileNotFoundError):
             os.replace(path, target)
         result = path.with_name(path.name + RESULT_SUFFIX)
         with contextlib.suppress(FileNotFoundError):
-            os.replace(result, to / result.name)
+            os.replace(result, target.with_name(target.name + RESULT_SUFFIX))
         return target
 
     def _check(self, path: Path) -> tuple[Mission | None, dict[str, Any]]:
         from seabotd.mission.accept import accept_mission, unchecked
 
+        if path.is_symlink():
+            # Only the spool's own files: a link reads a file from anywhere (its first
+            # line quoted back in the answer) and leaves the file it names behind.
+            errors = [f"{path.name}: a symbolic link, not a regular file: move the file in"]
+            return None, {"file": path.name, "accepted": False, "errors": errors}
         try:
             data = read_toml(path, MissionError, regular_only=True)  # a FIFO never blocks
             mission = parse_mission(data, str(path))
@@ -199,12 +212,16 @@ class Spool:
                 continue
             _log.warning("spool: %s accepted (%d waypoints)", name, len(mission.waypoint))
             self._files[id(mission)] = path
-            self.desk.pending.append(mission)
+            self.desk.add(mission)
 
     def started(self, mission: Mission) -> None:
         path = self._files.get(id(mission))
         if path is not None:
-            self._files[id(mission)] = self._move(path, self.running_dir)
+            with self._lock:
+                self._files[id(mission)] = self._move(path, self.running_dir)
+                # Its name is free again: a mission dropped in under it is a new one
+                # (it was never read, nor answered).
+                self._queued.discard(path.name)
 
     def ended(self, mission: Mission, failure: str | None = None) -> None:
         """`mission` is over: to `done/`, its result file saying how it ended

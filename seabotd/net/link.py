@@ -224,8 +224,28 @@ class MissionDesk:
     """Where an uploaded mission is kept across a restart (the spool's `keep_upload`,
     blocking: call it in a thread), None without a spool."""
 
+    arrived: int = 0
+    """Missions queued so far (`add`)."""
+    arrived_at_start: int = 0
+    """`arrived` when the current run began (`begin`): the missions queued since
+    replace it; those queued before wait their turn."""
+
+    def add(self, mission: Mission) -> None:
+        self.pending.append(mission)
+        self.arrived += 1
+
     def take(self) -> Mission | None:
         return self.pending.pop(0) if self.pending else None
+
+    def begin(self, current: Mission | None) -> None:
+        """A run begins (`current`, None for an idle period)."""
+        self.current = current
+        self.arrived_at_start = self.arrived
+
+    def replaces(self, idle: bool) -> bool:
+        """A mission waits to replace the current run: any while idle, else one queued
+        since the run began (queued before it, it runs after it, in its turn)."""
+        return bool(self.pending) and (idle or self.arrived > self.arrived_at_start)
 
     async def queue_upload(self, mission: Mission, source: str) -> None:
         """Queue a mission accepted from Zenoh or Iridium, kept in the spool first (when
@@ -237,7 +257,7 @@ class MissionDesk:
                 _log.error(
                     "%s: mission not kept in the spool (a restart loses it): %s", source, exc
                 )
-        self.pending.append(mission)
+        self.add(mission)
 
 
 def _hidden(data: dict[str, Any]) -> dict[str, Any]:

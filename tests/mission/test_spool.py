@@ -230,3 +230,77 @@ def test_a_file_still_being_written_is_read_once_whole(tmp_path: Path) -> None:
     spool.scan()
     assert json.loads((tmp_path / "m.toml.result.json").read_text())["accepted"] is True
     assert len(desk.pending) == 1
+
+
+def test_missions_queued_together_each_dive_in_turn_and_say_they_ran_as_planned(
+    run_virtual: RunVirtual, tmp_path: Path
+) -> None:
+    """Three missions dropped in at once: each dives, in file-name order. Each queued
+    mission replaced the one just begun before its start (only the last dived, the
+    others "replaced" after a second at the surface), and one that ran to its end was
+    recorded `"ok": false`, "replaced", when another waited."""
+    spool = tmp_path / "spool"
+    spool.mkdir()
+    for name, depth in (("a.toml", "2.0"), ("b.toml", "2.5"), ("c.toml", "3.0")):
+        (spool / name).write_text(GOOD.replace("2.0", depth))
+    serve(run_virtual, spool, until="c.toml")
+    for name in ("a.toml", "b.toml", "c.toml"):
+        # As planned: its stop reached (else "stops never reached"), so it dived.
+        result = json.loads((spool / "done" / f"{name}.result.json").read_text())
+        assert result["ended"] == {"ok": True, "failure": None}, (name, result)
+
+
+def test_a_mission_dropped_again_under_a_name_already_run_is_a_new_one(tmp_path: Path) -> None:
+    """`a.toml` run, then a new `a.toml` dropped in: it was never read nor answered
+    (its name stayed taken), and moving it to done/ would overwrite the first's record."""
+    import tomllib
+
+    desk = MissionDesk()
+    spool = Spool(tmp_path, Config(), desk)
+    assert spool.problem() is None
+    (tmp_path / "a.toml").write_text(GOOD)
+    spool.scan()
+    spool.scan()
+    (first,) = desk.pending
+    spool.started(desk.take() or first)
+    spool.ended(first, None)
+    (tmp_path / "a.toml").write_text(GOOD.replace("2.0", "3.0"))
+    spool.scan()
+    spool.scan()
+    assert json.loads((tmp_path / "a.toml.result.json").read_text())["accepted"] is True
+    (second,) = desk.pending
+    assert second == parse_mission_text(GOOD.replace("2.0", "3.0"), tomllib)
+    spool.started(desk.take() or second)
+    spool.ended(second, "stops never reached: 0 (3 m)")
+    done = tmp_path / "done"
+    assert json.loads((done / "a.toml.result.json").read_text())["ended"]["ok"] is True
+    again = json.loads((done / "a-2.toml.result.json").read_text())
+    assert again["ended"] == {"ok": False, "failure": "stops never reached: 0 (3 m)"}
+    assert "3.0" in (done / "a-2.toml").read_text()
+
+
+def parse_mission_text(text: str, tomllib: object) -> object:
+    from seabotd.mission.model import parse_mission
+
+    return parse_mission(tomllib.loads(text))  # type: ignore[attr-defined]
+
+
+def test_a_symbolic_link_in_the_spool_is_refused(tmp_path: Path) -> None:
+    """Only the spool's own files: a link to a mission elsewhere was run (the link
+    moved to done/, the file left), and one to /etc/passwd read and quoted back."""
+    outside = tmp_path / "elsewhere.toml"
+    outside.write_text(GOOD)
+    spool_dir = tmp_path / "spool"
+    desk = MissionDesk()
+    spool = Spool(spool_dir, Config(), desk)
+    assert spool.problem() is None
+    (spool_dir / "link.toml").symlink_to(outside)
+    (spool_dir / "passwd.toml").symlink_to("/etc/passwd")
+    spool.scan()
+    spool.scan()
+    assert desk.pending == []
+    for name in ("link.toml", "passwd.toml"):
+        result = json.loads((spool_dir / f"{name}.result.json").read_text())
+        assert result["accepted"] is False
+        assert "symbolic link" in result["errors"][0], result
+        assert "root" not in json.dumps(result)
