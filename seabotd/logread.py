@@ -1,11 +1,13 @@
 """Reading MCAP logs, finished or not.
 
 A finished file (it ends in the footer's magic) is read through its summary and
-index. An unfinished one (a crash, a power cut, a file still being written) is scanned
-record by record from its start, up to the first record that is cut short or does not
-check out: a chunk is decoded and its CRC checked whole before any of its messages is
-taken, so a torn chunk is lost whole, never half-read. `Scanner` is that scan, with the
-byte offset where the readable part ends; `seabotd.logfiles` recovers a file with it.
+index. An unfinished one (a crash, a power cut, a file still being written), or one its
+index cannot read (damaged), is scanned record by record from its start, up to the first
+record that is cut short: a chunk is decoded and its CRC checked whole before any of its
+messages is taken, so a torn chunk is lost whole, never half-read, and one that does
+not check out (a flipped bit) is skipped, the scan going on after it. `Scanner` is that
+scan, with the byte offset where the readable part ends; `seabotd.logfiles` recovers a
+file with it (stopping at the first record that does not check out).
 
 Messages come as ``(topic, log_time_ns, fields)`` in log-time order. Pure reading: no
 file is ever changed here.
@@ -130,13 +132,20 @@ class Scanner:
     `problem` says why it stopped short of a footer ("" if it reached one: `finished`).
     """
 
-    def __init__(self, f: IO[bytes], size: int | None = None) -> None:
+    def __init__(
+        self, f: IO[bytes], size: int | None = None, skip_damaged: bool = False
+    ) -> None:
+        """`skip_damaged`: a record whose framing holds but whose content does not (a
+        chunk with a bad CRC: one flipped bit) is skipped, and the scan goes on to the
+        next (`skipped` says where and why); else the scan stops there."""
         self._f = f
         self.size = f.seek(0, os.SEEK_END) if size is None else size
         f.seek(0)
         self.good_bytes = 0
         self.finished = False
         self.problem = ""
+        self._skip = skip_damaged
+        self.skipped: list[str] = []
 
     def records(self) -> Iterator[McapRecord]:
         f, size = self._f, self.size
@@ -166,8 +175,13 @@ class Scanner:
             try:
                 items = self._parse(opcode, payload)
             except Exception as exc:  # the framing held but the content does not
-                self.problem = f"unreadable record at byte {pos}: {type(exc).__name__}: {exc}"
-                return
+                why = f"unreadable record at byte {pos}: {type(exc).__name__}: {exc}"
+                if not self._skip:
+                    self.problem = why
+                    return
+                self.skipped.append(why)
+                pos += _RECORD_HEAD.size + length
+                continue
             pos += _RECORD_HEAD.size + length
             self.good_bytes = pos
             yield from items
@@ -203,29 +217,48 @@ class LogContents:
     messages: list[tuple[str, int, bytes]] = field(default_factory=list)
     problem: str = ""
     """Why the file was scanned rather than read by its index ("" when it was)."""
+    damaged: int = 0
+    """Records skipped in the scan, unreadable (a chunk with a bad CRC)."""
 
 
 def _scan(
-    f: IO[bytes], topics: TopicFilter | None, contents: LogContents
+    f: IO[bytes],
+    topics: TopicFilter | None,
+    contents: LogContents,
+    known: dict[int, str] | None = None,
 ) -> list[tuple[str, int, bytes]]:
+    """`known`: channel id -> topic from the summary of a finished file (a channel's
+    record is written in the chunk of its first message: that chunk lost, the summary
+    still says what its later messages are)."""
     accept = _accept(topics)
-    channels: dict[int, tuple[str, bool]] = {}
+    channels: dict[int, tuple[str, bool]] = {
+        cid: (topic, accept(topic)) for cid, topic in (known or {}).items()
+    }
     found: list[tuple[str, int, bytes]] = []
     counts = contents.topics
-    scanner = Scanner(f)
+    for topic, _ in channels.values():
+        counts.setdefault(topic, 0)
+    scanner = Scanner(f, skip_damaged=True)
     for record in scanner.records():
         if isinstance(record, Channel):
             if record.id not in channels:
                 channels[record.id] = (record.topic, accept(record.topic))
                 counts.setdefault(record.topic, 0)
         elif isinstance(record, Message):
-            known = channels.get(record.channel_id)
-            if known is None:
+            channel = channels.get(record.channel_id)
+            if channel is None:
                 continue  # its channel record was lost: nothing says what it is
-            counts[known[0]] += 1
-            if known[1]:
-                found.append((known[0], record.log_time, record.data))
-    contents.problem = scanner.problem or "unfinished: no footer"
+            counts[channel[0]] += 1
+            if channel[1]:
+                found.append((channel[0], record.log_time, record.data))
+    problems = []
+    if scanner.skipped:
+        # One flipped bit loses its chunk, not the rest of the file.
+        contents.damaged = len(scanner.skipped)
+        problems.append(f"{len(scanner.skipped)} damaged, skipped: {scanner.skipped[0]}")
+    if not scanner.finished:
+        problems.append(scanner.problem or "no footer")
+    contents.problem = "; ".join(problems)
     contents.finished = scanner.finished
     found.sort(key=lambda m: m[1])  # stable: file order for equal times
     return found
@@ -237,7 +270,10 @@ def _report_default(message: str) -> None:
 
 def _unfinished_note(path: Path, contents: LogContents) -> str:
     read = sum(contents.topics.values())
-    return f"{path} is unfinished ({contents.problem}); read {read} messages up to there"
+    if contents.finished:
+        return f"{path} is damaged ({contents.problem}); read {read} messages"
+    what = "damaged and unfinished" if contents.damaged else "unfinished"
+    return f"{path} is {what} ({contents.problem}); read {read} messages up to there"
 
 
 def load(
@@ -254,12 +290,14 @@ def load(
     """
     with open_log(path) as f:
         contents = LogContents(Path(path), finished=False)
+        known: dict[int, str] = {}
         if has_footer(f):
             try:
                 reader = SeekingReader(f, validate_crcs=True)
                 summary = reader.get_summary()
                 if summary is None:
                     raise ValueError("no summary")
+                known = {cid: c.topic for cid, c in summary.channels.items()}
                 counts = summary.statistics.channel_message_counts if summary.statistics else {}
                 accept = _accept(topics)
                 wanted = []
@@ -282,7 +320,7 @@ def load(
                 contents.problem = f"unreadable through its index ({type(exc).__name__}: {exc})"
                 f.seek(0)
         problem = contents.problem
-        contents.messages = _scan(f, topics, contents)
+        contents.messages = _scan(f, topics, contents, known)
         if problem:
             contents.problem = f"{problem}; {contents.problem}"
     (report or _report_default)(_unfinished_note(path, contents))
@@ -312,22 +350,31 @@ def read_raw(
         if summary is not None:
             accept = _accept(topics)
             wanted = [c.topic for c in summary.channels.values() if accept(c.topic)]
-            n = 0
+            last_ns, at_last = -1, 0
             try:
                 for _, channel, message in reader.iter_messages(
                     topics=wanted, log_time_order=True
                 ):
                     yield channel.topic, message.log_time, message.data
-                    n += 1
-            except Exception as exc:  # a damaged chunk: see `load`
-                if n:  # what was given cannot be taken back: say where it stopped
-                    raise LogFileError(
-                        f"{path}: damaged after {n} messages ({type(exc).__name__}: {exc})"
-                    ) from None
-                # nothing given yet: read it by scanning instead, as `load` does
+                    if message.log_time == last_ns:
+                        at_last += 1
+                    else:
+                        last_ns, at_last = message.log_time, 1
+            except Exception:  # a damaged chunk: read the rest by scanning, as `load`
+                pass
             else:
                 return
-    yield from load(path, topics, report=report).messages
+        else:
+            last_ns, at_last = -1, 0
+    # What was given cannot be taken back: the scan goes on after it (those of the
+    # damaged chunk are lost, the rest given, in log-time order).
+    for item in load(path, topics, report=report).messages:
+        if item[1] < last_ns:
+            continue
+        if item[1] == last_ns and at_last:
+            at_last -= 1
+            continue
+        yield item
 
 
 def read_messages(

@@ -431,9 +431,13 @@ def test_a_damaged_chunk_in_a_finished_file_is_read_up_to_it_without_a_traceback
     path, first_chunk = _damaged(tmp_path, how)
     code, out, err = run(["export", str(path), "--topic", "depth_estimate"], capsys)
     assert code == 0 and "Traceback" not in err, err
+    total = sum(isinstance(m, DepthEstimate) for m in messages())
     if how == "bytes":  # the CRC says so; a lying size may still decompress right
         assert "unreadable through its index (CRCValidationError" in err, err
-        assert len(out.splitlines()) == 1 + first_chunk
+        assert "is damaged (" in err and "1 damaged, skipped" in err, err
+        # Only the damaged chunk (50 s of estimates, at 5 Hz) is lost: the rest of the
+        # file is read past it (the scan stopped there, and lost the rest).
+        assert len(out.splitlines()) == 1 + total - 250
     else:
         assert len(out.splitlines()) >= 1 + first_chunk
     for tool in (["summary", str(path)], ["track", str(path)]):
@@ -495,3 +499,41 @@ def test_track_leaves_out_positions_off_the_globe(
     assert code == 0, err
     points = [f["geometry"]["coordinates"] for f in json.loads(out)["features"]]
     assert all(c == [-3.0, 48.0] for c in points), points
+
+
+@pytest.mark.parametrize("chunk", [1, 2, 6])
+def test_one_flipped_bit_loses_its_chunk_not_the_log(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], chunk: int
+) -> None:
+    """A bit flipped in the first chunk of a finished 14-chunk log: every tool read 0
+    messages ("unfinished ... read 0 messages up to there") and exited 0. Each chunk
+    lost now costs its own messages only, whichever it is, and is named damaged."""
+    import struct
+
+    path = tmp_path / "flip-0001.mcap"
+    msgs = messages()
+    with McapRecorder(path, FLOAT, utc_ns, backend="python") as rec:
+        for k in range(0, 260, 50):
+            rec.write_many([m for m in msgs if k <= m.time_s < k + 50])
+            rec.flush()  # one chunk per 50 s
+    data = bytearray(path.read_bytes())
+    pos, seen = 8, 0
+    while True:
+        opcode, length = struct.unpack_from("<BQ", data, pos)
+        if opcode == 0x06:
+            seen += 1
+            if seen == chunk:
+                break
+        pos += 9 + length
+    data[pos + 9 + length - 7] ^= 0x10  # a bit of its compressed records
+    path.write_bytes(bytes(data))
+    lost = sum(
+        isinstance(m, DepthEstimate) for m in msgs if (chunk - 1) * 50 <= m.time_s < chunk * 50
+    )
+    total = sum(isinstance(m, DepthEstimate) for m in msgs)
+    code, out, err = run(["export", str(path), "--topic", "depth_estimate"], capsys)
+    assert code == 0 and "Traceback" not in err, err
+    assert len(out.splitlines()) == 1 + total - lost, err
+    assert f"{path} is damaged (" in err and "unfinished" not in err, err
+    times = [float(row.split(",")[0]) for row in out.splitlines()[1:]]
+    assert times == sorted(times)
