@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import bisect
+import contextlib
 import csv
 import json
 import math
@@ -314,11 +315,28 @@ def _summary(args: argparse.Namespace) -> int:
 # -- plot ------------------------------------------------------------------------------
 
 
+def _plot_path(args: argparse.Namespace) -> Path:
+    """Where the image goes, refused before anything is read when that is a directory or
+    one of the logs themselves (`log plot run.png`, an MCAP so named, was overwritten by
+    its own plot)."""
+    out: Path = args.output or Path(args.files[0]).with_suffix(".png")
+    if out.is_dir():
+        raise _Refused(f"cannot write {out}: it is a directory (-o names the image file)")
+    if not out.suffix:
+        out = out.with_name(out.name + ".png")  # as matplotlib would: say the real name
+    for name in args.files:
+        with contextlib.suppress(OSError):
+            if out.exists() and os.path.samefile(out, name):
+                raise _Refused(f"cannot write {out}: it is one of the logs read (use -o)")
+    return out
+
+
 def _plot(args: argparse.Namespace) -> int:
     try:
         from matplotlib.figure import Figure
     except ImportError:
         raise _Refused("seabotd log plot needs matplotlib: pip install 'seabotd[plot]'") from None
+    out = _plot_path(args)
     names = (SETPOINT, ESTIMATE, TRUTH, PISTON)
     log = _read(args.files, lambda t: _suffix(t) in names)
     channels = _one_float(log, names)
@@ -392,9 +410,6 @@ def _plot(args: argparse.Namespace) -> int:
         ax_v.set_ylabel("piston volume V_p (cm³)")
     ax_v.grid(True, alpha=0.3)
     ax_v.set_xlabel(f"time since {_utc(t0)} ({'min' if minutes else 's'})")
-    out: Path = args.output or Path(args.files[0]).with_suffix(".png")
-    if not out.suffix:
-        out = out.with_name(out.name + ".png")  # as matplotlib would: say the real name
     try:
         fig.savefig(out, dpi=120)
     except (OSError, ValueError) as exc:

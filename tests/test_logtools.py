@@ -331,6 +331,24 @@ def test_plot_into_a_missing_directory_is_one_line(
     one_error(err, "cannot write")
 
 
+def test_plot_never_overwrites_a_log_nor_writes_beside_a_directory(
+    log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`log plot victim.png` (an MCAP so named) replaced the log by its own plot; `-o`
+    an existing directory wrote `<directory>.png` beside it."""
+    victim = tmp_path / "victim.png"
+    victim.write_bytes(log.read_bytes())
+    code, _, err = run(["plot", str(victim)], capsys)
+    assert code == 2
+    one_error(err, f"cannot write {victim}", "one of the logs read")
+    assert victim.read_bytes() == log.read_bytes()
+    (tmp_path / "figs").mkdir()
+    code, _, err = run(["plot", str(log), "-o", str(tmp_path / "figs")], capsys)
+    assert code == 2
+    one_error(err, "is a directory")
+    assert not (tmp_path / "figs.png").exists()
+
+
 # -- bad input -------------------------------------------------------------------------
 
 
