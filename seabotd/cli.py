@@ -55,7 +55,7 @@ from pydantic import ValidationError
 from seabotd.clock import VirtualTimeLoop
 from seabotd.config import Config, format_validation_error, load_config
 from seabotd.entry import STOPPED_HOW, note_ignored_signals, stop_signals
-from seabotd.errors import ConfigError, SeabotError
+from seabotd.errors import ConfigError, MissionError, SeabotError
 from seabotd.hardware import hardware_devices
 from seabotd.mission.accept import accept_mission
 from seabotd.mission.model import Mission, format_mission, load_mission
@@ -276,7 +276,7 @@ def run(args: argparse.Namespace) -> int:
     except SeabotError as exc:
         return _fail(str(exc), EXIT_USAGE)
     if kept.already_done and not args.serve:
-        return EXIT_OK
+        return EXIT_FAILED if kept.failed else EXIT_OK
     if kept.already_done:
         first_mission = False
     state_file, resume, latched, mission = kept.file, kept.resume, kept.latched, kept.mission
@@ -408,25 +408,55 @@ class _Kept:
     resume: FloatState | None = None
     latched: str = ""
     already_done: bool = False
+    failed: str = ""
+    """How the mission done already failed ('' when it ran as planned)."""
 
 
 def _state(args: argparse.Namespace, cfg: Config, mission: Mission, mission_path: Path) -> _Kept:
     """Read `--state-dir`: an unfinished mission is resumed (whatever `--mission` says),
     the mission given is not dived again when the state says it ran to its end, and a
     latched emergency is carried into whatever runs."""
-    from seabotd.state import StateFile, mission_digest
+    from seabotd.state import StateError, StateFile, mission_digest
 
     if args.state_dir is None:
         return _Kept(None, mission)
     file = StateFile(args.state_dir)
-    problem = file.problem() or file.lock()
+    problem = file.problem()
+    if problem is not None and file.read_only and (not args.sim or file.path.exists()):
+        # On the float, or with a state to take up (the float may be under water): a
+        # card remounted read-only must not keep it from coming back.
+        print(
+            f"seabotd: warning: {problem}: the float's progress is not kept from here",
+            file=sys.stderr,
+        )
+        problem = None
+    problem = problem or file.lock()
     if problem is not None:
         raise ConfigError(problem)
-    previous = file.load()
+    try:
+        previous = file.load()
+        resumed = (
+            _resumed_mission(file.path, previous, cfg)
+            if previous is not None and previous.mission_toml and not previous.done
+            else None
+        )
+    except (StateError, MissionError) as exc:
+        # Refusing to start would leave the float, restarted by systemd, refusing for
+        # ever (only the piston board's watchdog would bring it up). It starts, with an
+        # emergency latched: at the surface, reporting, serving; no dive until a signed
+        # clear-emergency. The damaged file is kept aside for a post-mortem.
+        aside = file.set_aside()
+        where = f"set aside as {aside}" if aside is not None else "it could not be set aside"
+        cause = f"the float's state cannot be taken up ({exc}; {where})"
+        print(
+            f"seabotd: warning: {cause}: staying at the surface, no dive until a signed "
+            f"clear-emergency (Zenoh or Iridium), or {file.path} is removed",
+            file=sys.stderr,
+        )
+        return _Kept(file, mission, latched=cause)
     if previous is None or not previous.mission_toml:
         return _Kept(file, mission, latched=previous.emergency if previous else "")
-    if not previous.done:
-        resumed = _resumed_mission(file.path, previous, cfg)
+    if resumed is not None:
         print(
             f"seabotd: resuming the unfinished mission of {file.path} (waypoint "
             f"{previous.waypoint}, {previous.phase or 'starting'}, started {previous.start_utc})",
@@ -434,12 +464,14 @@ def _state(args: argparse.Namespace, cfg: Config, mission: Mission, mission_path
         )
         return _Kept(file, resumed, resume=previous, latched=previous.emergency)
     if previous.origin_sha256 == mission_digest(format_mission(mission)):
+        failed = previous.failure or previous.emergency
+        how = f" and failed: {failed}" if failed else ""
         print(
             f"seabotd: {mission_path} was run to its end already ({file.path}, "
-            f"{previous.utc}): not diving it again (remove that file to run it again)",
+            f"{previous.utc}){how}: not diving it again (remove that file to run it again)",
             file=sys.stderr,
         )
-        return _Kept(file, mission, already_done=True)
+        return _Kept(file, mission, latched=previous.emergency, already_done=True, failed=failed)
     return _Kept(file, mission, latched=previous.emergency)
 
 

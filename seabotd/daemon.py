@@ -1180,7 +1180,7 @@ async def run_missions(
             if keeper is not None and not idle and ending is Ending.REFUSED:
                 keeper.refused()
             elif keeper is not None and not idle and ending is not Ending.DEVICES:
-                keeper.finish()
+                keeper.finish(None if ending is Ending.DONE else result.failure)
             if spool is not None and ending is not Ending.DEVICES:
                 spool.ended(original, result.failure)
                 if resuming and first:

@@ -106,6 +106,9 @@ class FloatState:
     skipped: int = 0
     """How many first stops were over when the mission was taken up late: skipped, not
     missed, after a restart too."""
+    failure: str = ""
+    """How the mission that ran to its end failed ('' when it ran as planned, or has not
+    ended): asked again, it is not dived again, and says so with exit 1."""
 
     @property
     def warm(self) -> bool:
@@ -219,6 +222,32 @@ class StateFile:
             return f"--state-dir {self.directory}: not writable"
         return None
 
+    @property
+    def read_only(self) -> bool:
+        """The directory is there and readable, but cannot be written (a card that
+        the kernel remounted read-only): a state in it can be taken up, not kept."""
+        return (
+            self.directory.is_dir()
+            and os.access(self.directory, os.R_OK | os.X_OK)
+            and not os.access(self.directory, os.W_OK)
+        )
+
+    def set_aside(self) -> Path | None:
+        """Rename a damaged state out of the way (`state.json.damaged`, then `-2`...),
+        kept for a post-mortem; where it went, or None when it cannot be moved."""
+        for n in range(1, 1000):
+            aside = self.path.with_name(
+                f"{self.path.name}.damaged" + ("" if n == 1 else f"-{n}")
+            )
+            if aside.exists() or aside.is_symlink():
+                continue
+            try:
+                os.rename(self.path, aside)
+            except OSError:
+                return None
+            return aside
+        return None
+
     def load(self) -> FloatState | None:
         """The state, None when there is none yet; StateError when it is damaged."""
         if not self.path.exists() and not self.path.is_symlink():
@@ -292,6 +321,7 @@ class StateKeeper:
             mission_toml=mission_toml,
             start_utc=start.isoformat().replace("+00:00", "Z"),
             done=False,
+            failure="",
             aborted=self.state.aborted if self._resuming else "",
             pre_dive_passed=self.state.pre_dive_passed if self._resuming else False,
             reached=self.state.reached if self._resuming else [],
@@ -344,9 +374,10 @@ class StateKeeper:
         """The resumed mission has started: a later mission starts afresh."""
         self._resuming = False
 
-    def finish(self) -> None:
-        """The mission ended (as planned, recalled, replaced or by an emergency)."""
-        self.save(done=True)
+    def finish(self, failure: str | None = None) -> None:
+        """The mission ended (as planned, recalled, replaced or by an emergency:
+        `failure`, None when it ran as planned)."""
+        self.save(done=True, failure=failure or "")
 
     def refused(self) -> None:
         """The mission was refused before its dive: it never began, so a restart asked

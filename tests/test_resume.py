@@ -153,18 +153,55 @@ def test_a_latched_emergency_survives_a_restart(tmp_path: Path) -> None:
     assert "run to its end already" not in again.stderr and "resuming" not in again.stderr
 
 
-def test_a_damaged_state_is_one_line_and_exit_2(tmp_path: Path) -> None:
-    (tmp_path / "state.json").write_text("{half a state")
-    out = subprocess.run(
-        [*SEABOTD, "--speed", "max", "--no-log", "--state-dir", str(tmp_path)],
-        capture_output=True,
-        text=True,
-        timeout=60,
+@pytest.mark.parametrize(
+    "damage",
+    [
+        b"{half a state",
+        b"",
+        b"{}",
+        b'{"version": 1, "mission_toml": "x", "mission_sha256": "0", "done": false}',
+    ],
+)
+def test_a_damaged_state_is_set_aside_and_the_float_stays_up_latched(
+    tmp_path: Path, damage: bytes
+) -> None:
+    """A state that cannot be taken up made every start exit 2: on the float, systemd
+    restarted it into the same refusal for ever (only the piston board's watchdog would
+    bring it up; no report, no serving). It starts, says so in one line, keeps the file
+    aside, and dives nothing until a signed clear-emergency: the latch is kept in the
+    new state, so the next start stays up too."""
+    (tmp_path / "state.json").write_bytes(damage)
+    argv = [*SEABOTD, "--speed", "max", "--no-log", "--no-progress", "--state-dir", str(tmp_path)]
+    for attempt in range(2):
+        out = subprocess.run(argv, capture_output=True, text=True, timeout=60)
+        assert out.returncode == 1, out.stderr
+        assert "Traceback" not in out.stderr
+        assert "refused before the dive: an emergency is latched" in out.stderr
+        assert "the float's state cannot be taken up" in out.stderr
+        if attempt == 0:
+            warning = out.stderr.splitlines()[0]
+            assert warning.startswith("seabotd: warning: the float's state cannot be taken up")
+            assert "set aside as" in warning and "no dive until a signed clear-emergency" in warning
+    assert (tmp_path / "state.json.damaged").read_bytes() == damage
+    assert json.loads((tmp_path / "state.json").read_text())["emergency"]
+
+
+def test_a_failed_mission_asked_again_is_not_dived_and_exits_1(tmp_path: Path) -> None:
+    """A mission that ended in an emergency, asked again with the same state: "run to
+    its end already", exit 0, as if it had gone as planned (and, serving, the latch
+    was dropped)."""
+    cfg = tmp_path / "jam.toml"
+    cfg.write_text('[sim]\nfaults = [{device = "piston", kind = "jam", start_s = 200.0}]\n')
+    state = tmp_path / "state"
+    argv = [*SEABOTD, "--speed", "max", "--no-log", "--no-progress", "--state-dir", str(state)]
+    first = subprocess.run(
+        [*argv, "--config", str(cfg)], capture_output=True, text=True, timeout=120
     )
-    assert out.returncode == 2
-    assert out.stderr.strip().splitlines() == [
-        f"seabotd: error: {tmp_path / 'state.json'}: not JSON: the state is damaged"
-    ]
+    assert first.returncode == 1 and "piston jam" in first.stderr, first.stderr
+    again = subprocess.run(argv, capture_output=True, text=True, timeout=60)
+    assert again.returncode == 1, again.stderr
+    (line,) = [x for x in again.stderr.splitlines() if "run to its end already" in x]
+    assert "and failed: piston jam" in line
 
 
 def test_a_spooled_mission_killed_mid_dive_is_resumed_once_then_done(tmp_path: Path) -> None:
@@ -266,9 +303,16 @@ def test_a_damaged_unfinished_mission_is_refused_never_dived(
 
     state_dir = _state_with(tmp_path, mission_toml, **fields)
     code = main(["--sim", "--speed", "max", "--no-log", "--state-dir", str(state_dir)])
-    err = capsys.readouterr().err.strip().splitlines()
-    assert code == 2, err
-    assert len(err) == 1 and err[0].startswith("seabotd: error: ") and message in err[0], err
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    # Started, to stay at the surface latched (exit 2 kept a float restarted by
+    # systemd from ever coming back): refused before any dive.
+    assert code == 1, err
+    assert err[0].startswith("seabotd: warning: the float's state cannot be taken up"), err
+    assert message in err[0], err
+    assert "refused before the dive: an emergency is latched" in captured.err
+    assert "the mission never dived" in captured.out + captured.err
+    assert (state_dir / "state.json.damaged").exists()
 
 
 def test_kill_9_on_the_final_ascent_then_a_restart_ends_as_planned(tmp_path: Path) -> None:
@@ -375,3 +419,82 @@ def test_a_mission_joined_late_then_restarted_still_skips_what_it_skipped(
     assert "resuming the unfinished mission" in second.stderr
     assert second.returncode == 0, second.stderr
     assert "(skipped: over when the float joined)" in second.stdout
+
+
+def _args(state_dir: Path, sim: bool = True) -> object:
+    import argparse
+
+    return argparse.Namespace(state_dir=state_dir, sim=sim)
+
+
+def test_a_mission_done_with_an_emergency_keeps_it_latched_when_asked_again(
+    tmp_path: Path,
+) -> None:
+    """Serving, the same mission asked again after it ended in an emergency: the latch
+    was dropped (only an unfinished or another mission carried it)."""
+    import tomllib
+
+    from seabotd.cli import _state
+    from seabotd.config import Config
+    from seabotd.mission.model import format_mission, parse_mission
+    from seabotd.state import FloatState, StateFile, mission_digest
+
+    mission = parse_mission(tomllib.loads(MISSION))
+    state_dir = tmp_path / "state"
+    state_dir.mkdir()
+    text = format_mission(mission)
+    StateFile(state_dir).save(
+        FloatState(
+            origin_sha256=mission_digest(text),
+            mission_sha256=mission_digest(text),
+            mission_toml=text,
+            done=True,
+            emergency="piston jam",
+            failure="piston jam (still deep at the surfacing deadline)",
+        )
+    )
+    kept = _state(_args(state_dir), Config(), mission, tmp_path / "m.toml")  # type: ignore[arg-type]
+    assert kept.already_done and kept.latched == "piston jam"
+    assert kept.failed == "piston jam (still deep at the surfacing deadline)"
+
+
+def test_a_read_only_state_directory_still_takes_up_its_mission(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The card remounted read-only after a crash mid-dive: the restart said "not
+    writable", exit 2, and the dive was never taken up. Now it is, with a warning (the
+    state's writes then fail, logged, and the float goes on); a fresh simulation with
+    nothing to take up is still refused."""
+    import os
+    import tomllib
+
+    import seabotd.state
+    from seabotd.cli import _state
+    from seabotd.config import Config
+    from seabotd.errors import ConfigError
+    from seabotd.mission.model import parse_mission
+
+    state_dir = _state_with(tmp_path, MISSION)
+    real = os.access
+
+    def access(path: object, mode: int) -> bool:
+        if Path(str(path)) == state_dir and mode & os.W_OK:
+            return False
+        return real(path, mode)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(seabotd.state.os, "access", access)
+    mission = parse_mission(tomllib.loads(MISSION))
+    kept = _state(_args(state_dir), Config(), mission, tmp_path / "m.toml")  # type: ignore[arg-type]
+    assert kept.resume is not None and kept.resume.waypoint == 0
+    assert "not writable: the float's progress is not kept" in capsys.readouterr().err
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    monkeypatch.setattr(
+        seabotd.state.os,
+        "access",
+        lambda p, m: False if Path(str(p)) == empty and m & os.W_OK else real(p, m),
+    )
+    with pytest.raises(ConfigError, match="not writable"):
+        _state(_args(empty), Config(), mission, tmp_path / "m.toml")  # type: ignore[arg-type]
+    kept = _state(_args(empty, sim=False), Config(), mission, tmp_path / "m.toml")  # type: ignore[arg-type]
+    assert kept.resume is None  # on the float: it goes on, unkept
