@@ -173,7 +173,14 @@ def _no_negative_zero(value: float) -> float:
     return value + 0.0  # -0.0 is 0.0: one leg, printed "0 m"
 
 
+MIN_WAYPOINT_DURATION_S = 1e-3
+"""The shortest waypoint: shorter, its end is its start in floating point (5e-324 s:
+a run of no length, whose stop table divided by it)."""
+
+
 def _not_too_long(value: float) -> float:
+    if value < MIN_WAYPOINT_DURATION_S:
+        raise ValueError(f"{value:.10g} s is shorter than 1 ms, the shortest waypoint")
     if value > MAX_WAYPOINT_DURATION_S:
         raise ValueError(
             f"{value:.10g} s is longer than 30 days ({MAX_WAYPOINT_DURATION_S:.10g} s), "

@@ -182,7 +182,7 @@ class MissionReport:
                     overshoot_m=max(0.0, s.overshoot_m),
                     rms_error_m=math.sqrt(s.sum_sq / s.n_half) if s.n_half else math.nan,
                     max_error_m=s.max_err_m if s.n_half else math.nan,
-                    piston_moving_fraction=s.moving_half_s / hold,
+                    piston_moving_fraction=s.moving_half_s / hold if hold > 0 else math.nan,
                     equilibrium_error_m3=s.v_eq_error_m3,
                     mode=s.mode,
                     skipped=s.skipped,

@@ -145,6 +145,17 @@ def test_zero_duration_is_refused() -> None:
         parse_mission(data)
 
 
+@pytest.mark.parametrize("seconds", [5e-324, 1e-300, 1e-9])
+def test_a_waypoint_shorter_than_a_millisecond_is_refused(seconds: float) -> None:
+    """A first surface waypoint of 5e-324 s passed `mission check` and the run ended in
+    a ZeroDivisionError traceback, exit 1 (its end is its start in floating point)."""
+    data = {"version": 1, "waypoint": [{"depth_m": 0.0, "duration_s": seconds}]}
+    with pytest.raises(MissionError, match=r"waypoint\.0\.duration_s: .* shorter than 1 ms"):
+        parse_mission(data)
+    data["waypoint"][0]["duration_s"] = 1e-3  # type: ignore[index]
+    assert parse_mission(data).duration_s == 1e-3
+
+
 def test_negative_depth() -> None:
     data = {"version": 1, "waypoint": [{"depth_m": -1.0, "duration_s": 60}]}
     with pytest.raises(MissionError, match=r"waypoint\.0\.depth_m"):
