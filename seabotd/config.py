@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from pydantic import (
+    AfterValidator,
     BaseModel,
     ConfigDict,
     Field,
@@ -482,7 +483,51 @@ class ModemConfig(Section):
     power_gpio_line: int = Field(17, ge=0, le=511)
 
 
-_ENDPOINT = r"^[a-z0-9]+/\S+$"
+ZENOH_PROTOCOLS = (
+    "tcp",
+    "udp",
+    "tls",
+    "quic",
+    "ws",
+    "unixsock-stream",
+    "unixpipe",
+    "serial",
+    "vsock",
+)
+"""The link protocols of a Zenoh endpoint."""
+_PORTED = frozenset(("tcp", "udp", "tls", "quic", "ws"))
+
+
+def endpoint_problem(text: str) -> str | None:
+    """Why `text` is not a Zenoh endpoint (`<protocol>/<address>[?config][#metadata]`,
+    e.g. tcp/192.168.1.10:7447, an IP protocol's address a host and a port 0..65535),
+    or None. Static bad input, said at once: Zenoh itself refused `foo/bar` and port
+    99999 only when the session opened (a warning, 10 s later), or never."""
+    proto, sep, rest = text.partition("/")
+    if not sep or not rest or any(c.isspace() for c in text):
+        return f"{text!r} is not a Zenoh endpoint <protocol>/<address> (e.g. tcp/192.168.1.10:7447)"
+    if proto not in ZENOH_PROTOCOLS:
+        return f"{text!r}: unknown protocol {proto!r} (one of {', '.join(ZENOH_PROTOCOLS)})"
+    if proto in _PORTED:
+        address = rest.split("?", 1)[0].split("#", 1)[0]
+        host, colon, port = address.rpartition(":")
+        if not colon or not host or host == "[]":
+            return f"{text!r}: no host:port"
+        if not (port.isascii() and port.isdigit()) or int(port) > 65535:
+            return f"{text!r}: port {port!r} is not a number 0..65535"
+        if host.startswith("[") != host.endswith("]"):
+            return f"{text!r}: {host!r} is no host (an IPv6 address goes in [brackets])"
+    return None
+
+
+def _endpoint(text: str) -> str:
+    problem = endpoint_problem(text)
+    if problem is not None:
+        raise ValueError(problem)
+    return text
+
+
+Endpoint = Annotated[str, Field(max_length=255), AfterValidator(_endpoint)]
 """A Zenoh endpoint: `<protocol>/<address>`, e.g. tcp/192.168.1.10:7447."""
 
 
@@ -493,12 +538,8 @@ class ZenohConfig(Section):
     """Off in the bundled configuration, so that a bench run stays off the network;
     `--zenoh` or `--connect` turns it on. A float at sea enables it in its own file."""
     mode: Literal["peer", "client"] = "peer"
-    listen: tuple[Annotated[str, Field(pattern=_ENDPOINT, max_length=255)], ...] = Field(
-        (), max_length=16
-    )
-    connect: tuple[Annotated[str, Field(pattern=_ENDPOINT, max_length=255)], ...] = Field(
-        (), max_length=16
-    )
+    listen: tuple[Endpoint, ...] = Field((), max_length=16)
+    connect: tuple[Endpoint, ...] = Field((), max_length=16)
     multicast_scouting: bool = True
     rate_hz: float = Field(2.0, ge=0, le=100)
     """Each telemetry topic at most this often in wall-clock time (0: every message).

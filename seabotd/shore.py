@@ -59,11 +59,11 @@ def _fail(message: str, code: int = EXIT_USAGE) -> int:
 
 
 def _endpoint(text: str) -> str:
-    proto, _, rest = text.partition("/")
-    if not proto or not rest or not proto.isalnum():
-        raise argparse.ArgumentTypeError(
-            f"{text!r} is not a Zenoh endpoint (e.g. tcp/192.168.1.10:7447)"
-        )
+    from seabotd.config import endpoint_problem
+
+    problem = endpoint_problem(text)
+    if problem is not None:
+        raise argparse.ArgumentTypeError(problem)
     return text
 
 

@@ -284,3 +284,41 @@ def test_record_with_nothing_to_reach_leaves_no_empty_file(
     assert shore_main(["record", str(tmp_path), "--connect", "tcp/127.0.0.1:9"]) == 1
     assert "cannot reach tcp/127.0.0.1:9" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    ("endpoint", "message"),
+    [
+        ("foo/bar", "unknown protocol 'foo'"),
+        ("tcp/127.0.0.1:99999", "port '99999' is not a number 0..65535"),
+        ("udp/127.0.0.1:-1", "port '-1' is not a number 0..65535"),
+        ("tcp/127.0.0.1", "no host:port"),
+        ("tcp/:7447", "no host:port"),
+        ("tcp/[::1:7447", "IPv6 address goes in [brackets]"),
+        ("tcp127.0.0.1:7447", "is not a Zenoh endpoint"),
+    ],
+)
+def test_an_endpoint_that_is_none_is_a_usage_error_for_the_tools_and_the_daemon(
+    endpoint: str, message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Static bad input, said at once in one line, exit 2: the shore tools tried to
+    connect and said 'cannot reach', exit 1; the daemon took it, and warned 10 s later
+    (`foo/bar`) or never (port 99999)."""
+    from seabotd.cli import main
+    from seabotd.config import Config, endpoint_problem
+
+    with pytest.raises(SystemExit) as exited:  # argparse's usage error
+        shore_main(["watch", "--once", "--json", "--connect", endpoint])
+    assert exited.value.code == 2
+    assert message in one_error(capsys)
+    assert main(["--sim", "--speed", "max", "--no-log", "--connect", endpoint]) == 2
+    assert message in one_error(capsys)
+    with pytest.raises(Exception, match="zenoh"):
+        Config.model_validate({"zenoh": {"listen": [endpoint]}})
+    for good in (
+        "tcp/127.0.0.1:7447",
+        "tcp/[::1]:0",
+        "udp/localhost:7447#iface=eth0",
+        "serial//dev/ttyUSB0",
+    ):
+        assert endpoint_problem(good) is None, good
