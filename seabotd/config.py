@@ -614,6 +614,10 @@ class CommandsConfig(Section):
     a command replayed after a restart would be accepted once more)."""
 
 
+QUEUE_PER_FLUSH_S = 200.0
+"""`[recorder] queue_size` per second of `flush_period_s`, at least."""
+
+
 class RecorderConfig(Section):
     """MCAP recorder (docs/telemetry.md): flushes, rotation, room, recovery, log lines."""
 
@@ -653,6 +657,20 @@ class RecorderConfig(Section):
         if 0 < value < 2**20:
             raise ValueError("0 (no limit) or at least 1048576 bytes (1 MiB)")
         return value
+
+    @model_validator(mode="after")
+    def _queue_holds_a_period(self) -> RecorderConfig:
+        # The queue is drained once a flush period: it must hold what the daemon
+        # publishes meanwhile (about 60 messages a second, more at the surface), with
+        # room to spare; 100 for an hour dropped 99 % of a run.
+        least = math.ceil(QUEUE_PER_FLUSH_S * self.flush_period_s)
+        if self.queue_size < least:
+            raise ValueError(
+                f"queue_size {self.queue_size} cannot hold flush_period_s = "
+                f"{self.flush_period_s:g} s of messages: at least {least} "
+                f"({QUEUE_PER_FLUSH_S:g} a second of the period)"
+            )
+        return self
 
 
 class FaultConfig(Section):

@@ -879,7 +879,14 @@ async def run_recorder(
                     handler.drain()
                 continue
             try:
+                overflowed = warned
                 warned = _write_all(recorder, sub, warned)
+                if warned and not overflowed:
+                    # Messages lost: the log is no longer whole, and safety hears of it
+                    # (99 % of a run dropped said one line, exit 0, the recorder healthy).
+                    reason = f"queue overflowed (queue_size={sub.maxsize}): messages dropped"
+                    loop_time = asyncio.get_running_loop().time()
+                    bus.publish(DeviceHealth(loop_time, "recorder", False, reason))
                 now = wall_clock()
                 if now - last_flush >= cfg.flush_period_s * FLUSH_SLACK:
                     recorder.flush()

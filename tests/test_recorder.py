@@ -460,7 +460,7 @@ async def test_run_recorder_warns_once_about_drops(
             await task
     warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
     assert len(warnings) == 1 and "dropped" in warnings[0].getMessage()
-    got = list(read_messages(path, own_topics))
+    got = [m for m in read_messages(path, own_topics) if m[0].endswith("/pressure_sample")]
     assert len(got) == 200  # the newest 100 of each burst
     assert got[0][2]["time_s"] == pytest.approx(5.0)
 
@@ -571,3 +571,34 @@ async def test_run_recorder_survives_a_full_disk(
     assert bus.statistics().dropped == 0  # drained all along: the queue never overflowed
     assert rec.closed and rec.failure is not None
     assert [d for _, _, d in read_messages(path, own_topics)] == [as_dict(m) for m in before]
+
+
+async def test_an_overflowing_queue_reports_the_recorder_unhealthy(
+    tmp_path: Path, backend: BackendName
+) -> None:
+    """Messages dropped between two drains: one warning line, the recorder still
+    healthy, exit 0 (99 % of a run lost). Safety now hears of it, once."""
+    bus = Bus()
+    health = bus.subscribe(DeviceHealth, maxsize=100)
+    rec = McapRecorder(tmp_path / "q.mcap", FLOAT_ID, utc_ns, durable=False, backend=backend)
+    task = asyncio.create_task(
+        run_recorder(bus, rec, RecorderConfig(flush_period_s=0.05, queue_size=100))
+    )
+    await asyncio.sleep(0)  # let it subscribe
+    for burst in range(3):
+        for i in range(150):  # more than the queue holds between two drains
+            bus.publish(PressureSample(burst + i * 1e-3, 1e5, 15.0))
+        await asyncio.sleep(0.1)
+    task.cancel()
+    with pytest.raises(asyncio.CancelledError):
+        await task
+    down = [h for h in health.drain() if h.device == "recorder"]
+    assert len(down) == 1 and not down[0].healthy
+    assert "queue overflowed" in down[0].reason
+
+
+def test_a_queue_that_cannot_hold_a_flush_period_is_refused() -> None:
+    """queue_size 100 with a flush an hour apart was accepted, and dropped 99 % of a run."""
+    with pytest.raises(ValueError, match="cannot hold flush_period_s = 3600 s of messages"):
+        RecorderConfig(flush_period_s=3600, queue_size=100)
+    assert RecorderConfig(flush_period_s=1.0, queue_size=200).queue_size == 200
