@@ -481,7 +481,16 @@ async def run_daemon(
     assert isinstance(start, datetime)
     plan = MissionPlan(mission, cfg.control.limit_velocity_m_s, cfg.control.transition_depth_m)
     start_loop = loop.time() + (start - utc.now()).total_seconds()
-    report = MissionReport(plan, cfg.float, start_s=start_loop) if simulated else None
+    report = (
+        MissionReport(
+            plan,
+            cfg.float,
+            start_s=start_loop,
+            reached_before=frozenset(keeper.resume_reached() if keeper is not None else ()),
+        )
+        if simulated
+        else None
+    )
     recorder = None
     no_log = ""  # why the run has no log, when it should have one
     if log_path is not None and cfg.recorder.enabled:

@@ -53,6 +53,8 @@ class StopSummary:
     """"isotherm" or "yoyo": the depth follows the water, no error is measured."""
     skipped: bool = False
     """Over before the float took the mission up (joined late): nothing to measure."""
+    reached_before: bool = False
+    """Skipped, and reached before a restart took the mission up."""
 
 
 @immutable
@@ -82,6 +84,8 @@ class MissionReport:
     _max_abs: float = 0.0
     _cursor: int = 0
     _joined: bool = False
+    reached_before: frozenset[int] = frozenset()
+    """Stops reached before a restart took the mission up (the state's)."""
 
     def __post_init__(self) -> None:
         prev = 0.0
@@ -186,6 +190,7 @@ class MissionReport:
                     equilibrium_error_m3=s.v_eq_error_m3,
                     mode=s.mode,
                     skipped=s.skipped,
+                    reached_before=s.skipped and s.index in self.reached_before,
                 )
             )
         return MissionSummary(
@@ -220,13 +225,22 @@ def format_summary(summary: MissionSummary) -> str:
             lines.append(f"{s.waypoint:>4}  {s.depth_m:>8.2f}  (surface stop)")
             continue
         if s.skipped:
-            lines.append(
-                f"{s.waypoint:>4}  {s.depth_m:>8.2f}  (skipped: over when the float joined)"
+            why = (
+                "reached before the restart"
+                if s.reached_before
+                else "skipped: over when the float joined"
             )
+            lines.append(f"{s.waypoint:>4}  {s.depth_m:>8.2f}  ({why})")
             continue
         if s.mode:
             lines.append(
                 f"{s.waypoint:>4}  {s.depth_m:>8.2f}  ({s.mode}: the depth follows the water)"
+            )
+            continue
+        if not math.isfinite(s.rms_error_m):
+            lines.append(
+                f"{s.waypoint:>4}  {s.depth_m:>8.2f}  (not measured: the run did not reach "
+                "its second half)"
             )
             continue
         lines.append(
