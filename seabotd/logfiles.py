@@ -107,6 +107,12 @@ def part_path(first: Path, part: int) -> Path:
     return first.with_name(f"{first.stem}-{part:0{PART_DIGITS}d}.mcap")
 
 
+def run_of(path: Path) -> str:
+    """The run a log file is a part of (`<run>-0001.mcap` -> `<run>`), else its name."""
+    m = _PART.match(Path(path).name)
+    return m["run"] if m else Path(path).name
+
+
 def run_files(path: Path) -> list[Path]:
     """Every existing file of the run `path` is a file of, in order."""
     m = _PART.match(path.name)

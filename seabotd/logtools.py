@@ -32,6 +32,7 @@ import orjson
 
 from seabotd.errors import SeabotError
 from seabotd.immutable import immutable
+from seabotd.logfiles import run_of
 from seabotd.logread import LogFileError, load
 from seabotd.usage import OneLineParser
 
@@ -112,6 +113,11 @@ def _read(files: Sequence[Path], accept: Callable[[str], bool]) -> _Log:
     for path in files:
         named.setdefault(os.path.realpath(path), Path(path))
     unique = list(named.values())
+    runs = sorted({run_of(p) for p in unique})
+    if len(runs) > 1:
+        # Read together all the same (a restart's run goes on from the one it took up),
+        # but said: two runs merged without a word made one wrong table.
+        _note(f"the files are of {len(runs)} runs ({', '.join(runs)}): read as one")
     log = _Log(unique)
     raw: list[tuple[str, int, bytes]] = []
     for path in unique:

@@ -207,6 +207,18 @@ def test_the_files_of_a_run_are_read_together(
     rows = json.loads(out)["stops"]
     assert [r["waypoint"] for r in rows] == [0, 1, 2]
     assert rows[1]["duration_s"] == pytest.approx(60.0)  # across the two files
+    assert "runs" not in err  # one run: nothing to say
+
+
+def test_files_of_two_runs_are_read_together_and_said_to_be(
+    log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`summary A.mcap B.mcap` of two runs merged them without a word."""
+    other = tmp_path / "seabot-7-20261218T120000Z-0001.mcap"
+    shutil.copy(log, other)
+    code, _, err = run(["summary", str(log), str(other)], capsys)
+    assert code == 0, err
+    assert "seabotd: note: the files are of 2 runs (run, seabot-7-20261218T120000Z)" in err
 
 
 # -- export ----------------------------------------------------------------------------
