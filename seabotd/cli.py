@@ -731,7 +731,12 @@ def _print_logs(logs: list[Path]) -> None:
 
     for first in logs:
         for path in run_files(first):
-            print(f"mcap: {path}")
+            try:
+                empty = path.stat().st_size == 0
+            except OSError:
+                continue
+            if not empty:  # a log that could not start (a full disk) was never written
+                print(f"mcap: {path}")
 
 
 class _Terminated(BaseException):

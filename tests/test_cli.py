@@ -593,3 +593,17 @@ def test_a_reader_gone_away_is_no_success(tmp_path: Path) -> None:
     err = check.stderr.read().decode()
     assert check.wait(timeout=60) == 141, err
     assert "Traceback" not in err
+
+
+def test_a_log_that_was_never_written_is_not_named(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A run whose log could not start (a full disk) ended with `mcap: <file>` naming a
+    file of 0 bytes, never written."""
+    from seabotd.cli import _print_logs
+
+    empty, kept = tmp_path / "a-0001.mcap", tmp_path / "b-0001.mcap"
+    empty.write_bytes(b"")
+    kept.write_bytes(b"\x89MCAP0\r\n")
+    _print_logs([empty, kept, tmp_path / "gone-0001.mcap"])
+    assert capsys.readouterr().out.splitlines() == [f"mcap: {kept}"]
