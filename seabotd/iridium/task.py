@@ -62,7 +62,7 @@ from seabotd.messages import (
     SafetyStatus,
 )
 from seabotd.mission.model import with_start
-from seabotd.net.link import CounterStore, MissionDesk
+from seabotd.net.link import CounterStore, MissionDesk, contradicted_now
 
 _log = logging.getLogger("seabotd.iridium")
 PERIOD_S = 1.0
@@ -408,6 +408,12 @@ class IridiumTask:
                 cause = MtRefusal.UNSUPPORTED if "emergency" in problem else MtRefusal.OUT_OF_BOUNDS
                 self._refuse(cause, f"sleep until {command.until.isoformat()}: {problem}")
                 return
+        elif isinstance(command, SetParameters):
+            for name, value in command.values:
+                problem = contradicted_now(self.bus, name, value)
+                if problem is not None:
+                    self._refuse(MtRefusal.OUT_OF_BOUNDS, f"MT {mt.counter}: {problem}")
+                    return
         try:
             await asyncio.to_thread(self.counters.save, mt.counter)
         except OSError as exc:

@@ -39,13 +39,15 @@ from seabotd.config import Config, ZenohConfig, loads_toml
 from seabotd.errors import MissionError, SeabotError
 from seabotd.files import read_capped, write_atomic
 from seabotd.messages import (
+    BatteryState,
     DepthSetpoint,
     DeviceHealth,
+    InternalSample,
     OperatorCommand,
     SafetyStatus,
 )
 from seabotd.mission.model import Mission, mission_data, parse_mission
-from seabotd.net.commands import Command, CommandRefused, answer, verify
+from seabotd.net.commands import Command, CommandRefused, answer, limit_contradicted, verify
 from seabotd.topics import encode
 
 _log = logging.getLogger("seabotd.zenoh")
@@ -258,6 +260,18 @@ class MissionDesk:
                     "%s: mission not kept in the spool (a restart loses it): %s", source, exc
                 )
         self.add(mission)
+
+
+def contradicted_now(bus: Bus, key: str, value: float) -> str | None:
+    """`limit_contradicted` on the latest readings on the bus."""
+    inside, battery = bus.latest(InternalSample), bus.latest(BatteryState)
+    return limit_contradicted(
+        key,
+        value,
+        inside.pressure_pa if inside is not None else math.nan,
+        inside.humidity_pct if inside is not None else math.nan,
+        battery.lowest_v if battery is not None else math.nan,
+    )
 
 
 def _hidden(data: dict[str, Any]) -> dict[str, Any]:
@@ -598,6 +612,10 @@ class FloatLink:
             from seabotd.drivers.power import sleep_problem
 
             return sleep_problem(cmd.until, self.utc.now(), safety)
+        if cmd.command == "set":
+            problem = contradicted_now(self.bus, cmd.key, cmd.value)
+            if problem is not None:
+                return problem
         if cmd.command == "mission" and len(self.desk.pending) >= MAX_QUEUED_MISSIONS:
             queued = len(self.desk.pending)
             return f"{queued} missions are queued already (at most {MAX_QUEUED_MISSIONS})"

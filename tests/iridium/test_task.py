@@ -202,6 +202,27 @@ def test_a_forged_and_a_replayed_mt_are_refused_and_named_in_the_next_mo(
     assert second.last_mt_refusal == MtRefusal.REPLAYED  # the last of the two refused
 
 
+def test_an_mt_limit_the_live_reading_already_passes_is_refused(
+    run_virtual: RunVirtual,
+) -> None:
+    """`safety.min_pack_v` 13 V over packs at 12 V (within its bounds): the power rule
+    would have fired at once and aborted the mission. Refused, and said in the next MO."""
+
+    def queue(world: SimWorld) -> None:
+        assert world.modem is not None
+        world.modem.gateway.queue_mt(
+            encode_mt(SetParameters((("safety.min_pack_v", 13.0),)), KEY, 4)
+        )
+
+    r = run(run_virtual, THREE_LEGS, before=queue)
+    assert r.results[-1].failure is None
+    assert r.orders == []
+    assert r.world.modem is not None
+    second = decode_telemetry(r.world.modem.gateway.mo[1].payload)
+    assert second.last_mt_refusal == MtRefusal.OUT_OF_BOUNDS
+    assert second.last_mt_counter == 0  # refused: its counter not used up
+
+
 def test_an_mt_new_start_out_of_bounds_is_refused_as_a_file_would_be(
     run_virtual: RunVirtual, tmp_path: Path
 ) -> None:

@@ -267,6 +267,34 @@ async def test_a_set_over_zenoh_holds_for_the_missions_that_follow() -> None:
     assert fl.desk.overrides == {"safety.max_humidity_pct": 90.0}
 
 
+@pytest.mark.parametrize(
+    ("key", "value", "reading"),
+    [
+        ("safety.max_internal_pressure_pa", 10_000.0, "the hull reads 70000 Pa now"),
+        ("safety.max_humidity_pct", 20.0, "the hull reads 31.0 % humidity now"),
+        ("safety.min_pack_v", 12.0, "the lowest pack reads 11.20 V now"),
+    ],
+)
+async def test_a_limit_the_live_reading_already_passes_is_refused(
+    key: str, value: float, reading: str
+) -> None:
+    """Within its bounds, a hull pressure limit of 10 000 Pa over a hull at 70 000
+    latched a false leak at once, and the mission failed, 'leak'."""
+    from seabotd.messages import BatteryState, InternalSample
+
+    fl = link()
+    fl.bus.publish(InternalSample(1.0, 70_000.0, 20.0, 31.0))
+    fl.bus.publish(BatteryState(1.0, 12.4, 12.3, 11.2, 12.5, 11.2, 200.0))
+    sub = fl.bus.subscribe(OperatorCommand)
+    out = await ask(fl, signed(1, "set", key=key, value=value))
+    assert out["accepted"] is False and reading in out["reason"], out
+    assert "would go off at once" in out["reason"]
+    assert fl.desk.overrides == {} and len(sub) == 0 and fl.counters.last == 0
+    kept = {"safety.max_internal_pressure_pa": 90_000.0, "safety.max_humidity_pct": 60.0}
+    ok = await ask(fl, signed(2, "set", key=key, value=kept.get(key, 10.0)))
+    assert ok["accepted"], ok
+
+
 async def test_a_refusal_of_a_signed_command_names_the_command() -> None:
     """Once the envelope is verified, a refusal says which command it refuses (it said
     "command" for a replayed or out-of-bounds one)."""
