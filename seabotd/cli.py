@@ -35,6 +35,7 @@ import asyncio
 import logging
 import math
 import os
+import re
 import shutil
 import signal
 import sys
@@ -91,6 +92,8 @@ def _speed(text: str) -> float | None:
     if text == "max":
         return None
     try:
+        if "_" in text:  # float() reads 1_0 as 10: no factor is written so
+            raise ValueError(text)
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number or 'max'") from None
@@ -100,6 +103,21 @@ def _speed(text: str) -> float | None:
             "(or max, as fast as possible)"
         )
     return value
+
+
+def _dir_path(text: str) -> Path:
+    if not text.strip():
+        # Path("") is the current directory: an empty --log-dir recorded there unsaid.
+        raise argparse.ArgumentTypeError("an empty path (say . for the current directory)")
+    return Path(text)
+
+
+def _float_id(text: str) -> str:
+    if not re.fullmatch(r"[A-Za-z0-9_-]{1,64}", text):
+        raise argparse.ArgumentTypeError(
+            f"{text[:80]!r}: 1 to 64 letters, digits, '_' or '-' (it names Zenoh keys and logs)"
+        )
+    return text
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -122,7 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FACTOR|max",
         help="simulation speed: a factor of real time, or max (default 1)",
     )
-    p.add_argument("--log-dir", type=Path, default=Path("runs"), help="MCAP directory (runs/)")
+    p.add_argument("--log-dir", type=_dir_path, default=Path("runs"), help="MCAP directory (runs/)")
     p.add_argument("--no-log", action="store_true", help="do not record MCAP")
     p.add_argument(
         "--serve",
@@ -132,12 +150,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--state-dir",
-        type=Path,
+        type=_dir_path,
         help="keep the float's progress here: a restart resumes the unfinished mission "
         "(on the float: /var/lib/seabotd; in simulation: none unless given)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--float-id", help="this float's id (default: the configuration's float_id)")
+    p.add_argument(
+        "--float-id", type=_float_id, help="this float's id (default: the configuration's float_id)"
+    )
     p.add_argument(
         "--zenoh", action="store_true", help="publish telemetry and take commands over Zenoh"
     )

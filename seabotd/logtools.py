@@ -457,7 +457,8 @@ def _export(args: argparse.Namespace) -> int:
     what = ", ".join(map(str, log.files))
     if not matches:
         known = ", ".join(sorted(log.topics)) or "none"
-        raise _Refused(f"{what}: no topic {wanted!r}; its topics: {known}")
+        shown = wanted if len(wanted) <= 200 else wanted[:200] + "..."
+        raise _Refused(f"{what}: no topic {shown!r}; its topics: {known}")
     if len(matches) > 1:
         raise _Refused(f"{what}: {wanted!r} names several topics: {', '.join(matches)}")
     topic = matches[0]

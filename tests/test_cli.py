@@ -118,7 +118,7 @@ def test_depth_beyond_a_configured_limit(
 
 
 @pytest.mark.parametrize(
-    "speed", ["0", "-2", "fast", "1e9", "inf", "-inf", "nan", "1e300", "0.001", "10001"]
+    "speed", ["0", "-2", "fast", "1e9", "inf", "-inf", "nan", "1e300", "0.001", "10001", "1_0"]
 )
 def test_bad_speed_is_a_usage_error(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], speed: str
@@ -607,3 +607,23 @@ def test_a_log_that_was_never_written_is_not_named(
     kept.write_bytes(b"\x89MCAP0\r\n")
     _print_logs([empty, kept, tmp_path / "gone-0001.mcap"])
     assert capsys.readouterr().out.splitlines() == [f"mcap: {kept}"]
+
+
+@pytest.mark.parametrize(
+    ("argv", "flag"),
+    [
+        (["--log-dir", ""], "--log-dir"),
+        (["--state-dir", ""], "--state-dir"),
+        (["--float-id", "a/b"], "--float-id"),
+        (["--float-id", "x" * 65], "--float-id"),
+    ],
+)
+def test_an_empty_directory_or_a_bad_float_id_names_its_flag(
+    capsys: pytest.CaptureFixture[str], argv: list[str], flag: str
+) -> None:
+    """An empty --log-dir recorded into the current directory without a word; a bad
+    --float-id was named 'command line: float_id: String should match pattern'."""
+    with pytest.raises(SystemExit) as exc:
+        main(["--sim", *argv])
+    assert exc.value.code == 2
+    assert_one_line_error(capsys.readouterr().err, f"argument {flag}")

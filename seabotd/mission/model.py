@@ -217,7 +217,18 @@ def _start_bounds(value: Literal["now"] | datetime) -> Literal["now"] | datetime
 
 Depth = Annotated[float, Field(ge=0, allow_inf_nan=False), AfterValidator(_no_negative_zero)]
 Duration = Annotated[float, Field(gt=0, allow_inf_nan=False), AfterValidator(_not_too_long)]
-Velocity = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+MIN_VELOCITY_M_S = 1e-4
+"""The slowest limit velocity: 0.1 mm/s, 50 m in six days (1e-300 passed, and `mission
+check` printed arrival times of 300 digits)."""
+
+
+def _not_too_slow(value: float) -> float:
+    if value < MIN_VELOCITY_M_S:
+        raise ValueError(f"{value:.10g} m/s is slower than {MIN_VELOCITY_M_S:g} m/s, the slowest")
+    return value
+
+
+Velocity = Annotated[float, Field(gt=0, allow_inf_nan=False), AfterValidator(_not_too_slow)]
 Start = Annotated[
     Literal["now"] | datetime, BeforeValidator(_start_before), AfterValidator(_start_bounds)
 ]

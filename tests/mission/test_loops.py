@@ -723,7 +723,7 @@ def test_a_version_2_mission_round_trips_through_its_file(
                 "depth_m": st.floats(0, 1000, allow_nan=False),
                 "duration_s": st.floats(0.001, 30 * 86400),
             },
-            optional={"limit_velocity_m_s": st.floats(1e-6, 10)},
+            optional={"limit_velocity_m_s": st.floats(1e-4, 10)},
         ),
         min_size=1,
         max_size=60,

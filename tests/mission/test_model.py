@@ -646,3 +646,15 @@ def test_an_upload_whose_start_is_too_far_to_wait_for_awake_is_warned_of() -> No
     ]
     [warning] = accept_mission(scheduled, cfg, "MT 7", start - timedelta(hours=limit_h + 0.1))
     assert "it has 13.5 Wh left then" in warning
+
+
+def test_a_limit_velocity_slower_than_a_tenth_of_a_millimetre_a_second_is_refused() -> None:
+    """1e-300 m/s passed, and `mission check` printed arrival times of 300 digits."""
+    data = {
+        "version": 1,
+        "waypoint": [{"depth_m": 5.0, "duration_s": 600, "limit_velocity_m_s": 1e-300}],
+    }
+    with pytest.raises(MissionError, match=r"limit_velocity_m_s: .* slower than 0.0001 m/s"):
+        parse_mission(data)
+    data["waypoint"][0]["limit_velocity_m_s"] = 1e-4  # type: ignore[index]
+    assert parse_mission(data).waypoint[0].limit_velocity_m_s == 1e-4
