@@ -420,6 +420,26 @@ def _has_matplotlib() -> bool:
     return importlib.util.find_spec("matplotlib") is not None
 
 
+def _chunked(path: Path, msgs: list[Any], chunk: int) -> tuple[bytearray, int, int]:
+    """`msgs` written to `path` one chunk per 50 s; the file's bytes, and the offset
+    and record length of its `chunk`-th chunk (1 is the first)."""
+    import struct
+
+    with McapRecorder(path, FLOAT, utc_ns, backend="python") as rec:
+        for k in range(0, 260, 50):
+            rec.write_many([m for m in msgs if k <= m.time_s < k + 50])
+            rec.flush()
+    data = bytearray(path.read_bytes())
+    pos, seen = 8, 0
+    while True:
+        opcode, length = struct.unpack_from("<BQ", data, pos)
+        if opcode == 0x06:
+            seen += 1
+            if seen == chunk:
+                return data, pos, length
+        pos += 9 + length
+
+
 def _damaged(log_dir: Path, how: str) -> tuple[Path, int]:
     """A finished log whose second chunk is damaged (`how`: its compressed records
     flipped, or an absurd uncompressed size); returns it and the depth estimates of its
@@ -428,19 +448,7 @@ def _damaged(log_dir: Path, how: str) -> tuple[Path, int]:
 
     path = log_dir / f"damaged-{how}-0001.mcap"
     msgs = messages()
-    with McapRecorder(path, FLOAT, utc_ns, backend="python") as rec:
-        for k in range(0, 260, 50):
-            rec.write_many([m for m in msgs if k <= m.time_s < k + 50])
-            rec.flush()  # one chunk per 50 s
-    data = bytearray(path.read_bytes())
-    pos, chunks = 8, 0
-    while True:
-        opcode, length = struct.unpack_from("<BQ", data, pos)
-        if opcode == 0x06:
-            chunks += 1
-            if chunks == 2:
-                break
-        pos += 9 + length
+    data, pos, _ = _chunked(path, msgs, 2)
     body = pos + 9
     if how == "size":
         data[body + 16 : body + 24] = struct.pack("<Q", 2**40)
@@ -538,23 +546,9 @@ def test_one_flipped_bit_loses_its_chunk_not_the_log(
     """A bit flipped in the first chunk of a finished 14-chunk log: every tool read 0
     messages ("unfinished ... read 0 messages up to there") and exited 0. Each chunk
     lost now costs its own messages only, whichever it is, and is named damaged."""
-    import struct
-
     path = tmp_path / "flip-0001.mcap"
     msgs = messages()
-    with McapRecorder(path, FLOAT, utc_ns, backend="python") as rec:
-        for k in range(0, 260, 50):
-            rec.write_many([m for m in msgs if k <= m.time_s < k + 50])
-            rec.flush()  # one chunk per 50 s
-    data = bytearray(path.read_bytes())
-    pos, seen = 8, 0
-    while True:
-        opcode, length = struct.unpack_from("<BQ", data, pos)
-        if opcode == 0x06:
-            seen += 1
-            if seen == chunk:
-                break
-        pos += 9 + length
+    data, pos, length = _chunked(path, msgs, chunk)
     data[pos + 9 + length - 7] ^= 0x10  # a bit of its compressed records
     path.write_bytes(bytes(data))
     lost = sum(
