@@ -215,14 +215,14 @@ def test_an_endless_mission_file_is_refused_on_one_line(
 def fake_daemon(
     monkeypatch: pytest.MonkeyPatch, failure: str | None = None, wall_s: float = 0.5
 ) -> list[Any]:
-    """Replace the daemon by one that writes an empty log and returns at once."""
+    """Replace the daemon by one that writes a log (its magic only) and returns at once."""
     calls: list[Any] = []
 
     async def run_daemon(cfg: Any, mission: Any, **kwargs: Any) -> RunResult:
         log_path = kwargs.get("log_path")
         calls.append(log_path)
         if log_path is not None:
-            log_path.write_bytes(b"")
+            log_path.write_bytes(b"\x89MCAP0\r\n")
         return RunResult(log_path, None, 400.0, wall_s, failure=failure)
 
     monkeypatch.setattr(seabotd.daemon, "run_daemon", run_daemon)
