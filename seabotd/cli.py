@@ -436,7 +436,7 @@ def _state(args: argparse.Namespace, cfg: Config, mission: Mission, mission_path
     """Read `--state-dir`: an unfinished mission is resumed (whatever `--mission` says),
     the mission given is not dived again when the state says it ran to its end, and a
     latched emergency is carried into whatever runs."""
-    from seabotd.state import StateError, StateFile, mission_digest
+    from seabotd.state import StateError, mission_digest
 
     if args.state_dir is None:
         return _Kept(None, mission)
@@ -468,6 +468,11 @@ def _state(args: argparse.Namespace, cfg: Config, mission: Mission, mission_path
         aside = file.set_aside()
         where = f"set aside as {aside}" if aside is not None else "it could not be set aside"
         cause = f"the float's state cannot be taken up ({exc}; {where})"
+        if aside is not None:
+            # The latch written at once: a start that stops before its first checkpoint
+            # (a bad --log-dir) left no state, and the next start dived.
+            with suppress(StateError):
+                file.save(FloatState(emergency=cause))
         print(
             f"seabotd: warning: {cause}: staying at the surface, no dive until a signed "
             f"clear-emergency (Zenoh or Iridium), or {file.path} is removed",
@@ -484,8 +489,11 @@ def _state(args: argparse.Namespace, cfg: Config, mission: Mission, mission_path
         )
         return _Kept(file, resumed, resume=previous, latched=previous.emergency)
     if previous.origin_sha256 == mission_digest(format_mission(mission)):
-        failed = previous.failure or previous.emergency
+        # How it ended, not what latched since (an operator's abort while idle after it).
+        failed = previous.failure
         how = f" and failed: {failed}" if failed else ""
+        if previous.emergency and previous.emergency != failed:
+            how += f"; an emergency is latched since: {previous.emergency}"
         print(
             f"seabotd: {mission_path} was run to its end already ({file.path}, "
             f"{previous.utc}){how}: not diving it again (remove that file to run it again)",

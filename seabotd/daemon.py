@@ -1181,6 +1181,13 @@ async def run_missions(
                 status = bus.latest(SafetyStatus)
                 if keeper is None and status is not None:
                     in_memory_latched = status.reason if status.emergency else ""
+                elif keeper is not None and status is not None:
+                    # The latch as the run left it: a clear-emergency less than a
+                    # checkpoint before its end was undone by the next run, which takes
+                    # its latch from the state.
+                    live = status.reason if status.emergency else ""
+                    if keeper.state.emergency != live:
+                        keeper.save(emergency=live)
             tested = False
             runs += 1
             ending = _ending(result)

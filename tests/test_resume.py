@@ -498,3 +498,52 @@ def test_a_read_only_state_directory_still_takes_up_its_mission(
         _state(_args(empty), Config(), mission, tmp_path / "m.toml")  # type: ignore[arg-type]
     kept = _state(_args(empty, sim=False), Config(), mission, tmp_path / "m.toml")  # type: ignore[arg-type]
     assert kept.resume is None  # on the float: it goes on, unkept
+
+
+def test_a_latch_from_a_damaged_state_holds_when_the_start_stops_early(tmp_path: Path) -> None:
+    """The damaged state set aside, then a bad --log-dir ended the start (exit 2) before
+    any state was written: the next start was a fresh one, and dived."""
+    state = tmp_path / "state"
+    state.mkdir()
+    (state / "state.json").write_text("{half")
+    (tmp_path / "afile").write_text("")
+    argv = [*SEABOTD, "--speed", "max", "--no-progress", "--state-dir", str(state)]
+    bad = subprocess.run(
+        [*argv, "--log-dir", str(tmp_path / "afile" / "x")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert bad.returncode == 2, bad.stderr
+    assert json.loads((state / "state.json").read_text())["emergency"]
+    again = subprocess.run([*argv, "--no-log"], capture_output=True, text=True, timeout=60)
+    assert again.returncode == 1 and "an emergency is latched" in again.stderr, again.stderr
+
+
+def test_an_emergency_latched_after_a_mission_ran_as_planned_is_no_failure_of_it(
+    tmp_path: Path,
+) -> None:
+    """An operator's abort while idle after the mission: asked again, the mission was
+    said to have 'failed: operator abort', exit 1."""
+    import tomllib
+
+    from seabotd.cli import _state
+    from seabotd.config import Config
+    from seabotd.mission.model import format_mission, parse_mission
+    from seabotd.state import FloatState, StateFile, mission_digest
+
+    mission = parse_mission(tomllib.loads(MISSION))
+    state_dir = tmp_path / "state"
+    state_dir.mkdir()
+    text = format_mission(mission)
+    StateFile(state_dir).save(
+        FloatState(
+            origin_sha256=mission_digest(text),
+            mission_toml=text,
+            mission_sha256=mission_digest(text),
+            done=True,
+            emergency="operator abort",
+        )
+    )
+    kept = _state(_args(state_dir), Config(), mission, tmp_path / "m.toml")  # type: ignore[arg-type]
+    assert kept.already_done and kept.failed == "" and kept.latched == "operator abort"

@@ -304,3 +304,60 @@ def test_a_symbolic_link_in_the_spool_is_refused(tmp_path: Path) -> None:
         assert result["accepted"] is False
         assert "symbolic link" in result["errors"][0], result
         assert "root" not in json.dumps(result)
+
+
+def test_a_mission_waiting_on_a_latch_dives_once_the_latch_is_cleared(
+    run_virtual: RunVirtual, tmp_path: Path
+) -> None:
+    """Latched (a damaged state), serving, a mission waiting in the spool; a signed
+    clear-emergency: the next run took its latch from the state's last checkpoint, from
+    before the clear, and refused the mission, 'an emergency is latched'."""
+    from seabotd.messages import OperatorCommand, SafetyStatus
+    from seabotd.state import FloatState, StateFile
+
+    cfg = Config.model_validate({"iridium": {"idle_period_s": 600}})
+    spool_dir, state_dir = tmp_path / "spool", tmp_path / "state"
+    state_dir.mkdir()
+    cause = "the float's state cannot be taken up (test)"
+    file = StateFile(state_dir)
+    file.save(FloatState(emergency=cause))
+
+    async def scenario() -> None:
+        bus = Bus()
+        hardware, _ = sim_hardware(cfg, None, asyncio.get_running_loop(), bus.publish)
+        spool = Spool(spool_dir, cfg, MissionDesk())
+        assert spool.problem() is None
+        (spool_dir / "m1.toml").write_text(GOOD)
+        task = asyncio.create_task(
+            run_missions(
+                cfg,
+                None,
+                hardware=hardware,
+                bus=bus,
+                spool=spool,
+                serve=True,
+                state=file,
+                latched=cause,
+            )
+        )
+        for _ in range(100):
+            await asyncio.sleep(5.0)
+            status = bus.latest(SafetyStatus)
+            if status is not None and status.emergency and status.surfaced:
+                break
+        bus.publish(
+            OperatorCommand(
+                asyncio.get_running_loop().time(), "clear-emergency", "", float("nan"), 1, "zenoh"
+            )
+        )
+        for _ in range(2000):
+            await asyncio.sleep(5.0)
+            if (spool_dir / "done" / "m1.toml").exists():
+                break
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+
+    run_virtual(scenario())
+    result = json.loads((spool_dir / "done" / "m1.toml.result.json").read_text())
+    assert result["ended"] == {"ok": True, "failure": None}, result
