@@ -499,18 +499,23 @@ _PORTED = frozenset(("tcp", "udp", "tls", "quic", "ws"))
 
 
 def endpoint_problem(text: str) -> str | None:
-    """Why `text` is not a Zenoh endpoint (`<protocol>/<address>[?config][#metadata]`,
-    e.g. tcp/192.168.1.10:7447, an IP protocol's address a host and a port 0..65535),
-    or None. Static bad input, said at once: Zenoh itself refused `foo/bar` and port
-    99999 only when the session opened (a warning, 10 s later), or never."""
+    """Why `text` is not a Zenoh endpoint (`<protocol>/<address>[?<metadata>][#<config>]`,
+    e.g. tcp/192.168.1.10:7447, an IP protocol's address a host and a port 0..65535;
+    a `?` or `#` part not empty), or None. Static bad input, said at once: Zenoh itself
+    refused `foo/bar` and port 99999 only when the session opened (a warning, 10 s
+    later), or never."""
     proto, sep, rest = text.partition("/")
     if not sep or not rest or any(c.isspace() for c in text):
         return f"{text!r} is not a Zenoh endpoint <protocol>/<address> (e.g. tcp/192.168.1.10:7447)"
     if proto not in ZENOH_PROTOCOLS:
         return f"{text!r}: unknown protocol {proto!r} (one of {', '.join(ZENOH_PROTOCOLS)})"
+    rest, hash_, config = rest.partition("#")
+    rest, query, metadata = rest.partition("?")
+    if (hash_ and not config) or (query and not metadata) or not rest:
+        # Zenoh refuses these when the session opens (the daemon warned for ever, exit 0).
+        return f"{text!r}: an empty address, ?metadata or #config part"
     if proto in _PORTED:
-        address = rest.split("?", 1)[0].split("#", 1)[0]
-        host, colon, port = address.rpartition(":")
+        host, colon, port = rest.rpartition(":")
         if not colon or not host or host == "[]":
             return f"{text!r}: no host:port"
         if not (port.isascii() and port.isdigit()) or int(port) > 65535:

@@ -296,6 +296,8 @@ def test_record_with_nothing_to_reach_leaves_no_empty_file(
         ("tcp/:7447", "no host:port"),
         ("tcp/[::1:7447", "IPv6 address goes in [brackets]"),
         ("tcp127.0.0.1:7447", "is not a Zenoh endpoint"),
+        ("tcp/127.0.0.1:17456?", "an empty address, ?metadata or #config part"),
+        ("tcp/127.0.0.1:17447#", "an empty address, ?metadata or #config part"),
     ],
 )
 def test_an_endpoint_that_is_none_is_a_usage_error_for_the_tools_and_the_daemon(

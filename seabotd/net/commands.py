@@ -64,21 +64,23 @@ SETTABLE: Final[dict[str, Settable]] = {
 
 
 def limit_contradicted(
-    key: str, value: float, hull_pa: float, humidity_pct: float, lowest_pack_v: float
+    key: str, value: float, hull_pa: float, humidity_pct: float, highest_pack_v: float
 ) -> str | None:
     """Why setting safety limit `key` to `value` now would raise its alarm at once on the
     float's own live readings (NaN: none), or None. Within its bounds, a hull pressure
     limit of 10 000 Pa over a hull at 70 000 latched a false leak, and the mission
-    failed, 'leak'; a typo must not end a dive."""
+    failed, 'leak'; a typo must not end a dive. Judged as the alarms are (strictly; the
+    battery alarm when every pack, the highest too, is below its limit). Without a
+    reading (the sensor down) nothing is refused."""
     now = {
         "safety.max_internal_pressure_pa": (hull_pa, "the hull reads {:.0f} Pa", True),
         "safety.max_humidity_pct": (humidity_pct, "the hull reads {:.1f} % humidity", True),
-        "safety.min_pack_v": (lowest_pack_v, "the lowest pack reads {:.2f} V", False),
+        "safety.min_pack_v": (highest_pack_v, "the highest pack reads {:.2f} V", False),
     }.get(key)
     if now is None or not math.isfinite(now[0]):
         return None
     reading, what, is_max = now
-    if (is_max and reading >= value) or (not is_max and reading <= value):
+    if (is_max and reading > value) or (not is_max and reading < value):
         return f"{key} = {value:g}: {what.format(reading)} now: its alarm would go off at once"
     return None
 

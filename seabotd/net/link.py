@@ -270,7 +270,11 @@ def contradicted_now(bus: Bus, key: str, value: float) -> str | None:
         value,
         inside.pressure_pa if inside is not None else math.nan,
         inside.humidity_pct if inside is not None else math.nan,
-        battery.lowest_v if battery is not None else math.nan,
+        (
+            max(battery.pack1_v, battery.pack2_v, battery.pack3_v, battery.pack4_v)
+            if battery is not None
+            else math.nan
+        ),
     )
 
 

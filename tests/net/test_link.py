@@ -272,7 +272,7 @@ async def test_a_set_over_zenoh_holds_for_the_missions_that_follow() -> None:
     [
         ("safety.max_internal_pressure_pa", 10_000.0, "the hull reads 70000 Pa now"),
         ("safety.max_humidity_pct", 20.0, "the hull reads 31.0 % humidity now"),
-        ("safety.min_pack_v", 12.0, "the lowest pack reads 11.20 V now"),
+        ("safety.min_pack_v", 12.6, "the highest pack reads 12.50 V now"),
     ],
 )
 async def test_a_limit_the_live_reading_already_passes_is_refused(
@@ -290,8 +290,10 @@ async def test_a_limit_the_live_reading_already_passes_is_refused(
     assert out["accepted"] is False and reading in out["reason"], out
     assert "would go off at once" in out["reason"]
     assert fl.desk.overrides == {} and len(sub) == 0 and fl.counters.last == 0
-    kept = {"safety.max_internal_pressure_pa": 90_000.0, "safety.max_humidity_pct": 60.0}
-    ok = await ask(fl, signed(2, "set", key=key, value=kept.get(key, 10.0)))
+    # Judged as the alarms are: strictly, and the battery's on its highest pack (a
+    # limit above the lowest pack but below the highest never trips it).
+    kept = {"safety.max_internal_pressure_pa": 70_000.0, "safety.max_humidity_pct": 31.0}
+    ok = await ask(fl, signed(2, "set", key=key, value=kept.get(key, 12.0)))
     assert ok["accepted"], ok
 
 
