@@ -60,6 +60,8 @@ PART_DIGITS = 4
 _PART = re.compile(r"^(?P<run>.+)-(?P<part>\d{4,})\.mcap$")
 RECOVERING_SUFFIX = ".recovering"
 TORN_SUFFIX = ".torn"
+DAMAGED_SUFFIX = ".damaged"
+"""The raw records a recovery skipped (a chunk with a bad CRC), kept byte for byte."""
 RECOVERED_METADATA = "seabotd.recovered"
 """The metadata record a recovered file carries: what was recovered, from what."""
 RECOVERY_CHUNK_BYTES = 256 * 1024
@@ -180,6 +182,10 @@ class Recovery:
     problem: str
     """Where and why the readable part ended."""
     last_log_time_ns: int | None
+    damaged_records: int = 0
+    """Records skipped on the way, unreadable (a flipped bit), the rest read past them."""
+    damaged_path: Path | None = None
+    """Where their bytes were kept."""
 
 
 class _OutOfTime(Exception):
@@ -255,19 +261,26 @@ def recover_file(
             else:
                 logger.warning("%s: not an MCAP file: left as it is", path)
             return None
-        scanner = Scanner(f, stat.st_size)
+        # A damaged record in the middle (one flipped bit) is skipped and the scan goes
+        # on: stopping there threw away every chunk after it, which the log tools read.
+        scanner = Scanner(f, stat.st_size, skip_damaged=True)
         try:
             with open(tmp, "wb") as out:
                 rw = _rewrite(scanner, out, deadline, clock)
                 torn = stat.st_size - scanner.good_bytes
-                torn_path = None
+                torn_path = damaged_path = None
                 if torn > 0 and _tail_has_data(f, scanner.good_bytes, stat.st_size):
                     torn_path = _free_name(path.with_name(path.name + TORN_SUFFIX))
+                if scanner.skipped_ranges:
+                    damaged_path = _free_name(path.with_name(path.name + DAMAGED_SUFFIX))
                 _finish(rw, scanner, torn, torn_path, stat.st_size)
             if torn_path is not None:
                 # The torn bytes live in the original only: kept before it is replaced.
                 _copy_tail(f, scanner.good_bytes, stat.st_size, torn_path)
                 os.utime(torn_path, ns=(stat.st_atime_ns, stat.st_mtime_ns))
+            if damaged_path is not None:
+                _copy_ranges(f, scanner.skipped_ranges, damaged_path)
+                os.utime(damaged_path, ns=(stat.st_atime_ns, stat.st_mtime_ns))
             os.utime(tmp, ns=(stat.st_atime_ns, stat.st_mtime_ns))  # its place in the order
             os.replace(tmp, path)
         except BaseException:
@@ -285,8 +298,15 @@ def recover_file(
         torn_path=torn_path,
         problem=scanner.problem,
         last_log_time_ns=last,
+        damaged_records=len(scanner.skipped_ranges),
+        damaged_path=damaged_path,
     )
     kept = f", kept in {torn_path.name}" if torn_path is not None else ""
+    if damaged_path is not None:
+        kept += (
+            f"; {len(scanner.skipped_ranges)} damaged records skipped, kept in "
+            f"{damaged_path.name}: {scanner.skipped[0]}"
+        )
     last_utc = "" if last is None else f" up to {_utc(last)}"
     logger.warning(
         "recovered %s, left unfinished by a crash: %d messages%s (%s; %d bytes unreadable%s)",
@@ -298,6 +318,15 @@ def recover_file(
         kept,
     )
     return result
+
+
+def _copy_ranges(f: IO[bytes], ranges: list[tuple[int, int]], out_path: Path) -> None:
+    with open(out_path, "xb") as out:
+        for start, end in ranges:
+            f.seek(start)
+            out.write(f.read(end - start))
+        out.flush()
+        os.fsync(out.fileno())
 
 
 def _utc(t_ns: int) -> str:
@@ -380,6 +409,7 @@ def _finish(rw: _Rewriter, scanner: Scanner, torn: int, torn_path: Path | None, 
             "problem": scanner.problem,
             "torn_bytes": str(torn),
             "torn_file": torn_path.name if torn_path is not None else "",
+            "damaged_records": str(len(scanner.skipped_ranges)),
             "recovered_at": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
         },
     )

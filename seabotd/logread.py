@@ -7,7 +7,7 @@ record that is cut short: a chunk is decoded and its CRC checked whole before an
 messages is taken, so a torn chunk is lost whole, never half-read, and one that does
 not check out (a flipped bit) is skipped, the scan going on after it. `Scanner` is that
 scan, with the byte offset where the readable part ends; `seabotd.logfiles` recovers a
-file with it (stopping at the first record that does not check out).
+file with it (keeping aside what it skipped).
 
 Messages come as ``(topic, log_time_ns, fields)`` in log-time order. Pure reading: no
 file is ever changed here.
@@ -146,6 +146,8 @@ class Scanner:
         self.problem = ""
         self._skip = skip_damaged
         self.skipped: list[str] = []
+        self.skipped_ranges: list[tuple[int, int]] = []
+        """(start, end) byte offsets of each record skipped."""
 
     def records(self) -> Iterator[McapRecord]:
         f, size = self._f, self.size
@@ -180,7 +182,9 @@ class Scanner:
                     self.problem = why
                     return
                 self.skipped.append(why)
-                pos += _RECORD_HEAD.size + length
+                end = pos + _RECORD_HEAD.size + length
+                self.skipped_ranges.append((pos, end))
+                pos = self.good_bytes = end  # its framing is whole: the scan goes on
                 continue
             pos += _RECORD_HEAD.size + length
             self.good_bytes = pos

@@ -568,6 +568,40 @@ def test_recovery_keeps_the_unreadable_bytes_aside(
         assert done.torn_path is None and not torn.exists()  # zeros are no data
 
 
+def test_recovery_reads_past_a_damaged_chunk_and_keeps_its_bytes(
+    tmp_path: Path, backend: BackendName
+) -> None:
+    """A bit flipped in the second of three flushed chunks of a crashed run: recovery
+    stopped there and put the rest, which the log tools read, in a `.torn` file no tool
+    reads (2380 of 7138 messages kept in the hostile round's run). It reads past it now,
+    and keeps the damaged chunk's bytes aside."""
+    import struct
+
+    path = tmp_path / "flip.mcap"
+    flushed = crashed(path, backend)
+    data = bytearray(path.read_bytes())
+    pos, seen = 8, 0
+    while True:
+        opcode, length = struct.unpack_from("<BQ", data, pos)
+        if opcode == 0x06:
+            seen += 1
+            if seen == 2:
+                break
+        pos += 9 + length
+    chunk = bytes(data[pos : pos + 9 + length])
+    data[pos + 9 + length - 7] ^= 0x10
+    path.write_bytes(bytes(data))
+    done = recover_file(path)
+    assert done is not None and finished(path)
+    lost = [t for t in flushed if 10.0 <= t < 20.0]  # the second batch
+    assert times(path) == [t for t in flushed if t not in lost]
+    assert done.damaged_records == 1
+    damaged = path.with_name("flip.mcap.damaged")
+    assert done.damaged_path == damaged
+    kept = damaged.read_bytes()
+    assert len(kept) == len(chunk) and kept != chunk  # byte for byte, the flip with it
+
+
 def test_recovery_leaves_alone_what_it_must_not_touch(
     tmp_path: Path, backend: BackendName, caplog: Any
 ) -> None:
