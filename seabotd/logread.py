@@ -20,6 +20,7 @@ import json
 import logging
 import os
 import struct
+import zlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -120,6 +121,40 @@ def has_footer(f: IO[bytes]) -> bool:
         finished = f.read(len(MAGIC)) == MAGIC
     f.seek(0)
     return finished
+
+
+_FOOTER = struct.Struct("<BQQQI")  # opcode, length, summary_start, offset_start, crc
+
+
+def summary_intact(f: IO[bytes]) -> bool:
+    """The summary of a finished file checks out against the footer's CRC (or the file
+    has none, or no CRC): a flipped bit there renamed a channel, unsaid. Leaves the file
+    at its start."""
+    size = f.seek(0, os.SEEK_END)
+    try:
+        if size < len(MAGIC) * 2 + _FOOTER.size:
+            return False
+        footer_at = size - len(MAGIC) - _FOOTER.size
+        f.seek(footer_at)
+        opcode, _, start, _, crc = _FOOTER.unpack(f.read(_FOOTER.size))
+        if opcode != Opcode.FOOTER:
+            return False
+        if start == 0 or crc == 0:
+            return True  # no summary, or its writer computed no CRC
+        if not len(MAGIC) <= start <= footer_at:
+            return False
+        f.seek(start)
+        covered = footer_at + _FOOTER.size - 4 - start  # up to the CRC field itself
+        value = 0
+        while covered > 0:
+            block = f.read(min(covered, 1 << 20))
+            if not block:
+                return False
+            value = zlib.crc32(block, value)
+            covered -= len(block)
+        return bool(value == crc)
+    finally:
+        f.seek(0)
 
 
 class Scanner:
@@ -295,7 +330,10 @@ def load(
     with open_log(path) as f:
         contents = LogContents(Path(path), finished=False)
         known: dict[int, str] = {}
-        if has_footer(f):
+        intact = has_footer(f) and summary_intact(f)
+        if has_footer(f) and not intact:
+            contents.problem = "its summary does not check out (CRC)"
+        if intact:
             try:
                 reader = SeekingReader(f, validate_crcs=True)
                 summary = reader.get_summary()
@@ -345,7 +383,7 @@ def read_raw(
     """
     with open_log(path) as f:
         summary = None
-        if has_footer(f):
+        if has_footer(f) and summary_intact(f):
             reader = SeekingReader(f, validate_crcs=True)
             try:
                 summary = reader.get_summary()

@@ -561,3 +561,25 @@ def test_one_flipped_bit_loses_its_chunk_not_the_log(
     assert f"{path} is damaged (" in err and "unfinished" not in err, err
     times = [float(row.split(",")[0]) for row in out.splitlines()[1:]]
     assert times == sorted(times)
+
+
+def test_a_flipped_bit_in_the_summary_renames_no_channel(
+    log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """One byte of a channel's topic flipped in the summary: `export --topic
+    depth_estimate` said there was none ('depth^estimate'), and `summary` printed an
+    empty table without a note. The footer's CRC says the summary is damaged: the file
+    is read by its data section, whole."""
+    import struct
+
+    data = bytearray(log.read_bytes())
+    summary_start = struct.unpack_from("<Q", data, len(data) - 8 - 29 + 9)[0]
+    at = data.index(b"depth_estimate", summary_start)
+    data[at + 5] ^= 0x01
+    path = tmp_path / "summary-0001.mcap"
+    path.write_bytes(bytes(data))
+    total = sum(isinstance(m, DepthEstimate) for m in messages())
+    code, out, err = run(["export", str(path), "--topic", "depth_estimate"], capsys)
+    assert code == 0, err
+    assert len(out.splitlines()) == 1 + total
+    assert "its summary does not check out (CRC)" in err
