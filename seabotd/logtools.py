@@ -333,7 +333,8 @@ def _plot_path(args: argparse.Namespace) -> Path:
     for name in args.files:
         with contextlib.suppress(OSError):
             if out.exists() and os.path.samefile(out, name):
-                raise _Refused(f"cannot write {out}: it is one of the logs read (use -o)")
+                hint = "" if args.output else " (name the image with -o)"
+                raise _Refused(f"cannot write {out}: it is one of the logs read{hint}")
     return out
 
 

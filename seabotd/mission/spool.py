@@ -119,7 +119,7 @@ class Spool:
         if path.is_symlink():
             # Only the spool's own files: a link reads a file from anywhere (its first
             # line quoted back in the answer) and leaves the file it names behind.
-            errors = [f"{path.name}: a symbolic link, not a regular file: move the file in"]
+            errors = [f"{path}: not a regular file (a symbolic link): move the file itself in"]
             return None, {"file": path.name, "accepted": False, "errors": errors}
         try:
             data = read_toml(path, MissionError, regular_only=True)  # a FIFO never blocks

@@ -303,7 +303,7 @@ def test_a_symbolic_link_in_the_spool_is_refused(tmp_path: Path) -> None:
         result = json.loads((spool_dir / f"{name}.result.json").read_text())
         assert result["accepted"] is False
         assert "symbolic link" in result["errors"][0], result
-        assert "root" not in json.dumps(result)
+        assert "root:" not in json.dumps(result)  # nothing of /etc/passwd quoted
 
 
 def test_a_mission_waiting_on_a_latch_dives_once_the_latch_is_cleared(
