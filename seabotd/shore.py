@@ -492,6 +492,9 @@ def record_main(args: argparse.Namespace) -> int:
 
         stop = threading.Event()
         flushed = [0]
+        failed_at: list[int] = []
+        """`counts` at the first flush that failed (a full disk): what came since may be
+        lost, and is said at the end."""
 
         def flush_every_second() -> None:
             """End the chunk and sync the file about once a second: a crash or a power cut
@@ -505,6 +508,8 @@ def record_main(args: argparse.Namespace) -> int:
                         writer.flush()  # type: ignore[no-untyped-call]
                         os.fsync(f.fileno())
                     except OSError as exc:
+                        if not failed_at:
+                            failed_at.append(counts[0])
                         print(f"seabotd shore: cannot write {path}: {exc}", file=sys.stderr)
 
         flusher = threading.Thread(target=flush_every_second, name="record-flush", daemon=True)
@@ -526,7 +531,20 @@ def record_main(args: argparse.Namespace) -> int:
         stop.set()
         flusher.join()
         with lock:
-            writer.finish()  # type: ignore[no-untyped-call]
+            try:
+                writer.finish()  # type: ignore[no-untyped-call]
+                os.fsync(f.fileno())
+            except OSError as exc:
+                if not failed_at:
+                    failed_at.append(counts[0])
+                print(f"seabotd shore: cannot finish {path}: {exc}", file=sys.stderr)
+    if failed_at:
+        print(
+            f"mcap: {path} ({counts[0]} messages received; writes failed from message "
+            f"{failed_at[0] + 1} on: up to {counts[0] - failed_at[0]} of them may be lost, "
+            "the file readable up to its last whole chunk)"
+        )
+        return EXIT_REFUSED  # 1: not all was recorded
     print(f"mcap: {path} ({counts[0]} messages)")
     return EXIT_OK
 

@@ -324,3 +324,61 @@ def test_an_endpoint_that_is_none_is_a_usage_error_for_the_tools_and_the_daemon(
         "serial//dev/ttyUSB0",
     ):
         assert endpoint_problem(good) is None, good
+
+
+def test_record_on_a_full_disk_says_what_may_be_lost_and_exits_1(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The disk filled mid-recording: a 'cannot write' line per failed flush, then
+    'mcap: ... (N messages)', exit 0, with what came meanwhile lost and not counted."""
+    import contextlib
+    import errno
+    import io
+    import time as time_module
+    from types import SimpleNamespace
+
+    import seabotd.shore as shore
+
+    class FullAfter(io.BytesIO):
+        def __init__(self, limit: int) -> None:
+            super().__init__()
+            self.limit = limit
+
+        def write(self, data: Any) -> int:
+            if self.tell() + len(data) > self.limit:
+                raise OSError(errno.ENOSPC, "No space left on device")
+            return super().write(data)
+
+        def fileno(self) -> int:
+            raise OSError(errno.EBADF, "no descriptor")
+
+    path = tmp_path / "shore-x.mcap"
+    monkeypatch.setattr(shore, "_new_record_file", lambda d: (path, FullAfter(3000)))
+    monkeypatch.setattr(shore, "RECORD_FLUSH_S", 0.01)
+    callbacks: list[Any] = []
+
+    @contextlib.contextmanager
+    def session(connect: Any) -> Any:
+        def subscribe(key: str, cb: Any) -> Any:
+            callbacks.append(cb)
+            return SimpleNamespace(undeclare=lambda: None)
+
+        yield SimpleNamespace(declare_subscriber=subscribe)
+
+    def wait(*cleanups: Any) -> None:
+        for i in range(400):
+            payload = SimpleNamespace(to_bytes=lambda i=i: b'{"time_s": %d}' % i)
+            callbacks[0](SimpleNamespace(key_expr="seabot/f1/depth_estimate", payload=payload))
+            if i % 50 == 0:
+                time_module.sleep(0.05)  # a flush between bursts
+        for cleanup in cleanups:
+            cleanup()
+
+    monkeypatch.setattr(shore, "open_session", session)
+    monkeypatch.setattr(shore, "_wait_for_stop", wait)
+    code = shore_main(["record", str(tmp_path)])
+    out, err = capsys.readouterr()
+    assert code == 1, (out, err)
+    assert "cannot write" in err
+    assert "400 messages received; writes failed from message" in out
+    assert "may be lost" in out
