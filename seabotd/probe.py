@@ -186,9 +186,9 @@ async def probe_devices(
         received = 0
         half: tuple[str, GnssFix] | None = None  # a half epoch, if nothing better comes
 
-        def row(sentence: str, fix: GnssFix) -> tuple[str, str, str]:
+        def row(what: str, fix: GnssFix) -> tuple[str, str, str]:
             where = f"{fix.lat_deg:.5f}, {fix.lon_deg:.5f}" if fix.positioned else "no fix"
-            return f"NMEA 0183 ({sentence[1:6]})", f"{where}, {fix.satellites} satellites", ""
+            return f"NMEA 0183 ({what})", f"{where}, {fix.satellites} satellites", ""
 
         try:
             async with asyncio.timeout(GNSS_LISTEN_S):
@@ -200,14 +200,24 @@ async def probe_devices(
                     for s in reader.feed(data):
                         for fix in fixes.add(s, 0.0):
                             if not fixes.waiting:  # a whole epoch (GGA and RMC)
-                                return row(s, fix)
-                            half = half or (s, fix)
+                                return row(s[1:6], fix)
+                            half = half or (s[1:6], fix)
         except TimeoutError:
             if half is not None:
                 return row(*half)
+            pending = fixes.flush()  # an epoch still waiting for its other sentence
+            if pending:
+                return row("an epoch without its GGA or RMC", pending[0])
             if not received:
                 raise
             st = reader.statistics()
+            if st.sentences:
+                used = fixes.statistics()
+                raise SeabotError(
+                    f"{st.sentences} valid NMEA sentences in {GNSS_LISTEN_S:g} s but no fix "
+                    f"({used.used} GGA/RMC/ZDA used, {used.parse_errors} unparsable, "
+                    f"{used.ignored} of other types): is the receiver's GGA/RMC output off?"
+                ) from None
             raise SeabotError(
                 f"{received} bytes in {GNSS_LISTEN_S:g} s but no valid NMEA sentence "
                 f"({st.ubx_frames} UBX frames, {st.bad_checksum} bad checksums, "

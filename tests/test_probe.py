@@ -284,3 +284,20 @@ def test_the_gnss_reading_is_a_whole_epoch_not_the_half_one_before_it(
     )
     assert row.ok, row.problem
     assert row.reading == "48.19830, -3.01680, 14 satellites", row.reading
+
+
+def test_valid_sentences_that_never_make_an_epoch_are_not_said_invalid(
+    run_virtual: RunVirtual,
+) -> None:
+    """GGA sentences, always of one time and no RMC: 'no valid NMEA sentence (0 bad
+    checksums, 0 garbage bytes): wrong baud?' of a receiver that talked good NMEA. Its
+    epoch, waiting for the RMC, is the reading."""
+    gga = nmea("GNGGA,120000.00,4811.898,N,00301.008,W,1,14,0.9,10.0,M,50.0,M,,")
+    row = probe_gnss(run_virtual, [gga] * 5)
+    assert row.ok, row.problem
+    assert row.identity == "NMEA 0183 (an epoch without its GGA or RMC)"
+    assert row.reading == "48.19830, -3.01680, 14 satellites", row.reading
+    gsv = nmea("GPGSV,1,1,00")
+    row = probe_gnss(run_virtual, [gsv] * 5)
+    assert not row.ok
+    assert "5 valid NMEA sentences in 3 s but no fix" in row.problem, row.problem
