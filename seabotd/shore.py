@@ -147,8 +147,15 @@ def float_row(state: dict[str, Any]) -> dict[str, Any]:
         return msg.get(name) if isinstance(msg, dict) else None
 
     now = _number(state.get("time_s"))
-    fix_time = _number(get("gnss_fix", "time_s"))
-    quality = get("gnss_fix", "fix_quality")
+    # The last fix with a position (under water the latest fix has none: its age said
+    # 0.25 s beside no position).
+    last: dict[str, Any] = {}
+    for candidate in (state.get("last_position"), topics.get("gnss_fix")):
+        if isinstance(candidate, dict):
+            last = candidate
+            break
+    quality = last.get("fix_quality")
+    fix_time = _number(last.get("time_s")) if quality else None
     emergency = get("safety_status", "emergency")
     return {
         "float_id": state.get("float_id"),
@@ -160,8 +167,8 @@ def float_row(state: dict[str, Any]) -> dict[str, Any]:
         "safety": _safety_cell(emergency, get("safety_status", "action"), get),
         "battery_v": _number(get("battery_state", "lowest_v")),
         "remaining_wh": _number(get("battery_state", "remaining_wh")),
-        "lat_deg": _number(get("gnss_fix", "lat_deg")) if quality else None,
-        "lon_deg": _number(get("gnss_fix", "lon_deg")) if quality else None,
+        "lat_deg": _number(last.get("lat_deg")) if quality else None,
+        "lon_deg": _number(last.get("lon_deg")) if quality else None,
         "fix_age_s": (now - fix_time) if now is not None and fix_time is not None else None,
     }
 

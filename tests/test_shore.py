@@ -102,6 +102,18 @@ def test_a_row_from_a_state_and_from_nothing() -> None:
     assert format_table([]).endswith("(no float seen yet)")
 
 
+def test_a_row_under_water_shows_the_last_position_and_its_age() -> None:
+    """Under water the latest fix has no position: the row showed no position and that
+    fix's age (0.25 s). It shows the last position the float had, and how old it is."""
+    under = {"time_s": 99.75, "fix_quality": 0, "lat_deg": None, "lon_deg": None}
+    last = {"time_s": 40.0, "fix_quality": 1, "lat_deg": 48.2, "lon_deg": -3.0}
+    state = {"float_id": "f1", "time_s": 100.0, "topics": {"gnss_fix": under}}
+    row = float_row({**state, "last_position": last})
+    assert row["lat_deg"] == 48.2 and row["fix_age_s"] == 60.0
+    row = float_row(state)  # an older float, without last_position
+    assert row["lat_deg"] is None and row["fix_age_s"] is None
+
+
 def test_a_row_from_garbage_is_a_row_of_nothing() -> None:
     """What one misbehaving node answers must not break the watch of every float."""
     for state in (

@@ -42,6 +42,7 @@ from seabotd.messages import (
     BatteryState,
     DepthSetpoint,
     DeviceHealth,
+    GnssFix,
     InternalSample,
     OperatorCommand,
     SafetyStatus,
@@ -324,6 +325,8 @@ class FloatLink:
         self._declared: list[Any] = []
         self._answering: set[asyncio.Task[None]] = set()
         self._sent_at: dict[type, float] = {}
+        self._last_position: GnssFix | None = None
+        """The last fix with a position (under water the latest fix has none)."""
         self._last_safety: tuple[bool, str, str, str, bool] | None = None
         self._one_command = asyncio.Lock()
         self._pending = 0
@@ -442,6 +445,8 @@ class FloatLink:
         newest: dict[type, object] = {}
         for msg in msgs:
             kind = type(msg)
+            if kind is GnssFix and msg.positioned:  # type: ignore[attr-defined]
+                self._last_position = msg  # type: ignore[assignment]
             if kind in EVENTS or self.rate_hz <= 0:
                 self.put(msg.TOPIC, encode(msg))  # type: ignore[attr-defined]
                 continue
@@ -553,6 +558,7 @@ class FloatLink:
                 "time_s": loop_time,
                 "utc": self.utc.now().isoformat().replace("+00:00", "Z"),
                 "topics": topics,
+                "last_position": self._last_position,
             }
         )
 

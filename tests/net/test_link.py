@@ -337,3 +337,16 @@ def test_the_config_queryable_hides_every_key_and_counter_file() -> None:
     assert shown["iridium"]["key_file"] == shown["iridium"]["counter_file"] == "<hidden>"
     assert shown["iridium"]["enabled"] == cfg.iridium.enabled
     assert "/etc/seabotd" not in json.dumps(shown)
+
+
+async def test_the_state_keeps_the_last_position_under_water() -> None:
+    from seabotd.messages import GnssFix
+
+    fl = link()
+    up = GnssFix(40.0, "", 48.2, -3.0, 1, 9, 0.9, 0.1, 90.0)
+    down = GnssFix(99.0, "", float("nan"), float("nan"), 0, 0, float("nan"), 0.0, 0.0)
+    fl.publish_batch([up], 0.0)
+    fl.publish_batch([down], 1.0)
+    state = json.loads(fl.state())
+    assert state["last_position"]["lat_deg"] == 48.2
+    assert state["last_position"]["time_s"] == 40.0
