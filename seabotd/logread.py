@@ -105,7 +105,12 @@ def open_log(path: Path) -> IO[bytes]:
         raise LogFileError(f"{path}: cannot read it: {exc.strerror or exc}") from None
     if head != MAGIC:
         f.close()
-        what = "empty" if not head else "not an MCAP file (no MCAP magic at its start)"
+        if not head:
+            what = "empty"
+        elif MAGIC.startswith(head):
+            what = f"cut short in its header ({len(head)} of the {len(MAGIC)} bytes of MCAP magic)"
+        else:
+            what = "not an MCAP file (no MCAP magic at its start)"
         raise LogFileError(f"{path}: {what}")
     f.seek(0)
     return f

@@ -378,6 +378,11 @@ def test_bad_files_are_one_line_and_exit_2(
     code, _, err = run([tool, str(text), *extra], capsys)
     assert code == 2
     one_error(err, str(text), "not an MCAP file")
+    cut = tmp_path / "cut.mcap"  # a run that died writing its first bytes
+    cut.write_bytes(b"\x89MCAP")
+    code, _, err = run([tool, str(cut), *extra], capsys)
+    assert code == 2
+    one_error(err, str(cut), "cut short in its header (5 of the 8 bytes of MCAP magic)")
     code, _, err = run([tool, str(tmp_path), *extra], capsys)
     assert code == 2
     one_error(err, "directory")
