@@ -80,7 +80,10 @@ class Spool:
         over, else that a restart interrupted it."""
         if resumed:
             return
-        why = "interrupted by a restart (not resumed: it had ended or not begun)"
+        why = (
+            "interrupted by a restart (not resumed: it had ended, or not begun, or the "
+            "state could not be taken up)"
+        )
         ended = (
             {"ok": False, "failure": why}
             if failure is False

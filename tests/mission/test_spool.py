@@ -96,7 +96,10 @@ def test_a_mission_left_running_says_how_it_ended(tmp_path: Path) -> None:
             False,
             {
                 "ok": False,
-                "failure": "interrupted by a restart (not resumed: it had ended or not begun)",
+                "failure": (
+                    "interrupted by a restart (not resumed: it had ended, or not begun, "
+                    "or the state could not be taken up)"
+                ),
             },
         ),
         ("b.toml", None, {"ok": True, "failure": None}),
