@@ -77,6 +77,10 @@ class DepthEstimate:
     rejected: int
     grounded: bool = False
     """The float rests on the bottom (the pilot holds the EKF to the readings there)."""
+    contradicted_m: float = math.nan
+    """The depth the reading said while a fresh GNSS fix said the float is up, when that
+    is `DEEP_M` (0.5 m) or deeper: a sensor gone wrong, on which no estimate is built
+    (NaN otherwise, null in JSON). Safety names the sensor on it."""
 
 
 @immutable

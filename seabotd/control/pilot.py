@@ -60,6 +60,8 @@ class DepthPilot:
         """On the way up from a dive, the piston out (`UNDER_WATER_MODES` to "surface"),
         until a reading near the surface."""
         self.grounded = False
+        self._contradicted = False
+        """At the surface, the readings said `DEEP_M` or deeper while a fix said up."""
         self._rest_z = math.nan  # where the float came to rest on the bottom
         self._in_stop_m3 = (
             -(flt.piston_stroke_ticks - GROUND_STOP_TICKS) * flt.piston_tick_volume_m3
@@ -202,17 +204,30 @@ class DepthPilot:
         # Without a measured surface pressure a reading gives no depth worth trusting.
         usable = pressure_pa is not None and self.surface_ref.measured
         blind = False
+        contradicted = math.nan
         if at_surface:
             self.grounded = False
-            if not usable or not ekf.hold(time_s, max(0.0, z_meas)):
+            # A fresh fix says the float is up: a reading `DEEP_M` or deeper is a sensor
+            # gone wrong. Held to it once its readings agreed with each other (past the
+            # surface gate), the estimate said 1 m deep, valid, for the 6 s safety took
+            # to name the sensor; it is handed to safety instead, not built on.
+            # So it stays, at the surface, until a reading comes back shallower (a fix
+            # missed for a second let the estimate re-lock onto the offset).
+            if usable and (afloat or self._contradicted) and z_meas >= DEEP_M:
+                contradicted = z_meas
+            refused = contradicted >= DEEP_M
+            self._contradicted = refused or (self._contradicted and not usable)
+            if not usable or refused or not ekf.hold(time_s, max(0.0, z_meas)):
                 ekf.coast(dt)
             # Never sink blind: without a fresh trustworthy reading and a measured surface
             # pressure the float waits at the surface with the piston out.
             blind = dive and (
                 time_s - self._last_reading_s > self.ctl.pressure_stale_s
                 or not self.surface_ref.measured
+                or refused
             )
         else:
+            self._contradicted = False
             if usable:
                 self.grounded = dive and self._ground(time_s, z_meas, v_m, target.depth_m)
             elif not (dive and target.depth_m > ekf.x[1] + GROUND_WANTS_M):
@@ -268,6 +283,7 @@ class DepthPilot:
             innovation_m=ekf.last_innovation,
             rejected=ekf.rejected,
             grounded=self.grounded,
+            contradicted_m=contradicted,
         )
         return estimate, _to_message(time_s, cmd)
 

@@ -216,6 +216,10 @@ class _Watch:
         wrong: from then on its readings are not believed), or None."""
         self.last_trusted_pa = math.nan
         """The last trustworthy pressure reading (a valid sample, not after a jump)."""
+        self.said_deep: tuple[float, float] | None = None
+        """(time, depth) of the last reading the pilot refused as contradicted by a fix
+        (`DepthEstimate.contradicted_m`): evidence of 'deep' the estimate no longer
+        carries."""
         self.down: dict[str, str] = {}
         """Device id -> why its driver last said it is down ('' once it is up again)."""
 
@@ -227,6 +231,8 @@ class _Watch:
             self._pressure(m)
         elif isinstance(m, DepthEstimate):
             self.estimate = m
+            if m.contradicted_m >= DEEP_M:
+                self.said_deep = (m.time_s, m.contradicted_m)
             trusted = self.trusted
             if trusted is not None and trusted[0] == m.time_s:
                 # The estimate goes on from what it made of the trusted reading (it may
@@ -455,8 +461,11 @@ class _Watch:
         # garbage reading over range elsewhere is not evidence), or a trustworthy
         # absolute pressure no weather gives at the surface.
         near_full_scale = self.last_trusted_pa > ctx.full_scale_pa - NEAR_FULL_SCALE_M * ctx.rho_g
+        said = self.said_deep
+        said_deep_m = said[1] if said is not None and now - said[0] <= PERIOD_S else None
         deep = (
             (believed is not None and believed > DEEP_M)
+            or said_deep_m is not None
             or now - self.in_range_since > limits.max_over_range_s
             or (over_range and near_full_scale)
             or trusted_pa > SURFACE_MAX_PA
@@ -477,7 +486,7 @@ class _Watch:
         fresh_fix = now - self.fix_s <= GnssFix.FRESH_S
         contradicted_s = self.contradiction.update(now, fresh_fix and deep)
         if contradicted_s >= FIX_CONTRADICTS_S and self.contradicted_m is None:
-            self.contradicted_m = max(depth or 0.0, bound or 0.0)
+            self.contradicted_m = max(depth or 0.0, bound or 0.0, said_deep_m or 0.0)
         up = surfacing.update(
             now, commanded_out, piston_out, deep or (held_in and not fresh_fix), fresh_fix
         )

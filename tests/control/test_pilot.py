@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from seabotd.config import Config
@@ -138,3 +140,24 @@ def test_a_float_that_stops_on_its_way_down_with_its_piston_going_in_is_resting(
         est, _ = pilot.step(t, AIR + z * rho_g, -1.5e-4 - 1e-6 * t, DIVE_5M)
         found = found or est.grounded
     assert found
+
+
+def test_readings_deep_while_a_fix_says_up_are_handed_to_safety_not_built_on() -> None:
+    """At the surface with fixes, the sensor takes a 1 m offset: once its readings agreed
+    the estimate was held to them, 1 m deep and valid, until safety named the sensor 5 s
+    later. They are refused (`contradicted_m` says them), a second without a fix too."""
+    import random
+
+    pilot, rho_g = _pilot()
+    _rest(pilot, 0.0, 60.0, AIR, afloat=True)
+    noise = random.Random(1)
+    estimates = []
+    for k in range(50):
+        pa = AIR + (1.0 + noise.gauss(0.0, 0.002)) * rho_g
+        fix = not 20 <= k < 27  # a fix missed for over a second
+        est, _ = pilot.step(60.0 + 0.2 * k, pa, 0.0, WAITING, fix)
+        estimates.append(est)
+    assert not any(e.valid and e.depth_m > 0.5 for e in estimates)
+    assert all(e.contradicted_m == pytest.approx(1.0, abs=0.01) for e in estimates)
+    est, _ = pilot.step(70.2, AIR, 0.0, WAITING, True)  # the readings come back
+    assert math.isnan(est.contradicted_m)

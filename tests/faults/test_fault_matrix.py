@@ -298,6 +298,11 @@ def test_an_offset_that_appears_at_the_top_is_named_at_the_surface(
     last = run.topic("safety_status")[-1]
     assert last["surfaced"] and last["confirmed_by"] == "gnss fix"
     assert run.truth[-1]["depth_m"] < 0.05
+    # And no estimate was built on the readings meanwhile: held to them once they
+    # agreed, the estimate said 1 m deep, valid, for 5 s (22 estimates).
+    lies = run.lying_estimates()
+    assert not lies, f"{len(lies)} valid estimates off the truth, first {lies[:3]}"
+    assert "0.99 m deep" in run.failure_line
 
 
 def test_a_piston_jammed_deep_is_never_reported_at_the_surface(simulate: Simulate) -> None:
