@@ -248,6 +248,7 @@ def test_export_writes_one_csv_row_per_message(
         "innovation_m",
         "rejected",
         "grounded",
+        "contradicted_m",
     ]
     assert len(rows) == 1 + 260 * 5
     assert rows[1][0] == str(utc_ns(0.0)) and rows[1][6] == "true"
