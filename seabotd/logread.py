@@ -172,9 +172,7 @@ class Scanner:
     `problem` says why it stopped short of a footer ("" if it reached one: `finished`).
     """
 
-    def __init__(
-        self, f: IO[bytes], size: int | None = None, skip_damaged: bool = False
-    ) -> None:
+    def __init__(self, f: IO[bytes], size: int | None = None, skip_damaged: bool = False) -> None:
         """`skip_damaged`: a record whose framing holds but whose content does not (a
         chunk with a bad CRC: one flipped bit) is skipped, and the scan goes on to the
         next (`skipped` says where and why); else the scan stops there."""

@@ -500,8 +500,13 @@ def record_main(args: argparse.Namespace) -> int:
         stop = threading.Event()
         flushed = [0]
         failed_at: list[int] = []
-        """`counts` at the first flush that failed (a full disk): what came since may be
+        """`counts` at the first write that failed (a full disk): what came since may be
         lost, and is said at the end."""
+
+        def write_failed(what: str, exc: OSError) -> None:
+            if not failed_at:
+                failed_at.append(counts[0])
+            print(f"seabotd shore: cannot {what} {path}: {exc}", file=sys.stderr)
 
         def flush_every_second() -> None:
             """End the chunk and sync the file about once a second: a crash or a power cut
@@ -515,9 +520,7 @@ def record_main(args: argparse.Namespace) -> int:
                         writer.flush()  # type: ignore[no-untyped-call]
                         os.fsync(f.fileno())
                     except OSError as exc:
-                        if not failed_at:
-                            failed_at.append(counts[0])
-                        print(f"seabotd shore: cannot write {path}: {exc}", file=sys.stderr)
+                        write_failed("write", exc)
 
         flusher = threading.Thread(target=flush_every_second, name="record-flush", daemon=True)
         flusher.start()
@@ -542,9 +545,7 @@ def record_main(args: argparse.Namespace) -> int:
                 writer.finish()  # type: ignore[no-untyped-call]
                 os.fsync(f.fileno())
             except OSError as exc:
-                if not failed_at:
-                    failed_at.append(counts[0])
-                print(f"seabotd shore: cannot finish {path}: {exc}", file=sys.stderr)
+                write_failed("finish", exc)
     if failed_at:
         print(
             f"mcap: {path} ({counts[0]} messages received; writes failed from message "

@@ -236,9 +236,7 @@ class StateFile:
         """Rename a damaged state out of the way (`state.json.damaged`, then `-2`...),
         kept for a post-mortem; where it went, or None when it cannot be moved."""
         for n in range(1, 1000):
-            aside = self.path.with_name(
-                f"{self.path.name}.damaged" + ("" if n == 1 else f"-{n}")
-            )
+            aside = self.path.with_name(f"{self.path.name}.damaged" + ("" if n == 1 else f"-{n}"))
             if aside.exists() or aside.is_symlink():
                 continue
             try:

@@ -19,6 +19,7 @@ from seabotd.messages import DepthEstimate, DepthSetpoint, GnssFix, PistonState,
 from seabotd.mission.model import parse_mission
 from seabotd.recorder import McapRecorder
 from tests.conftest import RunVirtual
+from tests.mcap_records import nth_chunk
 from tests.test_recorder import utc_ns
 
 FLOAT = "seabot-7"
@@ -429,21 +430,13 @@ def _has_matplotlib() -> bool:
 def _chunked(path: Path, msgs: list[Any], chunk: int) -> tuple[bytearray, int, int]:
     """`msgs` written to `path` one chunk per 50 s; the file's bytes, and the offset
     and record length of its `chunk`-th chunk (1 is the first)."""
-    import struct
-
     with McapRecorder(path, FLOAT, utc_ns, backend="python") as rec:
         for k in range(0, 260, 50):
             rec.write_many([m for m in msgs if k <= m.time_s < k + 50])
             rec.flush()
     data = bytearray(path.read_bytes())
-    pos, seen = 8, 0
-    while True:
-        opcode, length = struct.unpack_from("<BQ", data, pos)
-        if opcode == 0x06:
-            seen += 1
-            if seen == chunk:
-                return data, pos, length
-        pos += 9 + length
+    pos, length = nth_chunk(data, chunk)
+    return data, pos, length
 
 
 def _damaged(log_dir: Path, how: str) -> tuple[Path, int]:

@@ -575,19 +575,12 @@ def test_recovery_reads_past_a_damaged_chunk_and_keeps_its_bytes(
     stopped there and put the rest, which the log tools read, in a `.torn` file no tool
     reads (2380 of 7138 messages kept in the hostile round's run). It reads past it now,
     and keeps the damaged chunk's bytes aside."""
-    import struct
+    from tests.mcap_records import nth_chunk
 
     path = tmp_path / "flip.mcap"
     flushed = crashed(path, backend)
     data = bytearray(path.read_bytes())
-    pos, seen = 8, 0
-    while True:
-        opcode, length = struct.unpack_from("<BQ", data, pos)
-        if opcode == 0x06:
-            seen += 1
-            if seen == 2:
-                break
-        pos += 9 + length
+    pos, length = nth_chunk(data, 2)
     chunk = bytes(data[pos : pos + 9 + length])
     data[pos + 9 + length - 7] ^= 0x10
     path.write_bytes(bytes(data))

@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -427,15 +428,11 @@ def _args(state_dir: Path, sim: bool = True) -> object:
     return argparse.Namespace(state_dir=state_dir, sim=sim)
 
 
-def test_a_mission_done_with_an_emergency_keeps_it_latched_when_asked_again(
-    tmp_path: Path,
-) -> None:
-    """Serving, the same mission asked again after it ended in an emergency: the latch
-    was dropped (only an unfinished or another mission carried it)."""
+def _done(tmp_path: Path, **fields: object) -> tuple[Path, object]:
+    """A state directory whose state says MISSION ran to its end (with `fields`), and
+    the mission."""
     import tomllib
 
-    from seabotd.cli import _state
-    from seabotd.config import Config
     from seabotd.mission.model import format_mission, parse_mission
     from seabotd.state import FloatState, StateFile, mission_digest
 
@@ -443,15 +440,24 @@ def test_a_mission_done_with_an_emergency_keeps_it_latched_when_asked_again(
     state_dir = tmp_path / "state"
     state_dir.mkdir()
     text = format_mission(mission)
-    StateFile(state_dir).save(
-        FloatState(
-            origin_sha256=mission_digest(text),
-            mission_sha256=mission_digest(text),
-            mission_toml=text,
-            done=True,
-            emergency="piston jam",
-            failure="piston jam (still deep at the surfacing deadline)",
-        )
+    digest = mission_digest(text)
+    state = FloatState(origin_sha256=digest, mission_sha256=digest, mission_toml=text, done=True)
+    StateFile(state_dir).save(replace(state, **fields))  # type: ignore[arg-type]
+    return state_dir, mission
+
+
+def test_a_mission_done_with_an_emergency_keeps_it_latched_when_asked_again(
+    tmp_path: Path,
+) -> None:
+    """Serving, the same mission asked again after it ended in an emergency: the latch
+    was dropped (only an unfinished or another mission carried it)."""
+    from seabotd.cli import _state
+    from seabotd.config import Config
+
+    state_dir, mission = _done(
+        tmp_path,
+        emergency="piston jam",
+        failure="piston jam (still deep at the surfacing deadline)",
     )
     kept = _state(_args(state_dir), Config(), mission, tmp_path / "m.toml")  # type: ignore[arg-type]
     assert kept.already_done and kept.latched == "piston jam"
@@ -525,25 +531,9 @@ def test_an_emergency_latched_after_a_mission_ran_as_planned_is_no_failure_of_it
 ) -> None:
     """An operator's abort while idle after the mission: asked again, the mission was
     said to have 'failed: operator abort', exit 1."""
-    import tomllib
-
     from seabotd.cli import _state
     from seabotd.config import Config
-    from seabotd.mission.model import format_mission, parse_mission
-    from seabotd.state import FloatState, StateFile, mission_digest
 
-    mission = parse_mission(tomllib.loads(MISSION))
-    state_dir = tmp_path / "state"
-    state_dir.mkdir()
-    text = format_mission(mission)
-    StateFile(state_dir).save(
-        FloatState(
-            origin_sha256=mission_digest(text),
-            mission_toml=text,
-            mission_sha256=mission_digest(text),
-            done=True,
-            emergency="operator abort",
-        )
-    )
+    state_dir, mission = _done(tmp_path, emergency="operator abort")
     kept = _state(_args(state_dir), Config(), mission, tmp_path / "m.toml")  # type: ignore[arg-type]
     assert kept.already_done and kept.failed == "" and kept.latched == "operator abort"
