@@ -476,15 +476,31 @@ def record_main(args: argparse.Namespace) -> int:
     lock = threading.Lock()
     channels: dict[str, int] = {}
     counts = [0]
-    with f:
-        writer = Writer(f, compression=CompressionType.ZSTD, chunk_size=256 * 1024)
-        writer.start(profile="", library="seabotd shore record")
+    safe = [0]
+    """Messages in chunks that reached the disk (synced): what came after may be lost."""
+    failed: list[str] = []
+    """The first write error (a full disk), said once at once and at the end."""
 
-        def on_sample(sample: Any) -> None:
-            key = str(sample.key_expr)
-            data = sample.payload.to_bytes()
-            now = time.time_ns()
-            with lock:
+    def write_failed(what: str, exc: OSError) -> None:
+        if not failed:
+            failed.append(f"cannot {what} {path}: {exc.strerror or exc}")
+            print(f"seabotd shore: {failed[0]}", file=sys.stderr)
+
+    writer = Writer(f, compression=CompressionType.ZSTD, chunk_size=256 * 1024)
+    try:
+        writer.start(profile="", library="seabotd shore record")
+    except OSError as exc:
+        write_failed("write", exc)
+
+    def on_sample(sample: Any) -> None:
+        key = str(sample.key_expr)
+        data = sample.payload.to_bytes()
+        now = time.time_ns()
+        with lock:
+            counts[0] += 1
+            if failed:
+                return  # the file is no longer written: counted, said at the end
+            try:
                 channel = channels.get(key)
                 if channel is None:
                     kind = kinds.get(key.split("/", 2)[2]) if key.count("/") >= 2 else None
@@ -494,63 +510,65 @@ def record_main(args: argparse.Namespace) -> int:
                         schema = writer.register_schema(name, "jsonschema", schema_bytes(kind))
                     channel = writer.register_channel(key, "json", schema)
                     channels[key] = channel
-                writer.add_message(channel, now, data, now)
-                counts[0] += 1
+                writer.add_message(channel, now, data, now)  # may write a chunk
+            except OSError as exc:
+                write_failed("write", exc)
 
-        stop = threading.Event()
-        flushed = [0]
-        failed_at: list[int] = []
-        """`counts` at the first write that failed (a full disk): what came since may be
-        lost, and is said at the end."""
+    stop = threading.Event()
 
-        def write_failed(what: str, exc: OSError) -> None:
-            if not failed_at:
-                failed_at.append(counts[0])
-            print(f"seabotd shore: cannot {what} {path}: {exc}", file=sys.stderr)
+    def sync() -> None:
+        writer.flush()  # type: ignore[no-untyped-call]
+        f.flush()
+        os.fsync(f.fileno())
 
-        def flush_every_second() -> None:
-            """End the chunk and sync the file about once a second: a crash or a power cut
-            of the shore laptop loses about a second, as on the float."""
-            while not stop.wait(RECORD_FLUSH_S):
-                with lock:
-                    if counts[0] == flushed[0]:
-                        continue
-                    flushed[0] = counts[0]
-                    try:
-                        writer.flush()  # type: ignore[no-untyped-call]
-                        os.fsync(f.fileno())
-                    except OSError as exc:
-                        write_failed("write", exc)
+    def flush_every_second() -> None:
+        """End the chunk and sync the file about once a second: a crash or a power cut
+        of the shore laptop loses about a second, as on the float."""
+        while not stop.wait(RECORD_FLUSH_S):
+            with lock:
+                if failed or counts[0] == safe[0]:
+                    continue
+                try:
+                    sync()
+                    safe[0] = counts[0]
+                except OSError as exc:
+                    write_failed("write", exc)
 
-        flusher = threading.Thread(target=flush_every_second, name="record-flush", daemon=True)
-        flusher.start()
-        try:
-            with open_session(args.connect) as session:
-                sub = session.declare_subscriber("seabot/**", on_sample)
-                print(
-                    f"seabotd shore: recording seabot/** into {path}", file=sys.stderr, flush=True
-                )
-                _wait_for_stop(sub.undeclare)
-        except Unreachable:
-            # Nothing was recorded: no empty, unfinished file is left behind.
-            stop.set()
-            flusher.join()
-            f.close()
-            path.unlink(missing_ok=True)
-            raise
+    flusher = threading.Thread(target=flush_every_second, name="record-flush", daemon=True)
+    flusher.start()
+    try:
+        with open_session(args.connect) as session:
+            sub = session.declare_subscriber("seabot/**", on_sample)
+            print(f"seabotd shore: recording seabot/** into {path}", file=sys.stderr, flush=True)
+            _wait_for_stop(sub.undeclare)
+    except Unreachable:
+        # Nothing was recorded: no empty, unfinished file is left behind.
         stop.set()
         flusher.join()
-        with lock:
-            try:
+        with contextlib.suppress(OSError):
+            f.close()
+        path.unlink(missing_ok=True)
+        raise
+    stop.set()
+    flusher.join()
+    with lock:
+        try:
+            if not failed:
                 writer.finish()  # type: ignore[no-untyped-call]
+                f.flush()
                 os.fsync(f.fileno())
-            except OSError as exc:
-                write_failed("finish", exc)
-    if failed_at:
+                safe[0] = counts[0]
+        except OSError as exc:
+            write_failed("finish", exc)
+        try:
+            f.close()
+        except OSError as exc:
+            write_failed("close", exc)
+    if failed:
         print(
-            f"mcap: {path} ({counts[0]} messages received; writes failed from message "
-            f"{failed_at[0] + 1} on: up to {counts[0] - failed_at[0]} of them may be lost, "
-            "the file readable up to its last whole chunk)"
+            f"mcap: {path} ({counts[0]} messages received, {safe[0]} of them on the disk; "
+            f"{failed[0]}: the others may be lost; the file is readable up to its last "
+            "whole chunk)"
         )
         return EXIT_REFUSED  # 1: not all was recorded
     print(f"mcap: {path} ({counts[0]} messages)")

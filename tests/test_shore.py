@@ -351,21 +351,18 @@ def test_record_on_a_full_disk_says_what_may_be_lost_and_exits_1(
 
     import seabotd.shore as shore
 
-    class FullAfter(io.BytesIO):
-        def __init__(self, limit: int) -> None:
-            super().__init__()
-            self.limit = limit
+    class FullAfter(io.FileIO):
+        """A file on a disk that is full once it holds `limit` bytes."""
+
+        limit = 3000
 
         def write(self, data: Any) -> int:
             if self.tell() + len(data) > self.limit:
                 raise OSError(errno.ENOSPC, "No space left on device")
             return super().write(data)
 
-        def fileno(self) -> int:
-            raise OSError(errno.EBADF, "no descriptor")
-
     path = tmp_path / "shore-x.mcap"
-    monkeypatch.setattr(shore, "_new_record_file", lambda d: (path, FullAfter(3000)))
+    monkeypatch.setattr(shore, "_new_record_file", lambda d: (path, FullAfter(path, "xb")))
     monkeypatch.setattr(shore, "RECORD_FLUSH_S", 0.01)
     callbacks: list[Any] = []
 
@@ -391,6 +388,13 @@ def test_record_on_a_full_disk_says_what_may_be_lost_and_exits_1(
     code = shore_main(["record", str(tmp_path)])
     out, err = capsys.readouterr()
     assert code == 1, (out, err)
-    assert "cannot write" in err
-    assert "400 messages received; writes failed from message" in out
-    assert "may be lost" in out
+    assert err.count("cannot write") == 1 and "No space left on device" in err  # said once
+    assert "Traceback" not in err
+    (line,) = out.splitlines()
+    assert line.startswith(f"mcap: {path} (400 messages received, ") and "may be lost" in line
+    on_disk = int(line.split(", ")[1].split(" of them")[0])
+    assert 0 < on_disk < 400
+    # What it says is on the disk is: the file reads that many up to its last chunk.
+    from seabotd.logread import load
+
+    assert sum(load(path, report=lambda _: None).topics.values()) >= on_disk
