@@ -300,6 +300,8 @@ def _scan(
         problems.append(f"{len(scanner.skipped)} damaged, skipped: {scanner.skipped[0]}")
     if not scanner.finished:
         problems.append(scanner.problem or "no footer")
+    elif not has_footer(f):
+        problems.append("cut short in its closing magic, after its footer")
     contents.problem = "; ".join(problems)
     contents.finished = scanner.finished
     found.sort(key=lambda m: m[1])  # stable: file order for equal times

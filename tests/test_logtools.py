@@ -582,3 +582,15 @@ def test_a_flipped_bit_in_the_summary_renames_no_channel(
     assert code == 0, err
     assert len(out.splitlines()) == 1 + total
     assert "its summary does not check out (CRC)" in err
+
+
+@pytest.mark.parametrize("cut", [1, 5, 8])
+def test_a_log_cut_in_its_closing_magic_says_so(
+    log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], cut: int
+) -> None:
+    """Cut 1 to 8 bytes short: 'is damaged (); read ... messages', no reason given."""
+    path = tmp_path / "cut-0001.mcap"
+    path.write_bytes(log.read_bytes()[:-cut])
+    code, _, err = run(["summary", str(path)], capsys)
+    assert code == 0, err
+    assert "cut short in its closing magic" in err and "()" not in err, err
