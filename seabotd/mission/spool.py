@@ -60,6 +60,7 @@ class Spool:
         has not changed between two scans (a `cp` or `scp` straight into the spool is
         read whole, not half written and refused for good)."""
         self._lock = threading.Lock()  # scan and keep_upload run in threads
+        self._stopping = threading.Event()
         desk.keep = self.keep_upload
 
     def problem(self) -> str | None:
@@ -176,46 +177,65 @@ class Spool:
         return path
 
     def scan(self) -> None:
-        """Answer every new mission file; queue the accepted ones (blocking: a thread)."""
-        with self._lock:
-            self._scan()
+        """Answer every new mission file; queue the accepted ones (blocking: a thread).
 
-    def _scan(self) -> None:
+        The lock is held for the bookkeeping only, never while a mission is checked (a
+        second or two for a long one): the loop's `started`, which takes it, stalled the
+        daemon for 14 s behind eight long missions. A stop (`stop()`) ends the scan
+        between two files, never waiting for the rest to be checked."""
         for path in sorted(self.directory.glob("*.toml")):
-            name = path.name
-            if name.startswith(".") or name in self._queued:
-                continue
-            result_path = path.with_name(name + RESULT_SUFFIX)
-            if result_path.exists():
-                try:
-                    answered = json.loads(
-                        read_capped(result_path, MAX_FILE_BYTES, "a result", ValueError, True)
-                    )
-                except (OSError, ValueError):
-                    answered = {}
-                if not answered.get("accepted"):
-                    continue  # refused: not read again
-            try:
-                st = path.stat()
-            except OSError:
-                continue  # gone meanwhile, or a link to nothing: not a mission yet
-            if self._settling.get(name) != (st.st_size, st.st_mtime_ns):
-                self._settling[name] = (st.st_size, st.st_mtime_ns)
-                continue  # new, or still being written: read at the next scan
-            del self._settling[name]
+            if self._stopping.is_set():
+                return
+            with self._lock:
+                if not self._due(path):
+                    continue
             mission, result = self._check(path)
+            with self._lock:
+                self._answer(path, mission, result)
+
+    def stop(self) -> None:
+        """The daemon stops: a scan in a thread ends at its next file."""
+        self._stopping.set()
+
+    def _due(self, path: Path) -> bool:
+        """`path` is a new mission file, unchanged since the scan before: to check now."""
+        name = path.name
+        if name.startswith(".") or name in self._queued:
+            return False
+        result_path = path.with_name(name + RESULT_SUFFIX)
+        if result_path.exists():
             try:
-                _write_json(result_path, result)
-            except OSError as exc:
-                _log.error("spool: cannot answer %s: %s", name, exc)
-                continue
-            self._queued.add(name)
-            if mission is None:
-                _log.warning("spool: %s refused: %s", name, "; ".join(result["errors"]))
-                continue
-            _log.warning("spool: %s accepted (%d waypoints)", name, len(mission.waypoint))
-            self._files[id(mission)] = path
-            self.desk.add(mission)
+                answered = json.loads(
+                    read_capped(result_path, MAX_FILE_BYTES, "a result", ValueError, True)
+                )
+            except (OSError, ValueError):
+                answered = {}
+            if not answered.get("accepted"):
+                return False  # refused: not read again
+        try:
+            st = path.stat()
+        except OSError:
+            return False  # gone meanwhile, or a link to nothing: not a mission yet
+        if self._settling.get(name) != (st.st_size, st.st_mtime_ns):
+            self._settling[name] = (st.st_size, st.st_mtime_ns)
+            return False  # new, or still being written: read at the next scan
+        del self._settling[name]
+        return True
+
+    def _answer(self, path: Path, mission: Mission | None, result: dict[str, Any]) -> None:
+        name = path.name
+        try:
+            _write_json(path.with_name(name + RESULT_SUFFIX), result)
+        except OSError as exc:
+            _log.error("spool: cannot answer %s: %s", name, exc)
+            return
+        self._queued.add(name)
+        if mission is None:
+            _log.warning("spool: %s refused: %s", name, "; ".join(result["errors"]))
+            return
+        _log.warning("spool: %s accepted (%d waypoints)", name, len(mission.waypoint))
+        self._files[id(mission)] = path
+        self.desk.add(mission)
 
     def started(self, mission: Mission) -> None:
         path = self._files.get(id(mission))
@@ -245,11 +265,14 @@ class Spool:
         return id(mission) in self._files
 
     async def run(self) -> None:
-        while True:
-            try:
-                await asyncio.to_thread(self.scan)
-            except OSError as exc:
-                _log.error("spool %s: %s", self.directory, exc)
-            except Exception:  # one file's surprise must never end the spool for good
-                _log.exception("spool %s: scan failed", self.directory)
-            await asyncio.sleep(SCAN_S)
+        try:
+            while True:
+                try:
+                    await asyncio.to_thread(self.scan)
+                except OSError as exc:
+                    _log.error("spool %s: %s", self.directory, exc)
+                except Exception:  # one file's surprise must never end the spool for good
+                    _log.exception("spool %s: scan failed", self.directory)
+                await asyncio.sleep(SCAN_S)
+        finally:
+            self.stop()  # a scan still in its thread ends at its next file

@@ -6,6 +6,7 @@ import asyncio
 import contextlib
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -364,3 +365,47 @@ def test_a_mission_waiting_on_a_latch_dives_once_the_latch_is_cleared(
     run_virtual(scenario())
     result = json.loads((spool_dir / "done" / "m1.toml.result.json").read_text())
     assert result["ended"] == {"ok": True, "failure": None}, result
+
+
+def test_a_long_check_in_the_scan_never_holds_the_loops_calls(tmp_path: Path) -> None:
+    """`started` (called on the loop at each mission's start) waited for the scan's lock
+    while the scan checked missions in its thread: 14 s of a stalled daemon behind eight
+    long missions. And a stop waited for the whole scan."""
+    import threading
+    import tomllib
+
+    from seabotd.mission.model import parse_mission
+
+    desk = MissionDesk()
+    spool = Spool(tmp_path, Config(), desk)
+    assert spool.problem() is None
+    (tmp_path / "a.toml").write_text(GOOD)
+    spool.scan()
+    spool.scan()
+    (first,) = desk.pending
+    for name in ("b.toml", "c.toml"):
+        (tmp_path / name).write_text(GOOD.replace("2.0", "3.0"))
+    spool.scan()  # seen once: checked at the next scan
+    inside, release = threading.Event(), threading.Event()
+    check = spool._check
+
+    def slow_check(path: Path) -> Any:
+        inside.set()
+        release.wait(30.0)
+        return check(path)
+
+    spool._check = slow_check  # type: ignore[method-assign]
+    scan = threading.Thread(target=spool.scan, daemon=True)
+    scan.start()
+    assert inside.wait(10.0)
+    loop_call = threading.Thread(target=spool.started, args=(first,), daemon=True)
+    loop_call.start()
+    loop_call.join(5.0)
+    assert not loop_call.is_alive(), "started() waited for the scan's check"
+    assert (tmp_path / "running" / "a.toml").exists()
+    spool.stop()
+    release.set()
+    scan.join(10.0)
+    assert not scan.is_alive()
+    assert len(desk.pending) == 2  # a, and b (its check was under way); not c: stopped
+    assert parse_mission(tomllib.loads(GOOD)) == first
