@@ -77,7 +77,7 @@ from seabotd.safety.arbiter import Arbiter
 from seabotd.safety.rules import SafetyLimits, SurfacingMonitor
 from seabotd.safety.watchdog import SafetyContext, run_safety
 from seabotd.sim.report import MissionReport, MissionSummary
-from seabotd.state import FloatState, StateFile, StateKeeper, mission_digest
+from seabotd.state import FloatState, StateError, StateFile, StateKeeper, mission_digest
 
 
 @immutable
@@ -1034,7 +1034,11 @@ async def run_missions(
     else:
         snapshot = None
     keeper = None
+    before: FloatState | None = None
+    """The state as the last process left it (how its last mission ended)."""
     if state is not None:
+        with contextlib.suppress(StateError):
+            before = state.load()
         kept = resume or FloatState(emergency=latched)
         rho_g = cfg.float.water_density_kg_m3 * cfg.float.gravity_m_s2
         keeper = StateKeeper(state, kept, hardware.utc.now, snapshot, rho_g)
@@ -1046,7 +1050,9 @@ async def run_missions(
     desk = MissionDesk() if spool is None else spool.desk
     spool_task = None
     if spool is not None:
-        spool.finish_interrupted(resumed=resume is not None and bool(resume.mission_toml))
+        spool.finish_interrupted(
+            resumed=resume is not None and bool(resume.mission_toml), state=before
+        )
         spool_task = asyncio.create_task(spool.run(), name="spool")
     link: FloatLink | None = None
     link_task: asyncio.Task[None] | None = None

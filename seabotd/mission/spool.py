@@ -27,7 +27,7 @@ import os
 import re
 import threading
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from seabotd.config import MAX_FILE_BYTES, Config, read_toml
 from seabotd.errors import MissionError, SeabotError
@@ -35,11 +35,26 @@ from seabotd.files import read_capped, write_atomic
 from seabotd.mission.model import Mission, format_mission, parse_mission
 from seabotd.net.link import MissionDesk
 
+if TYPE_CHECKING:
+    from seabotd.state import FloatState
+
 _log = logging.getLogger("seabotd.spool")
 SCAN_S = 1.0
 RESULT_SUFFIX = ".result.json"
 UPLOAD_PREFIX = "upload-"
 _UPLOAD = re.compile(r"upload-(\d{6})-")
+
+
+def _digest(path: Path) -> str | None:
+    """The digest a run of the mission in `path` keeps in the state (as given), or None
+    when it cannot be read."""
+    from seabotd.state import mission_digest
+
+    try:
+        data = read_toml(path, MissionError, regular_only=True)
+        return mission_digest(format_mission(parse_mission(data, str(path))))
+    except Exception:  # unreadable now: judged as before
+        return None
 
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:
@@ -74,29 +89,43 @@ class Spool:
             return f"spool {self.directory}: not writable"
         return None
 
-    def finish_interrupted(self, resumed: bool, failure: str | bool | None = False) -> None:
+    def finish_interrupted(
+        self,
+        resumed: bool,
+        failure: str | bool | None = False,
+        state: FloatState | None = None,
+    ) -> None:
         """At start: a mission left in `running/` by a crash is resumed from the state
         (`resumed`) or was over: then it goes to `done/`, never dived again, its result
         saying how it ended: `failure` (None: as planned) once a resumed run of it is
-        over, else that a restart interrupted it."""
+        over; else, when the state (`state`, as the last process left it) is of that
+        mission and says it ended, as it says; when the state is of another mission
+        (killed between the move to `running/` and its start), it had not begun: it goes
+        back to the spool, queued again; otherwise a restart interrupted it."""
         if resumed:
             return
         why = (
             "interrupted by a restart (not resumed: it had ended, or not begun, or the "
             "state could not be taken up)"
         )
-        ended = (
-            {"ok": False, "failure": why}
-            if failure is False
-            else {"ok": failure is None, "failure": failure}
-        )
         for path in sorted(self.running_dir.glob("*.toml")):
+            ended: dict[str, Any] | None = (
+                None if failure is False else {"ok": failure is None, "failure": failure}
+            )
+            if ended is None and state is not None:
+                digest = _digest(path)
+                if digest is not None and digest == state.origin_sha256 and state.done:
+                    ended = {"ok": not state.failure, "failure": state.failure or None}
+                elif digest is not None and digest != state.origin_sha256:
+                    self._move(path, self.directory)
+                    _log.warning("spool: %s had not begun at the restart: queued again", path.name)
+                    continue
             done = self._move(path, self.done_dir)
             result_path = done.with_name(done.name + RESULT_SUFFIX)
             try:
                 result = json.loads(result_path.read_text())
-                if "ended" not in result or failure is not False:
-                    result["ended"] = ended
+                if "ended" not in result or ended is not None:
+                    result["ended"] = ended or {"ok": False, "failure": why}
                     _write_json(result_path, result)
             except (OSError, ValueError) as exc:
                 _log.error("spool: cannot record how %s ended: %s", done.name, exc)

@@ -409,3 +409,33 @@ def test_a_long_check_in_the_scan_never_holds_the_loops_calls(tmp_path: Path) ->
     assert not scan.is_alive()
     assert len(desk.pending) == 2  # a, and b (its check was under way); not c: stopped
     assert parse_mission(tomllib.loads(GOOD)) == first
+
+
+def test_a_mission_in_running_is_judged_by_the_state_the_last_process_left(
+    tmp_path: Path,
+) -> None:
+    """kill -9 right after b moved to running/, before its state was written: b was put
+    in done/ 'interrupted', never dived. kill -9 just after a ended as planned, its
+    state saying so: a was recorded `"ok": false`, 'interrupted'."""
+    import tomllib
+
+    from seabotd.mission.model import format_mission, parse_mission
+    from seabotd.state import FloatState, mission_digest
+
+    spool = Spool(tmp_path, Config(), MissionDesk())
+    assert spool.problem() is None
+    a_text, b_text = GOOD, GOOD.replace("2.0", "3.0")
+    for name, text in (("a.toml", a_text), ("b.toml", b_text)):
+        (tmp_path / "running" / name).write_text(text)
+        (tmp_path / "running" / f"{name}.result.json").write_text('{"accepted": true}')
+    a_digest = mission_digest(format_mission(parse_mission(tomllib.loads(a_text))))
+    spool.finish_interrupted(
+        resumed=False, state=FloatState(origin_sha256=a_digest, done=True, failure="")
+    )
+    done = json.loads((tmp_path / "done" / "a.toml.result.json").read_text())
+    assert done["ended"] == {"ok": True, "failure": None}
+    assert (tmp_path / "b.toml").read_text() == b_text  # back in the spool
+    assert not (tmp_path / "done" / "b.toml").exists()
+    spool.scan()
+    spool.scan()
+    assert [w.depth_m for m in spool.desk.pending for w in m.waypoint] == [3.0]
