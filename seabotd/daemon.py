@@ -947,16 +947,16 @@ meanwhile: its log closed, its state written)."""
 
 async def _go_to_sleep(
     cfg: Config, hardware: Hardware, bus: Bus, until: datetime, keeper: StateKeeper | None
-) -> bool:
-    """Ask the power board to cut the power and wake the float at `until`; False (and
-    why, logged) when it cannot: the float then goes on serving."""
+) -> str:
+    """Ask the power board to cut the power and wake the float at `until`; "" when it
+    took it, else why not (logged): the float then goes on serving."""
     from seabotd.drivers.power import WAKEUP_MAX_S, PowerBoard, sleep_problem
     from seabotd.errors import DeviceError
 
     problem = sleep_problem(until, hardware.utc.now(), bus.latest(SafetyStatus))
     if problem is not None:
         _log.error("not sleeping until %s: %s", until.isoformat(), problem)
-        return False
+        return problem
     wake_s = int((until - hardware.utc.now()).total_seconds()) - SLEEP_CUT_DELAY_S
     if keeper is not None:
         keeper.save(asleep_until=until.isoformat().replace("+00:00", "Z"))
@@ -968,13 +968,13 @@ async def _go_to_sleep(
         _log.error("not sleeping until %s: the power board did not take it: %s", until, exc)
         if keeper is not None:
             keeper.save(asleep_until="")
-        return False
+        return f"the power board did not take it: {exc}"
     _log.warning(
         "sleeping until %s: the power board cuts the power in %d s and wakes the float then",
         until.isoformat(),
         SLEEP_CUT_DELAY_S,
     )
-    return True
+    return ""
 
 
 async def _sleep_in_simulation(
@@ -1213,8 +1213,9 @@ async def run_missions(
             current = None
             if desk.sleep_until is not None and life.phase not in FINAL:
                 until, desk.sleep_until = desk.sleep_until, None
-                slept = await _go_to_sleep(cfg, hardware, bus, until, keeper)
-                life = _enter(life, life.asleep(slept, until.isoformat()), notifier)
+                refused = await _go_to_sleep(cfg, hardware, bus, until, keeper)
+                slept = not refused
+                life = _enter(life, life.asleep(slept, until.isoformat(), refused), notifier)
                 if slept and hardware.simulated and serve:
                     # The simulated float sleeps and wakes, as the real one is powered
                     # off and on again by its power board; its life starts over.

@@ -492,3 +492,34 @@ def test_a_restart_before_the_pre_dive_passed_checks_again(
         assert "refused before the dive" not in err
     else:
         assert "refused before the dive: the batteries hold 0 Wh" in err
+
+
+def test_a_sleep_refused_at_its_safe_point_says_why(
+    tmp_path: Path, run_virtual: RunVirtual, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Asked to sleep until a time the float reaches its safe point too late for (less
+    than the board's 120 s by then): 'sleep until ... refused:' and nothing after."""
+    cfg = Config()
+    cfg = cfg.model_copy(update={"iridium": cfg.iridium.model_copy(update={"idle_period_s": 300})})
+    desk = MissionDesk()
+    spool = Spool(tmp_path / "spool", cfg, desk)
+    assert spool.problem() is None
+    bus = Bus()
+
+    async def scenario() -> None:
+        loop = asyncio.get_running_loop()
+        hardware, _ = sim_hardware(cfg, None, loop, bus.publish)
+        task = asyncio.create_task(
+            run_missions(cfg, None, hardware=hardware, bus=bus, spool=spool, serve=True)
+        )
+        await asyncio.sleep(30.0)
+        desk.sleep_until = hardware.utc.now() + timedelta(seconds=30)  # too near by then
+        await asyncio.sleep(60.0)
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+
+    with caplog.at_level(logging.INFO, logger="seabotd"):
+        run_virtual(scenario())
+    (line,) = [r.getMessage() for r in caplog.records if "refused:" in r.getMessage()]
+    assert line.split("refused:", 1)[1].strip(), line
