@@ -11,6 +11,7 @@ import asyncio
 import contextlib
 import logging
 import math
+import threading
 import time
 from collections.abc import Awaitable, Callable
 from dataclasses import replace
@@ -499,16 +500,22 @@ async def run_daemon(
             # `recover_s`, during which signals must still be heard. A dive taken up
             # after a restart (`surface_pa` given) is not kept waiting for it: the next
             # run recovers the log.
-            recorder = await asyncio.to_thread(
-                open_recorder,
-                log_path,
-                cfg.float_id,
-                cfg.recorder,
-                utc.utc_ns,
-                durable=not simulated,
-                clock=loop.time,
-                recover=math.isnan(surface_pa),
-            )
+            stop_recovery = threading.Event()
+            try:
+                recorder = await asyncio.to_thread(
+                    open_recorder,
+                    log_path,
+                    cfg.float_id,
+                    cfg.recorder,
+                    utc.utc_ns,
+                    durable=not simulated,
+                    clock=loop.time,
+                    recover=math.isnan(surface_pa),
+                    stop=stop_recovery,
+                )
+            except asyncio.CancelledError:
+                stop_recovery.set()  # the thread ends at its next record, makes no file
+                raise
         except OSError as exc:
             # A full or broken log disk never stops the float: it runs unrecorded, the
             # recorder down, and safety decides (its disk rule warns).

@@ -26,8 +26,10 @@ import errno
 import fcntl
 import glob
 import logging
+import math
 import os
 import re
+import threading
 import time
 from collections.abc import Callable, Collection, Iterator
 from datetime import UTC, datetime
@@ -439,14 +441,25 @@ the next start."""
 
 
 def recover_directory(
-    log_dir: Path, budget_s: float = 30.0, clock: Callable[[], float] = time.monotonic
+    log_dir: Path,
+    budget_s: float = 30.0,
+    clock: Callable[[], float] = time.monotonic,
+    stop: threading.Event | None = None,
 ) -> list[Recovery]:
     """Recover every unfinished MCAP file of `log_dir`, newest first, for at most
-    `budget_s` (a file not done by then is left as it is, for the next start). Never
-    raises for a file: each problem is logged, and the file left as it was."""
+    `budget_s` (a file not done by then is left as it is, for the next start), and
+    until `stop` is set (the daemon stops: the file under way is left as it was, the
+    others for the next start; a SIGTERM waited for eight files, 22 s). Never raises
+    for a file: each problem is logged, and the file left as it was."""
     if not log_dir.is_dir():
         return []
     deadline = clock() + budget_s
+    if stop is not None:
+        timer = clock
+
+        def clock() -> float:
+            return math.inf if stop.is_set() else timer()
+
     for stale in log_dir.glob(f"*.mcap{RECOVERING_SUFFIX}"):
         # A recovery cut short: the original is still there, whole (os.replace is atomic).
         with contextlib.suppress(OSError):

@@ -947,6 +947,7 @@ def open_recorder(
     clock: Callable[[], float] = time.monotonic,
     backend: BackendName = "auto",
     recover: bool = True,
+    stop: threading.Event | None = None,
 ) -> McapRecorder:
     """The daemon's recorder, writing the run that starts at `path` (blocking: the
     daemon calls it in a thread).
@@ -958,7 +959,8 @@ def open_recorder(
     is "off", the recorder gets a `RecorderLogHandler` on `clock` (the loop clock),
     which `run_recorder` installs on the ``seabotd`` logger; what recovery and
     clean-up logged is already in it, so the new file says what was recovered.
-    OSError if the first file cannot be started (as `McapRecorder`).
+    OSError if the first file cannot be started (as `McapRecorder`), InterruptedError
+    when `stop` was set meanwhile (the daemon stops: no new file is made).
     """
     path = Path(path)
     handler = None
@@ -969,7 +971,9 @@ def open_recorder(
         tree.addHandler(handler)
     try:
         if recover:
-            recover_directory(path.parent, cfg.recover_s)
+            recover_directory(path.parent, cfg.recover_s, stop=stop)
+        if stop is not None and stop.is_set():
+            raise InterruptedError("the daemon stops: no log started")
         recorder = McapRecorder(path, float_id, utc_ns, durable=durable, backend=backend)
         enforce_dir_limit(path.parent, cfg.max_dir_bytes, keep=recorder.paths)
     finally:

@@ -595,6 +595,28 @@ def test_recovery_reads_past_a_damaged_chunk_and_keeps_its_bytes(
     assert len(kept) == len(chunk) and kept != chunk  # byte for byte, the flip with it
 
 
+def test_recovery_stops_when_the_daemon_stops(tmp_path: Path, backend: BackendName) -> None:
+    """A SIGTERM during start-up recovery of eight big logs waited for all eight (22 s;
+    systemd's TimeoutStopSec is 30), then made an empty log. A stop now ends it at the
+    next record, the files left as they were, and no new log is made."""
+    import threading
+
+    from seabotd.recorder import open_recorder
+
+    first, second = tmp_path / "a-0001.mcap", tmp_path / "b-0001.mcap"
+    crashed(first, backend)
+    crashed(second, backend)
+    before = {p: p.read_bytes() for p in (first, second)}
+    stop = threading.Event()
+    stop.set()
+    assert recover_directory(tmp_path, 30.0, stop=stop) == []
+    assert {p: p.read_bytes() for p in (first, second)} == before
+    new = tmp_path / "c-0001.mcap"
+    with pytest.raises(InterruptedError):
+        open_recorder(new, FLOAT_ID, RecorderConfig(), utc_ns, stop=stop)
+    assert not new.exists()
+
+
 def test_recovery_leaves_alone_what_it_must_not_touch(
     tmp_path: Path, backend: BackendName, caplog: Any
 ) -> None:
