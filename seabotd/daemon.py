@@ -1049,10 +1049,12 @@ async def run_missions(
         kept = resume or FloatState(emergency=latched)
         rho_g = cfg.float.water_density_kg_m3 * cfg.float.gravity_m_s2
         keeper = StateKeeper(state, kept, hardware.utc.now, snapshot, rho_g)
-        if keeper.state.asleep_until:
+        asleep = keeper.state.asleep_until or (before.asleep_until if before else "")
+        if asleep:
             # Never put back to sleep at start: the clock may not know UTC yet, and a
-            # float that sleeps on a wrong clock may never wake.
-            _log.warning("awake (it was asked to sleep until %s)", keeper.state.asleep_until)
+            # float that sleeps on a wrong clock may never wake. (Read from the state as
+            # it was: after a mission that had ended, the keeper starts afresh.)
+            _log.warning("awake (it was asked to sleep until %s)", asleep)
             keeper.save(asleep_until="")
     desk = MissionDesk() if spool is None else spool.desk
     spool_task = None

@@ -537,3 +537,17 @@ def test_an_emergency_latched_after_a_mission_ran_as_planned_is_no_failure_of_it
     state_dir, mission = _done(tmp_path, emergency="operator abort")
     kept = _state(_args(state_dir), Config(), mission, tmp_path / "m.toml")  # type: ignore[arg-type]
     assert kept.already_done and kept.failed == "" and kept.latched == "operator abort"
+
+
+def test_a_float_woken_from_a_sleep_says_so(tmp_path: Path) -> None:
+    """Woken by the power board (a restart with `asleep_until` in the state, its mission
+    ended): no 'awake' line, and the state was replaced by a fresh one unsaid."""
+    state, _ = _done(tmp_path, asleep_until="2026-12-18T20:00:00Z")
+    other = tmp_path / "other.toml"
+    other.write_text(MISSION.replace("2.0", "3.0"))
+    argv = [*SEABOTD, "--speed", "max", "--no-log", "--state-dir", str(state)]
+    out = subprocess.run(
+        [*argv, "--mission", str(other)], capture_output=True, text=True, timeout=60
+    )
+    assert "awake (it was asked to sleep until 2026-12-18T20:00:00Z)" in out.stderr, out.stderr
+    assert json.loads((state / "state.json").read_text())["asleep_until"] == ""
