@@ -254,18 +254,24 @@ def test_missions_queued_together_each_dive_in_turn_and_say_they_ran_as_planned(
         assert result["ended"] == {"ok": True, "failure": None}, (name, result)
 
 
-def test_a_mission_dropped_again_under_a_name_already_run_is_a_new_one(tmp_path: Path) -> None:
-    """`a.toml` run, then a new `a.toml` dropped in: it was never read nor answered
-    (its name stayed taken), and moving it to done/ would overwrite the first's record."""
-    import tomllib
-
+def _one_queued(tmp_path: Path) -> tuple[Spool, MissionDesk, Any]:
+    """A spool in `tmp_path` with `a.toml` (GOOD) read and queued."""
     desk = MissionDesk()
     spool = Spool(tmp_path, Config(), desk)
     assert spool.problem() is None
     (tmp_path / "a.toml").write_text(GOOD)
     spool.scan()
-    spool.scan()
+    spool.scan()  # a file is read once unchanged between two scans
     (first,) = desk.pending
+    return spool, desk, first
+
+
+def test_a_mission_dropped_again_under_a_name_already_run_is_a_new_one(tmp_path: Path) -> None:
+    """`a.toml` run, then a new `a.toml` dropped in: it was never read nor answered
+    (its name stayed taken), and moving it to done/ would overwrite the first's record."""
+    import tomllib
+
+    spool, desk, first = _one_queued(tmp_path)
     spool.started(desk.take() or first)
     spool.ended(first, None)
     (tmp_path / "a.toml").write_text(GOOD.replace("2.0", "3.0"))
@@ -376,13 +382,7 @@ def test_a_long_check_in_the_scan_never_holds_the_loops_calls(tmp_path: Path) ->
 
     from seabotd.mission.model import parse_mission
 
-    desk = MissionDesk()
-    spool = Spool(tmp_path, Config(), desk)
-    assert spool.problem() is None
-    (tmp_path / "a.toml").write_text(GOOD)
-    spool.scan()
-    spool.scan()
-    (first,) = desk.pending
+    spool, desk, first = _one_queued(tmp_path)
     for name in ("b.toml", "c.toml"):
         (tmp_path / name).write_text(GOOD.replace("2.0", "3.0"))
     spool.scan()  # seen once: checked at the next scan
