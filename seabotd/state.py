@@ -320,6 +320,10 @@ class StateKeeper:
             start_utc=start.isoformat().replace("+00:00", "Z"),
             done=False,
             failure="",
+            # A new mission starts before its first waypoint: a kill before its first
+            # checkpoint resumed it 'waypoint -1, surfacing', the last mission's.
+            waypoint=self.state.waypoint if self._resuming else -1,
+            phase=self.state.phase if self._resuming else "",
             aborted=self.state.aborted if self._resuming else "",
             pre_dive_passed=self.state.pre_dive_passed if self._resuming else False,
             reached=self.state.reached if self._resuming else [],

@@ -133,6 +133,17 @@ def test_an_abort_is_kept_for_the_mission_it_ended_and_only_for_it(tmp_path: Pat
     assert fresh.state.aborted == "" and fresh.resume_aborted() == ""
 
 
+def test_a_new_mission_begins_before_its_first_waypoint(tmp_path: Path) -> None:
+    """A kill just after a queued mission began, before its first checkpoint: the
+    restart said 'resuming ... (waypoint -1, surfacing ...)', the last mission's."""
+    file = StateFile(tmp_path)
+    last = FloatState(done=True, waypoint=2, phase="surfacing", mission_toml="x")
+    keeper = StateKeeper(file, last, datetime.now, None)
+    keeper.begin("def", 'version = 1\nstart = "now"\n', datetime(2026, 12, 17, tzinfo=UTC))
+    saved = file.load()
+    assert saved is not None and (saved.waypoint, saved.phase) == (-1, "")
+
+
 def test_nan_and_infinity_are_not_json_numbers_in_a_state() -> None:
     """A NaN written as a number once let `surface_pa = Infinity` through its range
     check (the state itself writes null for a number it does not know)."""
