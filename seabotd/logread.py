@@ -335,8 +335,9 @@ def load(
     with open_log(path) as f:
         contents = LogContents(Path(path), finished=False)
         known: dict[int, str] = {}
-        intact = has_footer(f) and summary_intact(f)
-        if has_footer(f) and not intact:
+        footer = has_footer(f)
+        intact = footer and summary_intact(f)
+        if footer and not intact:
             contents.problem = "its summary does not check out (CRC)"
         if intact:
             try:

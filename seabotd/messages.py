@@ -192,6 +192,11 @@ class BatteryState:
     lowest_v: float
     remaining_wh: float
 
+    @property
+    def highest_v(self) -> float:
+        """The best pack's voltage (the battery alarm fires when even it is low)."""
+        return max(self.pack1_v, self.pack2_v, self.pack3_v, self.pack4_v)
+
 
 @immutable
 class ThrusterCommand:

@@ -271,11 +271,7 @@ def contradicted_now(bus: Bus, key: str, value: float) -> str | None:
         value,
         inside.pressure_pa if inside is not None else math.nan,
         inside.humidity_pct if inside is not None else math.nan,
-        (
-            max(battery.pack1_v, battery.pack2_v, battery.pack3_v, battery.pack4_v)
-            if battery is not None
-            else math.nan
-        ),
+        battery.highest_v if battery is not None else math.nan,
     )
 
 

@@ -252,7 +252,7 @@ class _Watch:
                 p0, t0 = self.reference
                 self.hull_excess.append(m.pressure_pa - p0 * t_k / t0)
         elif isinstance(m, BatteryState):
-            self.best_pack.append(max(m.pack1_v, m.pack2_v, m.pack3_v, m.pack4_v))
+            self.best_pack.append(m.highest_v)
             self.energy.append(m.remaining_wh)
         elif isinstance(m, GnssFix):
             if m.positioned:
